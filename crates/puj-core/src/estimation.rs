@@ -1,0 +1,228 @@
+//! Frame → configuration (DESIGN.md §4.3): the paper's eq. (3) and the robust default, with
+//! per-segment diagnostics of how far a measurement is from the model's assumptions.
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::config::{EstimationConfig, EstimationMethod, Parametrization};
+use crate::error::{Error, Result, check_len};
+use crate::kinematics::{Arm, segment_rotation};
+use crate::so3::{self, Pose};
+
+/// How well one segment's measured transform fits the model.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SegmentDiagnostics {
+    /// Rotation about the tip axis left between measured and modelled frame (rad, signed).
+    pub twist_rad: f64,
+    /// Distance between measured and modelled segment tip (m).
+    pub position_residual_m: f64,
+    /// Angle between measured and modelled tip axes (rad); zero for the robust estimator.
+    pub axis_error_rad: f64,
+}
+
+/// Angles `(θ1, θ2)` whose rotation maps `e_z` exactly onto the measured tip axis `z`.
+#[inline]
+pub fn tip_axis_angles(z: &Vector3<f64>, parametrization: Parametrization) -> (f64, f64) {
+    match parametrization {
+        // z = (s1 c2, −s2, c1 c2): θ2 = −asin(z_y), θ1 = atan2(z_x, z_z).
+        Parametrization::Paper => (z.x.atan2(z.z), -(z.y.clamp(-1.0, 1.0)).asin()),
+        // The swing rotation: axis e_z × z = (−z_y, z_x, 0), angle ∠(e_z, z).
+        Parametrization::TorsionFree => {
+            let s = z.x.hypot(z.y);
+            let angle = s.atan2(z.z);
+            let k = if s < 1e-12 { 1.0 } else { angle / s };
+            (k * z.x, -k * z.y)
+        }
+    }
+}
+
+/// `(d1, d2)` from the segment translation `l` and modelled tip axis `z`. Least squares on
+/// `l = d1·e_z + d2·z`; when the bend `∠(e_z, z)` is below `epsilon` the two prismatic joints
+/// coincide and the split `d1 = d2` is imposed (least squares again).
+#[inline]
+fn lengths_least_squares(l: &Vector3<f64>, z: &Vector3<f64>, epsilon: f64) -> (f64, f64) {
+    let c = z.z;
+    let bend = z.x.hypot(z.y).atan2(z.z);
+    if bend.abs() <= epsilon {
+        let d = (l.z + z.dot(l)) / (2.0 + 2.0 * c);
+        return (d, d);
+    }
+    // Normal equations [[1, c], [c, 1]] [d1, d2] = [l_z, z·l].
+    let (b1, b2) = (l.z, z.dot(l));
+    let det = 1.0 - c * c;
+    ((b1 - c * b2) / det, (b2 - c * b1) / det)
+}
+
+/// The paper's eq. (3) for one segment, gates on angle magnitudes (`|θ| > ε`).
+fn paper_eq3(r: &Matrix3<f64>, l: &Vector3<f64>, epsilon: f64) -> [f64; 4] {
+    // ZYX Euler angles (α, β, γ) of R = Rz(α)Ry(β)Rx(γ); α is dropped.
+    let beta = -(r[(2, 0)].clamp(-1.0, 1.0)).asin();
+    let gamma = r[(2, 1)].atan2(r[(2, 2)]);
+    let (t1, t2) = (beta, gamma);
+    let (s1, c1) = t1.sin_cos();
+    let (s2, c2) = t2.sin_cos();
+    let (a1, a2) = (t1.abs(), t2.abs());
+    let d2;
+    if a2 > epsilon && a2 > a1 {
+        d2 = -l.y / s2;
+    } else if a1 > epsilon && a1 >= a2 {
+        d2 = l.x / (s1 * c2);
+    } else {
+        let d = l.z / (1.0 + c1 * c2);
+        return [d, t1, t2, d];
+    }
+    [l.z - d2 * c1 * c2, t1, t2, d2]
+}
+
+/// Estimates one segment's `(d1, θ1, θ2, d2)` from its relative transform `T_{i−1}^i`.
+pub fn estimate_segment(
+    t: &Pose,
+    parametrization: Parametrization,
+    method: EstimationMethod,
+    epsilon: f64,
+) -> Result<([f64; 4], SegmentDiagnostics)> {
+    let r = t.rotation.matrix();
+    let l = &t.translation.vector;
+    let q = match (method, parametrization) {
+        (EstimationMethod::Paper, Parametrization::Paper) => paper_eq3(r, l, epsilon),
+        (EstimationMethod::Paper, Parametrization::TorsionFree) => {
+            return Err(Error::Incompatible(
+                "method \"paper\" (the paper's eq. 3) is defined for parametrization \"paper\"; \
+                 use method \"robust\" for \"torsion_free\""
+                    .into(),
+            ));
+        }
+        (EstimationMethod::Robust, p) => {
+            let z = r.column(2).into_owned();
+            let (t1, t2) = tip_axis_angles(&z, p);
+            let (d1, d2) = lengths_least_squares(l, &z, epsilon);
+            [d1, t1, t2, d2]
+        }
+    };
+    Ok((q, diagnose(r, l, q, parametrization)))
+}
+
+fn diagnose(
+    r_meas: &Matrix3<f64>,
+    l_meas: &Vector3<f64>,
+    q: [f64; 4],
+    parametrization: Parametrization,
+) -> SegmentDiagnostics {
+    let r_model = segment_rotation(q[1], q[2], parametrization);
+    let zm = r_model.column(2).into_owned();
+    let p_model = Vector3::new(0.0, 0.0, q[0]) + zm * q[3];
+    let z_meas = r_meas.column(2).into_owned();
+    // Relative rotation in the modelled tip frame; its z-rotation part is the twist.
+    let m = r_model.transpose() * r_meas;
+    SegmentDiagnostics {
+        twist_rad: (m[(1, 0)] - m[(0, 1)]).atan2(m[(0, 0)] + m[(1, 1)]),
+        position_residual_m: (l_meas - p_model).norm(),
+        axis_error_rad: zm.cross(&z_meas).norm().atan2(zm.dot(&z_meas)),
+    }
+}
+
+/// Estimation settings in effect for one call.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimator {
+    pub method: EstimationMethod,
+    pub epsilon_rad: f64,
+    pub orthonormality_tolerance: f64,
+}
+
+impl From<&EstimationConfig> for Estimator {
+    fn from(c: &EstimationConfig) -> Self {
+        Self {
+            method: c.method,
+            epsilon_rad: c.epsilon_rad,
+            orthonormality_tolerance: c.orthonormality_tolerance,
+        }
+    }
+}
+
+impl Arm {
+    /// Estimates `q` (length 4n) from measured frames `{S0..Sn}` given in any common world frame,
+    /// with the arm's default settings. No allocation.
+    pub fn estimate_into(&self, frames: &[Pose], q: &mut [f64]) -> Result<()> {
+        self.estimate_with(frames, &Estimator::from(self.estimation()), q, None)
+    }
+
+    /// Like [`Arm::estimate_into`] with explicit settings and optional per-segment diagnostics
+    /// (`diagnostics` must then hold `n` entries). Frames are checked for orthonormality.
+    pub fn estimate_with(
+        &self,
+        frames: &[Pose],
+        estimator: &Estimator,
+        q: &mut [f64],
+        mut diagnostics: Option<&mut [SegmentDiagnostics]>,
+    ) -> Result<()> {
+        let n = self.n_segments();
+        check_len("frames", frames.len(), n + 1)?;
+        check_len("q", q.len(), 4 * n)?;
+        if let Some(d) = diagnostics.as_deref() {
+            check_len("diagnostics", d.len(), n)?;
+        }
+        for (i, f) in frames.iter().enumerate() {
+            so3::check_pose(f, estimator.orthonormality_tolerance, "frames", i)?;
+        }
+        for i in 0..n {
+            let rel = frames[i].inverse() * frames[i + 1];
+            let (qi, di) = estimate_segment(
+                &rel,
+                self.parametrization(),
+                estimator.method,
+                estimator.epsilon_rad,
+            )?;
+            q[4 * i..4 * i + 4].copy_from_slice(&qi);
+            if let Some(d) = diagnostics.as_deref_mut() {
+                d[i] = di;
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kinematics::segment_transform;
+
+    #[test]
+    fn paper_gates_compare_magnitudes() {
+        // Two negative angles: the printed eq. (3) would take the "straight" branch.
+        let q = [0.05, -0.6, -0.3, 0.09];
+        let t = segment_transform(q, Parametrization::Paper);
+        let (e, _) =
+            estimate_segment(&t, Parametrization::Paper, EstimationMethod::Paper, 0.05).unwrap();
+        for k in 0..4 {
+            assert!((e[k] - q[k]).abs() < 1e-12, "{k}: {e:?}");
+        }
+    }
+
+    #[test]
+    fn straight_segment_splits_evenly() {
+        let t = segment_transform([0.07, 0.0, 0.0, 0.07], Parametrization::Paper);
+        for m in [EstimationMethod::Paper, EstimationMethod::Robust] {
+            let (e, d) = estimate_segment(&t, Parametrization::Paper, m, 0.05).unwrap();
+            assert_eq!(e[0], e[3]);
+            assert!((e[0] - 0.07).abs() < 1e-15);
+            assert!(d.position_residual_m < 1e-15);
+        }
+    }
+
+    #[test]
+    fn twist_is_reported() {
+        let base = segment_transform([0.05, 0.4, 0.2, 0.06], Parametrization::Paper);
+        let twisted = so3::pose(
+            base.rotation.matrix() * so3::rot_z(0.1),
+            base.translation.vector,
+        );
+        let (_, d) = estimate_segment(
+            &twisted,
+            Parametrization::Paper,
+            EstimationMethod::Robust,
+            0.05,
+        )
+        .unwrap();
+        assert!((d.twist_rad - 0.1).abs() < 1e-12, "{d:?}");
+        assert!(d.axis_error_rad < 1e-12);
+    }
+}

@@ -1,0 +1,317 @@
+//! PUJ forward kinematics (paper eqs. 1–2) and the arm model.
+//!
+//! A segment's configuration is `qᵢ = (d1, θ1, θ2, d2)` (m, rad, rad, m); the arm's is
+//! `q = [q¹; …; qⁿ]`, length `4n`. The segment transform is
+//! `Trans(z, d1) · R(θ1, θ2) · Trans(z, d2)` where `R` is `Ry(θ1)·Rx(θ2)` for
+//! [`Parametrization::Paper`] and `exp([θ2, θ1, 0]^)` for [`Parametrization::TorsionFree`].
+
+use nalgebra::{Matrix3, Matrix6xX, Vector3};
+
+use crate::config::{Config, EstimationConfig, Parametrization};
+use crate::error::{Result, check_finite, check_len};
+use crate::so3::{self, Pose};
+
+/// Rotation of one segment for the given parametrization.
+#[inline]
+pub fn segment_rotation(
+    theta1: f64,
+    theta2: f64,
+    parametrization: Parametrization,
+) -> Matrix3<f64> {
+    match parametrization {
+        Parametrization::Paper => {
+            let (s1, c1) = theta1.sin_cos();
+            let (s2, c2) = theta2.sin_cos();
+            // Ry(θ1)·Rx(θ2), the rotation block of eq. (2).
+            Matrix3::new(c1, s1 * s2, s1 * c2, 0.0, c2, -s2, -s1, c1 * s2, c1 * c2)
+        }
+        Parametrization::TorsionFree => so3::exp(&Vector3::new(theta2, theta1, 0.0)),
+    }
+}
+
+/// Transform `T_{i−1}^i` of one segment, `qi = (d1, θ1, θ2, d2)`.
+#[inline]
+pub fn segment_transform(qi: [f64; 4], parametrization: Parametrization) -> Pose {
+    let [d1, t1, t2, d2] = qi;
+    let r = segment_rotation(t1, t2, parametrization);
+    let p = Vector3::new(0.0, 0.0, d1) + r.column(2) * d2;
+    so3::pose(r, p)
+}
+
+/// Preallocated results of the kinematic algorithms (Pinocchio's `Data`): reuse one per thread.
+#[derive(Debug, Clone)]
+pub struct ArmData {
+    /// `T_0^0 … T_0^n`: the base (identity) and the tip frame of every segment.
+    pub frames: Vec<Pose>,
+    /// The 6×4n tip Jacobian, rows `[vx, vy, vz, ωx, ωy, ωz]` in the base frame.
+    pub jacobian: Matrix6xX<f64>,
+}
+
+/// An immutable PUJ arm model, built once from a [`Config`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Arm {
+    parametrization: Parametrization,
+    lengths: Vec<f64>,
+    estimation: EstimationConfig,
+}
+
+impl Arm {
+    /// Builds the model from a validated configuration.
+    pub fn from_config(config: &Config) -> Result<Self> {
+        config.validate()?;
+        Ok(Self {
+            parametrization: config.arm.parametrization,
+            lengths: config.segment_lengths(),
+            estimation: config.estimation.clone(),
+        })
+    }
+
+    /// An arm of `segments` segments of the paper's length (0.15 m), default estimation.
+    pub fn new(segments: usize, parametrization: Parametrization) -> Result<Self> {
+        Self::from_config(&Config::with_segments(segments, parametrization)?)
+    }
+
+    /// Number of segments `n`.
+    pub fn n_segments(&self) -> usize {
+        self.lengths.len()
+    }
+
+    /// Degrees of freedom, `4n`.
+    pub fn dof(&self) -> usize {
+        4 * self.lengths.len()
+    }
+
+    /// The rotation parametrization.
+    pub fn parametrization(&self) -> Parametrization {
+        self.parametrization
+    }
+
+    /// Rest length of each segment (m).
+    pub fn segment_lengths(&self) -> &[f64] {
+        &self.lengths
+    }
+
+    /// Default estimation settings (from `[estimation]`).
+    pub fn estimation(&self) -> &EstimationConfig {
+        &self.estimation
+    }
+
+    /// The straight configuration at rest length: `d1 = d2 = l/2`, angles zero.
+    pub fn rest_configuration(&self) -> Vec<f64> {
+        self.lengths
+            .iter()
+            .flat_map(|l| [l / 2.0, 0.0, 0.0, l / 2.0])
+            .collect()
+    }
+
+    /// Scratch buffers sized for this arm.
+    pub fn data(&self) -> ArmData {
+        ArmData {
+            frames: vec![Pose::identity(); self.n_segments() + 1],
+            jacobian: Matrix6xX::zeros(self.dof()),
+        }
+    }
+
+    pub(crate) fn check_q(&self, q: &[f64]) -> Result<()> {
+        check_len("q", q.len(), self.dof())?;
+        check_finite("q", q)
+    }
+
+    /// Forward kinematics: fills `frames[0..=n]` with `T_0^i` (frames[0] is the identity).
+    /// `frames` must hold `n + 1` poses. No allocation.
+    pub fn forward_into(&self, q: &[f64], frames: &mut [Pose]) -> Result<()> {
+        self.check_q(q)?;
+        check_len("frames", frames.len(), self.n_segments() + 1)?;
+        frames[0] = Pose::identity();
+        for i in 0..self.n_segments() {
+            let qi = [q[4 * i], q[4 * i + 1], q[4 * i + 2], q[4 * i + 3]];
+            frames[i + 1] = frames[i] * segment_transform(qi, self.parametrization);
+        }
+        Ok(())
+    }
+
+    /// Forward kinematics into `data.frames`.
+    pub fn forward(&self, q: &[f64], data: &mut ArmData) -> Result<()> {
+        self.forward_into(q, &mut data.frames)
+    }
+
+    /// Tip pose `T_0^n`.
+    pub fn tip(&self, q: &[f64]) -> Result<Pose> {
+        self.check_q(q)?;
+        let mut t = Pose::identity();
+        for i in 0..self.n_segments() {
+            let qi = [q[4 * i], q[4 * i + 1], q[4 * i + 2], q[4 * i + 3]];
+            t *= segment_transform(qi, self.parametrization);
+        }
+        Ok(t)
+    }
+
+    /// Analytic tip Jacobian (DESIGN.md §4.5) into `data.jacobian`; also fills `data.frames`.
+    /// Columns follow `q`; rows are `[v; ω]` in the base frame. No allocation.
+    pub fn jacobian(&self, q: &[f64], data: &mut ArmData) -> Result<()> {
+        self.forward_into(q, &mut data.frames)?;
+        check_len("jacobian columns", data.jacobian.ncols(), self.dof())?;
+        let tip = data.frames[self.n_segments()].translation.vector;
+        for i in 0..self.n_segments() {
+            let base = &data.frames[i];
+            let ra = base.rotation.matrix();
+            let (d1, t1, t2) = (q[4 * i], q[4 * i + 1], q[4 * i + 2]);
+            let z_a = ra.column(2).into_owned();
+            let joint = base.translation.vector + z_a * d1;
+            let lever = tip - joint;
+            let (w1, w2) = match self.parametrization {
+                Parametrization::Paper => {
+                    // θ1 turns about y of frame i−1, θ2 about x after the θ1 turn.
+                    let y_a = ra.column(1).into_owned();
+                    let (s1, c1) = t1.sin_cos();
+                    let x_after = ra * Vector3::new(c1, 0.0, -s1);
+                    (y_a, x_after)
+                }
+                Parametrization::TorsionFree => {
+                    let jl = so3::left_jacobian(&Vector3::new(t2, t1, 0.0));
+                    (ra * jl.column(1), ra * jl.column(0))
+                }
+            };
+            let z_tip = data.frames[i + 1].rotation.matrix().column(2).into_owned();
+            let c = 4 * i;
+            set_column(&mut data.jacobian, c, z_a, Vector3::zeros());
+            set_column(&mut data.jacobian, c + 1, w1.cross(&lever), w1);
+            set_column(&mut data.jacobian, c + 2, w2.cross(&lever), w2);
+            set_column(&mut data.jacobian, c + 3, z_tip, Vector3::zeros());
+        }
+        Ok(())
+    }
+
+    /// The paper's finite-difference Jacobian: each joint moved forward by `step`, the tip
+    /// velocity read from the change of the tip pose (angular part by the rotation log).
+    /// Uses `data.frames` as scratch; no allocation.
+    pub fn jacobian_finite_difference(
+        &self,
+        q: &[f64],
+        step: f64,
+        data: &mut ArmData,
+    ) -> Result<()> {
+        self.check_q(q)?;
+        check_len("jacobian columns", data.jacobian.ncols(), self.dof())?;
+        let t0 = self.tip(q)?;
+        let r0t = t0.rotation.matrix().transpose();
+        let mut qh = [0.0; 4];
+        for i in 0..self.n_segments() {
+            for k in 0..4 {
+                qh.copy_from_slice(&q[4 * i..4 * i + 4]);
+                qh[k] += step;
+                // Tip after moving one joint: prefix · moved segment · suffix.
+                let mut t = Pose::identity();
+                for j in 0..self.n_segments() {
+                    let qj = if j == i {
+                        qh
+                    } else {
+                        [q[4 * j], q[4 * j + 1], q[4 * j + 2], q[4 * j + 3]]
+                    };
+                    t *= segment_transform(qj, self.parametrization);
+                }
+                let v = (t.translation.vector - t0.translation.vector) / step;
+                let w = so3::log(&(t.rotation.matrix() * r0t)) / step;
+                set_column(&mut data.jacobian, 4 * i + k, v, w);
+            }
+        }
+        data.frames[self.n_segments()] = t0;
+        Ok(())
+    }
+}
+
+#[inline]
+pub(crate) fn set_column(j: &mut Matrix6xX<f64>, c: usize, v: Vector3<f64>, w: Vector3<f64>) {
+    let mut col = j.column_mut(c);
+    col[0] = v.x;
+    col[1] = v.y;
+    col[2] = v.z;
+    col[3] = w.x;
+    col[4] = w.y;
+    col[5] = w.z;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The matrix printed as eq. (2) of the paper, entry by entry.
+    fn eq2(d1: f64, t1: f64, t2: f64, d2: f64) -> [[f64; 4]; 3] {
+        let (s1, c1, s2, c2) = (t1.sin(), t1.cos(), t2.sin(), t2.cos());
+        [
+            [c1, s1 * s2, s1 * c2, d2 * s1 * c2],
+            [0.0, c2, -s2, -d2 * s2],
+            [-s1, c1 * s2, c1 * c2, d1 + d2 * c1 * c2],
+        ]
+    }
+
+    #[test]
+    fn segment_transform_is_eq2() {
+        for &(d1, t1, t2, d2) in &[
+            (0.07, 0.3, -0.4, 0.08),
+            (0.02, -1.2, 0.9, 0.11),
+            (0.1, 2.5, -1.4, 0.0),
+        ] {
+            let m = segment_transform([d1, t1, t2, d2], Parametrization::Paper).to_homogeneous();
+            let e = eq2(d1, t1, t2, d2);
+            for r in 0..3 {
+                for c in 0..4 {
+                    assert!((m[(r, c)] - e[r][c]).abs() < 1e-15, "({r},{c})");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn torsion_free_planar_bends_are_elementary_rotations() {
+        for a in [-1.3, -0.2, 0.5, 1.9] {
+            let ty = segment_transform([0.05, a, 0.0, 0.07], Parametrization::TorsionFree);
+            assert!((ty.rotation.matrix() - so3::rot_y(a)).amax() < 1e-15);
+            let tx = segment_transform([0.05, 0.0, a, 0.07], Parametrization::TorsionFree);
+            assert!((tx.rotation.matrix() - so3::rot_x(a)).amax() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn straight_arm_is_a_line() {
+        let arm = Arm::new(4, Parametrization::Paper).unwrap();
+        let tip = arm.tip(&arm.rest_configuration()).unwrap();
+        assert!((tip.translation.vector - Vector3::new(0.0, 0.0, 0.6)).norm() < 1e-15);
+    }
+
+    #[test]
+    fn jacobian_matches_central_differences() {
+        for p in [Parametrization::Paper, Parametrization::TorsionFree] {
+            let arm = Arm::new(3, p).unwrap();
+            let q = [
+                0.06, 0.4, -0.3, 0.08, 0.05, -0.9, 0.2, 0.07, 0.07, 0.1, 1.1, 0.06,
+            ];
+            let mut data = arm.data();
+            arm.jacobian(&q, &mut data).unwrap();
+            let h = 1e-6;
+            for k in 0..arm.dof() {
+                let (mut qp, mut qm) = (q, q);
+                qp[k] += h;
+                qm[k] -= h;
+                let (tp, tm) = (arm.tip(&qp).unwrap(), arm.tip(&qm).unwrap());
+                let v = (tp.translation.vector - tm.translation.vector) / (2.0 * h);
+                let dr = (tp.rotation.matrix() - tm.rotation.matrix()) / (2.0 * h);
+                let wh = dr * arm.tip(&q).unwrap().rotation.matrix().transpose();
+                let w = Vector3::new(wh[(2, 1)], wh[(0, 2)], wh[(1, 0)]);
+                let col = data.jacobian.column(k);
+                for r in 0..3 {
+                    assert!((col[r] - v[r]).abs() < 1e-8, "{p:?} col {k} row {r}");
+                    assert!(
+                        (col[r + 3] - w[r]).abs() < 1e-8,
+                        "{p:?} col {k} row {}",
+                        r + 3
+                    );
+                }
+            }
+            let mut fd = arm.data();
+            arm.jacobian_finite_difference(&q, 1e-7, &mut fd).unwrap();
+            let diff = (&fd.jacobian - &data.jacobian).amax();
+            assert!(diff < 1e-5, "{p:?} {diff} {}", fd.jacobian);
+        }
+    }
+}
