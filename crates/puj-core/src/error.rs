@@ -80,7 +80,7 @@ pub enum Error {
 }
 
 /// Fails with [`Error::Shape`] unless `got == expected`.
-pub(crate) fn check_len(argument: &'static str, got: usize, expected: usize) -> Result<()> {
+pub fn check_len(argument: &'static str, got: usize, expected: usize) -> Result<()> {
     if got == expected {
         Ok(())
     } else {
@@ -93,7 +93,7 @@ pub(crate) fn check_len(argument: &'static str, got: usize, expected: usize) -> 
 }
 
 /// Fails with [`Error::NonFinite`] naming the first non-finite entry of `values`.
-pub(crate) fn check_finite(argument: &'static str, values: &[f64]) -> Result<()> {
+pub fn check_finite(argument: &'static str, values: &[f64]) -> Result<()> {
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
         Some(i) => Err(Error::NonFinite {

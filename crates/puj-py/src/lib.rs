@@ -1,1 +1,25 @@
+//! `puj._core`: thin PyO3 bindings over `puj-core`. This crate only converts types and errors;
+//! every algorithm lives in the core.
 
+use pyo3::prelude::*;
+
+mod arm;
+mod config;
+mod convert;
+mod linalg;
+mod pcc;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("ConvergenceError", m.py().get_type::<convert::ConvergenceError>())?;
+    m.add_class::<config::PyConfig>()?;
+    m.add_class::<arm::PyArm>()?;
+    m.add_class::<pcc::PyPccArm>()?;
+    m.add_function(wrap_pyfunction!(arm::segment_transform, m)?)?;
+    m.add_function(wrap_pyfunction!(pcc::pcc_transform, m)?)?;
+    m.add_function(wrap_pyfunction!(pcc::pcc_from_transform, m)?)?;
+    m.add_function(wrap_pyfunction!(pcc::pcc_to_puj, m)?)?;
+    m.add_function(wrap_pyfunction!(linalg::pinv, m)?)?;
+    Ok(())
+}

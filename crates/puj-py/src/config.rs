@@ -1,0 +1,116 @@
+//! `puj.Config`: the TOML schema, parsed and validated in Rust.
+
+use pyo3::prelude::*;
+use pyo3::types::PyString;
+
+use puj_core::Config;
+
+use crate::convert::{IntoPy, parametrization};
+
+/// A validated puj configuration (see `configs/paper_arm.toml`).
+#[pyclass(name = "Config", module = "puj._core", frozen, eq)]
+#[derive(Clone, PartialEq)]
+pub struct PyConfig {
+    pub inner: Config,
+}
+
+#[pymethods]
+impl PyConfig {
+    /// Reads and validates a TOML file; errors name the offending key.
+    #[staticmethod]
+    fn load(path: std::path::PathBuf) -> PyResult<Self> {
+        Ok(Self {
+            inner: Config::load(path).py()?,
+        })
+    }
+
+    /// Parses and validates TOML text; errors name the offending key.
+    #[staticmethod]
+    fn from_toml(text: &str) -> PyResult<Self> {
+        Ok(Self {
+            inner: Config::from_toml(text).py()?,
+        })
+    }
+
+    /// The default configuration for `segments` segments of 0.15 m.
+    #[staticmethod]
+    #[pyo3(signature = (segments=4, parametrization="paper"))]
+    fn default(segments: usize, parametrization: &str) -> PyResult<Self> {
+        let p = crate::convert::parametrization(parametrization)?;
+        Ok(Self {
+            inner: Config::with_segments(segments, p).py()?,
+        })
+    }
+
+    /// The whole configuration as TOML text (every default spelled out).
+    fn to_toml(&self) -> String {
+        self.inner.to_toml()
+    }
+
+    /// Number of segments.
+    #[getter]
+    fn segments(&self) -> usize {
+        self.inner.arm.segments
+    }
+
+    /// Rest length of every segment (m).
+    #[getter]
+    fn segment_lengths(&self) -> Vec<f64> {
+        self.inner.segment_lengths()
+    }
+
+    /// `"paper"` or `"torsion_free"`.
+    #[getter]
+    fn parametrization(&self) -> &'static str {
+        self.inner.arm.parametrization.name()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Config(segments={}, parametrization={:?})",
+            self.inner.arm.segments,
+            self.inner.arm.parametrization.name()
+        )
+    }
+}
+
+/// The configuration an `Arm(config=None, *, segments=None, parametrization=None)` call means:
+/// `config` is a `Config`, a path to a TOML file, or `None` (defaults); explicit keywords
+/// override the file.
+pub fn resolve(
+    config: Option<&Bound<'_, PyAny>>,
+    segments: Option<usize>,
+    parametrization_name: Option<&str>,
+) -> PyResult<Config> {
+    let mut c = match config {
+        None => Config::default(),
+        Some(obj) => {
+            if let Ok(c) = obj.cast::<PyConfig>() {
+                c.get().inner.clone()
+            } else if obj.is_instance_of::<PyString>() || obj.hasattr("__fspath__")? {
+                Config::load(obj.extract::<std::path::PathBuf>()?).py()?
+            } else {
+                return Err(pyo3::exceptions::PyTypeError::new_err(format!(
+                    "config: expected puj.Config, a path or None, got {}",
+                    obj.get_type().name()?
+                )));
+            }
+        }
+    };
+    if let Some(n) = segments
+        && n != c.arm.segments
+    {
+        if config.is_some() {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "segments = {n} contradicts the config's arm.segments = {}",
+                c.arm.segments
+            )));
+        }
+        c.arm.segments = n;
+    }
+    if let Some(p) = parametrization_name {
+        c.arm.parametrization = parametrization(p)?;
+    }
+    c.validate().py()?;
+    Ok(c)
+}

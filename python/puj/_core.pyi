@@ -1,0 +1,109 @@
+"""Type stubs of the compiled extension ``puj._core`` (checked by ``mypy.stubtest``)."""
+
+import os
+from typing import Literal, overload
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__version__: str
+
+_F64 = NDArray[np.float64]
+_Parametrization = Literal["paper", "torsion_free"]
+
+class ConvergenceError(RuntimeError):
+    """An iterative solver stopped before meeting its tolerance."""
+
+class Config:
+    """A validated puj configuration (TOML schema, parsed and checked in Rust)."""
+
+    @staticmethod
+    def load(path: str | os.PathLike[str]) -> Config: ...
+    @staticmethod
+    def from_toml(text: str) -> Config: ...
+    @staticmethod
+    def default(segments: int = 4, parametrization: str = "paper") -> Config: ...
+    def to_toml(self) -> str: ...
+    @property
+    def segments(self) -> int: ...
+    @property
+    def segment_lengths(self) -> list[float]: ...
+    @property
+    def parametrization(self) -> str: ...
+
+class Arm:
+    """PUJ arm: n segments, each ``(d1, θ1, θ2, d2)`` in (m, rad, rad, m)."""
+
+    def __new__(
+        cls,
+        config: Config | str | os.PathLike[str] | None = None,
+        *,
+        segments: int | None = None,
+        parametrization: str | None = None,
+    ) -> Arm: ...
+    @property
+    def n_segments(self) -> int: ...
+    @property
+    def dof(self) -> int: ...
+    @property
+    def parametrization(self) -> str: ...
+    @property
+    def segment_lengths(self) -> _F64: ...
+    def rest_configuration(self) -> _F64: ...
+    def forward(self, q: ArrayLike) -> _F64:
+        """(4n,) → frames (n+1, 4, 4); batch (B, 4n) → (B, n+1, 4, 4)."""
+    def tip(self, q: ArrayLike) -> _F64:
+        """(4n,) → (4, 4); batch (B, 4n) → (B, 4, 4)."""
+    @overload
+    def estimate(
+        self,
+        frames: ArrayLike,
+        method: str | None = None,
+        *,
+        epsilon_rad: float | None = None,
+        return_diagnostics: Literal[False] = False,
+    ) -> _F64: ...
+    @overload
+    def estimate(
+        self,
+        frames: ArrayLike,
+        method: str | None = None,
+        *,
+        epsilon_rad: float | None = None,
+        return_diagnostics: Literal[True],
+    ) -> tuple[_F64, dict[str, _F64]]: ...
+    def jacobian(self, q: ArrayLike, method: str = "analytic", *, step: float = 1e-6) -> _F64:
+        """(4n,) → (6, 4n) rows [v; ω] in the base frame; batch (B, 4n) → (B, 6, 4n)."""
+    def jacobian_pinv(
+        self, q: ArrayLike, *, damping: float = 0.02, singular_threshold: float = 0.05
+    ) -> _F64:
+        """Damped least-squares inverse of the Jacobian at q, (4n, 6)."""
+
+class PccArm:
+    """PCC arm: configuration ``c = [φ, ψ, l] * n`` (rad, rad, m)."""
+
+    def __new__(
+        cls,
+        config: Config | str | os.PathLike[str] | None = None,
+        *,
+        segments: int | None = None,
+    ) -> PccArm: ...
+    @property
+    def n_segments(self) -> int: ...
+    @property
+    def dof(self) -> int: ...
+    def forward(self, c: ArrayLike) -> _F64: ...
+    def estimate(self, frames: ArrayLike) -> _F64: ...
+    def jacobian(self, c: ArrayLike) -> _F64: ...
+
+def segment_transform(qi: ArrayLike, parametrization: str = "paper") -> _F64: ...
+def pcc_transform(phi: float, psi: float, length: float) -> _F64: ...
+def pcc_from_transform(t: ArrayLike) -> tuple[float, float, float]: ...
+def pcc_to_puj(phi: float, psi: float, length: float, parametrization: str = "paper") -> _F64: ...
+def pinv(
+    j: ArrayLike,
+    damping: float = 0.0,
+    *,
+    rtol: float | None = None,
+    singular_threshold: float | None = None,
+) -> _F64: ...
