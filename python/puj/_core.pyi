@@ -1,10 +1,23 @@
 """Type stubs of the compiled extension ``puj._core`` (checked by ``mypy.stubtest``)."""
 
 import os
-from typing import Literal, overload
+from typing import Literal, final, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "Arm",
+    "Config",
+    "ConvergenceError",
+    "PccArm",
+    "__version__",
+    "pcc_from_transform",
+    "pcc_to_puj",
+    "pcc_transform",
+    "pinv",
+    "segment_transform",
+]
 
 __version__: str
 
@@ -14,6 +27,7 @@ _Parametrization = Literal["paper", "torsion_free"]
 class ConvergenceError(RuntimeError):
     """An iterative solver stopped before meeting its tolerance."""
 
+@final
 class Config:
     """A validated puj configuration (TOML schema, parsed and checked in Rust)."""
 
@@ -31,6 +45,7 @@ class Config:
     @property
     def parametrization(self) -> str: ...
 
+@final
 class Arm:
     """PUJ arm: n segments, each ``(d1, θ1, θ2, d2)`` in (m, rad, rad, m)."""
 
@@ -79,6 +94,7 @@ class Arm:
     ) -> _F64:
         """Damped least-squares inverse of the Jacobian at q, (4n, 6)."""
 
+@final
 class PccArm:
     """PCC arm: configuration ``c = [φ, ψ, l] * n`` (rad, rad, m)."""
 

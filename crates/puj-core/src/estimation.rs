@@ -24,7 +24,7 @@ pub struct SegmentDiagnostics {
 pub fn tip_axis_angles(z: &Vector3<f64>, parametrization: Parametrization) -> (f64, f64) {
     match parametrization {
         // z = (s1 c2, −s2, c1 c2): θ2 = −asin(z_y), θ1 = atan2(z_x, z_z).
-        Parametrization::Paper => (z.x.atan2(z.z), -(z.y.clamp(-1.0, 1.0)).asin()),
+        Parametrization::Paper => (z.x.atan2(z.z), 0.0 - z.y.clamp(-1.0, 1.0).asin()),
         // The swing rotation: axis e_z × z = (−z_y, z_x, 0), angle ∠(e_z, z).
         Parametrization::TorsionFree => {
             let s = z.x.hypot(z.y);

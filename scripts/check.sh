@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# The whole test suite: formatting, lints, Rust tests, the stub check and pytest.
+# Run from a venv that has the package installed with its test extra (README, Quick start).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
+
+step() { printf '\n== %s\n' "$*"; }
+
+step "cargo fmt --check"
+cargo fmt --all -- --check
+step "cargo clippy -D warnings"
+cargo clippy --workspace --all-targets --locked -- -D warnings
+step "cargo test (puj-core, release)"
+cargo test -p puj-core --release --locked
+step "ruff"
+"$PY" -m ruff check python tests benches examples
+step "stub check"
+"$PY" -m mypy.stubtest puj._core
+step "pytest"
+"$PY" -m pytest -q
