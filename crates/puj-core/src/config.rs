@@ -324,6 +324,9 @@ fn within(key: &str, v: f64, min: f64, max: f64) -> Result<()> {
     }
 }
 
+/// The text of `configs/paper_arm.toml`.
+pub const PAPER_ARM_TOML: &str = include_str!("../../../configs/paper_arm.toml");
+
 /// Most segments an arm may have.
 pub const MAX_SEGMENTS: usize = 64;
 
@@ -346,6 +349,12 @@ impl Config {
             Error::Config(m) => Error::Config(format!("{}: {m}", path.display())),
             other => other,
         })
+    }
+
+    /// The shipped configuration of the paper's four-segment arm (`configs/paper_arm.toml`,
+    /// compiled in).
+    pub fn paper_arm() -> Self {
+        Self::from_toml(PAPER_ARM_TOML).unwrap_or_default()
     }
 
     /// Serializes back to TOML.
@@ -529,6 +538,13 @@ mod tests {
             e.to_string().contains("arm.segment_length_m[1] = -1"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn shipped_paper_arm_parses() {
+        let c = Config::from_toml(PAPER_ARM_TOML).unwrap();
+        assert_eq!(c, Config::paper_arm());
+        assert_eq!(c.segment_lengths(), vec![0.15; 4]);
     }
 
     #[test]

@@ -42,6 +42,14 @@ impl PyConfig {
         })
     }
 
+    /// The shipped configuration of the paper's four-segment arm (`configs/paper_arm.toml`).
+    #[staticmethod]
+    fn paper_arm() -> Self {
+        Self {
+            inner: Config::paper_arm(),
+        }
+    }
+
     /// The whole configuration as TOML text (every default spelled out).
     fn to_toml(&self) -> String {
         self.inner.to_toml()

@@ -1,0 +1,76 @@
+"""Shared plumbing of the experiments: progress, output files, error metrics."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+T = TypeVar("T")
+F64 = NDArray[np.float64]
+
+
+def progress(items: Iterable[T], total: int, label: str) -> Iterator[T]:
+    """Yields ``items`` while drawing a one-line progress bar on stderr."""
+    from tqdm import tqdm
+
+    yield from tqdm(items, total=total, desc=label, unit="step", leave=True,
+                    file=sys.stderr, dynamic_ncols=True, mininterval=0.2)
+
+
+def prepare(out: Path) -> Path:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def write_json(path: Path, obj: Any) -> None:
+    path.write_text(json.dumps(obj, indent=2, sort_keys=False, default=_jsonable) + "\n")
+
+
+def _jsonable(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serializable: {type(o).__name__}")
+
+
+def write_csv(path: Path, header: Sequence[str], columns: Sequence[Sequence[float]]) -> None:
+    """One column per header entry; every column has the same length."""
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for row in zip(*columns, strict=True):
+            w.writerow([f"{v:.12g}" for v in row])
+
+
+def tip_errors(measured_tip: F64, model_tip: F64) -> tuple[F64, F64]:
+    """Position error (m) and orientation error (rad, angle between the tip z axes, as the paper
+    defines it) for tips of shape (..., 4, 4)."""
+    pos = np.linalg.norm(measured_tip[..., :3, 3] - model_tip[..., :3, 3], axis=-1)
+    za, zb = measured_tip[..., :3, 2], model_tip[..., :3, 2]
+    cross = np.linalg.norm(np.cross(za, zb), axis=-1)
+    ang = np.arctan2(cross, np.sum(za * zb, axis=-1))
+    return pos, ang
+
+
+class Timer:
+    def __init__(self) -> None:
+        self.start = time.perf_counter()
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
