@@ -4,12 +4,13 @@ Arrays are float64 numpy arrays in SI units (m, rad, N, Pa). Poses are 4x4 homog
 matrices; a configuration is ``q = [d1, θ1, θ2, d2] * n`` (length 4n).
 """
 
-from . import pcc
+from . import pcc, sim
 from ._core import (
     Arm,
     Config,
     ConvergenceError,
     PccArm,
+    TaskSpaceController,
     __version__,
     pinv,
     segment_transform,
@@ -20,8 +21,10 @@ __all__ = [
     "Config",
     "ConvergenceError",
     "PccArm",
+    "TaskSpaceController",
     "__version__",
     "pcc",
     "pinv",
+    "sim",
     "segment_transform",
 ]

@@ -11,6 +11,9 @@ __all__ = [
     "Config",
     "ConvergenceError",
     "PccArm",
+    "SoftArmSim",
+    "StaticState",
+    "TaskSpaceController",
     "__version__",
     "pcc_from_transform",
     "pcc_to_puj",
@@ -125,3 +128,121 @@ def pinv(
     rtol: float | None = None,
     singular_threshold: float | None = None,
 ) -> _F64: ...
+
+# ---- TaskSpaceController (crates/puj-py/src/control.rs) -------------------------------------
+
+@final
+class TaskSpaceController:
+    """The task-space controller of paper eq. (5) (PUJ, or the PCC baseline), with its state.
+
+    One ``update`` per control tick: measured frames in, chamber pressures (n, 4) in Pa out.
+    """
+
+    def __new__(
+        cls, config: Config | str | os.PathLike[str] | None = None
+    ) -> TaskSpaceController: ...
+    def reset(self) -> None:
+        """Back to rest: zero pressures and torques, empty integral and derivative memory."""
+    def update(
+        self,
+        frames: ArrayLike,
+        target: ArrayLike,
+        dt: float,
+        target_velocity: ArrayLike | None = None,
+    ) -> _F64:
+        """frames (n+1, 4, 4), target (3,) or (4, 4), dt in s → pressures (n, 4) in Pa."""
+    @property
+    def n_segments(self) -> int: ...
+    @property
+    def rate_hz(self) -> float: ...
+    @property
+    def task(self) -> str: ...
+    @property
+    def model(self) -> str: ...
+    @property
+    def pressure_limits(self) -> tuple[float, float]: ...
+    @property
+    def pressures(self) -> _F64: ...
+    @property
+    def torques(self) -> _F64: ...
+    @property
+    def integral(self) -> _F64: ...
+    @property
+    def ticks(self) -> int: ...
+    @property
+    def saturated(self) -> bool: ...
+    @property
+    def position_error_m(self) -> float: ...
+    @property
+    def orientation_error_rad(self) -> float: ...
+
+# ---- end TaskSpaceController ------------------------------------------------------------------
+
+# ---- SoftArmSim (issue 3; owner: simulator) ------------------------------------------------------
+
+@final
+class StaticState:
+    """A static equilibrium of the simulated arm."""
+
+    @property
+    def frames(self) -> _F64:
+        """Segment-end frames (n+1, 4, 4); frames[0] is the base."""
+    @property
+    def centerline(self) -> _F64:
+        """Centreline points (m, 3) in m, base frame."""
+    @property
+    def arc_length(self) -> _F64: ...
+    @property
+    def converged(self) -> bool: ...
+    @property
+    def residual(self) -> float: ...
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def base_force(self) -> _F64: ...
+    @property
+    def base_moment(self) -> _F64: ...
+    @property
+    def pressures(self) -> _F64: ...
+
+@final
+class SoftArmSim:
+    """Cosserat-rod simulation of the arm of `config` (a Config or a TOML path)."""
+
+    def __new__(cls, config: Config | str | os.PathLike[str]) -> SoftArmSim: ...
+    @property
+    def n_segments(self) -> int: ...
+    def solve_static(
+        self,
+        pressures: ArrayLike | None = None,
+        *,
+        tip_mass: float = 0.0,
+        tip_force: ArrayLike | None = None,
+        tip_moment: ArrayLike | None = None,
+        gravity: ArrayLike | None = None,
+        tip_spring: tuple[ArrayLike, float] | None = None,
+    ) -> StaticState: ...
+    def reset(self, state: StaticState | None = None) -> None: ...
+    def set_pressures(self, p: ArrayLike) -> None: ...
+    @property
+    def pressures(self) -> _F64: ...
+    def set_loads(
+        self,
+        *,
+        tip_mass: float = 0.0,
+        tip_force: ArrayLike | None = None,
+        tip_moment: ArrayLike | None = None,
+        gravity: ArrayLike | None = None,
+        tip_spring: tuple[ArrayLike, float] | None = None,
+    ) -> None: ...
+    def step(self, dt: float) -> None: ...
+    def frames(self) -> _F64: ...
+    def centerline(self) -> _F64: ...
+    def energy(self) -> float: ...
+    @property
+    def time(self) -> float: ...
+    @property
+    def stable_time_step(self) -> float: ...
+    def clear_warm_start(self) -> None: ...
+
+# ---- end SoftArmSim ------------------------------------------------------------------------------

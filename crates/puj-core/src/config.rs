@@ -277,6 +277,13 @@ pub struct SimConfig {
     pub damping_ratio: f64,
     /// Gravity in the base frame (m/s²); the paper's arm hangs, so +z.
     pub gravity_m_s2: [f64; 3],
+    /// RK4 steps per rod element in the static (shooting) solve, 1..=64.
+    pub static_steps_per_element: usize,
+    /// Convergence tolerance of the static solve on the scaled boundary residual (dimensionless:
+    /// tip forces in units of `EI/L²`, tip moments in units of `EI/L`, `L` the arm length).
+    pub static_tolerance: f64,
+    /// Newton iteration cap of one static solve (continuation stages each get this many).
+    pub static_max_iterations: usize,
 }
 
 impl Default for SimConfig {
@@ -285,6 +292,9 @@ impl Default for SimConfig {
             elements_per_segment: 10,
             damping_ratio: 0.05,
             gravity_m_s2: [0.0, 0.0, 9.81],
+            static_steps_per_element: 2,
+            static_tolerance: 1e-9,
+            static_max_iterations: 50,
         }
     }
 }
@@ -302,6 +312,9 @@ pub struct Config {
     pub actuation: ActuationConfig,
     #[serde(default)]
     pub sim: SimConfig,
+    /// `[controller]`: the task-space controller (see [`crate::control`]).
+    #[serde(default)]
+    pub controller: crate::control::ControllerConfig,
 }
 
 fn positive(key: &str, v: f64) -> Result<()> {
@@ -482,6 +495,19 @@ impl Config {
             )));
         }
         within("sim.damping_ratio", s.damping_ratio, 0.0, 10.0)?;
+        if s.static_steps_per_element == 0 || s.static_steps_per_element > 64 {
+            return Err(Error::Config(format!(
+                "sim.static_steps_per_element = {} must lie in [1, 64]",
+                s.static_steps_per_element
+            )));
+        }
+        within("sim.static_tolerance", s.static_tolerance, 1e-15, 1e-2)?;
+        if s.static_max_iterations == 0 || s.static_max_iterations > 10_000 {
+            return Err(Error::Config(format!(
+                "sim.static_max_iterations = {} must lie in [1, 10000]",
+                s.static_max_iterations
+            )));
+        }
         for (i, g) in s.gravity_m_s2.iter().enumerate() {
             if !g.is_finite() {
                 return Err(Error::Config(format!(
@@ -489,6 +515,7 @@ impl Config {
                 )));
             }
         }
+        self.controller.validate(n)?;
         Ok(())
     }
 }

@@ -8,6 +8,8 @@
 //! * [`estimation`]: measured frames → configuration, with diagnostics;
 //! * [`pcc`]: the PCC arc, its fit, its PUJ equivalent and a PCC arm;
 //! * [`pinv`]: SVD and damped least-squares pseudo-inverses;
+//! * [`actuation`]: the torque ⇄ chamber-pressure mapping (paper eqs. 6–7);
+//! * [`control`]: the task-space controller (eq. 5) and its `[controller]` config;
 //! * [`config`]: the one TOML schema.
 //!
 //! Units are SI (m, rad, N, Pa). Poses are [`Pose`] (rotation matrix + translation). No function
@@ -22,12 +24,15 @@
 //! assert!((data.frames[4].translation.z - 0.6).abs() < 1e-12);
 //! ```
 
+pub mod actuation;
 pub mod config;
+pub mod control;
 pub mod error;
 pub mod estimation;
 pub mod kinematics;
 pub mod pcc;
 pub mod pinv;
+pub mod sim;
 pub mod so3;
 
 pub use config::{Config, EstimationMethod, Parametrization};
@@ -36,4 +41,5 @@ pub use estimation::{Estimator, SegmentDiagnostics};
 pub use kinematics::{Arm, ArmData, segment_transform};
 pub use pcc::PccArm;
 pub use pinv::DampedLeastSquares;
+pub use sim::{Loads, SoftArmSim, StaticSolution, TipSpring};
 pub use so3::Pose;

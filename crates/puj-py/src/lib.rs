@@ -5,9 +5,11 @@ use pyo3::prelude::*;
 
 mod arm;
 mod config;
+mod control;
 mod convert;
 mod linalg;
 mod pcc;
+mod sim;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -16,10 +18,12 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<config::PyConfig>()?;
     m.add_class::<arm::PyArm>()?;
     m.add_class::<pcc::PyPccArm>()?;
+    m.add_class::<control::PyTaskSpaceController>()?;
     m.add_function(wrap_pyfunction!(arm::segment_transform, m)?)?;
     m.add_function(wrap_pyfunction!(pcc::pcc_transform, m)?)?;
     m.add_function(wrap_pyfunction!(pcc::pcc_from_transform, m)?)?;
     m.add_function(wrap_pyfunction!(pcc::pcc_to_puj, m)?)?;
     m.add_function(wrap_pyfunction!(linalg::pinv, m)?)?;
+    sim::register(m)?;
     Ok(())
 }

@@ -47,12 +47,17 @@ class Settings:
     pivot_offset_m: float = 0.01
     marker_noise_m: float = 0.5e-3
     seed: int = 7
+    #: Straight-segment gate of the estimators for exact (noise-free) frames. The configured
+    #: ε (the paper's 0.05 rad) guards against measurement noise; exact frames need none, and
+    #: with it every planar sample whose bend is below ε would carry the error of an imposed
+    #: d1 = d2. The mocap case uses the configured ε.
+    exact_epsilon_rad: float = 1e-6
 
     @staticmethod
     def for_run(quick: bool) -> Settings:
         if quick:
             return Settings(duration_s=2.0, sample_period_s=0.04, ramp_levels=6)
-        return Settings(duration_s=3.0, sample_period_s=0.01, ramp_levels=26)
+        return Settings(duration_s=5.0, sample_period_s=0.005, ramp_levels=51)
 
 
 def step_pressures(case: str, n: int, p_max: float) -> F64:
@@ -65,10 +70,11 @@ def step_pressures(case: str, n: int, p_max: float) -> F64:
         p[:, 2] = levels
     elif case == "helical":
         # One chamber per segment, turning from segment to segment: oblique bends (φ = ±45°,
-        # ±135°) in a different direction each, which twist a torsion-free arm's frames.
+        # ±135°), each in another direction, with moments close to the planar case's.
         order = [0, 1, 3, 2]
+        levels = np.linspace(1.0, 0.5, n) * p_max
         for i in range(n):
-            p[i, order[i % 4]] = 0.8 * p_max
+            p[i, order[i % 4]] = levels[i]
     else:
         raise ValueError(f"case: unknown dynamic case {case!r}")
     return p
@@ -90,7 +96,7 @@ class Models:
         self.torsion_free = puj.Arm(config, parametrization="torsion_free")
         self.pcc = puj.PccArm(config)
 
-    def tips(self, frames: F64) -> dict[str, F64]:
+    def tips(self, frames: F64, epsilon_rad: float | None = None) -> dict[str, F64]:
         base = frames[:, 0]
         out: dict[str, F64] = {}
         for name, arm, method in (
@@ -98,17 +104,20 @@ class Models:
             ("puj_paper_robust", self.paper, "robust"),
             ("puj_torsion_free", self.torsion_free, "robust"),
         ):
-            q = arm.estimate(frames, method)
+            q = arm.estimate(frames, method, epsilon_rad=epsilon_rad)
             out[name] = base @ arm.tip(q)
         pcc_tips = np.stack([self.pcc.forward(self.pcc.estimate(f))[-1] for f in frames])
         out["pcc"] = base @ pcc_tips
         return out
 
 
-def evaluate(models: Models, frames: F64) -> dict[str, tuple[F64, F64]]:
+def evaluate(
+    models: Models, frames: F64, epsilon_rad: float | None = None
+) -> dict[str, tuple[F64, F64]]:
     """Position and orientation error series per model."""
     measured_tip = frames[:, -1]
-    return {name: tip_errors(measured_tip, tip) for name, tip in models.tips(frames).items()}
+    tips = models.tips(frames, epsilon_rad)
+    return {name: tip_errors(measured_tip, tip) for name, tip in tips.items()}
 
 
 def simulate_dynamic(config: puj.Config, case: str, s: Settings) -> tuple[F64, F64]:
@@ -194,10 +203,13 @@ def run(out: Path, quick: bool = False, config: Path | None = None) -> dict[str,
 
     for case in DYNAMIC_CASES:
         times, frames = simulate_dynamic(cfg, case, s)
-        series[case] = ("time_s", times, evaluate(models, frames))
+        series[case] = ("time_s", times, evaluate(models, frames, s.exact_epsilon_rad))
+        if case == "planar":
+            # The same frames with the configured (noise-guard) ε, for the report.
+            planar_paper_eps = summarize(evaluate(models, frames))
 
     levels, frames = simulate_ramp(cfg, s)
-    series["ramp_x0"] = ("pressure_pa", levels, evaluate(models, frames))
+    series["ramp_x0"] = ("pressure_pa", levels, evaluate(models, frames, s.exact_epsilon_rad))
     mocap = SimulatedMocap(pivot_offset_m=s.pivot_offset_m, noise_m=s.marker_noise_m, seed=s.seed)
     measured = np.stack([mocap.measure(f) for f in frames])
     series["ramp_x0_mocap"] = ("pressure_pa", levels, evaluate(models, measured))
@@ -220,7 +232,9 @@ def run(out: Path, quick: bool = False, config: Path | None = None) -> dict[str,
             "tip_mass_kg": TIP_MASS_KG,
             "mocap_pivot_offset_m": s.pivot_offset_m,
             "mocap_marker_noise_m": s.marker_noise_m,
+            "exact_frames_epsilon_rad": s.exact_epsilon_rad,
         },
+        "planar_with_configured_epsilon": planar_paper_eps,
         "ratios_pcc_over_puj": _ratios(series),
         "paper_ratios": PAPER_RATIOS,
         "wall_time_s": timer.elapsed(),

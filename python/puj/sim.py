@@ -1,0 +1,21 @@
+"""The Cosserat-rod simulator of the arm (DESIGN.md §5), implemented in Rust.
+
+``SoftArmSim(config)`` (a :class:`puj.Config` or a TOML path):
+
+* ``solve_static(pressures=None, *, tip_mass=0.0, tip_force=None, tip_moment=None,
+  gravity=None)`` → :class:`StaticState` with ``.frames`` (n+1, 4, 4) (segment-end frames, as a
+  mocap system sees them; ``frames[0]`` is the base), ``.centerline`` (m, 3), ``.converged``,
+  ``.residual``;
+* ``reset(state=None)``, ``set_pressures(p)``, ``set_loads(tip_mass=…, tip_force=…,
+  tip_moment=…, gravity=…, tip_spring=(anchor, k))``, ``step(dt)``, ``frames()``,
+  ``centerline()``, ``time``.
+
+Units are SI; pressures are gauge pressures of shape (n, 4) in Pa in the chamber order of
+DESIGN.md §4.7, within ``[actuation.min_pressure_pa, actuation.max_pressure_pa]``. Loads are dead
+loads in the base frame; gravity defaults to the config's ``(0, 0, 9.81)`` (the arm hangs). Bad
+input raises ``ValueError`` naming the argument, the index and the bound.
+"""
+
+from ._core import SoftArmSim, StaticState
+
+__all__ = ["SoftArmSim", "StaticState"]
