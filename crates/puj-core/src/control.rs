@@ -1,0 +1,1268 @@
+//! The task-space controller of paper eq. (5) (DESIGN.md §4.6) and its `[controller]` config.
+//!
+//! One tick, with measured frames `{S0..Sn}`, a target and the measured period `dt` (s):
+//!
+//! 1. `q̂` from the frames ([`Arm::estimate_with`], or the PCC fit for the baseline);
+//! 2. the task error in the base frame `{S0}`: `e = [p_ref − p_tip; log(R_ref R_tipᵀ)]`
+//!    (m, rad), its derivative `ė = (e − e_prev)/dt` and integral `∫e dt` (with anti-windup);
+//! 3. `Δq = J†(kp e + kd ė + ki ∫e + ẋ_ref)·dt` with a weighted, damped least-squares `J†`
+//!    (the orientation rows of `J` and of the command are scaled by
+//!    [`ControllerConfig::orientation_weight`], in m/rad); the bracket is a task-space
+//!    *velocity*, so the gains are per second and the law does not depend on the control rate;
+//! 4. `Δτ = K Δq` per segment, `(τ_y, τ_x, F_z) += (k_θ1 Δθ1, k_θ2 Δθ2, k_d (Δd1 + Δd2))`;
+//! 5. pressures by the eq. (6)–(7) mapping ([`Actuation`], limits `[0, max_pressure_pa]`), then
+//!    the slew-rate limit `|Δp| ≤ max_pressure_rate_pa_s · dt`;
+//! 6. anti-windup: the stored `τ` is recomputed from the pressures actually commanded
+//!    (back-calculation), and the integral is clamped to `±integral_limit` and not grown while the
+//!    previous command was saturated or rate-limited (conditional integration).
+//!
+//! Because `τ` accumulates, the proportional term already acts like an integrator on the
+//! actuation: on a static plant `τ = K q` it removes steady-state error (also under a constant
+//! unknown load) with `ki = 0`. `ki` adds a second integrator and slows the response; it is
+//! there for the paper's PID form and ramp disturbances.
+//!
+//! The step is pure: [`TaskSpaceController::step`] reads the previous [`ControllerState`] and
+//! writes the next one into a preallocated state; [`TaskSpaceController::update`] does the same
+//! in place and leaves the state untouched on error (so the last command is held). Nothing on
+//! the tick path allocates (checked by `tests/controller_alloc.rs`). A non-finite value anywhere
+//! (frames, target, dt, estimate, Jacobian, Δq, τ, pressures) returns an error instead of
+//! becoming a command.
+
+use nalgebra::{Matrix6xX, Vector3, Vector6};
+use serde::{Deserialize, Serialize};
+
+use crate::actuation::Actuation;
+use crate::config::Config;
+use crate::error::{Error, Result, check_finite, check_len};
+use crate::estimation::Estimator;
+use crate::kinematics::{Arm, ArmData};
+use crate::pcc::PccArm;
+use crate::pinv::DampedLeastSquares;
+use crate::so3::{self, Pose};
+
+/// Longest accepted control period (s); a longer gap is an error, not a giant step.
+pub const MAX_DT_S: f64 = 1.0;
+
+/// What the controller regulates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Task {
+    /// Tip position only (3 task rows).
+    #[default]
+    Position,
+    /// Tip position and orientation (6 task rows).
+    Pose,
+}
+
+impl Task {
+    /// Parses `"position"` or `"pose"`.
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "position" => Ok(Self::Position),
+            "pose" => Ok(Self::Pose),
+            _ => Err(Error::UnknownName {
+                argument: "task",
+                value: name.to_owned(),
+                expected: "\"position\", \"pose\"",
+            }),
+        }
+    }
+
+    /// The name used in config files and from Python.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Position => "position",
+            Self::Pose => "pose",
+        }
+    }
+}
+
+/// Which kinematic model supplies `q̂` and `J`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControlModel {
+    /// The PUJ model (the paper's controller).
+    #[default]
+    Puj,
+    /// The PCC model (our baseline): `c = (φ, ψ, l)` per segment, PCC Jacobian; the PCC rates
+    /// are mapped to `(θ1, θ2, d1 + d2)` rates by linearising the torsion-free bend vector
+    /// `(θ1, θ2) = ψ (cos φ, −sin φ)` and taking the arc length `l` for `d1 + d2`, then the
+    /// same stiffness and actuation are used.
+    Pcc,
+}
+
+impl ControlModel {
+    /// Parses `"puj"` or `"pcc"`.
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "puj" => Ok(Self::Puj),
+            "pcc" => Ok(Self::Pcc),
+            _ => Err(Error::UnknownName {
+                argument: "model",
+                value: name.to_owned(),
+                expected: "\"puj\", \"pcc\"",
+            }),
+        }
+    }
+
+    /// The name used in config files and from Python.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Puj => "puj",
+            Self::Pcc => "pcc",
+        }
+    }
+}
+
+/// Per-segment stiffness `(k_θ1, k_θ2, k_d)` in (N·m/rad, N·m/rad, N/m), `k_d` acting on
+/// `d1 + d2`: one triple for every segment or one triple per segment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Stiffness {
+    All([f64; 3]),
+    Each(Vec<[f64; 3]>),
+}
+
+/// Bending stiffness of one paper segment, `EI / L` with `EI = E w⁴/12 = 1e6 · 0.1⁴ / 12 ≈
+/// 8.33 N·m²` and `L = 0.15 m` (N·m/rad).
+pub const PAPER_BENDING_STIFFNESS: f64 = 1.0e6 * 1.0e-4 / 12.0 / 0.15;
+/// Axial stiffness of one paper segment, `EA / L = 1e6 · 0.01 / 0.15` (N/m).
+pub const PAPER_AXIAL_STIFFNESS: f64 = 1.0e6 * 1.0e-2 / 0.15;
+
+/// `[controller]`: the task-space controller. Defaults are plausible for the paper's arm
+/// (4 × 0.15 m, 0.10 m square section, E = 1 MPa, chambers 5e-3 m² at 0.025 m, 2.5 bar) and
+/// untuned against the simulator.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// Nominal control rate (Hz); the paper runs at 20 Hz. The step itself uses the measured
+    /// `dt`; the rate is for runners and for `dt` sanity (default 20).
+    pub rate_hz: f64,
+    /// Proportional gain (1/s): the error decays like `exp(−kp t)` on an ideal static plant.
+    /// Default 0.8: on the simulated paper arm (first bending mode ≈ 1.4 Hz, damping ratio
+    /// 0.05) at 20 Hz this settled to 10 % in ≈ 4 s with < 1 mm steady error (0 and 0.5 kg
+    /// tip loads, 3 random targets); kp = 1 already rang at ≈ 2 mm and kp = 2 diverged. The
+    /// lightly damped first mode, not the kinematics, limits the gain.
+    pub kp: f64,
+    /// Integral gain (1/s²) on `∫e dt` (default 0: the accumulated τ already integrates).
+    pub ki: f64,
+    /// Derivative gain (dimensionless) on `ė` (default 0). In the accumulated form `kd` acts
+    /// as a direct (proportional) path from `e` to `τ` with loop gain ≈ `kd` at every
+    /// frequency, so it excites the arm's resonance: keep it ≲ 0.05 on a lightly damped arm.
+    pub kd: f64,
+    /// `"position"` (default) or `"pose"`.
+    pub task: Task,
+    /// Weight of the orientation rows relative to the position rows (m/rad): an orientation
+    /// error of 1 rad counts like a position error of this many metres (default 0.3, half the
+    /// paper arm's length; much smaller values make the orientation rows look singular to the
+    /// damped least squares and slow the orientation down).
+    pub orientation_weight: f64,
+    /// `(k_θ1, k_θ2, k_d)` per segment (N·m/rad, N·m/rad, N/m); default
+    /// `[EI/L, EI/L, EA/L] ≈ [55.6, 55.6, 6.67e4]` for the paper segment.
+    pub stiffness: Stiffness,
+    /// Largest damping λ of the damped least squares (units of J; default 0.02).
+    pub damping: f64,
+    /// Smallest singular value of the (weighted) Jacobian below which damping starts
+    /// (default 0.05).
+    pub singular_threshold: f64,
+    /// Bound on each component of `∫e dt` (m·s for position, rad·s for orientation;
+    /// default 0.05).
+    pub integral_limit: f64,
+    /// Largest change of a chamber pressure per second (Pa/s; default 5e5, the full 2.5 bar in
+    /// half a second).
+    pub max_pressure_rate_pa_s: f64,
+    /// `"puj"` (default) or `"pcc"` (the baseline).
+    pub model: ControlModel,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 20.0,
+            kp: 0.8,
+            ki: 0.0,
+            kd: 0.0,
+            task: Task::Position,
+            orientation_weight: 0.3,
+            stiffness: Stiffness::All([
+                PAPER_BENDING_STIFFNESS,
+                PAPER_BENDING_STIFFNESS,
+                PAPER_AXIAL_STIFFNESS,
+            ]),
+            damping: 0.02,
+            singular_threshold: 0.05,
+            integral_limit: 0.05,
+            max_pressure_rate_pa_s: 5.0e5,
+            model: ControlModel::Puj,
+        }
+    }
+}
+
+fn key_check(key: &str, v: f64, ok: bool, bound: &str) -> Result<()> {
+    if v.is_finite() && ok {
+        Ok(())
+    } else {
+        Err(Error::Config(format!("{key} = {v} must be {bound}")))
+    }
+}
+
+impl ControllerConfig {
+    /// Checks every value; errors name the key (`controller.kp`, …). `segments` is the arm's.
+    pub fn validate(&self, segments: usize) -> Result<()> {
+        key_check(
+            "controller.rate_hz",
+            self.rate_hz,
+            self.rate_hz > 0.0 && self.rate_hz <= 1.0e5,
+            "in (0, 1e5]",
+        )?;
+        for (key, v) in [
+            ("controller.kp", self.kp),
+            ("controller.ki", self.ki),
+            ("controller.kd", self.kd),
+        ] {
+            key_check(key, v, (0.0..=1.0e4).contains(&v), "in [0, 1e4]")?;
+        }
+        key_check(
+            "controller.orientation_weight",
+            self.orientation_weight,
+            self.orientation_weight > 0.0 && self.orientation_weight <= 1.0e3,
+            "in (0, 1e3]",
+        )?;
+        let check_triple = |key: String, t: &[f64; 3]| -> Result<()> {
+            for (k, v) in t.iter().enumerate() {
+                key_check(
+                    &format!("{key}[{k}]"),
+                    *v,
+                    *v > 0.0 && *v <= 1.0e12,
+                    "a finite stiffness in (0, 1e12]",
+                )?;
+            }
+            Ok(())
+        };
+        match &self.stiffness {
+            Stiffness::All(t) => check_triple("controller.stiffness".into(), t)?,
+            Stiffness::Each(v) => {
+                if v.len() != segments {
+                    return Err(Error::Config(format!(
+                        "controller.stiffness has {} triples but arm.segments = {segments} \
+                         (give one [k_θ1, k_θ2, k_d] triple, or one per segment)",
+                        v.len()
+                    )));
+                }
+                for (i, t) in v.iter().enumerate() {
+                    check_triple(format!("controller.stiffness[{i}]"), t)?;
+                }
+            }
+        }
+        key_check(
+            "controller.damping",
+            self.damping,
+            self.damping >= 0.0,
+            "finite and ≥ 0",
+        )?;
+        key_check(
+            "controller.singular_threshold",
+            self.singular_threshold,
+            self.singular_threshold >= 0.0,
+            "finite and ≥ 0",
+        )?;
+        key_check(
+            "controller.integral_limit",
+            self.integral_limit,
+            self.integral_limit >= 0.0,
+            "finite and ≥ 0",
+        )?;
+        key_check(
+            "controller.max_pressure_rate_pa_s",
+            self.max_pressure_rate_pa_s,
+            self.max_pressure_rate_pa_s > 0.0,
+            "a finite number > 0",
+        )?;
+        Ok(())
+    }
+
+    /// The stiffness triple of every segment.
+    pub fn stiffness_per_segment(&self, segments: usize) -> Vec<[f64; 3]> {
+        match &self.stiffness {
+            Stiffness::All(t) => vec![*t; segments],
+            Stiffness::Each(v) => v.clone(),
+        }
+    }
+}
+
+/// What to reach: a tip position (m) or a tip pose, in the same world frame as the measured
+/// frames.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Target {
+    Position(Vector3<f64>),
+    Pose(Pose),
+}
+
+/// The controller's memory between ticks. Create with [`TaskSpaceController::state`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControllerState {
+    /// `∫e dt` in the base frame (m·s, rad·s); rows `[x, y, z, rx, ry, rz]`.
+    pub integral: Vector6<f64>,
+    /// The error of the previous tick (m, rad), base frame; inactive rows are zero.
+    pub previous_error: Vector6<f64>,
+    /// Rows of `previous_error` that were part of the task (all false before the first tick).
+    pub previous_active: [bool; 6],
+    /// Accumulated generalized forces per segment `(τ_y, τ_x, F_z)` (N·m, N·m, N), always those
+    /// of [`ControllerState::pressures`].
+    pub torques: Vec<[f64; 3]>,
+    /// The last commanded chamber pressures per segment `[p1..p4]` (Pa).
+    pub pressures: Vec<[f64; 4]>,
+    /// Whether the last command hit the pressure limits or the slew-rate limit.
+    pub saturated: bool,
+    /// Completed ticks since the last reset.
+    pub ticks: u64,
+}
+
+impl ControllerState {
+    /// The state at rest for `n` segments: zero pressures, zero τ, empty memory.
+    pub fn zeros(n: usize) -> Self {
+        Self {
+            integral: Vector6::zeros(),
+            previous_error: Vector6::zeros(),
+            previous_active: [false; 6],
+            torques: vec![[0.0; 3]; n],
+            pressures: vec![[0.0; 4]; n],
+            saturated: false,
+            ticks: 0,
+        }
+    }
+
+    /// Back to rest without reallocating.
+    pub fn reset(&mut self) {
+        self.integral = Vector6::zeros();
+        self.previous_error = Vector6::zeros();
+        self.previous_active = [false; 6];
+        self.torques.iter_mut().for_each(|t| *t = [0.0; 3]);
+        self.pressures.iter_mut().for_each(|p| *p = [0.0; 4]);
+        self.saturated = false;
+        self.ticks = 0;
+    }
+
+    /// Copies `other` into `self` without reallocating when the sizes match.
+    fn copy_from(&mut self, other: &Self) {
+        self.integral = other.integral;
+        self.previous_error = other.previous_error;
+        self.previous_active = other.previous_active;
+        self.torques.clone_from(&other.torques);
+        self.pressures.clone_from(&other.pressures);
+        self.saturated = other.saturated;
+        self.ticks = other.ticks;
+    }
+
+    fn is_finite(&self) -> bool {
+        self.integral.iter().all(|v| v.is_finite())
+            && self.previous_error.iter().all(|v| v.is_finite())
+            && self.torques.iter().flatten().all(|v| v.is_finite())
+            && self.pressures.iter().flatten().all(|v| v.is_finite())
+    }
+}
+
+/// Preallocated buffers of one controller (Pinocchio's `Data`): one per control loop.
+#[derive(Debug, Clone)]
+pub struct Scratch {
+    /// Model frames and Jacobian (6×4n for PUJ, 6×3n for PCC).
+    pub data: ArmData,
+    /// The weighted Jacobian handed to the solver.
+    weighted: Matrix6xX<f64>,
+    /// `q̂` (4n) or `c` (3n).
+    pub q: Vec<f64>,
+    /// `Δq` (same length as `q`).
+    pub dq: Vec<f64>,
+    /// The candidate next state of [`TaskSpaceController::update`].
+    candidate: ControllerState,
+}
+
+/// Diagnostics of one tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepInfo {
+    /// `|p_ref − p_tip|` (m).
+    pub position_error_m: f64,
+    /// Angle of `R_ref R_tipᵀ` (rad); 0 for a position target.
+    pub orientation_error_rad: f64,
+    /// Damping λ the least-squares solve used.
+    pub damping: f64,
+    /// Whether a pressure limit was active (before the slew limit).
+    pub pressure_limited: bool,
+    /// Whether the slew-rate limit was active.
+    pub rate_limited: bool,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Model {
+    Puj(Arm),
+    Pcc(PccArm),
+}
+
+/// The immutable controller model: kinematics, estimator, gains, stiffness and actuation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskSpaceController {
+    model: Model,
+    n: usize,
+    estimator: Estimator,
+    actuation: Actuation,
+    stiffness: Vec<[f64; 3]>,
+    dls: DampedLeastSquares,
+    config: ControllerConfig,
+    /// Row scale of the orientation rows in the least squares (m/rad).
+    orientation_scale: f64,
+}
+
+impl TaskSpaceController {
+    /// Builds the controller of `config` (`[arm]`, `[estimation]`, `[actuation]`, `[controller]`).
+    pub fn from_config(config: &Config) -> Result<Self> {
+        config.validate()?;
+        let c = &config.controller;
+        c.validate(config.arm.segments)?;
+        let model = match c.model {
+            ControlModel::Puj => Model::Puj(Arm::from_config(config)?),
+            ControlModel::Pcc => Model::Pcc(PccArm::from_config(config)?),
+        };
+        let dls = DampedLeastSquares {
+            damping: c.damping,
+            singular_threshold: c.singular_threshold,
+        };
+        dls.validate()?;
+        Ok(Self {
+            model,
+            n: config.arm.segments,
+            estimator: Estimator::from(&config.estimation),
+            actuation: Actuation::from_config(&config.actuation)?,
+            stiffness: c.stiffness_per_segment(config.arm.segments),
+            dls,
+            orientation_scale: c.orientation_weight,
+            config: c.clone(),
+        })
+    }
+
+    /// Number of segments n.
+    pub fn n_segments(&self) -> usize {
+        self.n
+    }
+
+    /// The `[controller]` settings in use.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.config
+    }
+
+    /// The torque ⇄ pressure mapping in use.
+    pub fn actuation(&self) -> &Actuation {
+        &self.actuation
+    }
+
+    /// The estimator settings used for frame → q.
+    pub fn estimator(&self) -> &Estimator {
+        &self.estimator
+    }
+
+    /// Configuration-space size of the model: 4n (PUJ) or 3n (PCC).
+    pub fn model_dof(&self) -> usize {
+        match &self.model {
+            Model::Puj(_) => 4 * self.n,
+            Model::Pcc(_) => 3 * self.n,
+        }
+    }
+
+    /// A state at rest.
+    pub fn state(&self) -> ControllerState {
+        ControllerState::zeros(self.n)
+    }
+
+    /// Buffers for [`TaskSpaceController::step`] / [`TaskSpaceController::update`].
+    pub fn scratch(&self) -> Scratch {
+        let dof = self.model_dof();
+        Scratch {
+            data: ArmData {
+                frames: vec![Pose::identity(); self.n + 1],
+                jacobian: Matrix6xX::zeros(dof),
+            },
+            weighted: Matrix6xX::zeros(dof),
+            q: vec![0.0; dof],
+            dq: vec![0.0; dof],
+            candidate: self.state(),
+        }
+    }
+
+    fn check_state(&self, argument: &'static str, s: &ControllerState) -> Result<()> {
+        check_len(argument, s.torques.len(), self.n)?;
+        check_len(argument, s.pressures.len(), self.n)
+    }
+
+    fn check_scratch(&self, s: &Scratch) -> Result<()> {
+        let dof = self.model_dof();
+        check_len("scratch.q", s.q.len(), dof)?;
+        check_len("scratch.dq", s.dq.len(), dof)?;
+        check_len("scratch.jacobian columns", s.data.jacobian.ncols(), dof)?;
+        check_len("scratch.weighted columns", s.weighted.ncols(), dof)?;
+        check_len("scratch.frames", s.data.frames.len(), self.n + 1)
+    }
+
+    /// Model columns of segment i: (bending joints, elongation joints).
+    #[inline]
+    fn columns(&self, i: usize) -> ([usize; 2], [usize; 2]) {
+        match &self.model {
+            Model::Puj(_) => ([4 * i + 1, 4 * i + 2], [4 * i, 4 * i + 3]),
+            // (φ, ψ) bend; `l` twice is harmless (zeroing is idempotent).
+            Model::Pcc(_) => ([3 * i, 3 * i + 1], [3 * i + 2, 3 * i + 2]),
+        }
+    }
+
+    /// `τ + K Δq` of segment i (PUJ: `(Δθ1, Δθ2, Δd1 + Δd2)`; PCC: the linearised bend vector
+    /// and the arc length).
+    #[inline]
+    fn wanted_torque(&self, i: usize, state: &ControllerState, q: &[f64], dq: &[f64]) -> [f64; 3] {
+        let [k1, k2, kd] = self.stiffness[i];
+        let (dt1, dt2, dl) = match &self.model {
+            Model::Puj(_) => {
+                let d = &dq[4 * i..4 * i + 4];
+                (d[1], d[2], d[0] + d[3])
+            }
+            Model::Pcc(_) => {
+                let (phi, psi) = (q[3 * i], q[3 * i + 1]);
+                let d = &dq[3 * i..3 * i + 3];
+                let (s, co) = phi.sin_cos();
+                // (θ1, θ2) = ψ (cos φ, −sin φ), linearised; d1 + d2 ↔ arc length.
+                (
+                    co * d[1] - psi * s * d[0],
+                    -s * d[1] - psi * co * d[0],
+                    d[2],
+                )
+            }
+        };
+        let t = state.torques[i];
+        [t[0] + k1 * dt1, t[1] + k2 * dt2, t[2] + kd * dl]
+    }
+
+    /// Whether the requested change of segment i pushes its bending span or its common-mode
+    /// pressure further into a limit: `(bending, elongation)`.
+    #[inline]
+    fn pushes_into_limit(
+        &self,
+        i: usize,
+        state: &ControllerState,
+        q: &[f64],
+        dq: &[f64],
+    ) -> (bool, bool) {
+        let a = &self.actuation;
+        let want = a.components_from_torque(self.wanted_torque(i, state, q, dq));
+        if !want.iter().all(|v| v.is_finite()) {
+            return (false, false);
+        }
+        let (clamped, saturated) = a.clamp(want);
+        if !saturated {
+            return (false, false);
+        }
+        let now = a.components_from_torque(state.torques[i]);
+        let bend = (clamped[0] != want[0] || clamped[1] != want[1])
+            && want[0].abs() + want[1].abs() > now[0].abs() + now[1].abs();
+        let excess = want[2] - clamped[2];
+        let axial = excess != 0.0 && (want[2] - now[2]) * excess > 0.0;
+        (bend, axial)
+    }
+
+    /// One tick in place: on success `state` holds the new state and `state.pressures` the
+    /// command (n × `[p1..p4]`, Pa); on error `state` is unchanged (hold its pressures).
+    /// No allocation.
+    pub fn update(
+        &self,
+        state: &mut ControllerState,
+        scratch: &mut Scratch,
+        frames: &[Pose],
+        target: &Target,
+        target_velocity: Option<&Vector6<f64>>,
+        dt: f64,
+    ) -> Result<StepInfo> {
+        let mut candidate = std::mem::replace(&mut scratch.candidate, ControllerState::zeros(0));
+        let r = self.step(
+            state,
+            &mut candidate,
+            scratch,
+            frames,
+            target,
+            target_velocity,
+            dt,
+        );
+        if r.is_ok() {
+            std::mem::swap(state, &mut candidate);
+        }
+        scratch.candidate = candidate;
+        r
+    }
+
+    /// The pure step: reads `state`, the measured `frames` `{S0..Sn}` (any common world frame,
+    /// n + 1 poses), the `target` (same world frame), an optional target velocity
+    /// `[v; ω]` (m/s, rad/s, world frame; the angular part is used only for pose tasks) and
+    /// the measured period `dt` (s, in `(0, MAX_DT_S]`), and writes the next state into `next`
+    /// (whose `pressures` are the command). `next` must have been made by
+    /// [`TaskSpaceController::state`]; on error its contents are unspecified and `state` is
+    /// untouched. No allocation.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step(
+        &self,
+        state: &ControllerState,
+        next: &mut ControllerState,
+        scratch: &mut Scratch,
+        frames: &[Pose],
+        target: &Target,
+        target_velocity: Option<&Vector6<f64>>,
+        dt: f64,
+    ) -> Result<StepInfo> {
+        // ---- inputs -------------------------------------------------------------------
+        if !(dt.is_finite() && dt > 0.0 && dt <= MAX_DT_S) {
+            return Err(Error::OutOfRange {
+                argument: "dt",
+                index: String::new(),
+                value: dt,
+                min: f64::MIN_POSITIVE,
+                max: MAX_DT_S,
+            });
+        }
+        self.check_state("state", state)?;
+        self.check_state("next state", next)?;
+        self.check_scratch(scratch)?;
+        check_len("frames", frames.len(), self.n + 1)?;
+        let tol = self.estimator.orthonormality_tolerance;
+        match target {
+            Target::Position(p) => check_finite("target", p.as_slice())?,
+            Target::Pose(t) => so3::check_pose(t, tol, "target", 0)?,
+        }
+        if let Some(v) = target_velocity {
+            check_finite("target_velocity", v.as_slice())?;
+        }
+        if !state.is_finite() {
+            return Err(Error::NonFinite {
+                argument: "state",
+                index: String::new(),
+                value: f64::NAN,
+            });
+        }
+
+        // ---- frame → q, Jacobian --------------------------------------------------------
+        match &self.model {
+            Model::Puj(arm) => {
+                arm.estimate_with(frames, &self.estimator, &mut scratch.q, None)?;
+                check_finite("q (estimated from frames)", &scratch.q)?;
+                arm.jacobian(&scratch.q, &mut scratch.data)?;
+            }
+            Model::Pcc(pcc) => {
+                pcc.estimate_into(frames, tol, &mut scratch.q)?;
+                check_finite("c (PCC fit of frames)", &scratch.q)?;
+                pcc.jacobian_into(
+                    &scratch.q,
+                    &mut scratch.data.frames,
+                    &mut scratch.data.jacobian,
+                )?;
+            }
+        }
+
+        // ---- task error in the base frame ----------------------------------------------
+        let base = &frames[0];
+        let tip = &frames[self.n];
+        let r0t = base.rotation.matrix().transpose();
+        let (p_ref, r_ref) = match target {
+            Target::Position(p) => (*p, None),
+            Target::Pose(t) => (t.translation.vector, Some(t.rotation.matrix())),
+        };
+        let orientation = self.config.task == Task::Pose && r_ref.is_some();
+        let active = [true, true, true, orientation, orientation, orientation];
+        let ep = r0t * (p_ref - tip.translation.vector);
+        let mut e = Vector6::zeros();
+        e.fixed_rows_mut::<3>(0).copy_from(&ep);
+        let mut orientation_error = 0.0;
+        if let (true, Some(rr)) = (orientation, r_ref) {
+            let er = so3::log(&(rr * tip.rotation.matrix().transpose()));
+            orientation_error = er.norm();
+            e.fixed_rows_mut::<3>(3).copy_from(&(r0t * er));
+        }
+        check_finite("task error", e.as_slice())?;
+
+        // ---- PID in task space ---------------------------------------------------------
+        let c = &self.config;
+        let mut de = Vector6::zeros();
+        let mut integral = state.integral;
+        for r in 0..6 {
+            if !active[r] {
+                integral[r] = 0.0;
+                continue;
+            }
+            if state.previous_active[r] {
+                de[r] = (e[r] - state.previous_error[r]) / dt;
+            }
+            // Conditional integration: do not grow the integral while the actuation saturates.
+            let grows = e[r] * integral[r] > 0.0;
+            if !(state.saturated && grows) {
+                integral[r] += e[r] * dt;
+            }
+            integral[r] = integral[r].clamp(-c.integral_limit, c.integral_limit);
+        }
+        let mut u = e * c.kp + de * c.kd + integral * c.ki;
+        if let Some(v) = target_velocity {
+            let lin = r0t * v.fixed_rows::<3>(0);
+            let ang = r0t * v.fixed_rows::<3>(3);
+            for k in 0..3 {
+                u[k] += lin[k];
+                if orientation {
+                    u[3 + k] += ang[k];
+                }
+            }
+        }
+        for r in 0..6 {
+            if !active[r] {
+                u[r] = 0.0;
+            }
+        }
+        check_finite("task command", u.as_slice())?;
+
+        // ---- Δq = J†(u dt), weighted damped least squares ------------------------------
+        scratch.weighted.copy_from(&scratch.data.jacobian);
+        let w = self.orientation_scale;
+        let mut uw = u * dt;
+        for r in 3..6 {
+            scratch.weighted.row_mut(r).scale_mut(w);
+            uw[r] *= w;
+        }
+        let mut lambda = self
+            .dls
+            .solve(&scratch.weighted, &active, &uw, &mut scratch.dq)?;
+        check_finite("Δq", &scratch.dq)?;
+
+        // ---- saturation-aware second pass -----------------------------------------------
+        // Joints whose actuation axis would be pushed further into a pressure limit are
+        // removed from the Jacobian and the solve is repeated, so that the remaining joints
+        // take over the task instead of the correction being lost in the clamp.
+        let mut frozen_any = false;
+        for i in 0..self.n {
+            let (bend, axial) = self.pushes_into_limit(i, state, &scratch.q, &scratch.dq);
+            let (bend_cols, axial_cols) = self.columns(i);
+            for (frozen, cols) in [(bend, bend_cols), (axial, axial_cols)] {
+                if frozen {
+                    frozen_any = true;
+                    for j in cols {
+                        scratch.weighted.column_mut(j).fill(0.0);
+                    }
+                }
+            }
+        }
+        if frozen_any {
+            lambda = self
+                .dls
+                .solve(&scratch.weighted, &active, &uw, &mut scratch.dq)?;
+            check_finite("Δq", &scratch.dq)?;
+        }
+
+        // ---- Δτ = K Δq, mapping, limits ------------------------------------------------
+        let rate = c.max_pressure_rate_pa_s * dt;
+        let (p_lo, p_hi) = self.actuation.limits();
+        let mut pressure_limited = false;
+        let mut rate_limited = false;
+        next.copy_from(state);
+        for i in 0..self.n {
+            let wanted = self.wanted_torque(i, state, &scratch.q, &scratch.dq);
+            if !wanted.iter().all(|v| v.is_finite()) {
+                return Err(Error::NonFinite {
+                    argument: "τ",
+                    index: format!("[{i}]"),
+                    value: wanted
+                        .iter()
+                        .copied()
+                        .find(|v| !v.is_finite())
+                        .unwrap_or(0.0),
+                });
+            }
+            let (mut p, limited) = self.actuation.pressures(wanted);
+            pressure_limited |= limited;
+            // Slew limit: scale the whole change of this segment, which keeps p1 + p4 = p2 + p3
+            // and the bounds (a convex combination of two admissible commands).
+            let last = state.pressures[i];
+            let mut biggest = 0.0_f64;
+            for k in 0..4 {
+                biggest = biggest.max((p[k] - last[k]).abs());
+            }
+            if biggest > rate {
+                let a = rate / biggest;
+                for k in 0..4 {
+                    p[k] = last[k] + a * (p[k] - last[k]);
+                }
+                rate_limited = true;
+            }
+            for v in &mut p {
+                *v = v.clamp(p_lo, p_hi);
+            }
+            next.pressures[i] = p;
+            // Back-calculation: τ is what the commanded pressures produce.
+            next.torques[i] = self.actuation.torque(p);
+        }
+        next.integral = integral;
+        next.previous_error = e;
+        next.previous_active = active;
+        next.saturated = pressure_limited || rate_limited;
+        next.ticks = state.ticks.wrapping_add(1);
+        if !next.is_finite() {
+            return Err(Error::NonFinite {
+                argument: "controller state",
+                index: String::new(),
+                value: f64::NAN,
+            });
+        }
+        Ok(StepInfo {
+            position_error_m: ep.norm(),
+            orientation_error_rad: orientation_error,
+            damping: lambda,
+            pressure_limited,
+            rate_limited,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Parametrization;
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config as PtConfig, RngAlgorithm, TestRng, TestRunner};
+
+    fn runner(cases: u32, seed: u8) -> TestRunner {
+        TestRunner::new_with_rng(
+            PtConfig {
+                cases,
+                failure_persistence: None,
+                ..PtConfig::default()
+            },
+            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
+        )
+    }
+
+    /// A static linear plant `q = q_rest + K⁻¹ τ` (d1 = d2 share the elongation), observed
+    /// through its PUJ forward kinematics.
+    struct LinearPlant {
+        arm: Arm,
+        stiffness: Vec<[f64; 3]>,
+        frames: Vec<Pose>,
+    }
+
+    impl LinearPlant {
+        fn new(config: &Config) -> Self {
+            let arm = Arm::from_config(config).unwrap();
+            let n = arm.n_segments();
+            Self {
+                stiffness: config.controller.stiffness_per_segment(n),
+                frames: vec![Pose::identity(); n + 1],
+                arm,
+            }
+        }
+
+        fn q(&self, torques: &[[f64; 3]]) -> Vec<f64> {
+            let mut q = Vec::new();
+            for (i, (t, k)) in torques.iter().zip(&self.stiffness).enumerate() {
+                let l = self.arm.segment_lengths()[i];
+                let d = 0.5 * (l + t[2] / k[2]);
+                q.extend_from_slice(&[d, t[0] / k[0], t[1] / k[1], d]);
+            }
+            q
+        }
+
+        fn observe(&mut self, torques: &[[f64; 3]]) -> &[Pose] {
+            let q = self.q(torques);
+            self.arm.forward_into(&q, &mut self.frames).unwrap();
+            &self.frames
+        }
+    }
+
+    fn config(task: Task, model: ControlModel, p: Parametrization) -> Config {
+        let mut c = Config::with_segments(4, p).unwrap();
+        // The convergence checks below assume kp = 2/s (e⁻² per second).
+        c.controller.kp = 2.0;
+        c.controller.task = task;
+        c.controller.model = model;
+        c
+    }
+
+    /// A reachable target: the tip of the plant under admissible pressures.
+    fn reachable(plant: &mut LinearPlant, ctl: &TaskSpaceController) -> Pose {
+        let pressures = [
+            [1.1e5, 0.3e5, 0.9e5, 0.1e5],
+            [0.3e5, 0.9e5, 0.2e5, 0.8e5],
+            [0.5e5, 0.5e5, 0.2e5, 0.2e5],
+            [0.15e5, 0.65e5, 0.35e5, 0.85e5],
+        ];
+        let torques: Vec<[f64; 3]> = pressures
+            .iter()
+            .map(|p| {
+                // Project onto the constraint plane and the limits first.
+                let (q, _) = ctl.actuation().pressures(ctl.actuation().torque(*p));
+                ctl.actuation().torque(q)
+            })
+            .collect();
+        plant.observe(&torques)[4]
+    }
+
+    fn run_to(
+        ctl: &TaskSpaceController,
+        plant: &mut LinearPlant,
+        target: &Target,
+        ticks: usize,
+    ) -> (ControllerState, StepInfo) {
+        let mut state = ctl.state();
+        let mut scratch = ctl.scratch();
+        let mut info = StepInfo::default();
+        for _ in 0..ticks {
+            let frames = plant.observe(&state.torques).to_vec();
+            info = ctl
+                .update(&mut state, &mut scratch, &frames, target, None, 0.05)
+                .unwrap();
+        }
+        let frames = plant.observe(&state.torques).to_vec();
+        // One more tick to measure the final error.
+        let mut s = state.clone();
+        info = ctl
+            .update(&mut s, &mut scratch, &frames, target, None, 0.05)
+            .unwrap_or(info);
+        (state, info)
+    }
+
+    #[test]
+    fn converges_on_a_linear_plant_position() {
+        for p in [Parametrization::Paper, Parametrization::TorsionFree] {
+            let c = config(Task::Position, ControlModel::Puj, p);
+            let ctl = TaskSpaceController::from_config(&c).unwrap();
+            let mut plant = LinearPlant::new(&c);
+            let goal = reachable(&mut plant, &ctl);
+            let target = Target::Position(goal.translation.vector);
+            let (state, info) = run_to(&ctl, &mut plant, &target, 200);
+            assert!(info.position_error_m < 1e-4, "{p:?}: {info:?} {state:?}");
+            assert!(!state.saturated, "{state:?}");
+        }
+    }
+
+    /// Every model and task converges like `exp(−kp t)` to a reachable target on the linear
+    /// plant (kp = 2/s at 20 Hz: a factor e⁻² per second).
+    #[test]
+    fn converges_on_a_linear_plant() {
+        for (task, model, p) in [
+            (Task::Position, ControlModel::Puj, Parametrization::Paper),
+            (
+                Task::Position,
+                ControlModel::Puj,
+                Parametrization::TorsionFree,
+            ),
+            (Task::Pose, ControlModel::Puj, Parametrization::Paper),
+            (Task::Pose, ControlModel::Puj, Parametrization::TorsionFree),
+            (
+                Task::Position,
+                ControlModel::Pcc,
+                Parametrization::TorsionFree,
+            ),
+            (Task::Pose, ControlModel::Pcc, Parametrization::TorsionFree),
+            (Task::Position, ControlModel::Pcc, Parametrization::Paper),
+        ] {
+            let c = config(task, model, p);
+            let ctl = TaskSpaceController::from_config(&c).unwrap();
+            let mut plant = LinearPlant::new(&c);
+            let goal = reachable(&mut plant, &ctl);
+            let target = Target::Pose(goal);
+            let mut state = ctl.state();
+            let mut scratch = ctl.scratch();
+            let mut errors = Vec::new();
+            for _ in 0..=200 {
+                let frames = plant.observe(&state.torques).to_vec();
+                let info = ctl
+                    .update(&mut state, &mut scratch, &frames, &target, None, 0.05)
+                    .unwrap();
+                errors.push(info);
+            }
+            let first = errors[0].position_error_m;
+            assert!(first > 0.1, "{first}");
+            let at = |k: usize| errors[k].position_error_m;
+            // After 3 s at least e⁻⁴ (of the e⁻⁶ ideal), after 10 s below a micrometre.
+            assert!(
+                at(60) < first * (-4.0f64).exp(),
+                "{task:?} {model:?} {p:?}: {}",
+                at(60)
+            );
+            assert!(
+                at(200) < 1e-6,
+                "{task:?} {model:?} {p:?}: {:?}",
+                errors[200]
+            );
+            if task == Task::Pose {
+                assert!(
+                    errors[200].orientation_error_rad < 1e-6,
+                    "{:?}",
+                    errors[200]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn position_target_with_pose_task_controls_position_only() {
+        let c = config(Task::Pose, ControlModel::Puj, Parametrization::Paper);
+        let ctl = TaskSpaceController::from_config(&c).unwrap();
+        let mut plant = LinearPlant::new(&c);
+        let goal = reachable(&mut plant, &ctl);
+        let (state, info) = run_to(
+            &ctl,
+            &mut plant,
+            &Target::Position(goal.translation.vector),
+            200,
+        );
+        assert!(info.position_error_m < 1e-6, "{info:?}");
+        assert_eq!(
+            state.previous_active,
+            [true, true, true, false, false, false]
+        );
+    }
+
+    #[test]
+    fn unreachable_target_saturates_without_windup() {
+        let mut c = config(Task::Position, ControlModel::Puj, Parametrization::Paper);
+        c.controller.ki = 1.0;
+        let ctl = TaskSpaceController::from_config(&c).unwrap();
+        let mut plant = LinearPlant::new(&c);
+        // 2 m sideways from a 0.6 m arm.
+        let target = Target::Position(Vector3::new(2.0, 0.0, 0.3));
+        let mut state = ctl.state();
+        let mut scratch = ctl.scratch();
+        let max = ctl.actuation().max_torques();
+        for _ in 0..400 {
+            let frames = plant.observe(&state.torques).to_vec();
+            ctl.update(&mut state, &mut scratch, &frames, &target, None, 0.05)
+                .unwrap();
+            for r in 0..6 {
+                assert!(state.integral[r].abs() <= c.controller.integral_limit + 1e-15);
+            }
+            for t in &state.torques {
+                assert!(t[0].abs() <= max[0] + 1e-9 && t[1].abs() <= max[1] + 1e-9);
+                assert!(t[2] <= max[2] + 1e-9);
+            }
+        }
+        assert!(state.saturated);
+        // Back to a reachable target: recovers quickly (no stored windup in τ).
+        let goal = reachable(&mut plant, &ctl);
+        let target = Target::Position(goal.translation.vector);
+        let mut last = f64::INFINITY;
+        for _ in 0..300 {
+            let frames = plant.observe(&state.torques).to_vec();
+            last = ctl
+                .update(&mut state, &mut scratch, &frames, &target, None, 0.05)
+                .unwrap()
+                .position_error_m;
+        }
+        assert!(last < 1e-3, "{last}");
+    }
+
+    #[test]
+    fn slew_limit_uses_measured_dt() {
+        let c = config(Task::Position, ControlModel::Puj, Parametrization::Paper);
+        let ctl = TaskSpaceController::from_config(&c).unwrap();
+        let mut plant = LinearPlant::new(&c);
+        let target = Target::Position(Vector3::new(0.3, -0.2, 0.4));
+        let mut state = ctl.state();
+        let mut scratch = ctl.scratch();
+        let rate = c.controller.max_pressure_rate_pa_s;
+        let mut any_limited = false;
+        for (k, dt) in [0.05, 0.001, 0.2, 0.01, 0.05, 1.0, 0.003]
+            .iter()
+            .cycle()
+            .take(60)
+            .enumerate()
+        {
+            let frames = plant.observe(&state.torques).to_vec();
+            let before = state.pressures.clone();
+            let info = ctl
+                .update(&mut state, &mut scratch, &frames, &target, None, *dt)
+                .unwrap();
+            for (a, b) in before.iter().zip(&state.pressures) {
+                for j in 0..4 {
+                    let d = (a[j] - b[j]).abs();
+                    assert!(
+                        d <= rate * dt * (1.0 + 1e-12) + 1e-9,
+                        "tick {k}: {d} > {}",
+                        rate * dt
+                    );
+                }
+            }
+            any_limited |= info.rate_limited;
+        }
+        assert!(any_limited);
+    }
+
+    #[test]
+    fn bad_input_is_an_error_and_leaves_state_unchanged() {
+        let c = config(Task::Pose, ControlModel::Puj, Parametrization::Paper);
+        let ctl = TaskSpaceController::from_config(&c).unwrap();
+        let mut plant = LinearPlant::new(&c);
+        let goal = reachable(&mut plant, &ctl);
+        let target = Target::Pose(goal);
+        let mut state = ctl.state();
+        let mut scratch = ctl.scratch();
+        for _ in 0..5 {
+            let frames = plant.observe(&state.torques).to_vec();
+            ctl.update(&mut state, &mut scratch, &frames, &target, None, 0.05)
+                .unwrap();
+        }
+        let good = plant.observe(&state.torques).to_vec();
+        let saved = state.clone();
+        type Case = (Vec<Pose>, Target, Option<Vector6<f64>>, f64);
+        let mut cases: Vec<Case> = Vec::new();
+        let mut nan = good.clone();
+        nan[2].translation.vector.x = f64::NAN;
+        cases.push((nan, target, None, 0.05));
+        let mut inf = good.clone();
+        inf[4].translation.vector.z = f64::INFINITY;
+        cases.push((inf, target, None, 0.05));
+        let mut skew = good.clone();
+        skew[1] = so3::pose(skew[1].rotation.matrix() * 1.01, skew[1].translation.vector);
+        cases.push((skew, target, None, 0.05));
+        cases.push((good[..3].to_vec(), target, None, 0.05));
+        for dt in [0.0, -0.05, f64::NAN, f64::INFINITY, 5.0] {
+            cases.push((good.clone(), target, None, dt));
+        }
+        cases.push((
+            good.clone(),
+            Target::Position(Vector3::new(f64::NAN, 0.0, 0.0)),
+            None,
+            0.05,
+        ));
+        let mut bad_target = goal;
+        bad_target.translation.vector.y = f64::INFINITY;
+        cases.push((good.clone(), Target::Pose(bad_target), None, 0.05));
+        let v = Vector6::new(0.0, 0.0, f64::NAN, 0.0, 0.0, 0.0);
+        cases.push((good.clone(), target, Some(v), 0.05));
+        for (k, (frames, target, v, dt)) in cases.iter().enumerate() {
+            let r = ctl.update(&mut state, &mut scratch, frames, target, v.as_ref(), *dt);
+            assert!(r.is_err(), "case {k} accepted");
+            assert_eq!(state, saved, "case {k} changed the state");
+        }
+        // And the controller still works afterwards.
+        ctl.update(&mut state, &mut scratch, &good, &target, None, 0.05)
+            .unwrap();
+    }
+
+    /// A random rotation from a random rotation vector.
+    fn rotation(w: [f64; 3]) -> nalgebra::Matrix3<f64> {
+        so3::exp(&Vector3::new(w[0], w[1], w[2]))
+    }
+
+    #[test]
+    fn hostile_measurements_never_become_bad_commands() {
+        for model in [ControlModel::Puj, ControlModel::Pcc] {
+            let mut c = config(Task::Pose, model, Parametrization::Paper);
+            c.controller.ki = 0.5;
+            c.controller.kd = 0.1;
+            let ctl = TaskSpaceController::from_config(&c).unwrap();
+            let (lo, hi) = ctl.actuation().limits();
+            let rate = c.controller.max_pressure_rate_pa_s;
+            let scale = prop_oneof![
+                Just(0.1),
+                Just(1.0),
+                Just(1e3),
+                Just(1e150),
+                Just(1e300),
+                Just(f64::MAX)
+            ];
+            let entry = prop_oneof![
+                20 => -1.0..1.0f64,
+                1 => Just(f64::NAN),
+                1 => Just(f64::INFINITY),
+                1 => Just(f64::NEG_INFINITY),
+            ];
+            let frame = (
+                proptest::array::uniform3(-4.0..4.0f64),
+                proptest::array::uniform3(entry.clone()),
+                scale.clone(),
+                0.0..1.0f64,
+            );
+            let strat = (
+                proptest::collection::vec(frame, 5),
+                proptest::array::uniform3(-1.0..1.0f64),
+                proptest::array::uniform3(-4.0..4.0f64),
+                prop_oneof![Just(1e-4), Just(0.05), Just(0.5), 1e-6..1.0f64],
+                1..6usize,
+            );
+            let mut r = runner(3000, 11);
+            r.run(&strat, |(fs, tp, tw, dt, ticks)| {
+                let frames: Vec<Pose> = fs
+                    .iter()
+                    .map(|(w, p, s, skew)| {
+                        let mut m = rotation(*w);
+                        if *skew > 0.9 {
+                            m[(0, 1)] += skew - 0.9;
+                        }
+                        so3::pose(m, Vector3::new(p[0], p[1], p[2]) * *s)
+                    })
+                    .collect();
+                let target =
+                    Target::Pose(so3::pose(rotation(tw), Vector3::new(tp[0], tp[1], tp[2])));
+                let mut state = ctl.state();
+                let mut scratch = ctl.scratch();
+                for _ in 0..ticks {
+                    let before = state.clone();
+                    match ctl.update(&mut state, &mut scratch, &frames, &target, None, dt) {
+                        Ok(_) => {
+                            for (a, b) in before.pressures.iter().zip(&state.pressures) {
+                                prop_assert!(Actuation::constraint_residual(*b).abs() < 1e-6);
+                                for j in 0..4 {
+                                    prop_assert!(b[j].is_finite());
+                                    prop_assert!(b[j] >= lo && b[j] <= hi, "{b:?}");
+                                    prop_assert!(
+                                        (a[j] - b[j]).abs() <= rate * dt * (1.0 + 1e-12) + 1e-9
+                                    );
+                                }
+                            }
+                            prop_assert!(
+                                state.integral.iter().all(|v| v.is_finite()
+                                    && v.abs() <= c.controller.integral_limit + 1e-15)
+                            );
+                        }
+                        Err(_) => prop_assert_eq!(&state, &before),
+                    }
+                }
+                Ok(())
+            })
+            .unwrap();
+        }
+    }
+
+    #[test]
+    fn config_keys_are_named() {
+        let base = "[arm]\nsegments = 2\n[controller]\n";
+        let c = Config::from_toml(&format!(
+            "{base}kp = 1.5\ntask = \"pose\"\nmodel = \"pcc\"\n"
+        ))
+        .unwrap();
+        assert_eq!(c.controller.kp, 1.5);
+        assert_eq!(c.controller.task, Task::Pose);
+        assert_eq!(c.controller.model, ControlModel::Pcc);
+        let c = Config::from_toml(&format!("{base}stiffness = [50, 60, 70000]\n")).unwrap();
+        assert_eq!(c.controller.stiffness, Stiffness::All([50.0, 60.0, 7e4]));
+        let c = Config::from_toml(&format!(
+            "{base}stiffness = [[50, 60, 70000], [40.0, 40.0, 6e4]]\n"
+        ))
+        .unwrap();
+        assert_eq!(c.controller.stiffness_per_segment(2)[1], [40.0, 40.0, 6e4]);
+        for (text, key) in [
+            ("kp = -1\n", "controller.kp"),
+            ("rate_hz = 0\n", "controller.rate_hz"),
+            ("stiffness = [1, 0, 3]\n", "controller.stiffness[1]"),
+            ("stiffness = [[1, 2, 3]]\n", "controller.stiffness"),
+            ("damping = -0.1\n", "controller.damping"),
+            (
+                "max_pressure_rate_pa_s = 0\n",
+                "controller.max_pressure_rate_pa_s",
+            ),
+            ("orientation_weight = 0\n", "controller.orientation_weight"),
+            ("kpp = 1\n", "kpp"),
+            ("task = \"orientation\"\n", "task"),
+        ] {
+            let e = Config::from_toml(&format!("{base}{text}")).unwrap_err();
+            assert!(e.to_string().contains(key), "{text}: {e}");
+        }
+        let c = Config::with_segments(3, Parametrization::Paper).unwrap();
+        assert_eq!(Config::from_toml(&c.to_toml()).unwrap(), c);
+    }
+}

@@ -1,0 +1,244 @@
+//! `puj.TaskSpaceController`: the eq. (5) controller from Python, one call per tick.
+//!
+//! Only conversion lives here. The tick is a few hundred nanoseconds of Rust, so the GIL is kept
+//! (releasing it would cost more than the work); frames are read straight from the numpy buffer
+//! into preallocated poses.
+
+use std::sync::Mutex;
+
+use nalgebra::{Vector3, Vector6};
+use numpy::{PyArrayDyn, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+
+use puj_core::Pose;
+use puj_core::control::{ControllerState, Scratch, StepInfo, Target, TaskSpaceController};
+
+use crate::convert::{IntoPy, array, new_array, read_pose, shape_error, with_slice};
+
+struct Inner {
+    state: ControllerState,
+    scratch: Scratch,
+    poses: Vec<Pose>,
+    last: StepInfo,
+}
+
+/// The PUJ (or PCC baseline) task-space controller of paper eq. (5), with its state.
+#[pyclass(name = "TaskSpaceController", module = "puj._core", frozen)]
+pub struct PyTaskSpaceController {
+    ctl: TaskSpaceController,
+    inner: Mutex<Inner>,
+}
+
+impl PyTaskSpaceController {
+    fn with_inner<R>(&self, f: impl FnOnce(&mut Inner) -> R) -> R {
+        let mut guard = match self.inner.lock() {
+            Ok(g) => g,
+            Err(poisoned) => poisoned.into_inner(),
+        };
+        f(&mut guard)
+    }
+}
+
+/// `target`: a position (3,) or a pose (4, 4), in the frames' world frame.
+fn read_target(obj: &Bound<'_, PyAny>, tolerance: f64) -> PyResult<Target> {
+    let a = array(obj, "target")?;
+    match a.shape() {
+        [3] => with_slice(&a, |s| Target::Position(Vector3::new(s[0], s[1], s[2]))),
+        [4, 4] => Ok(Target::Pose(
+            with_slice(&a, |s| read_pose(s, tolerance, "target", 0))?.py()?,
+        )),
+        other => Err(shape_error("target", "(3,) or (4, 4)", other)),
+    }
+}
+
+/// `target_velocity`: linear (3,) or linear + angular (6,), m/s and rad/s.
+fn read_velocity(obj: &Bound<'_, PyAny>) -> PyResult<Vector6<f64>> {
+    let a = array(obj, "target_velocity")?;
+    match a.shape() {
+        [3] => with_slice(&a, |s| Vector6::new(s[0], s[1], s[2], 0.0, 0.0, 0.0)),
+        [6] => with_slice(&a, |s| Vector6::from_column_slice(s)),
+        other => Err(shape_error("target_velocity", "(3,) or (6,)", other)),
+    }
+}
+
+#[pymethods]
+impl PyTaskSpaceController {
+    /// Builds the controller from `config` (a `Config`, a TOML path, or None for the defaults):
+    /// `[arm]`, `[estimation]`, `[actuation]` and `[controller]`.
+    #[new]
+    #[pyo3(signature = (config=None))]
+    fn new(config: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let c = crate::config::resolve(config, None, None)?;
+        let ctl = TaskSpaceController::from_config(&c).py()?;
+        let inner = Inner {
+            state: ctl.state(),
+            scratch: ctl.scratch(),
+            poses: vec![Pose::identity(); ctl.n_segments() + 1],
+            last: StepInfo::default(),
+        };
+        Ok(Self {
+            ctl,
+            inner: Mutex::new(inner),
+        })
+    }
+
+    /// Back to rest: zero pressures and torques, empty integral and derivative memory.
+    fn reset(&self) {
+        self.with_inner(|i| {
+            i.state.reset();
+            i.last = StepInfo::default();
+        });
+    }
+
+    /// One control tick. `frames` (n+1, 4, 4) as measured (any world frame), `target` a tip
+    /// position (3,) or pose (4, 4) in that frame, `dt` the measured period (s, in (0, 1]),
+    /// `target_velocity` an optional feed-forward (3,) or (6,) (m/s, rad/s). Returns the
+    /// chamber pressures (n, 4) in Pa, order p1..p4. Bad input raises ValueError and leaves
+    /// the controller's state unchanged.
+    #[pyo3(signature = (frames, target, dt, target_velocity=None))]
+    fn update<'py>(
+        &self,
+        py: Python<'py>,
+        frames: &Bound<'py, PyAny>,
+        target: &Bound<'py, PyAny>,
+        dt: f64,
+        target_velocity: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let n = self.ctl.n_segments();
+        let tol = self.ctl.estimator().orthonormality_tolerance;
+        let fa = array(frames, "frames")?;
+        if fa.shape() != [n + 1, 4, 4] {
+            return Err(shape_error(
+                "frames",
+                &format!("({}, 4, 4)", n + 1),
+                fa.shape(),
+            ));
+        }
+        let target = read_target(target, tol)?;
+        let velocity = match target_velocity {
+            None => None,
+            Some(v) if v.is_none() => None,
+            Some(v) => Some(read_velocity(v)?),
+        };
+        self.with_inner(|inner| -> PyResult<_> {
+            with_slice(&fa, |s| -> Result<(), puj_core::Error> {
+                for (i, p) in inner.poses.iter_mut().enumerate() {
+                    *p = read_pose(&s[16 * i..16 * i + 16], tol, "frames", i)?;
+                }
+                Ok(())
+            })?
+            .py()?;
+            inner.last = self
+                .ctl
+                .update(
+                    &mut inner.state,
+                    &mut inner.scratch,
+                    &inner.poses,
+                    &target,
+                    velocity.as_ref(),
+                    dt,
+                )
+                .py()?;
+            new_array(py, &[n, 4], |o| {
+                for (p, chunk) in inner.state.pressures.iter().zip(o.chunks_exact_mut(4)) {
+                    chunk.copy_from_slice(p);
+                }
+            })
+        })
+    }
+
+    /// Number of segments n.
+    #[getter]
+    fn n_segments(&self) -> usize {
+        self.ctl.n_segments()
+    }
+
+    /// Nominal control rate (Hz) from `[controller] rate_hz`.
+    #[getter]
+    fn rate_hz(&self) -> f64 {
+        self.ctl.config().rate_hz
+    }
+
+    /// `"position"` or `"pose"`.
+    #[getter]
+    fn task(&self) -> &'static str {
+        self.ctl.config().task.name()
+    }
+
+    /// `"puj"` or `"pcc"` (the baseline).
+    #[getter]
+    fn model(&self) -> &'static str {
+        self.ctl.config().model.name()
+    }
+
+    /// `(p_min, p_max)` of the commands (Pa).
+    #[getter]
+    fn pressure_limits(&self) -> (f64, f64) {
+        self.ctl.actuation().limits()
+    }
+
+    /// The last command (n, 4) in Pa (zeros after reset).
+    #[getter]
+    fn pressures<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let n = self.ctl.n_segments();
+        self.with_inner(|i| {
+            new_array(py, &[n, 4], |o| {
+                for (p, chunk) in i.state.pressures.iter().zip(o.chunks_exact_mut(4)) {
+                    chunk.copy_from_slice(p);
+                }
+            })
+        })
+    }
+
+    /// Accumulated generalized forces (n, 3): `(τ_y, τ_x, F_z)` per segment (N·m, N·m, N).
+    #[getter]
+    fn torques<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let n = self.ctl.n_segments();
+        self.with_inner(|i| {
+            new_array(py, &[n, 3], |o| {
+                for (t, chunk) in i.state.torques.iter().zip(o.chunks_exact_mut(3)) {
+                    chunk.copy_from_slice(t);
+                }
+            })
+        })
+    }
+
+    /// `∫e dt` (6,) in the base frame (m·s, rad·s).
+    #[getter]
+    fn integral<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        self.with_inner(|i| new_array(py, &[6], |o| o.copy_from_slice(i.state.integral.as_slice())))
+    }
+
+    /// Completed ticks since the last reset.
+    #[getter]
+    fn ticks(&self) -> u64 {
+        self.with_inner(|i| i.state.ticks)
+    }
+
+    /// Whether the last command hit a pressure or slew-rate limit.
+    #[getter]
+    fn saturated(&self) -> bool {
+        self.with_inner(|i| i.state.saturated)
+    }
+
+    /// Tip position error of the last successful tick (m).
+    #[getter]
+    fn position_error_m(&self) -> f64 {
+        self.with_inner(|i| i.last.position_error_m)
+    }
+
+    /// Tip orientation error of the last successful tick (rad; 0 for position targets).
+    #[getter]
+    fn orientation_error_rad(&self) -> f64 {
+        self.with_inner(|i| i.last.orientation_error_rad)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "TaskSpaceController(segments={}, model={:?}, task={:?})",
+            self.ctl.n_segments(),
+            self.ctl.config().model.name(),
+            self.ctl.config().task.name()
+        )
+    }
+}
