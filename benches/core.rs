@@ -108,16 +108,17 @@ fn kinematics(c: &mut Criterion) {
         arm.forward(&q, &mut data).unwrap();
         let frames: Vec<Pose> = data.frames.clone();
         let mut q_est = vec![0.0; arm.dof()];
+        arm.estimate_into(&frames, &mut q_est).unwrap();
+        assert!(
+            q_est.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-9),
+            "estimate(forward(q)) != q for {p:?}"
+        );
         c.bench_function(&format!("estimate/{}", name(p)), |b| {
             b.iter(|| {
                 arm.estimate_into(black_box(&frames), &mut q_est).unwrap();
                 black_box(&q_est);
             })
         });
-        assert!(
-            q_est.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-9),
-            "estimate(forward(q)) != q for {p:?}"
-        );
     }
 }
 

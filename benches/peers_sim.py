@@ -19,7 +19,6 @@ import math
 import time
 
 import numpy as np
-
 import puj
 from puj.sim import SoftArmSim
 
@@ -157,7 +156,9 @@ def main() -> None:
         f"PyElastica: dt {dt_e:.3e} s, {el_steps} steps, {1e6 * el_wall / el_steps:.2f} us/step, "
         f"{per_el:.4f} s wall per simulated s"
     )
-    print(f"speed ratio per simulated second (PyElastica / puj): {per_el / per_puj:.1f}x (goal >= 7x)")
+    print(
+        f"speed ratio per simulated second (PyElastica / puj): {per_el / per_puj:.1f}x (goal >= 7x)"
+    )
 
 
 if __name__ == "__main__":

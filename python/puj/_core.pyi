@@ -42,6 +42,7 @@ class Config:
     def default(segments: int = 4, parametrization: str = "paper") -> Config: ...
     @staticmethod
     def paper_arm() -> Config: ...
+    def merged(self, fragment: str) -> Config: ...
     def to_toml(self) -> str: ...
     @property
     def segments(self) -> int: ...
@@ -141,8 +142,10 @@ class TaskSpaceController:
     def __new__(
         cls, config: Config | str | os.PathLike[str] | None = None
     ) -> TaskSpaceController: ...
-    def reset(self) -> None:
-        """Back to rest: zero pressures and torques, empty integral and derivative memory."""
+    def reset(self, pressures: ArrayLike | None = None) -> None:
+        """Back to rest, or to holding ``pressures`` (n, 4) in Pa with their torques."""
+    def torques_of(self, pressures: ArrayLike) -> _F64:
+        """(τ_y, τ_x, F_z) per segment (n, 3) produced by pressures (n, 4), paper eq. (7)."""
     def update(
         self,
         frames: ArrayLike,

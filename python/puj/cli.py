@@ -1,4 +1,9 @@
-"""The ``puj`` command line: ``puj experiment NAME --out DIR [--quick]`` and friends."""
+"""The ``puj`` command line.
+
+  puj demo                                   the main job: star tracking on the simulated arm
+  puj experiment NAME --out DIR [--quick]    one of the paper's studies (see --help)
+  puj calibrate [--out FILE]                 fit the stiffness K on the (simulated) arm
+"""
 
 from __future__ import annotations
 
@@ -7,31 +12,69 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 
 def _experiment(args: argparse.Namespace) -> int:
     from .experiments import get
 
     run = get(args.name)
     summary = run(Path(args.out), quick=args.quick, config=args.config)
-    print(f"\nwrote {args.out}/summary.json ({summary.get('wall_time_s', 0.0):.1f} s)")
     report = Path(args.out) / "report.md"
     if report.is_file():
         print(report.read_text())
+    print(f"wrote {args.out}/summary.json ({summary.get('wall_time_s', 0.0):.1f} s)")
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from . import demo
+
+    summary = demo.run(Path(args.out), config=args.config)
+    print()
+    print(demo.main_summary(summary, Path(args.out)))
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from . import calibration
+
+    result = calibration.run(Path(args.out), quick=args.quick, config=args.config)
+    np.set_printoptions(precision=4, suppress=True)
+    print("\nfitted stiffness per segment (k_θ1 N·m/rad, k_θ2 N·m/rad, k_d N/m):")
+    print(result["stiffness"])
+    print("R² of the fits:")
+    print(result["r2"])
+    print(f"\nwrote {args.out}; use it with Config.load(...).merged(open('{args.out}').read())")
     return 0
 
 
 def parser() -> argparse.ArgumentParser:
     from .experiments import EXPERIMENTS
 
-    p = argparse.ArgumentParser(prog="puj", description=__doc__)
+    p = argparse.ArgumentParser(prog="puj", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
+    config = {"type": Path, "default": None,
+              "help": "configuration TOML (default: the shipped paper arm)"}
+
+    d = sub.add_parser("demo", help="track a star with an unknown 200 g load (simulated arm)")
+    d.add_argument("--out", default="puj-demo", help="output directory (default ./puj-demo)")
+    d.add_argument("--config", **config)
+    d.set_defaults(func=_demo)
+
     e = sub.add_parser("experiment", help="run one of the paper's studies on the simulated arm")
     e.add_argument("name", choices=sorted(EXPERIMENTS))
     e.add_argument("--out", required=True, help="output directory")
     e.add_argument("--quick", action="store_true", help="coarser and shorter (for tests)")
-    e.add_argument("--config", type=Path, default=None,
-                   help="configuration TOML (default: the shipped paper arm)")
+    e.add_argument("--config", **config)
     e.set_defaults(func=_experiment)
+
+    c = sub.add_parser("calibrate", help="fit the diagonal stiffness K (simulated arm)")
+    c.add_argument("--out", default="calibration.toml", help="TOML fragment to write")
+    c.add_argument("--quick", action="store_true", help="shorter settling (for tests)")
+    c.add_argument("--config", **config)
+    c.set_defaults(func=_calibrate)
     return p
 
 

@@ -145,6 +145,18 @@ class SimulatedArm:
     def true_frames(self) -> F64:
         return self.sim.frames()
 
+    def set_loads(
+        self,
+        tip_mass_kg: float | None = None,
+        tip_spring: tuple[tuple[float, float, float], float] | None = None,
+    ) -> None:
+        """Changes the (unknown to the controller) loads mid-run: a tip mass (kg) and/or a
+        spring ``(anchor (3,) m, stiffness N/m)`` pulling the tip towards its anchor."""
+        if tip_mass_kg is not None:
+            self.tip_mass_kg = tip_mass_kg
+        self.tip_spring = tip_spring
+        self.sim.set_loads(tip_mass=self.tip_mass_kg, tip_spring=self.tip_spring)
+
 
 class Controller(Protocol):
     def update(self, frames: F64, target: F64, dt: float,

@@ -337,6 +337,17 @@ fn within(key: &str, v: f64, min: f64, max: f64) -> Result<()> {
     }
 }
 
+fn merge_tables(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_tables(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
 /// The text of `configs/paper_arm.toml`.
 pub const PAPER_ARM_TOML: &str = include_str!("../../../configs/paper_arm.toml");
 
@@ -368,6 +379,17 @@ impl Config {
     /// compiled in).
     pub fn paper_arm() -> Self {
         Self::from_toml(PAPER_ARM_TOML).unwrap_or_default()
+    }
+
+    /// This configuration with the keys of a TOML `fragment` laid over it (tables merge key by
+    /// key; other values replace), validated like a file. E.g. `"[controller]\nmodel = \"pcc\""`.
+    pub fn merged(&self, fragment: &str) -> Result<Self> {
+        let over: toml::Table =
+            toml::from_str(fragment).map_err(|e| Error::Config(e.to_string()))?;
+        let mut base: toml::Table =
+            toml::from_str(&self.to_toml()).map_err(|e| Error::Config(e.to_string()))?;
+        merge_tables(&mut base, over);
+        Self::from_toml(&toml::to_string(&base).map_err(|e| Error::Config(e.to_string()))?)
     }
 
     /// Serializes back to TOML.
@@ -572,6 +594,17 @@ mod tests {
         let c = Config::from_toml(PAPER_ARM_TOML).unwrap();
         assert_eq!(c, Config::paper_arm());
         assert_eq!(c.segment_lengths(), vec![0.15; 4]);
+    }
+
+    #[test]
+    fn merged_overrides_only_the_given_keys() {
+        let c = Config::paper_arm();
+        let m = c.merged("[estimation]\nepsilon_rad = 0.01\n").unwrap();
+        assert_eq!(m.estimation.epsilon_rad, 0.01);
+        assert_eq!(m.estimation.method, c.estimation.method);
+        assert_eq!(m.material, c.material);
+        let e = c.merged("[estimation]\nepsilonrad = 0.01\n").unwrap_err();
+        assert!(e.to_string().contains("epsilonrad"), "{e}");
     }
 
     #[test]

@@ -343,6 +343,39 @@ impl ControllerState {
         self.ticks = 0;
     }
 
+    /// Back to rest, then holding `pressures` (n × `[p1..p4]`, Pa) as the last command with
+    /// the torques they produce, so that a loop can take over an arm that is already
+    /// inflated. Pressures must lie within the actuation limits and keep `p1 + p4 = p2 + p3`.
+    pub fn start_from(&mut self, actuation: &Actuation, pressures: &[[f64; 4]]) -> Result<()> {
+        check_len("pressures", pressures.len(), self.pressures.len())?;
+        let (lo, hi) = actuation.limits();
+        for (i, p) in pressures.iter().enumerate() {
+            for (k, v) in p.iter().enumerate() {
+                if !(v.is_finite() && *v >= lo && *v <= hi) {
+                    return Err(Error::OutOfRange {
+                        argument: "pressures",
+                        index: format!("[{i}, {k}]"),
+                        value: *v,
+                        min: lo,
+                        max: hi,
+                    });
+                }
+            }
+            let r = Actuation::constraint_residual(*p);
+            if r.abs() > 1e-9 * hi.max(1.0) {
+                return Err(Error::Incompatible(format!(
+                    "pressures[{i}] break p1 + p4 = p2 + p3 by {r:.3e} Pa"
+                )));
+            }
+        }
+        self.reset();
+        for (i, p) in pressures.iter().enumerate() {
+            self.pressures[i] = *p;
+            self.torques[i] = actuation.torque(*p);
+        }
+        Ok(())
+    }
+
     /// Copies `other` into `self` without reallocating when the sizes match.
     fn copy_from(&mut self, other: &Self) {
         self.integral = other.integral;

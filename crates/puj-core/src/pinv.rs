@@ -125,69 +125,67 @@ impl DampedLeastSquares {
         Ok(())
     }
 
-    /// `A = J Jᵀ` on the active rows (inactive rows and columns zero), and the active count.
+    /// Factorizes `JJᵀ + λ²I` on the active rows; returns the Gram matrix with the inverse of
+    /// its Cholesky factor, λ and σ_min. σ_min is exact when it is below σ₀; otherwise σ₀ (a lower bound)
+    /// is returned, as λ = 0 then.
     #[inline]
-    fn gram(j: &Matrix6xX<f64>, active: &[bool; 6]) -> (Matrix6<f64>, usize) {
-        let mut a = Matrix6::zeros();
-        for r in 0..6 {
-            if !active[r] {
-                continue;
-            }
-            for c in r..6 {
-                if !active[c] {
-                    continue;
-                }
-                let v = j.row(r).dot(&j.row(c));
-                a[(r, c)] = v;
-                a[(c, r)] = v;
-            }
-        }
-        (a, active.iter().filter(|b| **b).count())
-    }
-
-    /// The damping λ for a Gram matrix with `m` active rows.
-    #[inline]
-    fn damping_for(&self, a: &Matrix6<f64>, m: usize) -> (f64, f64) {
-        let mut ev = a.symmetric_eigenvalues();
-        ev.as_mut_slice().sort_unstable_by(|x, y| y.total_cmp(x));
-        let smin = ev[m.saturating_sub(1)].max(0.0).sqrt();
-        let s0 = self.singular_threshold;
-        let l2 = if smin < s0 {
-            self.damping * self.damping * (1.0 - (smin / s0).powi(2))
-        } else {
-            0.0
-        };
-        (l2.sqrt(), smin)
-    }
-
-    /// Factorizes `JJᵀ + λ²I` (inactive rows → identity); returns the factor, λ and σ_min.
-    #[inline]
-    fn factor(
-        &self,
-        j: &Matrix6xX<f64>,
-        active: &[bool; 6],
-    ) -> Result<(nalgebra::Cholesky<f64, nalgebra::U6>, f64, f64)> {
-        if let Some(k) = j.iter().position(|v| !v.is_finite()) {
+    fn factor(&self, j: &Matrix6xX<f64>, active: &[bool; 6]) -> Result<(Gram, f64, f64)> {
+        // One branch-free pass over the contiguous storage (an integer OR of "exponent all
+        // ones" vectorizes; nalgebra's matrix iterator does not), then locate the culprit.
+        let data = j.as_slice();
+        if !all_finite(data)
+            && let Some(k) = data.iter().position(|v| !v.is_finite())
+        {
             return Err(Error::NonFinite {
                 argument: "J",
                 index: format!("[{}, {}]", k % 6, k / 6),
-                value: j[k],
+                value: data[k],
             });
         }
-        let (mut a, m) = Self::gram(j, active);
-        if m == 0 {
+        let s0 = self.singular_threshold;
+        let mut g = Gram::new(j, active, s0 * s0);
+        if g.m == 0 {
             return Err(Error::Incompatible("no active task rows".into()));
         }
-        let (lambda, smin) = self.damping_for(&a, m);
-        for r in 0..6 {
-            a[(r, r)] += if active[r] { lambda * lambda } else { 1.0 };
+        // Try λ = 0 first: factor A itself. tr(A⁻¹) = ‖L⁻¹‖²_F = Σ 1/λᵢ ≥ 1/λ_min, so
+        // tr(A⁻¹)·σ₀² ≤ 1 proves σ_min ≥ σ₀ (λ = 0 exactly) with the factor the inverse needs
+        // anyway: the common, well-conditioned case costs one 6×6 Cholesky and no eigenvalue.
+        let undamped = cholesky6(&g.a, 0.0).map(|l| lower_inverse6(&l));
+        if let Some(w) = undamped
+            && (s0 == 0.0 || w.norm_squared() * s0 * s0 <= 1.0)
+        {
+            g.w = w;
+            return Ok((g, 0.0, s0));
         }
-        let chol = a.cholesky().ok_or_else(|| {
-            Error::Incompatible(format!(
-                "J Jᵀ is singular (σ_min = {smin:.3e}) and damping is zero"
-            ))
-        })?;
-        Ok((chol, lambda, smin))
+        let smin = if s0 > 0.0 {
+            g.smallest_eigenvalue().max(0.0).sqrt()
+        } else {
+            0.0
+        };
+        // λ² is continuous at σ_min = σ₀ (it is 0 there), so the boundary needs no care.
+        let lambda = if smin < s0 {
+            (self.damping * self.damping * (1.0 - (smin / s0).powi(2))).sqrt()
+        } else {
+            0.0
+        };
+        let w = match (lambda > 0.0, undamped) {
+            (false, Some(w)) => Some(w),
+            _ => cholesky6(&g.a, lambda * lambda).map(|l| lower_inverse6(&l)),
+        };
+        match w {
+            Some(w) => g.w = w,
+            None => {
+                let smin = if s0 > 0.0 {
+                    smin
+                } else {
+                    g.smallest_eigenvalue().max(0.0).sqrt()
+                };
+                return Err(Error::Incompatible(format!(
+                    "J Jᵀ is singular (σ_min = {smin:.3e}) and damping is zero"
+                )));
+            }
+        }
+        Ok((g, lambda, smin))
     }
 
     /// `dq = J†·u` on the active rows (inactive entries of `u` are ignored); returns λ used.
@@ -201,22 +199,24 @@ impl DampedLeastSquares {
     ) -> Result<f64> {
         check_len("dq", dq.len(), j.ncols())?;
         check_finite("u", u.as_slice())?;
-        let (chol, lambda, _) = self.factor(j, active)?;
+        let (g, lambda, _) = self.factor(j, active)?;
         let mut y = *u;
         for r in 0..6 {
             if !active[r] {
                 y[r] = 0.0;
             }
         }
-        chol.solve_mut(&mut y);
-        for (k, d) in dq.iter_mut().enumerate() {
-            *d = j.column(k).dot(&y);
+        // y = (A + λ²I)⁻¹ u = Wᵀ (W u) with W = L⁻¹ (inactive rows are decoupled and their
+        // right-hand side is zero, so they stay zero).
+        let y = g.w.tr_mul(&(g.w * y));
+        for (d, col) in dq.iter_mut().zip(j.as_slice().chunks_exact(6)) {
+            *d = Vector6::from_column_slice(col).dot(&y);
         }
         Ok(lambda)
     }
 
     /// The whole damped pseudo-inverse `J† = Jᵀ(JJᵀ + λ²I)⁻¹` (n×6) into `out`; returns λ.
-    /// No allocation.
+    /// Columns of inactive rows are zero. No allocation.
     pub fn pinv_into(
         &self,
         j: &Matrix6xX<f64>,
@@ -224,26 +224,194 @@ impl DampedLeastSquares {
         out: &mut MatrixXx6<f64>,
     ) -> Result<f64> {
         check_len("out rows", out.nrows(), j.ncols())?;
-        let (chol, lambda, _) = self.factor(j, active)?;
-        let mut inv = chol.inverse();
-        for r in 0..6 {
-            if !active[r] {
-                inv.row_mut(r).fill(0.0);
-                inv.column_mut(r).fill(0.0);
+        let (g, lambda, _) = self.factor(j, active)?;
+        let mut inv = g.w.tr_mul(&g.w);
+        for (r, _) in active.iter().enumerate().filter(|(_, on)| !**on) {
+            inv.row_mut(r).fill(0.0);
+            inv.column_mut(r).fill(0.0);
+        }
+        // Row k of J† is (inv · J[:, k])ᵀ (inv is symmetric); `out` is column-major n×6.
+        let n = j.ncols();
+        let o = out.as_mut_slice();
+        for (k, col) in j.as_slice().chunks_exact(6).enumerate() {
+            let v = inv * Vector6::from_column_slice(col);
+            for c in 0..6 {
+                o[c * n + k] = v[c];
             }
         }
-        // out = Jᵀ · inv
-        out.gemm_tr(1.0, j, &inv, 0.0);
         Ok(lambda)
     }
 
-    /// Smallest singular value of the active rows of `J`.
+    /// Smallest singular value of the active rows of `J` (0 when no row is active).
     pub fn smallest_singular_value(j: &Matrix6xX<f64>, active: &[bool; 6]) -> f64 {
-        let (a, m) = Self::gram(j, active);
-        let mut ev = a.symmetric_eigenvalues();
-        ev.as_mut_slice().sort_unstable_by(|x, y| y.total_cmp(x));
-        ev[m.saturating_sub(1)].max(0.0).sqrt()
+        let g = Gram::new(j, active, 0.0);
+        if g.m == 0 {
+            return 0.0;
+        }
+        g.smallest_eigenvalue().max(0.0).sqrt()
     }
+}
+
+/// The Gram matrix `A = J Jᵀ` of the active rows. Inactive rows and columns are zero except
+/// their diagonal, which holds a value above every active eigenvalue (and above the shift
+/// σ₀²), so the spectrum is the active one plus that value, the factorizations stay decoupled
+/// and the smallest eigenvalue is the active rows' smallest.
+#[derive(Debug, Clone, Copy)]
+struct Gram {
+    a: Matrix6<f64>,
+    /// `L⁻¹` of the Cholesky factor `L Lᵀ = A + λ²I`, filled by [`DampedLeastSquares::factor`].
+    w: Matrix6<f64>,
+    m: usize,
+    /// Trace of the active block (≥ its largest eigenvalue).
+    trace: f64,
+}
+
+impl Gram {
+    #[inline]
+    fn new(j: &Matrix6xX<f64>, active: &[bool; 6], shift: f64) -> Self {
+        // Upper triangle of Σ_k j_k j_kᵀ over the contiguous column-major storage (21 scalar
+        // accumulators: no bounds checks, no redundant lower half).
+        let mut acc = [0.0f64; 21];
+        for col in j.as_slice().chunks_exact(6) {
+            let mut i = 0;
+            for r in 0..6 {
+                for c in r..6 {
+                    acc[i] += col[r] * col[c];
+                    i += 1;
+                }
+            }
+        }
+        let mut a = Matrix6::zeros();
+        let mut i = 0;
+        for r in 0..6 {
+            for c in r..6 {
+                a[(r, c)] = acc[i];
+                a[(c, r)] = acc[i];
+                i += 1;
+            }
+        }
+        let m = active.iter().filter(|b| **b).count();
+        let mut trace = 0.0;
+        for r in 0..6 {
+            if active[r] {
+                trace += a[(r, r)];
+            }
+        }
+        if m < 6 {
+            let pad = 2.0 * trace + shift + 1.0;
+            for r in 0..6 {
+                if !active[r] {
+                    a.row_mut(r).fill(0.0);
+                    a.column_mut(r).fill(0.0);
+                    a[(r, r)] = pad;
+                }
+            }
+        }
+        Self {
+            a,
+            w: Matrix6::zeros(),
+            m,
+            trace,
+        }
+    }
+
+    /// Smallest eigenvalue of the active block (symmetric positive semidefinite up to
+    /// rounding).
+    ///
+    /// Newton's method on the characteristic polynomial `p(μ) = det(A − μI)` started below the
+    /// spectrum: `μ ← μ + 1 / tr((A − μI)⁻¹)`, with `tr((A − μI)⁻¹) = ‖L⁻¹‖²_F` from the
+    /// Cholesky factor `L`. Because every root is real, the iterates increase monotonically and
+    /// never pass the smallest root (`1/Σᵢ 1/(λᵢ − μ) ≤ λ_min − μ`), converging quadratically
+    /// once λ_min is separated from λ₂. If the iteration stalls (a tight cluster of small
+    /// eigenvalues) the full symmetric eigen-decomposition is used instead.
+    fn smallest_eigenvalue(&self) -> f64 {
+        let trace = self.trace;
+        if !trace.is_finite() {
+            return f64::NAN;
+        }
+        if trace <= 0.0 {
+            return 0.0;
+        }
+        // Start just below zero (A ⪰ 0): A − μ₀I is then safely positive definite.
+        let tiny = trace * 1e-12;
+        let mut mu = -tiny;
+        for _ in 0..40 {
+            let Some(l) = cholesky6(&self.a, -mu) else {
+                // Within rounding of λ_min; at the start only for an indefinite A.
+                return if mu > -tiny {
+                    mu
+                } else {
+                    self.eigen_fallback()
+                };
+            };
+            let w = lower_inverse6(&l);
+            let step = 1.0 / w.norm_squared();
+            mu += step;
+            if step <= 1e-15 * trace + 1e-13 * mu.abs() {
+                return mu;
+            }
+        }
+        self.eigen_fallback()
+    }
+
+    #[cold]
+    fn eigen_fallback(&self) -> f64 {
+        self.a.symmetric_eigenvalues().min()
+    }
+}
+
+/// Whether no entry is NaN or ±∞ (exponent bits all ones), without early exit.
+#[inline]
+fn all_finite(data: &[f64]) -> bool {
+    const EXP: u64 = 0x7FF0_0000_0000_0000;
+    let bad = data
+        .iter()
+        .fold(0u64, |acc, v| acc | u64::from(v.to_bits() & EXP == EXP));
+    bad == 0
+}
+
+/// Lower Cholesky factor of `a + shift·I` (symmetric 6×6); `None` unless every pivot is
+/// positive and finite.
+#[inline(always)]
+fn cholesky6(a: &Matrix6<f64>, shift: f64) -> Option<Matrix6<f64>> {
+    let mut l = Matrix6::zeros();
+    for c in 0..6 {
+        let mut d = a[(c, c)] + shift;
+        for k in 0..c {
+            d -= l[(c, k)] * l[(c, k)];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return None;
+        }
+        let d = d.sqrt();
+        l[(c, c)] = d;
+        let inv = 1.0 / d;
+        for r in c + 1..6 {
+            let mut s = a[(r, c)];
+            for k in 0..c {
+                s -= l[(r, k)] * l[(c, k)];
+            }
+            l[(r, c)] = s * inv;
+        }
+    }
+    Some(l)
+}
+
+/// `L⁻¹` of a lower-triangular 6×6 with positive diagonal, by forward substitution.
+#[inline(always)]
+fn lower_inverse6(l: &Matrix6<f64>) -> Matrix6<f64> {
+    let mut w = Matrix6::zeros();
+    for c in 0..6 {
+        w[(c, c)] = 1.0 / l[(c, c)];
+        for r in c + 1..6 {
+            let mut s = 0.0;
+            for k in c..r {
+                s -= l[(r, k)] * w[(k, c)];
+            }
+            w[(r, c)] = s / l[(r, r)];
+        }
+    }
+    w
 }
 
 #[cfg(test)]
@@ -316,5 +484,128 @@ mod tests {
         for k in 0..9 {
             assert!((dq[k] - expect[k]).abs() < 1e-10);
         }
+    }
+    /// Reference: the smallest eigenvalue by nalgebra's full symmetric eigen-decomposition.
+    fn reference_smallest(j: &Matrix6xX<f64>, active: &[bool; 6]) -> f64 {
+        let rows: Vec<usize> = (0..6).filter(|r| active[*r]).collect();
+        let a = DMatrix::from_fn(rows.len(), rows.len(), |r, c| {
+            j.row(rows[r]).dot(&j.row(rows[c]))
+        });
+        a.symmetric_eigenvalues().min().max(0.0).sqrt()
+    }
+
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    #[test]
+    fn smallest_singular_value_matches_eigen_decomposition() {
+        let mut s = 0x5EED_0042u64;
+        let masks = [
+            [true; 6],
+            [true, true, true, false, false, false],
+            [false, true, false, true, true, true],
+            [false, false, false, false, false, true],
+        ];
+        for case in 0..2000 {
+            let mut j = Matrix6xX::from_fn(16, |_, _| lcg(&mut s));
+            match case % 5 {
+                // Rank deficient: one row a combination of two others.
+                1 => {
+                    let r = j.row(0) * 0.3 - j.row(2) * 1.7;
+                    j.row_mut(4).copy_from(&r);
+                }
+                // Nearly singular: one row almost zero.
+                2 => {
+                    let r = j.row(5) * 1e-4;
+                    j.row_mut(5).copy_from(&r);
+                }
+                // A cluster: two tiny, nearly equal singular values.
+                3 => {
+                    let (a, b) = (j.row(3) * 1e-3, j.row(1) * 1.0001e-3);
+                    j.row_mut(3).copy_from(&a);
+                    j.row_mut(1).copy_from(&b);
+                }
+                // Badly scaled.
+                4 => j *= 1e-5,
+                _ => {}
+            }
+            let active = masks[case % masks.len()];
+            let got = DampedLeastSquares::smallest_singular_value(&j, &active);
+            let want = reference_smallest(&j, &active);
+            // Both work on JJᵀ, whose eigenvalues carry an absolute rounding of ~ε·‖J‖²:
+            // compare eigenvalues (σ²), not σ (√ of rounding noise at a rank deficiency).
+            let scale = j.norm_squared();
+            assert!(
+                (got * got - want * want).abs() <= 1e-13 * scale,
+                "case {case}: {got:e} vs {want:e}"
+            );
+        }
+        assert_eq!(
+            DampedLeastSquares::smallest_singular_value(&Matrix6xX::zeros(16), &[true; 6]),
+            0.0
+        );
+    }
+
+    #[test]
+    fn adaptive_damping_follows_its_formula_near_singularity() {
+        let mut s = 0x5EED_0043u64;
+        let dls = DampedLeastSquares {
+            damping: 0.05,
+            singular_threshold: 0.2,
+        };
+        for case in 0..500 {
+            let mut j = Matrix6xX::from_fn(16, |_, _| lcg(&mut s));
+            let k = 1e-3 + 0.05 * (case as f64 / 500.0);
+            let r = j.row(case % 6) * k;
+            j.row_mut(case % 6).copy_from(&r);
+            let smin = reference_smallest(&j, &[true; 6]);
+            let expect = if smin < 0.2 {
+                0.05 * (1.0 - (smin / 0.2).powi(2)).sqrt()
+            } else {
+                0.0
+            };
+            let mut out = MatrixXx6::zeros(16);
+            let lambda = dls.pinv_into(&j, &[true; 6], &mut out).unwrap();
+            assert!(
+                (lambda - expect).abs() < 1e-12,
+                "case {case}: {lambda} {expect}"
+            );
+            let jd = DMatrix::from_fn(6, 16, |r, c| j[(r, c)]);
+            let closed = pinv_damped(&jd, lambda).unwrap();
+            let diff = (DMatrix::from_fn(16, 6, |r, c| out[(r, c)]) - &closed).amax();
+            assert!(diff < 1e-9 * closed.amax().max(1.0), "case {case}: {diff}");
+            let u = Vector6::new(0.1, -0.2, 0.3, 0.05, -0.01, 0.2);
+            let mut dq = vec![0.0; 16];
+            dls.solve(&j, &[true; 6], &u, &mut dq).unwrap();
+            let want = &closed * nalgebra::DVector::from_column_slice(u.as_slice());
+            for i in 0..16 {
+                assert!((dq[i] - want[i]).abs() < 1e-9 * want.amax().max(1.0));
+            }
+        }
+    }
+
+    #[test]
+    fn zero_damping_on_a_singular_jacobian_is_an_error() {
+        let mut j = Matrix6xX::from_fn(16, |r, c| ((r * 5 + c * 3) % 7) as f64 - 3.0);
+        j.row_mut(5).fill(0.0);
+        let dls = DampedLeastSquares {
+            damping: 0.0,
+            singular_threshold: 0.05,
+        };
+        let mut out = MatrixXx6::zeros(16);
+        assert!(matches!(
+            dls.pinv_into(&j, &[true; 6], &mut out),
+            Err(Error::Incompatible(_))
+        ));
+        // With damping it is finite.
+        let dls = DampedLeastSquares::default();
+        let lambda = dls.pinv_into(&j, &[true; 6], &mut out).unwrap();
+        assert!((lambda - 0.02).abs() < 1e-15);
+        assert!(out.iter().all(|v| v.is_finite()));
+        assert!(out.column(5).iter().all(|v| *v == 0.0));
     }
 }

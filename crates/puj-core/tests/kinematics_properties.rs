@@ -34,9 +34,11 @@ fn segment() -> impl Strategy<Value = [f64; 4]> {
 }
 
 fn world() -> impl Strategy<Value = Pose> {
-    (prop::array::uniform3(-3.0..3.0f64), prop::array::uniform3(-2.0..2.0f64)).prop_map(|(w, p)| {
-        so3::pose(so3::exp(&Vector3::from(w)), Vector3::from(p))
-    })
+    (
+        prop::array::uniform3(-3.0..3.0f64),
+        prop::array::uniform3(-2.0..2.0f64),
+    )
+        .prop_map(|(w, p)| so3::pose(so3::exp(&Vector3::from(w)), Vector3::from(p)))
 }
 
 fn roundtrip(p: Parametrization, method: EstimationMethod, segs: &[[f64; 4]], w: &Pose) {
@@ -55,7 +57,10 @@ fn roundtrip(p: Parametrization, method: EstimationMethod, segs: &[[f64; 4]], w:
     let mut q_hat = vec![0.0; q.len()];
     arm.estimate_with(&frames, &est, &mut q_hat, None).unwrap();
     for (k, (a, b)) in q.iter().zip(&q_hat).enumerate() {
-        assert!((a - b).abs() < 1e-9, "{p:?} {method:?} q[{k}]: {a} vs {b}; q = {q:?}");
+        assert!(
+            (a - b).abs() < 1e-9,
+            "{p:?} {method:?} q[{k}]: {a} vs {b}; q = {q:?}"
+        );
     }
 }
 

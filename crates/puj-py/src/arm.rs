@@ -29,9 +29,21 @@ fn batch_of(argument: &str, shape: &[usize], item: &[usize]) -> PyResult<Option<
     } else if shape.len() == k + 1 && &shape[1..] == item {
         Ok(Some(shape[0]))
     } else {
-        let dims = item.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ");
-        let single = if k == 1 { format!("({dims},)") } else { format!("({dims})") };
-        Err(shape_error(argument, &format!("{single} or (B, {dims})"), shape))
+        let dims = item
+            .iter()
+            .map(|d| d.to_string())
+            .collect::<Vec<_>>()
+            .join(", ");
+        let single = if k == 1 {
+            format!("({dims},)")
+        } else {
+            format!("({dims})")
+        };
+        Err(shape_error(
+            argument,
+            &format!("{single} or (B, {dims})"),
+            shape,
+        ))
     }
 }
 
@@ -175,7 +187,10 @@ impl PyArm {
                 let out = py.detach(|| -> Result<Vec<f64>, (usize, puj_core::Error)> {
                     let mut out = vec![0.0; b * 16];
                     for k in 0..b {
-                        let t = self.arm.tip(&qs[k * dof..(k + 1) * dof]).map_err(|e| (k, e))?;
+                        let t = self
+                            .arm
+                            .tip(&qs[k * dof..(k + 1) * dof])
+                            .map_err(|e| (k, e))?;
                         write_pose(&t, &mut out[16 * k..16 * k + 16]);
                     }
                     Ok(out)
@@ -207,27 +222,28 @@ impl PyArm {
         let dof = self.arm.dof();
         let batch = batch_of("frames", fa.shape(), &[n + 1, 4, 4])?;
         let b = batch.unwrap_or(1);
-        let run = |fs: &[f64]| -> Result<(Vec<f64>, Vec<SegmentDiagnostics>), (usize, puj_core::Error)> {
-            let mut poses = vec![Pose::identity(); n + 1];
-            let mut q = vec![0.0; b * dof];
-            let mut diag = vec![SegmentDiagnostics::default(); b * n];
-            for k in 0..b {
-                for (i, p) in poses.iter_mut().enumerate() {
-                    let o = (k * (n + 1) + i) * 16;
-                    *p = read_pose(&fs[o..o + 16], est.orthonormality_tolerance, "frames", i)
+        let run =
+            |fs: &[f64]| -> Result<(Vec<f64>, Vec<SegmentDiagnostics>), (usize, puj_core::Error)> {
+                let mut poses = vec![Pose::identity(); n + 1];
+                let mut q = vec![0.0; b * dof];
+                let mut diag = vec![SegmentDiagnostics::default(); b * n];
+                for k in 0..b {
+                    for (i, p) in poses.iter_mut().enumerate() {
+                        let o = (k * (n + 1) + i) * 16;
+                        *p = read_pose(&fs[o..o + 16], est.orthonormality_tolerance, "frames", i)
+                            .map_err(|e| (k, e))?;
+                    }
+                    self.arm
+                        .estimate_with(
+                            &poses,
+                            &est,
+                            &mut q[k * dof..(k + 1) * dof],
+                            Some(&mut diag[k * n..(k + 1) * n]),
+                        )
                         .map_err(|e| (k, e))?;
                 }
-                self.arm
-                    .estimate_with(
-                        &poses,
-                        &est,
-                        &mut q[k * dof..(k + 1) * dof],
-                        Some(&mut diag[k * n..(k + 1) * n]),
-                    )
-                    .map_err(|e| (k, e))?;
-            }
-            Ok((q, diag))
-        };
+                Ok((q, diag))
+            };
         let result = match batch {
             None => with_slice(&fa, run)?,
             Some(_) => {
@@ -285,7 +301,9 @@ impl PyArm {
             }
         };
         if !(step.is_finite() && step > 0.0 && step < 1.0) {
-            return Err(PyValueError::new_err(format!("step = {step} must lie in (0, 1)")));
+            return Err(PyValueError::new_err(format!(
+                "step = {step} must lie in (0, 1)"
+            )));
         }
         let qa = array(q, "q")?;
         let dof = self.arm.dof();

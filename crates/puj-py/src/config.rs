@@ -50,6 +50,14 @@ impl PyConfig {
         }
     }
 
+    /// A copy with the keys of a TOML fragment laid over it, validated like a file, e.g.
+    /// ``config.merged('[controller]\nmodel = "pcc"')``.
+    fn merged(&self, fragment: &str) -> PyResult<Self> {
+        Ok(Self {
+            inner: self.inner.merged(fragment).py()?,
+        })
+    }
+
     /// The whole configuration as TOML text (every default spelled out).
     fn to_toml(&self) -> String {
         self.inner.to_toml()

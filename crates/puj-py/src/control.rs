@@ -82,12 +82,51 @@ impl PyTaskSpaceController {
         })
     }
 
-    /// Back to rest: zero pressures and torques, empty integral and derivative memory.
-    fn reset(&self) {
-        self.with_inner(|i| {
-            i.state.reset();
+    /// Back to rest: zero pressures and torques, empty integral and derivative memory. With
+    /// `pressures` (n, 4) in Pa, the controller instead starts from that command (and the
+    /// torques it produces), to take over an arm that is already inflated.
+    #[pyo3(signature = (pressures=None))]
+    fn reset(&self, pressures: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+        let n = self.ctl.n_segments();
+        let start = match pressures {
+            None => None,
+            Some(obj) => {
+                let a = array(obj, "pressures")?;
+                if a.shape() != [n, 4] {
+                    return Err(shape_error("pressures", &format!("({n}, 4)"), a.shape()));
+                }
+                Some(with_slice(&a, |s| {
+                    s.chunks_exact(4)
+                        .map(|c| [c[0], c[1], c[2], c[3]])
+                        .collect::<Vec<_>>()
+                })?)
+            }
+        };
+        self.with_inner(|i| -> PyResult<()> {
+            match &start {
+                None => i.state.reset(),
+                Some(p) => i.state.start_from(self.ctl.actuation(), p).py()?,
+            }
             i.last = StepInfo::default();
-        });
+            Ok(())
+        })
+    }
+
+    /// The generalized forces `(τ_y, τ_x, F_z)` per segment (n, 3) (N·m, N·m, N) that chamber
+    /// pressures (n, 4) in Pa produce under the controller's mapping (paper eq. 7).
+    fn torques_of<'py>(
+        &self,
+        py: Python<'py>,
+        pressures: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let n = self.ctl.n_segments();
+        let a = array(pressures, "pressures")?;
+        if a.shape() != [n, 4] {
+            return Err(shape_error("pressures", &format!("({n}, 4)"), a.shape()));
+        }
+        let mut tau = vec![0.0; 3 * n];
+        with_slice(&a, |s| self.ctl.actuation().torques_into(s, &mut tau))?.py()?;
+        new_array(py, &[n, 3], |o| o.copy_from_slice(&tau))
     }
 
     /// One control tick. `frames` (n+1, 4, 4) as measured (any world frame), `target` a tip

@@ -43,7 +43,10 @@ impl<T> IntoPy<T> for Result<T, Error> {
 
 /// A C-contiguous float64 array: the argument itself when it already is one, otherwise
 /// `numpy.ascontiguousarray(obj, dtype=float64)`.
-pub fn array<'py>(obj: &Bound<'py, PyAny>, argument: &str) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+pub fn array<'py>(
+    obj: &Bound<'py, PyAny>,
+    argument: &str,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     if let Ok(a) = obj.cast::<PyArrayDyn<f64>>()
         && a.is_c_contiguous()
     {
@@ -58,7 +61,10 @@ pub fn array<'py>(obj: &Bound<'py, PyAny>, argument: &str) -> PyResult<Bound<'py
         .map_err(|e| {
             PyValueError::new_err(format!(
                 "{argument}: expected an array of real numbers, got {} ({e})",
-                obj.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+                obj.get_type()
+                    .name()
+                    .map(|n| n.to_string())
+                    .unwrap_or_default()
             ))
         })?;
     converted
@@ -108,7 +114,10 @@ pub fn fmt_shape(s: &[usize]) -> String {
         1 => format!("({},)", s[0]),
         _ => format!(
             "({})",
-            s.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ")
+            s.iter()
+                .map(|d| d.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
         ),
     }
 }
@@ -135,7 +144,12 @@ pub fn read_pose(
     argument: &'static str,
     index: usize,
 ) -> Result<Pose, Error> {
-    pose_from_matrix(&nalgebra::Matrix4::from_row_slice(m), tolerance, argument, index)
+    pose_from_matrix(
+        &nalgebra::Matrix4::from_row_slice(m),
+        tolerance,
+        argument,
+        index,
+    )
 }
 
 /// Parses a parametrization name.

@@ -14,7 +14,10 @@ mod sim;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
-    m.add("ConvergenceError", m.py().get_type::<convert::ConvergenceError>())?;
+    m.add(
+        "ConvergenceError",
+        m.py().get_type::<convert::ConvergenceError>(),
+    )?;
     m.add_class::<config::PyConfig>()?;
     m.add_class::<arm::PyArm>()?;
     m.add_class::<pcc::PyPccArm>()?;

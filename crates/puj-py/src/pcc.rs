@@ -15,7 +15,9 @@ fn finite(argument: &str, v: f64) -> PyResult<f64> {
     if v.is_finite() {
         Ok(v)
     } else {
-        Err(PyValueError::new_err(format!("{argument} is not finite (got {v})")))
+        Err(PyValueError::new_err(format!(
+            "{argument} is not finite (got {v})"
+        )))
     }
 }
 
@@ -27,7 +29,11 @@ pub fn pcc_transform<'py>(
     psi: f64,
     length: f64,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let t = pcc::transform(finite("phi", phi)?, finite("psi", psi)?, finite("length", length)?);
+    let t = pcc::transform(
+        finite("phi", phi)?,
+        finite("psi", psi)?,
+        finite("length", length)?,
+    );
     new_array(py, &[4, 4], |o| write_pose(&t, o))
 }
 
@@ -38,7 +44,10 @@ pub fn pcc_from_transform(t: &Bound<'_, PyAny>) -> PyResult<(f64, f64, f64)> {
     if a.shape() != [4, 4] {
         return Err(shape_error("T", "(4, 4)", a.shape()));
     }
-    let pose = with_slice(&a, |s| read_pose(s, DEFAULT_ORTHONORMALITY_TOLERANCE, "T", 0))?.py()?;
+    let pose = with_slice(&a, |s| {
+        read_pose(s, DEFAULT_ORTHONORMALITY_TOLERANCE, "T", 0)
+    })?
+    .py()?;
     Ok(pcc::from_transform(&pose))
 }
 
@@ -53,7 +62,12 @@ pub fn pcc_to_puj<'py>(
     parametrization: &str,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     let p = crate::convert::parametrization(parametrization)?;
-    let q = pcc::to_puj(finite("phi", phi)?, finite("psi", psi)?, finite("length", length)?, p);
+    let q = pcc::to_puj(
+        finite("phi", phi)?,
+        finite("psi", psi)?,
+        finite("length", length)?,
+        p,
+    );
     new_array(py, &[4], |o| o.copy_from_slice(&q))
 }
 
@@ -94,7 +108,11 @@ impl PyPccArm {
         let ca = array(c, "c")?;
         let n1 = self.arm.n_segments() + 1;
         if ca.shape() != [self.arm.dof()] {
-            return Err(shape_error("c", &format!("({},)", self.arm.dof()), ca.shape()));
+            return Err(shape_error(
+                "c",
+                &format!("({},)", self.arm.dof()),
+                ca.shape(),
+            ));
         }
         let mut frames = vec![Pose::identity(); n1];
         with_slice(&ca, |cs| self.arm.forward_into(cs, &mut frames))?.py()?;

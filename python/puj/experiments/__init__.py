@@ -15,6 +15,9 @@ from typing import Any
 #: Experiment name → module (imported lazily, so the CLI starts fast).
 EXPERIMENTS = {
     "model-accuracy": "puj.experiments.model_accuracy",
+    "reach": "puj.experiments.reach",
+    "track": "puj.experiments.track",
+    "drawer": "puj.experiments.drawer",
 }
 
 

@@ -43,13 +43,13 @@ def _jsonable(o: Any) -> Any:
     raise TypeError(f"not JSON serializable: {type(o).__name__}")
 
 
-def write_csv(path: Path, header: Sequence[str], columns: Sequence[Sequence[float]]) -> None:
+def write_csv(path: Path, header: Sequence[str], columns: Sequence[Sequence[Any]]) -> None:
     """One column per header entry; every column has the same length."""
     with path.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(header)
         for row in zip(*columns, strict=True):
-            w.writerow([f"{v:.12g}" for v in row])
+            w.writerow([v if isinstance(v, str) else f"{v:.12g}" for v in row])
 
 
 def tip_errors(measured_tip: F64, model_tip: F64) -> tuple[F64, F64]:

@@ -68,13 +68,12 @@ pub struct DynamicRod {
     bend: Vector3<f64>,
     sigma0: Vec<Vector3<f64>>,
     phi0: Vec<Vector3<f64>>,
-    kappa0_tip: Vector3<f64>,
-    kappa0_seg: Vec<Vector3<f64>>,
     gravity: Vector3<f64>,
     tip_force: Vector3<f64>,
     tip_moment: Vector3<f64>,
     spring: Option<(Vector3<f64>, f64)>,
     damping: f64,
+    safety: f64,
     dt_max: f64,
     x: Vec<Vector3<f64>>,
     v: Vec<Vector3<f64>>,
@@ -115,13 +114,12 @@ impl DynamicRod {
             bend: sec.bending_torsion_stiffness_nm2,
             sigma0: vec![Vector3::zeros(); ne],
             phi0: vec![Vector3::zeros(); ne],
-            kappa0_tip: Vector3::zeros(),
-            kappa0_seg: vec![Vector3::zeros(); model.n_segments()],
             gravity: Vector3::zeros(),
             tip_force: Vector3::zeros(),
             tip_moment: Vector3::zeros(),
             spring: None,
             damping: 2.0 * model.damping_ratio * model.first_bending_frequency_rad_s(),
+            safety: CFL_SAFETY,
             dt_max: 0.0,
             x: vec![Vector3::zeros(); ne + 1],
             v: vec![Vector3::zeros(); ne + 1],
@@ -151,7 +149,6 @@ impl DynamicRod {
             let (f_act, m_act) = model.actuation(p);
             let sigma = Vector3::new(0.0, 0.0, f_act / self.shear.z);
             let kappa = m_act.component_div(&self.bend);
-            self.kappa0_seg[i] = kappa;
             for j in i * e..(i + 1) * e {
                 self.sigma0[j] = sigma;
                 let k0 = if j == 0 {
@@ -172,7 +169,6 @@ impl DynamicRod {
             }
             prev_kappa = kappa;
         }
-        self.kappa0_tip = prev_kappa;
         debug_assert_eq!(ne, pressures.len() * e);
     }
 
@@ -211,7 +207,7 @@ impl DynamicRod {
         .fold(0.0, f64::max);
         let w_spring2 = self.spring.map_or(0.0, |(_, k)| k / self.mass[ne]);
         let w_max = (w_ax2.max(w_sh2).max(w_rot2) + w_spring2).sqrt();
-        self.dt_max = CFL_SAFETY * 2.0 / w_max;
+        self.dt_max = self.safety * 2.0 / w_max;
     }
 
     /// Straight along +z at rest; time 0.
@@ -406,36 +402,70 @@ impl DynamicRod {
         e
     }
 
-    /// Rest curvature (1/m) of the segment holding element `j` (the value inside the segment).
-    fn segment_kappa0(&self, j: usize) -> Vector3<f64> {
-        self.kappa0_seg[j / self.elements_per_segment]
+    /// Discrete curvature (1/m, body frame) at the interior Voronoi point `j` (`1 ≤ j < N`):
+    /// `log(R_{j−1}ᵀ R_j) / D̂_j`, the rod's actual shape (exact on a discrete arc).
+    #[inline]
+    fn discrete_curvature(&self, j: usize) -> Vector3<f64> {
+        so3::log(&(self.q[j - 1] * self.q[j].transpose())) / self.voronoi_len[j]
     }
 
-    /// Segment-end frames `(n + 1)` into `out` (length checked by the caller).
-    pub fn frames_into(&self, model: &RodModel, loads: &Loads, out: &mut [Pose]) {
+    /// Mean curvature (body frame) over the half element of element `j` next to node `j + 1`
+    /// (`forward`) or node `j` (backward), extrapolated linearly from the two nearest interior
+    /// Voronoi points on the same side and in the same segment (constant if only one exists,
+    /// zero if none). Depends on the current shape only, never on rest strains.
+    fn half_element_curvature(&self, j: usize, forward: bool) -> Vector3<f64> {
+        let e = self.elements_per_segment;
+        let first = (j / e) * e; // first element of the segment
+        let last = first + e - 1;
+        let l = self.rest_len[j];
+        // Voronoi points strictly inside the segment: first + 1 ..= last.
+        let (near, far) = if forward {
+            (j, j.checked_sub(1))
+        } else {
+            (j + 1, Some(j + 2))
+        };
+        let inside = |v: usize| v > first && v <= last;
+        if !inside(near) {
+            return Vector3::zeros();
+        }
+        let k_near = self.discrete_curvature(near);
+        match far.filter(|&v| inside(v)) {
+            None => k_near,
+            Some(f) => {
+                // κ linear in s through the two Voronoi points (spacing = the element between
+                // them); averaged over the half element = κ at its midpoint, 3l/4 from `near`.
+                let spacing = self.rest_len[if forward { f } else { near }];
+                let k_far = self.discrete_curvature(f);
+                k_near + (k_near - k_far) * (0.75 * l / spacing)
+            }
+        }
+    }
+
+    /// Segment-end frames `(n + 1)` into `out` (length checked by the caller): material frames
+    /// of the current shape (positions and orientations only, so they are continuous in time
+    /// and unaffected by a change of pressures or loads until the rod moves).
+    ///
+    /// Node frames at a segment boundary (and the tip) are not stored: each neighbouring
+    /// element's frame is carried by half an element with the discrete curvature of its own
+    /// side ([`Self::half_element_curvature`]; the curvature jumps at a boundary, so neither side may
+    /// look across it), and the two (nearly equal) estimates are averaged on SO(3).
+    pub fn frames_into(&self, n_segments: usize, out: &mut [Pose]) {
         let e = self.elements_per_segment;
         let ne = self.n_elements();
         out[0] = Pose::identity();
-        for i in 1..model.n_segments() {
-            // The curvature jumps at a segment boundary: extrapolate each neighbour by half an
-            // element with its own side's curvature (continuous moment, own rest curvature),
-            // then take the midpoint of the two (nearly equal) estimates.
+        for i in 1..n_segments {
             let k = i * e;
             let (a, b) = (self.q[k - 1].transpose(), self.q[k].transpose());
-            let phi = cayley_inv(&(self.q[k - 1] * self.q[k].transpose()));
-            let m_over_b = (phi - self.phi0[k]) / self.voronoi_len[k];
-            let ka = m_over_b + self.segment_kappa0(k - 1);
-            let kb = m_over_b + self.segment_kappa0(k);
+            let ka = self.half_element_curvature(k - 1, true);
+            let kb = self.half_element_curvature(k, false);
             let ra = a * so3::exp(&(ka * (0.5 * self.rest_len[k - 1])));
             let rb = b * so3::exp(&(kb * (-0.5 * self.rest_len[k])));
             let r = ra * so3::exp(&(so3::log(&ra.tr_mul(&rb)) * 0.5));
             out[i] = so3::pose(r, self.x[k]);
         }
-        let r_last = self.q[ne - 1].transpose();
-        let m_body = self.q[ne - 1] * loads.tip_moment_nm;
-        let kappa_tip = m_body.component_div(&self.bend) + self.kappa0_tip;
-        let r_tip = r_last * so3::exp(&(kappa_tip * (0.5 * self.rest_len[ne - 1])));
-        out[model.n_segments()] = so3::pose(r_tip, self.x[ne]);
+        let kt = self.half_element_curvature(ne - 1, true);
+        let r_tip = self.q[ne - 1].transpose() * so3::exp(&(kt * (0.5 * self.rest_len[ne - 1])));
+        out[n_segments] = so3::pose(r_tip, self.x[ne]);
     }
 }
 
@@ -443,6 +473,57 @@ impl DynamicRod {
 mod tests {
     use super::*;
     use crate::config::Config;
+
+    /// The largest eigenfrequency (rad/s) of the rod linearised at its current state: the dense
+    /// mass-scaled stiffness `M^{-1/2} K M^{-1/2}` from central differences of the forces
+    /// (node translations and body-frame element rotations), symmetrised.
+    pub(super) fn exact_max_frequency(rod: &DynamicRod) -> f64 {
+        let ne = rod.n_elements();
+        let n = 6 * ne;
+        let scale = |d: usize| -> f64 {
+            if d < 3 * ne {
+                rod.mass[d / 3 + 1].sqrt()
+            } else {
+                let j = (d - 3 * ne) / 3;
+                rod.inertia[j][(d - 3 * ne) % 3].sqrt()
+            }
+        };
+        let perturbed = |d: usize, eps: f64| -> Vec<f64> {
+            let mut r = rod.clone();
+            let h = eps / scale(d);
+            if d < 3 * ne {
+                r.x[d / 3 + 1][d % 3] += h;
+            } else {
+                let j = (d - 3 * ne) / 3;
+                let mut w = Vector3::zeros();
+                w[(d - 3 * ne) % 3] = h;
+                r.q[j] = so3::exp(&(-w)) * r.q[j];
+            }
+            r.compute_forces();
+            (0..n)
+                .map(|c| {
+                    let g = if c < 3 * ne {
+                        r.f[c / 3 + 1][c % 3]
+                    } else {
+                        let j = (c - 3 * ne) / 3;
+                        r.tau[j][(c - 3 * ne) % 3]
+                    };
+                    g / scale(c)
+                })
+                .collect()
+        };
+        let mut k = nalgebra::DMatrix::<f64>::zeros(n, n);
+        let eps = 1e-7;
+        for d in 0..n {
+            let (p, m) = (perturbed(d, eps), perturbed(d, -eps));
+            for c in 0..n {
+                k[(c, d)] = -(p[c] - m[c]) / (2.0 * eps);
+            }
+        }
+        let k = (&k + k.transpose()) * 0.5;
+        let ev = k.symmetric_eigenvalues();
+        ev.iter().cloned().fold(0.0, f64::max).sqrt()
+    }
 
     /// Internal forces and torques are the exact negative gradient of the elastic energy.
     #[test]
@@ -496,6 +577,161 @@ mod tests {
                     "element {j} {a}: {g} vs {}",
                     rod.tau[j][a]
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn explore_max_frequency() {
+        let c = Config::with_segments(4, Default::default()).unwrap();
+        let model = RodModel::from_config(&c).unwrap();
+        let mut loads = Loads::unloaded(Vector3::new(0.0, 0.0, 9.81));
+        for (name, p, tm) in [
+            ("straight", [0.0; 4], 0.0),
+            ("all max", [2.5e5; 4], 0.0),
+            ("p1p3 max", [2.5e5, 0.0, 2.5e5, 0.0], 0.5),
+            ("min", [-1e5; 4], 0.5),
+        ] {
+            loads.tip_mass_kg = tm;
+            let pr = vec![p; 4];
+            let mut sim = super::super::SoftArmSim::from_config(&c).unwrap();
+            let s = sim.solve_static(&pr, &loads).unwrap();
+            let mut rod = DynamicRod::new(&model, &pr, &loads);
+            rod.reset_to_static(&model, &s);
+            let w = exact_max_frequency(&rod);
+            let est = CFL_SAFETY * 2.0 / rod.dt_max;
+            eprintln!("{name}: exact {w:.1} est {est:.1} ratio {:.4}", w / est);
+        }
+    }
+
+    #[test]
+    #[ignore]
+    fn explore_long_runs() {
+        let safeties: Vec<f64> = std::env::var("SAFETIES")
+            .unwrap_or("0.6,0.8,0.9,0.95".into())
+            .split(',')
+            .map(|v| v.parse().unwrap())
+            .collect();
+        let steps: usize = std::env::var("STEPS")
+            .map(|v| v.parse().unwrap())
+            .unwrap_or(1_000_000);
+        for zeta in [0.0, 0.05] {
+            for &safety in &safeties {
+                let mut c = Config::with_segments(4, Default::default()).unwrap();
+                c.sim.damping_ratio = zeta;
+                let model = RodModel::from_config(&c).unwrap();
+                let mut loads = Loads::unloaded(Vector3::new(0.0, 0.0, 9.81));
+                loads.tip_mass_kg = 0.5;
+                let pr = vec![[0.0; 4]; 4];
+                let mut rod = DynamicRod::new(&model, &pr, &loads);
+                rod.safety = safety;
+                rod.set_loads(&model, &loads);
+                let h = rod.dt_max;
+                let sets = [
+                    [2.5e5, 0.0, 2.5e5, 0.0],
+                    [0.0, 2.0e5, 0.0, 2.0e5],
+                    [1.0e5, 0.0, 0.0, 0.5e5],
+                    [0.0; 4],
+                    [2.0e5, 0.0, 0.0, 0.0],
+                    [-1e5, 0.0, 0.0, 1e5],
+                ];
+                let mut k = 0;
+                let mut ok = true;
+                let mut done = 0;
+                while done < steps {
+                    let p = sets[k % sets.len()];
+                    let pr: Vec<[f64; 4]> = (0..4)
+                        .map(|i| {
+                            if i % 2 == 0 {
+                                p
+                            } else {
+                                sets[(k + i) % sets.len()]
+                            }
+                        })
+                        .collect();
+                    rod.set_actuation(&model, &pr);
+                    k += 1;
+                    let n = std::env::var("CHUNK")
+                        .map(|v| v.parse().unwrap())
+                        .unwrap_or(20_000usize)
+                        .min(steps - done);
+                    for it in 0..n {
+                        rod.substep(h);
+                        if std::env::var("TRACE").is_ok() && it % 200 == 0 {
+                            let ne = rod.n_elements();
+                            let mut th: f64 = 0.0;
+                            let mut st: f64 = 0.0;
+                            let mut wmax: f64 = 0.0;
+                            for j in 1..ne {
+                                th = th.max(so3::angle(&(rod.q[j - 1] * rod.q[j].transpose())));
+                            }
+                            for j in 0..ne {
+                                st = st.max((rod.x[j + 1] - rod.x[j]).norm() / rod.rest_len[j]);
+                                wmax = wmax.max(rod.w[j].norm());
+                            }
+                            eprintln!(
+                                "  it {it}: max rel angle {th:.3}, max stretch {st:.3}, max w {wmax:.1}"
+                            );
+                            if !th.is_finite() {
+                                break;
+                            }
+                        }
+                    }
+                    rod.time += h * n as f64;
+                    let tip = rod.x[rod.n_elements()];
+                    if !(tip.iter().all(|v| v.is_finite()) && tip.norm() < 1e3) {
+                        ok = false;
+                        eprintln!("diverged in chunk {k}, pressures {pr:?}");
+                        break;
+                    }
+                    done += n;
+                }
+                let e = rod.energy(&loads);
+                eprintln!(
+                    "zeta {zeta} safety {safety}: ok {ok} after {done} substeps, t {:.2} s, energy {e:.3e}",
+                    rod.time
+                );
+            }
+        }
+    }
+
+    #[test]
+    #[ignore]
+    fn explore_near_equilibrium() {
+        let safety: f64 = std::env::var("SAFETY")
+            .map(|v| v.parse().unwrap())
+            .unwrap_or(0.9);
+        let mut c = Config::with_segments(4, Default::default()).unwrap();
+        c.sim.damping_ratio = 0.0;
+        let model = RodModel::from_config(&c).unwrap();
+        let mut loads = Loads::unloaded(Vector3::new(0.0, 0.0, 9.81));
+        loads.tip_mass_kg = 0.5;
+        for p in [[0.0; 4], [2.5e5, 0.0, 2.5e5, 0.0], [2.5e5; 4]] {
+            let pr = vec![p; 4];
+            let mut sim = super::super::SoftArmSim::from_config(&c).unwrap();
+            let s = sim.solve_static(&pr, &loads).unwrap();
+            let mut rod = DynamicRod::new(&model, &pr, &loads);
+            rod.reset_to_static(&model, &s);
+            rod.safety = safety;
+            rod.set_loads(&model, &loads);
+            for i in 1..rod.x.len() {
+                rod.v[i] =
+                    Vector3::new(0.01 * (i as f64).sin(), 0.0, 0.01 * (i as f64 * 1.3).cos());
+            }
+            let e0 = rod.energy(&loads);
+            let h = rod.dt_max;
+            for chunk in 0..10 {
+                for _ in 0..20000 {
+                    rod.substep(h);
+                }
+                let wmax = rod.w.iter().map(|w| w.norm()).fold(0.0, f64::max);
+                eprintln!(
+                    "p {p:?} chunk {chunk}: dE {:.3e} (E0 {e0:.3e}), max w {wmax:.3e}",
+                    rod.energy(&loads) - e0
+                );
+                if !wmax.is_finite() {
+                    break;
+                }
             }
         }
     }

@@ -271,14 +271,14 @@ impl SoftArmSim {
     /// Segment-end frames `(n + 1)` of the dynamic rod into `out`.
     pub fn frames_into(&self, out: &mut [Pose]) -> Result<()> {
         crate::error::check_len("frames", out.len(), self.n_segments() + 1)?;
-        self.rod.frames_into(&self.model, &self.loads, out);
+        self.rod.frames_into(self.n_segments(), out);
         Ok(())
     }
 
     /// Segment-end frames `(n + 1)` of the dynamic rod.
     pub fn frames(&self) -> Vec<Pose> {
         let mut out = vec![Pose::identity(); self.n_segments() + 1];
-        self.rod.frames_into(&self.model, &self.loads, &mut out);
+        self.rod.frames_into(self.n_segments(), &mut out);
         out
     }
 

@@ -484,9 +484,111 @@ fn damped_dynamics_settle_onto_statics() {
             &(f[i].rotation.matrix().transpose() * s.frames[i].rotation.matrix()),
         );
         eprintln!("frame {i}: {dp:e} m, {dr:e} rad");
-        assert!(dp < 0.002 * l, "frame {i}: {dp:e} m");
-        assert!(dr < 0.01, "frame {i}: {dr:e} rad");
+        // Discretisation error of the 10-element-per-segment rod (~7e-5 m, ~4e-4 rad here).
+        assert!(dp < 0.0005 * l, "frame {i}: {dp:e} m");
+        assert!(dr < 0.001, "frame {i}: {dr:e} rad");
     }
     // At rest.
     assert!(sim.rod().velocities().iter().all(|v| v.norm() < 1e-4));
+}
+
+/// Pressures with a different bend in every segment (p1 = p3 per segment, planar) and a
+/// non-planar one.
+fn mixed_pressures() -> [[f64; 4]; 4] {
+    [
+        [1.5e5, 0.0, 1.5e5, 0.0],
+        [1.2e5, 0.3e5, 1.2e5, 0.0],
+        [0.9e5, 0.0, 0.9e5, 0.7e5],
+        [0.6e5, 0.0, 0.6e5, 0.0],
+    ]
+}
+
+#[test]
+fn frames_are_not_changed_by_pressures_alone() {
+    // Reproduction of the frames bug: a straight rod at rest must report straight frames
+    // after `set_pressures`, before any time step.
+    let mut c = Config::with_segments(4, Default::default()).unwrap();
+    c.sim.gravity_m_s2 = [0.0; 3];
+    let mut sim = SoftArmSim::from_config(&c).unwrap();
+    let arm = Arm::from_config(&c).unwrap();
+    let rest = sim.solve_static(&[[0.0; 4]; 4], &no_gravity()).unwrap();
+    assert!(rest.converged);
+    sim.reset(Some(&rest)).unwrap();
+    let before = sim.frames();
+    for (i, f) in before.iter().enumerate() {
+        let d = (f.rotation.matrix() - nalgebra::Matrix3::identity()).amax();
+        assert!(d < 1e-12, "straight rod, frame {i}: rotation off by {d:e}");
+    }
+    let p = mixed_pressures();
+    sim.set_pressures(&p).unwrap();
+    let after = sim.frames();
+    let mut q0 = vec![0.0; 16];
+    let mut q1 = vec![0.0; 16];
+    arm.estimate_into(&before, &mut q0).unwrap();
+    arm.estimate_into(&after, &mut q1).unwrap();
+    for i in 0..5 {
+        let dp = (after[i].translation.vector - before[i].translation.vector).amax();
+        let dr = (after[i].rotation.matrix() - before[i].rotation.matrix()).amax();
+        assert!(dp < 1e-12 && dr < 1e-12, "frame {i}: {dp:e} m, {dr:e}");
+    }
+    let dq = q0
+        .iter()
+        .zip(&q1)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(dq < 1e-12, "PUJ fit changed by {dq:e}");
+
+    // Same from a bent static state (gravity and a tip mass on), and for a load change.
+    let mut loads = sim.loads();
+    loads.gravity_m_s2 = Vector3::new(0.0, 0.0, 9.81);
+    loads.tip_mass_kg = 0.5;
+    let bent = sim.solve_static(&p, &loads).unwrap();
+    assert!(bent.converged);
+    sim.reset(Some(&bent)).unwrap();
+    let before = sim.frames();
+    arm.estimate_into(&before, &mut q0).unwrap();
+    sim.set_pressures(&[[0.0, 2.5e5, 0.0, 2.5e5]; 4]).unwrap();
+    loads.tip_mass_kg = 0.0;
+    loads.tip_moment_nm = Vector3::new(0.3, 0.0, 0.0);
+    sim.set_loads(&loads).unwrap();
+    let after = sim.frames();
+    arm.estimate_into(&after, &mut q1).unwrap();
+    for i in 0..5 {
+        let dp = (after[i].translation.vector - before[i].translation.vector).amax();
+        let dr = (after[i].rotation.matrix() - before[i].rotation.matrix()).amax();
+        assert!(
+            dp < 1e-12 && dr < 1e-12,
+            "bent, frame {i}: {dp:e} m, {dr:e}"
+        );
+    }
+    let dq = q0
+        .iter()
+        .zip(&q1)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(dq < 1e-12, "bent: PUJ fit changed by {dq:e}");
+}
+
+#[test]
+fn dynamic_frames_of_a_static_state_match_its_frames() {
+    // The dynamic rod reset to a static state reports (nearly) the static frames: the
+    // extrapolation to the segment ends reads the discrete shape consistently.
+    let c = Config::with_segments(4, Default::default()).unwrap();
+    let mut sim = SoftArmSim::from_config(&c).unwrap();
+    let mut loads = sim.loads();
+    for (tip_mass, g) in [(0.0, 0.0), (0.5, 9.81)] {
+        loads.tip_mass_kg = tip_mass;
+        loads.gravity_m_s2 = Vector3::new(g, 0.0, 0.0);
+        let s = sim.solve_static(&mixed_pressures(), &loads).unwrap();
+        assert!(s.converged);
+        sim.reset(Some(&s)).unwrap();
+        let f = sim.frames();
+        for i in 1..=4 {
+            let dr = crate::so3::angle(
+                &(f[i].rotation.matrix().transpose() * s.frames[i].rotation.matrix()),
+            );
+            eprintln!("mass {tip_mass}, g {g}: frame {i}: {dr:e} rad");
+            assert!(dr < 2e-4, "mass {tip_mass}, g {g}: frame {i}: {dr:e} rad");
+        }
+    }
 }
