@@ -72,6 +72,25 @@ fn name(p: Parametrization) -> &'static str {
 }
 
 fn kinematics(c: &mut Criterion) {
+    // Same-run baseline: the 2n = 8 `sin_cos` calls that paper-parametrized FK cannot avoid.
+    let angles: Vec<f64> = {
+        let mut rng = SplitMix(SEED);
+        bent_q(&mut rng)
+            .chunks(4)
+            .flat_map(|s| [s[1], s[2]])
+            .collect()
+    };
+    c.bench_function("baseline/sin_cos_x8", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for a in black_box(&angles) {
+                let (s, co) = a.sin_cos();
+                acc += s + co;
+            }
+            black_box(acc)
+        })
+    });
+
     for p in [Parametrization::Paper, Parametrization::TorsionFree] {
         let mut rng = SplitMix(SEED);
         let arm = Arm::new(SEGMENTS, p).unwrap();

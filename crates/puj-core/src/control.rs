@@ -661,7 +661,7 @@ impl TaskSpaceController {
         let tol = self.estimator.orthonormality_tolerance;
         match target {
             Target::Position(p) => check_finite("target", p.as_slice())?,
-            Target::Pose(t) => so3::check_pose(t, tol, "target", 0)?,
+            Target::Pose(t) => so3::check_rotation(t, tol, "target", 0)?,
         }
         if let Some(v) = target_velocity {
             check_finite("target_velocity", v.as_slice())?;

@@ -36,13 +36,13 @@ pub fn tip_axis_angles(z: &Vector3<f64>, parametrization: Parametrization) -> (f
 }
 
 /// `(d1, d2)` from the segment translation `l` and modelled tip axis `z`. Least squares on
-/// `l = d1·e_z + d2·z`; when the bend `∠(e_z, z)` is below `epsilon` the two prismatic joints
+/// `l = d1·e_z + d2·z`; when the bend `∠(e_z, z)` is at most ε (`cos_epsilon = cos ε`) the two prismatic joints
 /// coincide and the split `d1 = d2` is imposed (least squares again).
 #[inline]
-fn lengths_least_squares(l: &Vector3<f64>, z: &Vector3<f64>, epsilon: f64) -> (f64, f64) {
+fn lengths_least_squares(l: &Vector3<f64>, z: &Vector3<f64>, cos_epsilon: f64) -> (f64, f64) {
     let c = z.z;
-    let bend = z.x.hypot(z.y).atan2(z.z);
-    if bend.abs() <= epsilon {
+    // The bend ∠(e_z, z) is at most ε exactly when cos ∠ = z_z ≥ cos ε (|z| = 1).
+    if c >= cos_epsilon {
         let d = (l.z + z.dot(l)) / (2.0 + 2.0 * c);
         return (d, d);
     }
@@ -73,32 +73,48 @@ fn paper_eq3(r: &Matrix3<f64>, l: &Vector3<f64>, epsilon: f64) -> [f64; 4] {
     [l.z - d2 * c1 * c2, t1, t2, d2]
 }
 
-/// Estimates one segment's `(d1, θ1, θ2, d2)` from its relative transform `T_{i−1}^i`.
+/// Estimates one segment's `(d1, θ1, θ2, d2)` from its relative transform `T_{i−1}^i`, with
+/// the per-segment diagnostics.
 pub fn estimate_segment(
     t: &Pose,
     parametrization: Parametrization,
     method: EstimationMethod,
     epsilon: f64,
 ) -> Result<([f64; 4], SegmentDiagnostics)> {
+    let q = segment_configuration(t, parametrization, method, epsilon, epsilon.cos())?;
+    let d = diagnose(
+        t.rotation.matrix(),
+        &t.translation.vector,
+        q,
+        parametrization,
+    );
+    Ok((q, d))
+}
+
+#[inline]
+fn segment_configuration(
+    t: &Pose,
+    parametrization: Parametrization,
+    method: EstimationMethod,
+    epsilon: f64,
+    cos_epsilon: f64,
+) -> Result<[f64; 4]> {
     let r = t.rotation.matrix();
     let l = &t.translation.vector;
-    let q = match (method, parametrization) {
-        (EstimationMethod::Paper, Parametrization::Paper) => paper_eq3(r, l, epsilon),
-        (EstimationMethod::Paper, Parametrization::TorsionFree) => {
-            return Err(Error::Incompatible(
-                "method \"paper\" (the paper's eq. 3) is defined for parametrization \"paper\"; \
-                 use method \"robust\" for \"torsion_free\""
-                    .into(),
-            ));
-        }
+    match (method, parametrization) {
+        (EstimationMethod::Paper, Parametrization::Paper) => Ok(paper_eq3(r, l, epsilon)),
+        (EstimationMethod::Paper, Parametrization::TorsionFree) => Err(Error::Incompatible(
+            "method \"paper\" (the paper's eq. 3) is defined for parametrization \"paper\"; \
+             use method \"robust\" for \"torsion_free\""
+                .into(),
+        )),
         (EstimationMethod::Robust, p) => {
             let z = r.column(2).into_owned();
             let (t1, t2) = tip_axis_angles(&z, p);
-            let (d1, d2) = lengths_least_squares(l, &z, epsilon);
-            [d1, t1, t2, d2]
+            let (d1, d2) = lengths_least_squares(l, &z, cos_epsilon);
+            Ok([d1, t1, t2, d2])
         }
-    };
-    Ok((q, diagnose(r, l, q, parametrization)))
+    }
 }
 
 fn diagnose(
@@ -161,19 +177,26 @@ impl Arm {
             check_len("diagnostics", d.len(), n)?;
         }
         for (i, f) in frames.iter().enumerate() {
-            so3::check_pose(f, estimator.orthonormality_tolerance, "frames", i)?;
+            so3::check_rotation(f, estimator.orthonormality_tolerance, "frames", i)?;
         }
+        let cos_epsilon = estimator.epsilon_rad.cos();
         for i in 0..n {
             let rel = frames[i].inverse() * frames[i + 1];
-            let (qi, di) = estimate_segment(
+            let qi = segment_configuration(
                 &rel,
                 self.parametrization(),
                 estimator.method,
                 estimator.epsilon_rad,
+                cos_epsilon,
             )?;
             q[4 * i..4 * i + 4].copy_from_slice(&qi);
             if let Some(d) = diagnostics.as_deref_mut() {
-                d[i] = di;
+                d[i] = diagnose(
+                    rel.rotation.matrix(),
+                    &rel.translation.vector,
+                    qi,
+                    self.parametrization(),
+                );
             }
         }
         Ok(())

@@ -25,8 +25,37 @@ pub fn segment_rotation(
             // Ry(θ1)·Rx(θ2), the rotation block of eq. (2).
             Matrix3::new(c1, s1 * s2, s1 * c2, 0.0, c2, -s2, -s1, c1 * s2, c1 * c2)
         }
-        Parametrization::TorsionFree => so3::exp(&Vector3::new(theta2, theta1, 0.0)),
+        Parametrization::TorsionFree => {
+            // exp([w]×) for w = (θ2, θ1, 0): I + a [w]× + b [w]×², written out.
+            let (wx, wy) = (theta2, theta1);
+            let (a, b, _) = so3::rodrigues_coefficients(wx.hypot(wy));
+            let bxy = b * wx * wy;
+            Matrix3::new(
+                1.0 - b * wy * wy,
+                bxy,
+                a * wy,
+                bxy,
+                1.0 - b * wx * wx,
+                -a * wx,
+                -a * wy,
+                a * wx,
+                1.0 - b * (wx * wx + wy * wy),
+            )
+        }
     }
+}
+
+/// Columns `J_l(w)·e_y` and `J_l(w)·e_x` of the SO(3) left Jacobian at `w = (θ2, θ1, 0)`: the
+/// angular velocities (segment base frame) per unit rate of θ1 and of θ2 (torsion-free).
+#[inline]
+fn torsion_free_rate_axes(theta1: f64, theta2: f64) -> (Vector3<f64>, Vector3<f64>) {
+    let (wx, wy) = (theta2, theta1);
+    let (_, b, c) = so3::rodrigues_coefficients(wx.hypot(wy));
+    let cxy = c * wx * wy;
+    (
+        Vector3::new(cxy, 1.0 - c * wx * wx, b * wx),
+        Vector3::new(1.0 - c * wy * wy, cxy, -b * wy),
+    )
 }
 
 /// Transform `T_{i−1}^i` of one segment, `qi = (d1, θ1, θ2, d2)`.
@@ -160,16 +189,15 @@ impl Arm {
             let joint = base.translation.vector + z_a * d1;
             let lever = tip - joint;
             let (w1, w2) = match self.parametrization {
-                Parametrization::Paper => {
-                    // θ1 turns about y of frame i−1, θ2 about x after the θ1 turn.
-                    let y_a = ra.column(1).into_owned();
-                    let (s1, c1) = t1.sin_cos();
-                    let x_after = ra * Vector3::new(c1, 0.0, -s1);
-                    (y_a, x_after)
-                }
+                // θ1 turns about y of frame i−1, θ2 about x after the θ1 turn, which is the x
+                // axis of frame i (Rx leaves it fixed).
+                Parametrization::Paper => (
+                    ra.column(1).into_owned(),
+                    data.frames[i + 1].rotation.matrix().column(0).into_owned(),
+                ),
                 Parametrization::TorsionFree => {
-                    let jl = so3::left_jacobian(&Vector3::new(t2, t1, 0.0));
-                    (ra * jl.column(1), ra * jl.column(0))
+                    let (a1, a2) = torsion_free_rate_axes(t1, t2);
+                    (ra * a1, ra * a2)
                 }
             };
             let z_tip = data.frames[i + 1].rotation.matrix().column(2).into_owned();
@@ -269,6 +297,25 @@ mod tests {
             assert!((ty.rotation.matrix() - so3::rot_y(a)).amax() < 1e-15);
             let tx = segment_transform([0.05, 0.0, a, 0.07], Parametrization::TorsionFree);
             assert!((tx.rotation.matrix() - so3::rot_x(a)).amax() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn torsion_free_closed_forms_match_the_exponential_map() {
+        for &(t1, t2) in &[
+            (0.3, -0.4),
+            (1e-7, 2e-7),
+            (0.0, 0.0),
+            (-1.9, 1.2),
+            (2.5, 0.0),
+        ] {
+            let w = Vector3::new(t2, t1, 0.0);
+            let r = segment_rotation(t1, t2, Parametrization::TorsionFree);
+            assert!((r - so3::exp(&w)).amax() < 1e-15, "{t1} {t2}");
+            let jl = so3::left_jacobian(&w);
+            let (a1, a2) = torsion_free_rate_axes(t1, t2);
+            assert!((a1 - jl.column(1)).amax() < 1e-15);
+            assert!((a2 - jl.column(0)).amax() < 1e-15);
         }
     }
 

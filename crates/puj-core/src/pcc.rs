@@ -148,7 +148,7 @@ impl PccArm {
         check_len("frames", frames.len(), self.n_segments() + 1)?;
         check_len("c", c.len(), self.dof())?;
         for (i, f) in frames.iter().enumerate() {
-            so3::check_pose(f, tolerance, "frames", i)?;
+            so3::check_rotation(f, tolerance, "frames", i)?;
         }
         for i in 0..self.n_segments() {
             let (phi, psi, l) = from_transform(&(frames[i].inverse() * frames[i + 1]));

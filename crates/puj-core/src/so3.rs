@@ -44,7 +44,7 @@ pub fn hat(w: &Vector3<f64>) -> Matrix3<f64> {
 
 /// `(sin θ / θ, (1 − cos θ) / θ², (θ − sin θ) / θ³)` for `θ = |w|`, with series near zero.
 #[inline]
-fn rodrigues_coefficients(theta: f64) -> (f64, f64, f64) {
+pub(crate) fn rodrigues_coefficients(theta: f64) -> (f64, f64, f64) {
     if theta < SMALL_ANGLE {
         let t2 = theta * theta;
         (1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0)
@@ -170,9 +170,36 @@ pub fn pose_from_matrix(
     Ok(pose(r, m.fixed_view::<3, 1>(0, 3).into_owned()))
 }
 
-/// Checks an already converted pose the same way as [`pose_from_matrix`].
-pub fn check_pose(p: &Pose, tolerance: f64, argument: &'static str, index: usize) -> Result<()> {
-    pose_from_matrix(&p.to_homogeneous(), tolerance, argument, index).map(|_| ())
+/// Checks an already converted pose: finite, and its rotation orthonormal within `tolerance`.
+#[inline]
+pub fn check_rotation(
+    p: &Pose,
+    tolerance: f64,
+    argument: &'static str,
+    index: usize,
+) -> Result<()> {
+    let r = p.rotation.matrix();
+    let t = &p.translation.vector;
+    if let Some(k) = r.iter().chain(t.iter()).position(|v| !v.is_finite()) {
+        // Column-major 3×3 block first, then the translation column.
+        let (row, col) = if k < 9 { (k % 3, k / 3) } else { (k - 9, 3) };
+        let value = if k < 9 { r[(row, col)] } else { t[row] };
+        return Err(Error::NonFinite {
+            argument,
+            index: format!("[{index}][{row}, {col}]"),
+            value,
+        });
+    }
+    let deviation = orthonormality_deviation(r);
+    if deviation > tolerance || deviation.is_nan() {
+        return Err(Error::NotOrthonormal {
+            argument,
+            index,
+            deviation,
+            tolerance,
+        });
+    }
+    Ok(())
 }
 
 #[cfg(test)]

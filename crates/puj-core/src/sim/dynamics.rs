@@ -32,7 +32,7 @@ use crate::error::{Error, Result};
 use crate::so3::{self, Pose};
 
 /// Fraction of the stability bound `2 / ω_max` used as the substep.
-const CFL_SAFETY: f64 = 0.6;
+const CFL_SAFETY: f64 = 0.9;
 /// Most substeps a single `advance` may take (guards against hangs on absurd `dt`).
 const MAX_SUBSTEPS: usize = 50_000_000;
 
@@ -328,9 +328,19 @@ impl DynamicRod {
             self.x[i] += self.v[i] * half;
         }
         for j in 0..ne {
-            let jw = self.inertia[j].component_mul(&self.w[j]);
-            let dw = (self.tau[j] - self.w[j].cross(&jw)).component_div(&self.inertia[j]);
-            self.w[j] = (self.w[j] + dw * h) * decay;
+            let jj = self.inertia[j];
+            let mut w = self.w[j] + self.tau[j].component_div(&jj) * h;
+            if jj.x == jj.y {
+                // Symmetric section: the gyroscopic term `−ω × Jω` only precesses (ωx, ωy)
+                // about the axis at Ω = (J3 − J1) ω3 / J1; rotate exactly (an explicit
+                // update would amplify by √(1 + (hΩ)²) per substep).
+                let (sn, cs) = ((jj.z - jj.x) / jj.x * w.z * h).sin_cos();
+                w = Vector3::new(cs * w.x - sn * w.y, sn * w.x + cs * w.y, w.z);
+            } else {
+                let jw = jj.component_mul(&w);
+                w -= w.cross(&jw).component_div(&jj) * h;
+            }
+            self.w[j] = w * decay;
             self.q[j] = cayley(&(-self.w[j] * half)) * self.q[j];
         }
         self.steps_since_orthonormalize += 1;
@@ -581,16 +591,20 @@ mod tests {
         }
     }
 
+    /// The substep bound's frequency estimate is within 3 % of the exact largest
+    /// eigenfrequency of the linearised rod (dense eigenvalues) over the paper arm's extreme
+    /// states (straight, all chambers at max: 50 % rest stretch, a full single-pair bend with a
+    /// tip mass, all at the minimum). This is what the margin of `CFL_SAFETY` is measured against.
     #[test]
-    fn explore_max_frequency() {
+    fn stable_step_estimate_matches_exact_highest_frequency() {
         let c = Config::with_segments(4, Default::default()).unwrap();
         let model = RodModel::from_config(&c).unwrap();
         let mut loads = Loads::unloaded(Vector3::new(0.0, 0.0, 9.81));
-        for (name, p, tm) in [
-            ("straight", [0.0; 4], 0.0),
-            ("all max", [2.5e5; 4], 0.0),
-            ("p1p3 max", [2.5e5, 0.0, 2.5e5, 0.0], 0.5),
-            ("min", [-1e5; 4], 0.5),
+        for (p, tm) in [
+            ([0.0; 4], 0.0),
+            ([2.5e5; 4], 0.0),
+            ([2.5e5, 0.0, 2.5e5, 0.0], 0.5),
+            ([-1e5; 4], 0.5),
         ] {
             loads.tip_mass_kg = tm;
             let pr = vec![p; 4];
@@ -598,141 +612,157 @@ mod tests {
             let s = sim.solve_static(&pr, &loads).unwrap();
             let mut rod = DynamicRod::new(&model, &pr, &loads);
             rod.reset_to_static(&model, &s);
-            let w = exact_max_frequency(&rod);
+            let exact = exact_max_frequency(&rod);
             let est = CFL_SAFETY * 2.0 / rod.dt_max;
-            eprintln!("{name}: exact {w:.1} est {est:.1} ratio {:.4}", w / est);
+            let ratio = exact / est;
+            assert!(
+                (0.97..1.03).contains(&ratio),
+                "{p:?}: exact {exact} vs estimate {est}"
+            );
+            // The substep keeps h·ω_max below 2 with ≥ 5 % to spare.
+            assert!(
+                rod.dt_max * exact < 1.9,
+                "{p:?}: h ω = {}",
+                rod.dt_max * exact
+            );
+        }
+    }
+}
+
+/// Long-run stability at the automatic substep (DESIGN.md §5, `sim.damping_ratio` 0 and
+/// 0.05): the paper arm under gravity with a 0.5 kg tip mass, released from a perturbed static
+/// bend, then driven through pressure ramps (a control loop's 1 kBd updates, 0.25 s ramps
+/// between bend sets incl. single chambers at max and the minimum, 0.5 s holds). Returns the
+/// worst element stretch, element angular speed and whether every state stayed finite.
+#[cfg(test)]
+pub(super) fn long_run(
+    zeta: f64,
+    drive: bool,
+    safety: f64,
+    substeps: usize,
+) -> (bool, f64, f64, f64) {
+    use crate::config::Config;
+    let mut c = Config::with_segments(4, Default::default()).unwrap();
+    c.sim.damping_ratio = zeta;
+    let model = RodModel::from_config(&c).unwrap();
+    let mut loads = Loads::unloaded(Vector3::new(0.0, 0.0, 9.81));
+    loads.tip_mass_kg = 0.5;
+    let sets: [[[f64; 4]; 4]; 4] = [
+        [
+            [2.5e5, 0.0, 2.5e5, 0.0],
+            [0.0, 2.0e5, 0.0, 2.0e5],
+            [1.0e5, 0.0, 0.0, 0.5e5],
+            [0.0; 4],
+        ],
+        [
+            [0.0, 2.5e5, 0.0, 0.0],
+            [2.5e5; 4],
+            [-1.0e5; 4],
+            [2.0e5, 0.0, 0.0, 2.5e5],
+        ],
+        [
+            [-1.0e5, 0.0, 0.0, 1.0e5],
+            [0.0; 4],
+            [0.0, 0.0, 2.5e5, 2.5e5],
+            [2.5e5, 0.0, 2.5e5, 0.0],
+        ],
+        [
+            [0.0; 4],
+            [1.0e5, 1.0e5, 0.0, 0.0],
+            [0.0, 2.5e5, 0.0, 2.5e5],
+            [-1.0e5, 2.5e5, 0.0, 0.0],
+        ],
+    ];
+    let mut sim = super::SoftArmSim::from_config(&c).unwrap();
+    let s = sim.solve_static(&sets[0], &loads).unwrap();
+    assert!(s.converged);
+    let mut rod = DynamicRod::new(&model, &sets[0], &loads);
+    rod.reset_to_static(&model, &s);
+    rod.safety = safety;
+    rod.set_loads(&model, &loads);
+    for i in 1..rod.x.len() {
+        let t = i as f64;
+        rod.v[i] = Vector3::new(
+            0.05 * t.sin(),
+            0.03 * (2.0 * t).cos(),
+            0.02 * (1.3 * t).cos(),
+        );
+    }
+    let h = rod.dt_max;
+    let tick = 1e-3;
+    let per_tick = (tick / h).floor().max(1.0) as usize;
+    let (mut stretch, mut spin, mut e_max) = (0.0f64, 0.0f64, 0.0f64);
+    let e0 = rod.energy(&loads);
+    let mut done = 0;
+    let mut pr = sets[0];
+    while done < substeps {
+        // 0.75 s per set: 0.25 s ramp from the previous set, 0.5 s hold.
+        let t = rod.time;
+        let k = (t / 0.75) as usize;
+        let (a, b) = (sets[k % 4], sets[(k + 1) % 4]);
+        let f = if drive {
+            ((t - 0.75 * k as f64) / 0.25).min(1.0)
+        } else {
+            0.0
+        };
+        let (a, b) = if drive { (a, b) } else { (sets[0], sets[0]) };
+        for i in 0..4 {
+            for j in 0..4 {
+                pr[i][j] = a[i][j] + (b[i][j] - a[i][j]) * f;
+            }
+        }
+        rod.set_actuation(&model, &pr);
+        for _ in 0..per_tick {
+            rod.substep(h);
+        }
+        rod.time += h * per_tick as f64;
+        done += per_tick;
+        for j in 0..rod.n_elements() {
+            stretch = stretch.max((rod.x[j + 1] - rod.x[j]).norm() / rod.rest_len[j]);
+            spin = spin.max(rod.w[j].norm());
+        }
+        let e = rod.energy(&loads);
+        e_max = e_max.max(if drive {
+            e.abs()
+        } else {
+            (e - e0).abs() / e0.abs()
+        });
+        if !(e.is_finite() && stretch < 3.0) {
+            return (false, stretch, spin, e_max);
+        }
+    }
+    (true, stretch, spin, e_max)
+}
+
+#[cfg(test)]
+mod long_runs {
+    fn check(zeta: f64, substeps: usize) {
+        let (ok, stretch, spin, e) = super::long_run(zeta, zeta > 0.0, super::CFL_SAFETY, substeps);
+        assert!(
+            ok,
+            "zeta {zeta}: diverged (stretch {stretch}, spin {spin}, energy {e})"
+        );
+        assert!(
+            stretch < 1.6 && spin < 100.0,
+            "zeta {zeta}: stretch {stretch}, spin {spin}"
+        );
+        if zeta == 0.0 {
+            // Undriven, undamped: the relative energy error stays bounded (no drift).
+            assert!(e < 1e-4, "relative energy error {e:e}");
         }
     }
 
     #[test]
-    #[ignore]
-    fn explore_long_runs() {
-        let safeties: Vec<f64> = std::env::var("SAFETIES")
-            .unwrap_or("0.6,0.8,0.9,0.95".into())
-            .split(',')
-            .map(|v| v.parse().unwrap())
-            .collect();
-        let steps: usize = std::env::var("STEPS")
-            .map(|v| v.parse().unwrap())
-            .unwrap_or(1_000_000);
-        for zeta in [0.0, 0.05] {
-            for &safety in &safeties {
-                let mut c = Config::with_segments(4, Default::default()).unwrap();
-                c.sim.damping_ratio = zeta;
-                let model = RodModel::from_config(&c).unwrap();
-                let mut loads = Loads::unloaded(Vector3::new(0.0, 0.0, 9.81));
-                loads.tip_mass_kg = 0.5;
-                let pr = vec![[0.0; 4]; 4];
-                let mut rod = DynamicRod::new(&model, &pr, &loads);
-                rod.safety = safety;
-                rod.set_loads(&model, &loads);
-                let h = rod.dt_max;
-                let sets = [
-                    [2.5e5, 0.0, 2.5e5, 0.0],
-                    [0.0, 2.0e5, 0.0, 2.0e5],
-                    [1.0e5, 0.0, 0.0, 0.5e5],
-                    [0.0; 4],
-                    [2.0e5, 0.0, 0.0, 0.0],
-                    [-1e5, 0.0, 0.0, 1e5],
-                ];
-                let mut k = 0;
-                let mut ok = true;
-                let mut done = 0;
-                while done < steps {
-                    let p = sets[k % sets.len()];
-                    let pr: Vec<[f64; 4]> = (0..4)
-                        .map(|i| {
-                            if i % 2 == 0 {
-                                p
-                            } else {
-                                sets[(k + i) % sets.len()]
-                            }
-                        })
-                        .collect();
-                    rod.set_actuation(&model, &pr);
-                    k += 1;
-                    let n = std::env::var("CHUNK")
-                        .map(|v| v.parse().unwrap())
-                        .unwrap_or(20_000usize)
-                        .min(steps - done);
-                    for it in 0..n {
-                        rod.substep(h);
-                        if std::env::var("TRACE").is_ok() && it % 200 == 0 {
-                            let ne = rod.n_elements();
-                            let mut th: f64 = 0.0;
-                            let mut st: f64 = 0.0;
-                            let mut wmax: f64 = 0.0;
-                            for j in 1..ne {
-                                th = th.max(so3::angle(&(rod.q[j - 1] * rod.q[j].transpose())));
-                            }
-                            for j in 0..ne {
-                                st = st.max((rod.x[j + 1] - rod.x[j]).norm() / rod.rest_len[j]);
-                                wmax = wmax.max(rod.w[j].norm());
-                            }
-                            eprintln!(
-                                "  it {it}: max rel angle {th:.3}, max stretch {st:.3}, max w {wmax:.1}"
-                            );
-                            if !th.is_finite() {
-                                break;
-                            }
-                        }
-                    }
-                    rod.time += h * n as f64;
-                    let tip = rod.x[rod.n_elements()];
-                    if !(tip.iter().all(|v| v.is_finite()) && tip.norm() < 1e3) {
-                        ok = false;
-                        eprintln!("diverged in chunk {k}, pressures {pr:?}");
-                        break;
-                    }
-                    done += n;
-                }
-                let e = rod.energy(&loads);
-                eprintln!(
-                    "zeta {zeta} safety {safety}: ok {ok} after {done} substeps, t {:.2} s, energy {e:.3e}",
-                    rod.time
-                );
-            }
-        }
+    fn long_run_is_stable_short() {
+        check(0.0, 30_000);
+        check(0.05, 30_000);
     }
 
+    /// 10⁶ substeps each (seconds in release): `cargo test --release -- --ignored long_run`.
     #[test]
     #[ignore]
-    fn explore_near_equilibrium() {
-        let safety: f64 = std::env::var("SAFETY")
-            .map(|v| v.parse().unwrap())
-            .unwrap_or(0.9);
-        let mut c = Config::with_segments(4, Default::default()).unwrap();
-        c.sim.damping_ratio = 0.0;
-        let model = RodModel::from_config(&c).unwrap();
-        let mut loads = Loads::unloaded(Vector3::new(0.0, 0.0, 9.81));
-        loads.tip_mass_kg = 0.5;
-        for p in [[0.0; 4], [2.5e5, 0.0, 2.5e5, 0.0], [2.5e5; 4]] {
-            let pr = vec![p; 4];
-            let mut sim = super::super::SoftArmSim::from_config(&c).unwrap();
-            let s = sim.solve_static(&pr, &loads).unwrap();
-            let mut rod = DynamicRod::new(&model, &pr, &loads);
-            rod.reset_to_static(&model, &s);
-            rod.safety = safety;
-            rod.set_loads(&model, &loads);
-            for i in 1..rod.x.len() {
-                rod.v[i] =
-                    Vector3::new(0.01 * (i as f64).sin(), 0.0, 0.01 * (i as f64 * 1.3).cos());
-            }
-            let e0 = rod.energy(&loads);
-            let h = rod.dt_max;
-            for chunk in 0..10 {
-                for _ in 0..20000 {
-                    rod.substep(h);
-                }
-                let wmax = rod.w.iter().map(|w| w.norm()).fold(0.0, f64::max);
-                eprintln!(
-                    "p {p:?} chunk {chunk}: dE {:.3e} (E0 {e0:.3e}), max w {wmax:.3e}",
-                    rod.energy(&loads) - e0
-                );
-                if !wmax.is_finite() {
-                    break;
-                }
-            }
-        }
+    fn long_run_is_stable_million_substeps() {
+        check(0.0, 1_000_000);
+        check(0.05, 1_000_000);
     }
 }

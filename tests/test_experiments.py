@@ -1,0 +1,136 @@
+"""The experiments and the command line, run as a user runs them (``--quick``), checked against
+physics rather than against their own output."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import puj
+
+MODELS = ("puj_paper", "puj_paper_robust", "puj_torsion_free", "pcc")
+CASES = ("planar", "gravity_load", "helical", "ramp_x0", "ramp_x0_mocap")
+
+
+def puj_cli(*args, cwd=None):
+    r = subprocess.run([sys.executable, "-m", "puj.cli", *args], capture_output=True, text=True,
+                       timeout=300, cwd=cwd)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r
+
+
+@pytest.fixture(scope="module")
+def model_accuracy(tmp_path_factory):
+    out = tmp_path_factory.mktemp("model-accuracy")
+    r = puj_cli("experiment", "model-accuracy", "--out", str(out), "--quick")
+    return out, json.loads((out / "summary.json").read_text()), r
+
+
+def test_model_accuracy_writes_every_output(model_accuracy):
+    out, summary, r = model_accuracy
+    assert set(summary["cases"]) == set(CASES)
+    for case in CASES:
+        assert set(summary["cases"][case]) == set(MODELS)
+        for m in MODELS:
+            assert set(summary["cases"][case][m]) == {
+                "max_position_error_m", "rmse_position_m", "max_orientation_error_rad"}
+        assert (out / f"{case}.csv").is_file()
+    for f in ("fig6_position_error.png", "fig7_ramp_error.png", "report.md"):
+        assert (out / f).stat().st_size > 1000
+    assert "| planar | pcc |" in r.stdout
+    assert summary["wall_time_s"] < 60
+
+
+def test_puj_is_exact_on_planar_bends_and_pcc_is_not(model_accuracy):
+    _, summary, _ = model_accuracy
+    for case in ("planar", "gravity_load", "ramp_x0"):
+        for m in ("puj_paper", "puj_paper_robust", "puj_torsion_free"):
+            e = summary["cases"][case][m]
+            assert e["max_position_error_m"] < 1e-9, (case, m, e)
+            assert e["max_orientation_error_rad"] < 1e-9, (case, m, e)
+        # Non-constant curvature (dynamics, gravity, load) is what PCC cannot describe.
+        assert summary["cases"][case]["pcc"]["max_position_error_m"] > 1e-3
+
+
+def test_motion_capture_and_helical_cases_carry_error_for_every_model(model_accuracy):
+    _, summary, _ = model_accuracy
+    for case in ("helical", "ramp_x0_mocap"):
+        for m in MODELS:
+            assert summary["cases"][case][m]["max_position_error_m"] > 1e-4
+
+
+@pytest.fixture(scope="module")
+def reach(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reach")
+    puj_cli("experiment", "reach", "--out", str(out), "--quick")
+    return out, json.loads((out / "summary.json").read_text())
+
+
+def test_reach_under_unknown_loads(reach):
+    out, summary = reach
+    assert set(summary["loads"]) == {"0g", "100g", "200g", "500g"}
+    for load, per in summary["loads"].items():
+        for model in ("puj", "baseline"):
+            m = per[model]
+            assert m["mean_steady_error_m"] < 4e-3, (load, model, m)
+            assert 0 < m["settling_time_s"] < 8, (load, model, m)
+    assert (out / "fig8_reach.png").stat().st_size > 1000
+
+
+def test_track_and_drawer(tmp_path):
+    puj_cli("experiment", "track", "--out", str(tmp_path / "t"), "--quick")
+    t = json.loads((tmp_path / "t" / "summary.json").read_text())
+    assert set(t["loads"]) == {"0g", "100g", "200g", "500g"}
+    extent = max(t["reference_extent_m"][:2])
+    for per in t["loads"].values():
+        # Tracking lags the moving reference, but stays within a fraction of the star's size.
+        assert per["puj"]["rmse_m"] < 0.15 * extent
+    puj_cli("experiment", "drawer", "--out", str(tmp_path / "d"), "--quick")
+    d = json.loads((tmp_path / "d" / "summary.json").read_text())
+    pull = np.linalg.norm(np.subtract(d["target2_m"], d["handle_m"]))
+    for m in d["controllers"].values():
+        assert m["steady_error_target2_m"] < 0.02
+        # Holding the drawer open takes the spring force at the reached opening.
+        reached = pull - m["steady_error_target2_m"]
+        assert abs(m["final_force_n"] - d["spring_n_per_m"] * reached) < 0.02 * d[
+            "spring_n_per_m"]
+
+
+def test_demo_is_the_main_job(tmp_path):
+    r = puj_cli("demo", "--out", str(tmp_path / "demo"))
+    assert "RMSE" in r.stdout and "puj" in r.stdout
+    s = json.loads((tmp_path / "demo" / "summary.json").read_text())
+    assert set(s["loads"]) == {"200g"}
+    for f in ("fig9_track.png", "arm_under_load.png"):
+        assert (tmp_path / "demo" / f).stat().st_size > 1000
+
+
+def test_calibration_recovers_the_rod_stiffness(tmp_path):
+    from puj import calibration
+
+    out = tmp_path / "k.toml"
+    result = calibration.run(out, quick=True)
+    k = result["stiffness"]
+    cfg = puj.Config.paper_arm()
+    e, w, l = 1e6, 0.10, 0.15
+    # Axial: EA/L of a 10 cm square, 1 MPa, 0.15 m segment.
+    np.testing.assert_allclose(k[:, 2], e * w * w / l, rtol=0.02)
+    # Bending: EI/L at the tip segment, stiffened by the weight hanging below upper segments.
+    ei_l = e * w**4 / 12 / l
+    np.testing.assert_allclose(k[-1, :2], ei_l, rtol=0.05)
+    assert np.all(np.diff(k[:, 0]) < 0) and np.all(k[:, :2] >= ei_l * 0.99)
+    assert (result["r2"] > 0.99).all()
+    merged = cfg.merged(out.read_text())
+    assert "stiffness" in merged.to_toml()
+
+
+def test_cli_errors_are_clear(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "puj.cli", "experiment", "model-accuracy", "--out",
+                        str(tmp_path), "--config", str(tmp_path / "missing.toml")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "missing.toml" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "puj.cli", "experiment", "nope", "--out", "x"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "invalid choice" in r.stderr
