@@ -42,6 +42,7 @@ import puj  # noqa: E402
 
 try:
     import pinocchio as pin  # noqa: E402
+
     from _pinocchio_chain import build_chain  # noqa: E402
 except ImportError as e:  # pragma: no cover - the bench needs it
     sys.exit(f"peers.py needs Pinocchio (pip install pin): {e}")

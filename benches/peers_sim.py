@@ -2,7 +2,11 @@
 
 The same rod in both: a cantilever under gravity, 50 elements, L = 0.2 m, radius 1 cm,
 E = 1 MPa, ν = 0.5 (G = E/3), shear factor 27/28 (PyElastica 1.0's), ρ = 1100 kg/m³, clamped
-at the base, axis along +z, gravity 9.81 m/s² along −x (a horizontal cantilever, ~40 % tip deflection).
+at the base, axis along +z, gravity 9.81 m/s² along −x (a horizontal cantilever, ~40 % tip
+deflection).
+PyElastica clamps element 0's directors, so its rod gets one extra element whose centre sits at
+the origin (see `elastica_run`); the naive set-up is printed too. A small-deflection run
+(gravity / 100) checks both against q L⁴/(8EI) + q L²/(2kGA).
 Both are damped uniformly (translational and rotational velocities decay at the same rate
 2ζω1, ζ = 0.5, ω1 the first bending frequency) and run for the same simulated time, each at
 its own stable step: puj at its automatic CFL step, PyElastica at the largest step of a √2
@@ -19,6 +23,7 @@ import math
 import time
 
 import numpy as np
+
 import puj
 from puj.sim import SoftArmSim
 
@@ -54,19 +59,42 @@ gravity_m_s2 = [{GRAVITY[0]}, {GRAVITY[1]}, {GRAVITY[2]}]
     return SoftArmSim(puj.Config.from_toml(text))
 
 
-def elastica_run(dt: float, final_time: float, positions: bool = False):
+def elastica_run(
+    dt: float,
+    final_time: float,
+    positions: bool = False,
+    gravity: np.ndarray = GRAVITY,
+    clamp_at_origin: bool = True,
+):
+    """PyElastica's rod under gravity for `final_time` at step `dt`.
+
+    OneEndFixedBC fixes node 0 *and element 0's directors*; curvature lives on the Voronoi
+    regions between element centres, so the rod's rotation is clamped at the centre of element
+    0, half an element from node 0. `clamp_at_origin` (default) places that centre at the origin:
+    N + 1 elements of length l' = L / (N + 1/2) starting at -l'/2, so the free rod runs from the
+    clamp at s = 0 to the tip at s = L, the same problem as puj's (its clamp is node 0 with a
+    half-length "ghost" Voronoi region); the half element inside the wall only loads the clamp.
+    With `clamp_at_origin=False`, the naive set-up: N elements from the origin, an effective
+    cantilever of length L - L/(2N) (stiffer: about 4 % less small-deflection tip deflection).
+    """
     import elastica as ea
 
     class Sim(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping):
         pass
 
     sim = Sim()
+    if clamp_at_origin:
+        n, le = N + 1, L / (N + 0.5)
+        start = np.array([0.0, 0.0, -0.5 * le])
+    else:
+        n, le = N, L / N
+        start = np.zeros(3)
     rod = ea.CosseratRod.straight_rod(
-        N,
-        np.zeros(3),
+        n,
+        start,
         np.array([0.0, 0.0, 1.0]),
         np.array([1.0, 0.0, 0.0]),
-        L,
+        n * le,
         R,
         RHO,
         youngs_modulus=E,
@@ -76,7 +104,7 @@ def elastica_run(dt: float, final_time: float, positions: bool = False):
     sim.constrain(rod).using(
         ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,)
     )
-    sim.add_forcing_to(rod).using(ea.GravityForces, acc_gravity=GRAVITY)
+    sim.add_forcing_to(rod).using(ea.GravityForces, acc_gravity=gravity)
     sim.dampen(rod).using(
         ea.AnalyticalLinearDamper, uniform_damping_constant=2 * ZETA * omega1(), time_step=dt
     )
@@ -91,6 +119,33 @@ def elastica_run(dt: float, final_time: float, positions: bool = False):
     if positions:
         return rod.position_collection[:, -1].copy(), wall, steps, rod.position_collection.copy()
     return rod.position_collection[:, -1].copy(), wall, steps
+
+
+def small_deflection_check(dt_e: float, settle: float) -> None:
+    """Gravity / 100: a small-deflection cantilever under self-weight, tip deflection
+    q L^4 / (8 EI) + q L^2 / (2 k G A) (Timoshenko shear term, k = 27/28), against puj statics,
+    puj dynamics, and PyElastica with either clamp set-up."""
+    g = GRAVITY / 100.0
+    a = math.pi * R * R
+    ei = E * math.pi * R**4 / 4.0
+    q = RHO * a * np.linalg.norm(g)
+    analytic = q * L**4 / (8 * ei) + q * L**2 / (2 * 27.0 / 28.0 * G * a)
+    sim = puj_sim()
+    st = -sim.solve_static(gravity=g).frames[-1][0, 3]
+    sim.set_loads(gravity=g)
+    sim.reset(None)
+    sim.step(settle)
+    dyn = -sim.centerline()[-1][0]
+    el = -elastica_run(dt_e, settle, gravity=g)[0][0]
+    el_naive = -elastica_run(dt_e, settle, gravity=g, clamp_at_origin=False)[0][0]
+    print(f"small deflection (gravity/100): analytic tip deflection {analytic:.6e} m")
+    for name, v in [
+        ("puj statics (shooting)", st),
+        ("puj dynamics (settled)", dyn),
+        ("PyElastica, clamp at origin", el),
+        ("PyElastica, naive clamp", el_naive),
+    ]:
+        print(f"  {name:28s}: {v:.6e} m ({100 * (v / analytic - 1):+.2f} %)")
 
 
 def elastica_stable_dt(trial_time: float = 0.5) -> float:
@@ -130,8 +185,10 @@ def main() -> None:
     puj_steps = math.ceil(args.settle / h)
 
     dt_e = elastica_stable_dt()
-    el_tip, el_wall, el_steps = elastica_run(dt_e, args.settle)
-    el_wall = min(el_wall, elastica_run(dt_e, args.settle)[1])  # best of 2
+    el_tip = elastica_run(dt_e, args.settle)[0]
+    # Timing on the naive set-up: exactly N elements, like puj's (best of 2).
+    el_naive_tip, el_wall, el_steps = elastica_run(dt_e, args.settle, clamp_at_origin=False)
+    el_wall = min(el_wall, elastica_run(dt_e, args.settle, clamp_at_origin=False)[1])
 
     scale = np.linalg.norm(static.frames[-1][:3, 3] - np.array([0.0, 0.0, L]))
     agree = np.linalg.norm(puj_tip - el_tip) / scale
@@ -144,6 +201,10 @@ def main() -> None:
     print(
         f"agreement puj vs PyElastica: {100 * agree:.2f} % of the tip displacement, "
         f"{100 * np.linalg.norm(puj_tip - el_tip) / L:.2f} % of L (goal < 3 %)"
+    )
+    print(
+        f"(PyElastica naive clamp, tip {np.array2string(el_naive_tip, precision=5)}: "
+        f"{100 * np.linalg.norm(puj_tip - el_naive_tip) / scale:.2f} %)"
     )
     print(f"agreement puj dyn vs static: {100 * agree_static:.2f} %")
     per_puj = puj_wall / args.settle
@@ -159,6 +220,7 @@ def main() -> None:
     print(
         f"speed ratio per simulated second (PyElastica / puj): {per_el / per_puj:.1f}x (goal >= 7x)"
     )
+    small_deflection_check(dt_e, args.settle)
 
 
 if __name__ == "__main__":

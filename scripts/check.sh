@@ -15,6 +15,7 @@ step "cargo test (puj-core, release)"
 cargo test -p puj-core --release --locked
 step "ruff"
 "$PY" -m ruff check python tests benches examples
+"$PY" -m ruff format --check python tests benches examples
 step "stub check"
 "$PY" -m mypy.stubtest puj._core
 step "pytest"

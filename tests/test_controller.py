@@ -2,8 +2,9 @@
 input (ValueError, state unchanged)."""
 
 import numpy as np
-import puj
 import pytest
+
+import puj
 
 # Default stiffness of [controller] (EI/L, EI/L, EA/L of a paper segment) and rest length.
 K_BEND = 1.0e6 * 1.0e-4 / 12.0 / 0.15

@@ -34,9 +34,11 @@ def test_non_finite_in_batch_names_item(arm):
 
 @pytest.mark.parametrize(
     ("shape", "pattern"),
-    [((15,), r"q: expected shape \(16,\) or \(B, 16\), got \(15,\)"),
-     ((2, 3, 16), r"got \(2, 3, 16\)"),
-     ((), r"got \(\)")],
+    [
+        ((15,), r"q: expected shape \(16,\) or \(B, 16\), got \(15,\)"),
+        ((2, 3, 16), r"got \(2, 3, 16\)"),
+        ((), r"got \(\)"),
+    ],
 )
 def test_wrong_q_shape(arm, shape, pattern):
     with pytest.raises(ValueError, match=pattern):
@@ -155,8 +157,9 @@ CRASH_PRONE = textwrap.dedent(
 
 
 def test_crash_prone_inputs_do_not_abort_the_interpreter():
-    r = subprocess.run([sys.executable, "-c", CRASH_PRONE], capture_output=True, text=True,
-                       timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-c", CRASH_PRONE], capture_output=True, text=True, timeout=120
+    )
     assert r.returncode == 0, r.stderr
     assert "survived" in r.stdout
     assert "panicked" not in r.stderr

@@ -15,8 +15,13 @@ CASES = ("planar", "gravity_load", "helical", "ramp_x0", "ramp_x0_mocap")
 
 
 def puj_cli(*args, cwd=None):
-    r = subprocess.run([sys.executable, "-m", "puj.cli", *args], capture_output=True, text=True,
-                       timeout=300, cwd=cwd)
+    r = subprocess.run(
+        [sys.executable, "-m", "puj.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=cwd,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     return r
 
@@ -35,7 +40,10 @@ def test_model_accuracy_writes_every_output(model_accuracy):
         assert set(summary["cases"][case]) == set(MODELS)
         for m in MODELS:
             assert set(summary["cases"][case][m]) == {
-                "max_position_error_m", "rmse_position_m", "max_orientation_error_rad"}
+                "max_position_error_m",
+                "rmse_position_m",
+                "max_orientation_error_rad",
+            }
         assert (out / f"{case}.csv").is_file()
     for f in ("fig6_position_error.png", "fig7_ramp_error.png", "report.md"):
         assert (out / f).stat().st_size > 1000
@@ -94,8 +102,7 @@ def test_track_and_drawer(tmp_path):
         assert m["steady_error_target2_m"] < 0.02
         # Holding the drawer open takes the spring force at the reached opening.
         reached = pull - m["steady_error_target2_m"]
-        assert abs(m["final_force_n"] - d["spring_n_per_m"] * reached) < 0.02 * d[
-            "spring_n_per_m"]
+        assert abs(m["final_force_n"] - d["spring_n_per_m"] * reached) < 0.02 * d["spring_n_per_m"]
 
 
 def test_demo_is_the_main_job(tmp_path):
@@ -114,11 +121,11 @@ def test_calibration_recovers_the_rod_stiffness(tmp_path):
     result = calibration.run(out, quick=True)
     k = result["stiffness"]
     cfg = puj.Config.paper_arm()
-    e, w, l = 1e6, 0.10, 0.15
+    e, w, length = 1e6, 0.10, 0.15
     # Axial: EA/L of a 10 cm square, 1 MPa, 0.15 m segment.
-    np.testing.assert_allclose(k[:, 2], e * w * w / l, rtol=0.02)
+    np.testing.assert_allclose(k[:, 2], e * w * w / length, rtol=0.02)
     # Bending: EI/L at the tip segment, stiffened by the weight hanging below upper segments.
-    ei_l = e * w**4 / 12 / l
+    ei_l = e * w**4 / 12 / length
     np.testing.assert_allclose(k[-1, :2], ei_l, rtol=0.05)
     assert np.all(np.diff(k[:, 0]) < 0) and np.all(k[:, :2] >= ei_l * 0.99)
     assert (result["r2"] > 0.99).all()
@@ -127,10 +134,27 @@ def test_calibration_recovers_the_rod_stiffness(tmp_path):
 
 
 def test_cli_errors_are_clear(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "puj.cli", "experiment", "model-accuracy", "--out",
-                        str(tmp_path), "--config", str(tmp_path / "missing.toml")],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "puj.cli",
+            "experiment",
+            "model-accuracy",
+            "--out",
+            str(tmp_path),
+            "--config",
+            str(tmp_path / "missing.toml"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and "missing.toml" in r.stderr
-    r = subprocess.run([sys.executable, "-m", "puj.cli", "experiment", "nope", "--out", "x"],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "puj.cli", "experiment", "nope", "--out", "x"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and "invalid choice" in r.stderr

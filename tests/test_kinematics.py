@@ -3,9 +3,10 @@ differences."""
 
 import numpy as np
 import pytest
-from conftest import homogeneous, random_pose, rot_x, rot_y, vee
 
 import puj
+
+from conftest import homogeneous, random_pose, rot_x, rot_y, vee
 
 
 def eq2(d1, t1, t2, d2):
@@ -24,9 +25,7 @@ def eq2(d1, t1, t2, d2):
 def test_segment_transform_is_eq2_entry_by_entry(rng):
     for _ in range(200):
         qi = np.concatenate([[rng.uniform(0, 0.2)], rng.uniform(-3, 3, 2), [rng.uniform(0, 0.2)]])
-        np.testing.assert_allclose(
-            puj.segment_transform(qi), eq2(*qi), rtol=0, atol=1e-15
-        )
+        np.testing.assert_allclose(puj.segment_transform(qi), eq2(*qi), rtol=0, atol=1e-15)
 
 
 def test_arm_forward_is_the_product_of_eq2(rng):
@@ -61,8 +60,9 @@ def test_torsion_free_is_a_rotation_about_an_in_plane_axis(rng):
         # Rodrigues with angle |(θ1, θ2)| about the in-plane axis.
         k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
         a = np.hypot(t1, t2)
-        np.testing.assert_allclose(r, np.eye(3) + np.sin(a) * k + (1 - np.cos(a)) * k @ k,
-                                   atol=1e-14)
+        np.testing.assert_allclose(
+            r, np.eye(3) + np.sin(a) * k + (1 - np.cos(a)) * k @ k, atol=1e-14
+        )
 
 
 def random_configurations(rng, count, segments):

@@ -50,8 +50,9 @@ def test_closed_loop_reaches_a_target_under_an_unknown_load():
     goal = SoftArmSim(cfg).solve_static(p).frames[-1][:3, 3]  # reachable, found unloaded
     plant = SimulatedArm(cfg, tip_mass_kg=0.3, mocap=SimulatedMocap(noise_m=0.2e-3, seed=4))
     ctl = puj.TaskSpaceController(cfg)
-    trace = run(ctl, plant, plant, plant, lambda t: (goal, None), 10.0, ctl.rate_hz,
-                truth=plant.true_frames)
+    trace = run(
+        ctl, plant, plant, plant, lambda t: (goal, None), 10.0, ctl.rate_hz, truth=plant.true_frames
+    )
     start, end = trace.error_m[0], trace.error_m[-20:].mean()
     assert start > 0.05
     assert end < 3e-3, end

@@ -3,9 +3,10 @@ act as specified."""
 
 import numpy as np
 import pytest
-from conftest import random_pose
 
 from puj.mocap import SimulatedMocap, fit_rigid
+
+from conftest import random_pose
 
 
 def test_fit_rigid_recovers_a_known_pose(rng):

@@ -2,17 +2,18 @@
 
 import numpy as np
 import pytest
-from conftest import rot_y, rot_z, vee
 
 import puj
 
-# The four out-of-plane segments of DESIGN.md §4.2: (φ, ψ, l).
+from conftest import rot_y, rot_z, vee
+
+# The four out-of-plane segments of DESIGN.md §4.2: (φ, ψ, length).
 OUT_OF_PLANE = [(0.4, 0.9, 0.15), (-1.3, 0.7, 0.14), (2.2, 1.1, 0.16), (0.9, 0.5, 0.15)]
 
 
-def closed_form(phi, psi, l):
+def closed_form(phi, psi, length):
     r = rot_z(phi) @ rot_y(psi) @ rot_z(-phi)
-    rho = l / psi
+    rho = length / psi
     p = rho * np.array(
         [(1 - np.cos(psi)) * np.cos(phi), (1 - np.cos(psi)) * np.sin(phi), np.sin(psi)]
     )
@@ -21,9 +22,13 @@ def closed_form(phi, psi, l):
 
 def test_transform_is_the_closed_form(rng):
     for _ in range(200):
-        phi, psi, l = rng.uniform(-np.pi, np.pi), rng.uniform(0.05, 3.0), rng.uniform(0.05, 0.3)
-        t = puj.pcc.transform(phi, psi, l)
-        r, p = closed_form(phi, psi, l)
+        phi, psi, length = (
+            rng.uniform(-np.pi, np.pi),
+            rng.uniform(0.05, 3.0),
+            rng.uniform(0.05, 0.3),
+        )
+        t = puj.pcc.transform(phi, psi, length)
+        r, p = closed_form(phi, psi, length)
         np.testing.assert_allclose(t[:3, :3], r, atol=1e-15)
         np.testing.assert_allclose(t[:3, 3], p, atol=1e-15)
         np.testing.assert_array_equal(t[3], [0, 0, 0, 1])
@@ -31,21 +36,21 @@ def test_transform_is_the_closed_form(rng):
 
 @pytest.mark.parametrize("psi", [0.0, 1e-12, 1e-8, 1e-5, 1e-3, 9.99e-3, 1.001e-2])
 def test_small_bend_limit(psi):
-    phi, l = 0.8, 0.2
-    t = puj.pcc.transform(phi, psi, l)
+    phi, length = 0.8, 0.2
+    t = puj.pcc.transform(phi, psi, length)
     # Stable closed form: (1 − cos ψ)/ψ = 2 sin²(ψ/2)/ψ → ψ/2; sin ψ/ψ → 1.
     f = 2 * np.sin(psi / 2) ** 2 / psi if psi > 0 else 0.0
     g = np.sin(psi) / psi if psi > 0 else 1.0
-    expect = l * np.array([f * np.cos(phi), f * np.sin(phi), g])
+    expect = length * np.array([f * np.cos(phi), f * np.sin(phi), g])
     np.testing.assert_allclose(t[:3, 3], expect, rtol=1e-13, atol=1e-18)
     assert np.isfinite(t).all()
 
 
 def test_fit_inverts_transform(rng):
     for _ in range(500):
-        phi, psi, l = rng.uniform(-3.1, 3.1), rng.uniform(0.01, 3.0), rng.uniform(0.05, 0.3)
-        back = puj.pcc.from_transform(puj.pcc.transform(phi, psi, l))
-        np.testing.assert_allclose(back, (phi, psi, l), atol=1e-12)
+        phi, psi, length = rng.uniform(-3.1, 3.1), rng.uniform(0.01, 3.0), rng.uniform(0.05, 0.3)
+        back = puj.pcc.from_transform(puj.pcc.transform(phi, psi, length))
+        np.testing.assert_allclose(back, (phi, psi, length), atol=1e-12)
     # Straight: φ is undefined and reported as 0.
     assert puj.pcc.from_transform(puj.pcc.transform(1.0, 0.0, 0.1)) == pytest.approx((0, 0, 0.1))
 
@@ -60,11 +65,11 @@ def twist_deg(phi, psi):
 
 def test_paper_lemma_matches_position_and_tip_axis_but_not_twist(rng):
     for _ in range(300):
-        phi, psi, l = rng.uniform(-3.1, 3.1), rng.uniform(0.01, 1.5), rng.uniform(0.05, 0.3)
-        t_pcc = puj.pcc.transform(phi, psi, l)
-        q = puj.pcc.to_puj(phi, psi, l, "paper")
+        phi, psi, length = rng.uniform(-3.1, 3.1), rng.uniform(0.01, 1.5), rng.uniform(0.05, 0.3)
+        t_pcc = puj.pcc.transform(phi, psi, length)
+        q = puj.pcc.to_puj(phi, psi, length, "paper")
         assert q[0] == q[3]
-        np.testing.assert_allclose(q[0], l / psi * np.tan(psi / 2), rtol=1e-12)
+        np.testing.assert_allclose(q[0], length / psi * np.tan(psi / 2), rtol=1e-12)
         t_puj = puj.segment_transform(q, "paper")
         np.testing.assert_allclose(t_puj[:3, 3], t_pcc[:3, 3], atol=1e-14)
         np.testing.assert_allclose(t_puj[:3, 2], t_pcc[:3, 2], atol=1e-14)
@@ -77,10 +82,12 @@ def test_paper_lemma_matches_position_and_tip_axis_but_not_twist(rng):
 
 def test_torsion_free_reproduces_the_whole_pcc_frame(rng):
     for _ in range(300):
-        phi, psi, l = rng.uniform(-3.1, 3.1), rng.uniform(0.0, 2.5), rng.uniform(0.05, 0.3)
-        q = puj.pcc.to_puj(phi, psi, l, "torsion_free")
+        phi, psi, length = rng.uniform(-3.1, 3.1), rng.uniform(0.0, 2.5), rng.uniform(0.05, 0.3)
+        q = puj.pcc.to_puj(phi, psi, length, "torsion_free")
         np.testing.assert_allclose(
-            puj.segment_transform(q, "torsion_free"), puj.pcc.transform(phi, psi, l), atol=1e-14
+            puj.segment_transform(q, "torsion_free"),
+            puj.pcc.transform(phi, psi, length),
+            atol=1e-14,
         )
 
 
@@ -118,5 +125,6 @@ def test_pcc_arm_fit_and_jacobian(rng):
         d[k] = h
         tp, tm = pcc.forward(c + d)[-1], pcc.forward(c - d)[-1]
         np.testing.assert_allclose(j[:3, k], (tp[:3, 3] - tm[:3, 3]) / (2 * h), atol=1e-8)
-        np.testing.assert_allclose(j[3:, k], vee((tp[:3, :3] - tm[:3, :3]) / (2 * h) @ r0.T),
-                                   atol=1e-8)
+        np.testing.assert_allclose(
+            j[3:, k], vee((tp[:3, :3] - tm[:3, :3]) / (2 * h) @ r0.T), atol=1e-8
+        )

@@ -12,6 +12,7 @@ pytest.importorskip("pinocchio")
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benches"))
 import puj  # noqa: E402
+
 from _pinocchio_chain import build_chain  # noqa: E402
 
 TOL = 1e-12

@@ -3,9 +3,10 @@
 import re
 
 import pytest
-from conftest import CONFIGS, ROOT
 
 import puj
+
+from conftest import CONFIGS, ROOT
 
 
 def quick_start_lines():

@@ -16,9 +16,9 @@ import numpy as np
 
 import puj
 
-from .loop import Clock, CommandSink, MeasurementSource
 from .experiments._closed_loop import chambers
 from .experiments._common import F64, progress
+from .loop import Clock, CommandSink, MeasurementSource
 
 
 @dataclass(frozen=True)
@@ -37,8 +37,15 @@ class Excitation:
         return out
 
 
-def measure(source: MeasurementSource, sink: CommandSink, clock: Clock, pressures: F64,
-            exc: Excitation, period: float, arm: puj.Arm) -> F64:
+def measure(
+    source: MeasurementSource,
+    sink: CommandSink,
+    clock: Clock,
+    pressures: F64,
+    exc: Excitation,
+    period: float,
+    arm: puj.Arm,
+) -> F64:
     """Commands ``pressures``, waits ``settle_s``, and returns the mean q over ``average_s``."""
     sink.write(pressures)
     t = 0.0
@@ -76,8 +83,13 @@ def fit(q_rest: F64, qs: F64, torques: F64) -> tuple[F64, F64]:
     return k, r2
 
 
-def calibrate(config: puj.Config, source: MeasurementSource, sink: CommandSink, clock: Clock,
-              exc: Excitation | None = None) -> dict[str, Any]:
+def calibrate(
+    config: puj.Config,
+    source: MeasurementSource,
+    sink: CommandSink,
+    clock: Clock,
+    exc: Excitation | None = None,
+) -> dict[str, Any]:
     """Runs the excitation and returns ``{"stiffness": (n, 3), "r2": (n, 3), ...}``."""
     exc = exc or Excitation()
     ctl = puj.TaskSpaceController(config)
@@ -85,8 +97,12 @@ def calibrate(config: puj.Config, source: MeasurementSource, sink: CommandSink, 
     n = config.segments
     period = 1.0 / ctl.rate_hz
     patterns = exc.patterns(ctl.pressure_limits[1], n)
-    qs = np.array([measure(source, sink, clock, p, exc, period, arm)
-                   for p in progress(patterns, len(patterns), "calibrate")])
+    qs = np.array(
+        [
+            measure(source, sink, clock, p, exc, period, arm)
+            for p in progress(patterns, len(patterns), "calibrate")
+        ]
+    )
     torques = np.array([ctl.torques_of(p) for p in patterns])
     k, r2 = fit(qs[0], qs[1:], torques[1:])
     sink.write(np.zeros((n, 4)))
@@ -96,9 +112,11 @@ def calibrate(config: puj.Config, source: MeasurementSource, sink: CommandSink, 
 def to_toml(k: F64) -> str:
     """A ``[controller]`` fragment to lay over a configuration (``Config.merged``)."""
     rows = ",\n".join(f"  [{a:.6g}, {b:.6g}, {c:.6g}]" for a, b, c in k)
-    return ("# Written by `puj calibrate`: (k_θ1, k_θ2, k_d) per segment,\n"
-            "# N·m/rad, N·m/rad, N/m, fitted by least squares.\n"
-            f"[controller]\nstiffness = [\n{rows},\n]\n")
+    return (
+        "# Written by `puj calibrate`: (k_θ1, k_θ2, k_d) per segment,\n"
+        "# N·m/rad, N·m/rad, N/m, fitted by least squares.\n"
+        f"[controller]\nstiffness = [\n{rows},\n]\n"
+    )
 
 
 def run(out: Path, quick: bool = False, config: Path | None = None) -> dict[str, Any]:

@@ -1,8 +1,8 @@
 """The ``puj`` command line.
 
-  puj demo                                   the main job: star tracking on the simulated arm
-  puj experiment NAME --out DIR [--quick]    one of the paper's studies (see --help)
-  puj calibrate [--out FILE]                 fit the stiffness K on the (simulated) arm
+puj demo                                   the main job: star tracking on the simulated arm
+puj experiment NAME --out DIR [--quick]    one of the paper's studies (see --help)
+puj calibrate [--out FILE]                 fit the stiffness K on the (simulated) arm
 """
 
 from __future__ import annotations
@@ -52,11 +52,15 @@ def _calibrate(args: argparse.Namespace) -> int:
 def parser() -> argparse.ArgumentParser:
     from .experiments import EXPERIMENTS
 
-    p = argparse.ArgumentParser(prog="puj", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="puj", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = p.add_subparsers(dest="command", required=True)
-    config = {"type": Path, "default": None,
-              "help": "configuration TOML (default: the shipped paper arm)"}
+    config = {
+        "type": Path,
+        "default": None,
+        "help": "configuration TOML (default: the shipped paper arm)",
+    }
 
     d = sub.add_parser("demo", help="track a star with an unknown 200 g load (simulated arm)")
     d.add_argument("--out", default="puj-demo", help="output directory (default ./puj-demo)")

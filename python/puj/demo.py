@@ -37,8 +37,9 @@ def _snapshot(path: Path, cfg: puj.Config) -> None:
     p = pressures_of(star_components(1, 0.2 * p_max, 0.08 * p_max)[0], cfg.segments)
     sim = SoftArmSim(cfg)
     loaded = sim.solve_static(p, tip_mass=0.2)
-    fig = arm_3d(loaded, label="200 g at the tip",
-                 title="Simulated paper arm at the star's top vertex")
+    fig = arm_3d(
+        loaded, label="200 g at the tip", title="Simulated paper arm at the star's top vertex"
+    )
     fig.savefig(path, dpi=120)
 
 

@@ -159,8 +159,9 @@ class SimulatedArm:
 
 
 class Controller(Protocol):
-    def update(self, frames: F64, target: F64, dt: float,
-               target_velocity: F64 | None = None) -> F64: ...
+    def update(
+        self, frames: F64, target: F64, dt: float, target_velocity: F64 | None = None
+    ) -> F64: ...
 
 
 @dataclass

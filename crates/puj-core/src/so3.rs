@@ -237,7 +237,7 @@ mod tests {
         assert!((log(&exp(&tiny)) - tiny).amax() < 1e-22);
         for w in [
             Vector3::new(0.0, 3.1, 0.0),
-            Vector3::new(1.2, -2.5, 1.0).normalize() * 3.1415,
+            Vector3::new(1.2, -2.5, 1.0).normalize() * (std::f64::consts::PI - 1e-4),
             Vector3::new(1.0, 1.0, 0.0).normalize() * std::f64::consts::PI,
         ] {
             let back = exp(&log(&exp(&w)));

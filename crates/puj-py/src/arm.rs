@@ -264,7 +264,8 @@ impl PyArm {
             return Ok(qarr.into_any());
         }
         let d = pyo3::types::PyDict::new(py);
-        let fields: [(&str, fn(&SegmentDiagnostics) -> f64); 3] = [
+        type Field = (&'static str, fn(&SegmentDiagnostics) -> f64);
+        let fields: [Field; 3] = [
             ("twist_rad", |s| s.twist_rad),
             ("position_residual_m", |s| s.position_residual_m),
             ("axis_error_rad", |s| s.axis_error_rad),

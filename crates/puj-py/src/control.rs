@@ -56,7 +56,7 @@ fn read_velocity(obj: &Bound<'_, PyAny>) -> PyResult<Vector6<f64>> {
     let a = array(obj, "target_velocity")?;
     match a.shape() {
         [3] => with_slice(&a, |s| Vector6::new(s[0], s[1], s[2], 0.0, 0.0, 0.0)),
-        [6] => with_slice(&a, |s| Vector6::from_column_slice(s)),
+        [6] => with_slice(&a, Vector6::from_column_slice),
         other => Err(shape_error("target_velocity", "(3,) or (6,)", other)),
     }
 }

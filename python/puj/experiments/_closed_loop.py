@@ -35,13 +35,15 @@ class Plant:
             "valve_time_constant_s": self.valve_time_constant_s,
         }
 
-    def arm(self, config: puj.Config, tip_mass_kg: float,
-            start_pressures: F64 | None = None) -> SimulatedArm:
+    def arm(
+        self, config: puj.Config, tip_mass_kg: float, start_pressures: F64 | None = None
+    ) -> SimulatedArm:
         return SimulatedArm(
             config,
             tip_mass_kg=tip_mass_kg,
-            mocap=SimulatedMocap(pivot_offset_m=self.mocap_pivot_offset_m,
-                                 noise_m=self.mocap_noise_m, seed=self.seed),
+            mocap=SimulatedMocap(
+                pivot_offset_m=self.mocap_pivot_offset_m, noise_m=self.mocap_noise_m, seed=self.seed
+            ),
             latency_s=self.latency_s,
             valves=Valves(self.valve_time_constant_s),
             start_pressures=start_pressures,
@@ -68,8 +70,17 @@ def run_plant(
     duration_s: float,
     on_tick=None,
 ) -> Trace:
-    return run(ctl, plant, plant, plant, reference, duration_s, ctl.rate_hz,
-               truth=plant.true_frames, on_tick=on_tick)
+    return run(
+        ctl,
+        plant,
+        plant,
+        plant,
+        reference,
+        duration_s,
+        ctl.rate_hz,
+        truth=plant.true_frames,
+        on_tick=on_tick,
+    )
 
 
 def settling_time(t: F64, err: F64, fraction: float = 0.1) -> float:

@@ -21,8 +21,16 @@ def progress(items: Iterable[T], total: int, label: str) -> Iterator[T]:
     """Yields ``items`` while drawing a one-line progress bar on stderr."""
     from tqdm import tqdm
 
-    yield from tqdm(items, total=total, desc=label, unit="step", leave=True,
-                    file=sys.stderr, dynamic_ncols=True, mininterval=0.2)
+    yield from tqdm(
+        items,
+        total=total,
+        desc=label,
+        unit="step",
+        leave=True,
+        file=sys.stderr,
+        dynamic_ncols=True,
+        mininterval=0.2,
+    )
 
 
 def prepare(out: Path) -> Path:

@@ -47,8 +47,12 @@ def run(out: Path, quick: bool = False, config: Path | None = None) -> dict[str,
     period = 1.0 / rate
     ticks = int(round((reach_s + pull_s) * rate))
     grab = int(round(reach_s * rate))
-    summary: dict[str, Any] = {"handle_m": handle, "target2_m": target2,
-                               "spring_n_per_m": SPRING_N_M, "controllers": {}}
+    summary: dict[str, Any] = {
+        "handle_m": handle,
+        "target2_m": target2,
+        "spring_n_per_m": SPRING_N_M,
+        "controllers": {},
+    }
     series = {}
     for model in progress(MODELS, len(MODELS), "drawer"):
         plant = plant_model.arm(cfg, 0.0)
@@ -77,22 +81,44 @@ def run(out: Path, quick: bool = False, config: Path | None = None) -> dict[str,
             "max_force_n": float(force.max()),
         }
         series[model] = (t, tip, force)
-        write_csv(out / f"drawer_{model}.csv", ["time_s", "x_m", "y_m", "z_m", "force_n"],
-                  [t, *tip.T, force])
-    summary["settings"] = {"reach_s": reach_s, "pull_s": pull_s, "rate_hz": rate,
-                           **plant_model.describe()}
+        write_csv(
+            out / f"drawer_{model}.csv",
+            ["time_s", "x_m", "y_m", "z_m", "force_n"],
+            [t, *tip.T, force],
+        )
+    summary["settings"] = {
+        "reach_s": reach_s,
+        "pull_s": pull_s,
+        "rate_hz": rate,
+        **plant_model.describe(),
+    }
     summary["wall_time_s"] = timer.elapsed()
     write_json(out / "summary.json", summary)
     _plot(out, series, handle, target2, reach_s)
-    rows = [[m, f"{v['handle_error_at_grab_m'] * 1e3:.2f}",
-             f"{v['steady_error_target2_m'] * 1e3:.2f}", f"{v['final_force_n']:.2f}"]
-            for m, v in summary["controllers"].items()]
+    rows = [
+        [
+            m,
+            f"{v['handle_error_at_grab_m'] * 1e3:.2f}",
+            f"{v['steady_error_target2_m'] * 1e3:.2f}",
+            f"{v['final_force_n']:.2f}",
+        ]
+        for m, v in summary["controllers"].items()
+    ]
     (out / "report.md").write_text(
         "# Opening a drawer against an unknown spring\n\n"
         f"Spring {SPRING_N_M:g} N/m anchored at the handle; pull "
         f"{np.linalg.norm(PULL_M) * 1e3:.0f} mm after {reach_s:g} s of reaching.\n\n"
-        + markdown_table(["controller", "handle error at grab (mm)",
-                          "steady error at target 2 (mm)", "force held (N)"], rows) + "\n")
+        + markdown_table(
+            [
+                "controller",
+                "handle error at grab (mm)",
+                "steady error at target 2 (mm)",
+                "force held (N)",
+            ],
+            rows,
+        )
+        + "\n"
+    )
     return summary
 
 

@@ -26,7 +26,16 @@ import numpy as np
 import puj
 from puj.mocap import SimulatedMocap
 
-from ._common import F64, Timer, markdown_table, prepare, progress, tip_errors, write_csv, write_json
+from ._common import (
+    F64,
+    Timer,
+    markdown_table,
+    prepare,
+    progress,
+    tip_errors,
+    write_csv,
+    write_json,
+)
 
 MODELS = ("puj_paper", "puj_paper_robust", "puj_torsion_free", "pcc")
 DYNAMIC_CASES = ("planar", "gravity_load", "helical")
@@ -34,9 +43,11 @@ CASES = (*DYNAMIC_CASES, "ramp_x0", "ramp_x0_mocap")
 TIP_MASS_KG = 0.5
 BAR = 1e5
 
-#: The paper's reported ratios (PCC / PUJ maximum error) on the real robot, Fig. 7 text and abstract.
-PAPER_RATIOS = {"text_fig7": {"position": 3.7, "orientation": 4.6},
-                "abstract": {"position": 6.7, "orientation": 4.6}}
+#: The paper's ratios of PCC's to PUJ's maximum error on the real robot (Fig. 7 text, abstract).
+PAPER_RATIOS = {
+    "text_fig7": {"position": 3.7, "orientation": 4.6},
+    "abstract": {"position": 6.7, "orientation": 4.6},
+}
 
 
 @dataclass(frozen=True)
@@ -181,6 +192,18 @@ def _gravity(toml: str) -> tuple[float, float, float]:
     return (float(g[0]), float(g[1]), float(g[2]))
 
 
+def assumption_diagnostics(
+    models: Models, frames: F64, epsilon_rad: float | None
+) -> dict[str, float]:
+    """How far the frames are from PUJ's assumptions: the largest twist about a segment's tip
+    axis and the largest position residual of one segment (torsion-free fit)."""
+    _, d = models.torsion_free.estimate(frames, epsilon_rad=epsilon_rad, return_diagnostics=True)
+    return {
+        "max_twist_rad": float(np.abs(d["twist_rad"]).max()),
+        "max_segment_position_residual_m": float(d["position_residual_m"].max()),
+    }
+
+
 def summarize(errors: dict[str, tuple[F64, F64]]) -> dict[str, dict[str, float]]:
     return {
         name: {
@@ -200,19 +223,23 @@ def run(out: Path, quick: bool = False, config: Path | None = None) -> dict[str,
     models = Models(cfg)
     timer = Timer()
     series: dict[str, tuple[str, F64, dict[str, tuple[F64, F64]]]] = {}
+    diagnostics: dict[str, dict[str, float]] = {}
 
     for case in DYNAMIC_CASES:
         times, frames = simulate_dynamic(cfg, case, s)
         series[case] = ("time_s", times, evaluate(models, frames, s.exact_epsilon_rad))
+        diagnostics[case] = assumption_diagnostics(models, frames, s.exact_epsilon_rad)
         if case == "planar":
             # The same frames with the configured (noise-guard) ε, for the report.
             planar_paper_eps = summarize(evaluate(models, frames))
 
     levels, frames = simulate_ramp(cfg, s)
     series["ramp_x0"] = ("pressure_pa", levels, evaluate(models, frames, s.exact_epsilon_rad))
+    diagnostics["ramp_x0"] = assumption_diagnostics(models, frames, s.exact_epsilon_rad)
     mocap = SimulatedMocap(pivot_offset_m=s.pivot_offset_m, noise_m=s.marker_noise_m, seed=s.seed)
     measured = np.stack([mocap.measure(f) for f in frames])
     series["ramp_x0_mocap"] = ("pressure_pa", levels, evaluate(models, measured))
+    diagnostics["ramp_x0_mocap"] = assumption_diagnostics(models, measured, None)
 
     for case, (xname, x, errs) in series.items():
         header = [xname]
@@ -235,6 +262,7 @@ def run(out: Path, quick: bool = False, config: Path | None = None) -> dict[str,
             "exact_frames_epsilon_rad": s.exact_epsilon_rad,
         },
         "planar_with_configured_epsilon": planar_paper_eps,
+        "assumptions": diagnostics,
         "ratios_pcc_over_puj": _ratios(series),
         "paper_ratios": PAPER_RATIOS,
         "wall_time_s": timer.elapsed(),
@@ -267,18 +295,24 @@ def _plots(out: Path, series: dict[str, tuple[str, F64, dict[str, tuple[F64, F64
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colors = {"puj_paper": "tab:green", "puj_paper_robust": "tab:olive",
-              "puj_torsion_free": "tab:blue", "pcc": "tab:orange"}
+    colors = {
+        "puj_paper": "tab:green",
+        "puj_paper_robust": "tab:olive",
+        "puj_torsion_free": "tab:blue",
+        "pcc": "tab:orange",
+    }
     # Fig. 6 style: tip position error against time, one panel per dynamic case.
     fig, axes = plt.subplots(1, 3, figsize=(14, 4), sharey=False)
     for ax, case in zip(axes, DYNAMIC_CASES, strict=True):
         _, t, errs = series[case]
         for m in MODELS:
-            ax.plot(t, errs[m][0] * 1e3, label=m, color=colors[m], lw=1.4)
+            # Exact fits are drawn at the floor of the log axis.
+            ax.plot(t, np.maximum(errs[m][0] * 1e3, 1e-13), label=m, color=colors[m], lw=1.4)
         ax.set_title(case)
         ax.set_xlabel("time (s)")
         ax.set_ylabel("tip position error (mm)")
-        ax.set_yscale("symlog", linthresh=1e-6)
+        ax.set_yscale("log")
+        ax.set_ylim(1e-13, 1e3)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle("Tip position error of the fitted models through a pressure step (cf. Fig. 6)")
@@ -292,9 +326,10 @@ def _plots(out: Path, series: dict[str, tuple[str, F64, dict[str, tuple[F64, F64
         _, p, errs = series[case]
         for m in MODELS:
             axes[0, col].plot(p / BAR, errs[m][0] * 1e3, "o-", ms=3, label=m, color=colors[m])
-            axes[1, col].plot(p / BAR, np.degrees(errs[m][1]), "o-", ms=3, label=m,
-                              color=colors[m])
-        axes[0, col].set_title("exact frames" if case == "ramp_x0" else "as motion capture sees them")
+            axes[1, col].plot(p / BAR, np.degrees(errs[m][1]), "o-", ms=3, label=m, color=colors[m])
+        axes[0, col].set_title(
+            "exact frames" if case == "ramp_x0" else "as motion capture sees them"
+        )
         axes[0, col].set_ylabel("tip position error (mm)")
         axes[1, col].set_ylabel("tip orientation error (deg)")
         axes[1, col].set_xlabel("pressure (bar)")
@@ -308,12 +343,19 @@ def _plots(out: Path, series: dict[str, tuple[str, F64, dict[str, tuple[F64, F64
 
 
 def _report(summary: dict[str, Any]) -> str:
+    c = summary["cases"]
     rows = []
-    for case, per_model in summary["cases"].items():
+    for case, per_model in c.items():
         for m, e in per_model.items():
-            rows.append([case, m, f"{e['max_position_error_m'] * 1e3:.3g}",
-                         f"{e['rmse_position_m'] * 1e3:.3g}",
-                         f"{np.degrees(e['max_orientation_error_rad']):.3g}"])
+            rows.append(
+                [
+                    case,
+                    m,
+                    f"{e['max_position_error_m'] * 1e3:.3g}",
+                    f"{e['rmse_position_m'] * 1e3:.3g}",
+                    f"{np.degrees(e['max_orientation_error_rad']):.3g}",
+                ]
+            )
     table = markdown_table(
         ["case", "model", "max position error (mm)", "RMSE (mm)", "max orientation error (deg)"],
         rows,
@@ -322,17 +364,70 @@ def _report(summary: dict[str, Any]) -> str:
     for case, per_model in summary["ratios_pcc_over_puj"].items():
         for m, r in per_model.items():
             ratio_rows.append([case, m, f"{r['position']:.3g}", f"{r['orientation']:.3g}"])
-    ratios = markdown_table(["case", "PUJ model", "PCC/PUJ max position", "PCC/PUJ max orientation"],
-                            ratio_rows)
-    st = summary["settings"]
-    return (
-        "# Model accuracy: PUJ vs PCC on the simulated arm\n\n"
-        f"Run: `puj experiment model-accuracy{' --quick' if st['quick'] else ''}`; "
-        f"dynamic cases {st['duration_s']} s sampled every {st['sample_period_s']} s, "
-        f"ramp with {st['ramp_levels']} levels, tip mass {st['tip_mass_kg']} kg; motion capture "
-        f"with pivot offset {st['mocap_pivot_offset_m'] * 1e3:g} mm and "
-        f"{st['mocap_marker_noise_m'] * 1e3:g} mm marker noise.\n\n"
-        f"{table}\n\n## PCC's maximum error over PUJ's\n\n{ratios}\n\n"
-        "The paper reports, on the real robot (Fig. 7), PCC's maximum position/orientation error "
-        "3.7×/4.6× PUJ's (its abstract says 6.7×/4.6×).\n"
+    ratios = markdown_table(
+        ["case", "PUJ model", "PCC/PUJ max position", "PCC/PUJ max orientation"], ratio_rows
     )
+    st = summary["settings"]
+    a = summary["assumptions"]
+    exact = max(
+        c[k][m]["max_position_error_m"]
+        for k in ("planar", "gravity_load", "ramp_x0")
+        for m in MODELS
+        if m != "pcc"
+    )
+    pcc_planar = {
+        k: c[k]["pcc"]["max_position_error_m"] * 1e3 for k in ("planar", "gravity_load", "ramp_x0")
+    }
+    mocap = c["ramp_x0_mocap"]
+    r_mocap = summary["ratios_pcc_over_puj"]["ramp_x0_mocap"]
+    eps = summary["planar_with_configured_epsilon"]["puj_paper_robust"]["max_position_error_m"]
+    hel = c["helical"]
+    return f"""# Model accuracy: PUJ vs PCC on the simulated arm
+
+Run: `puj experiment model-accuracy{" --quick" if st["quick"] else ""}`; dynamic cases
+{st["duration_s"]} s sampled every {st["sample_period_s"]} s, ramp with {st["ramp_levels"]}
+levels, tip mass {st["tip_mass_kg"]} kg; motion capture with a pivot offset of
+{st["mocap_pivot_offset_m"] * 1e3:g} mm and {st["mocap_marker_noise_m"] * 1e3:g} mm marker noise.
+Each model is fitted to the simulated segment frames and run forward; errors are of the tip.
+
+{table}
+
+## PCC's maximum error over PUJ's
+
+{ratios}
+
+## Reading the numbers against the paper
+
+* **Planar cases** (`planar`, `gravity_load`, `ramp_x0`): every PUJ variant reproduces the tip
+  to {exact:.1e} m at worst (the paper: RMSE < 1e-12), through the transient, under gravity and
+  with 500 g, while PCC is off by up to {pcc_planar["planar"]:.1f} /
+  {pcc_planar["gravity_load"]:.1f}
+  / {pcc_planar["ramp_x0"]:.1f} mm. The segment frames are planar and untwisted, so they lie in
+  PUJ's state space whatever the curvature profile. For noise-free frames the straight-segment
+  gate of the estimators is {st["exact_frames_epsilon_rad"]:g} rad; with the configured ε
+  (the paper's 0.05 rad, a guard against measurement noise) the planar case has a PUJ error of
+  up to {eps * 1e3:.2f} mm, at the samples right after the step where a segment's bend is still
+  below ε and `d1 = d2` is imposed.
+* **Motion capture** (`ramp_x0_mocap`, the Fig. 7 analogue): PCC's maximum position error is
+  {r_mocap["puj_paper"]["position"]:.2f}× the paper-PUJ's
+  ({mocap["pcc"]["max_position_error_m"] * 1e3:.1f}
+  vs {mocap["puj_paper"]["max_position_error_m"] * 1e3:.1f} mm) and its orientation error
+  {r_mocap["puj_paper"]["orientation"]:.2f}× — the paper reports 3.7× / 4.6× in the text of
+  Fig. 7 and 6.7× / 4.6× in its abstract, on the real robot. Our PUJ error here
+  ({mocap["puj_paper"]["max_position_error_m"] / 0.6 * 100:.1f} % of the 0.6 m arm; the paper:
+  3 %) comes from the pivot offset and marker noise, which every model inherits; PCC adds only
+  the {pcc_planar["ramp_x0"]:.1f} mm its constant-curvature assumption costs on this arm, so the
+  ratio is smaller than on the paper's robot. PCC and the torsion-free PUJ have *identical* tip
+  axes by construction (both turn each segment by the rotation that maps its base axis onto its
+  measured tip axis), so their orientation ratio is exactly 1; the paper parametrization with
+  eq. (3) drops the ZYX angle α and loses tip direction when the measured frames are twisted.
+* **Helical** (oblique bends, gravity, 500 g): torsion dominates. The twist about a segment's
+  tip axis reaches {np.degrees(a["helical"]["max_twist_rad"]):.0f}° in the transient (a few
+  degrees at rest), and neither model has a torsion variable, so the robust PUJ
+  ({hel["puj_paper_robust"]["rmse_position_m"] * 1e3:.1f} mm RMSE) and PCC
+  ({hel["pcc"]["rmse_position_m"] * 1e3:.1f} mm) are close; the paper's eq. (3)
+  ({hel["puj_paper"]["rmse_position_m"] * 1e3:.1f} mm) does worse because its ZYX angles do not
+  reproduce the tip axes of twisted frames. The paper found PUJ clearly better than PCC here; on
+  our isotropic rod (GJ/EI = 0.56 for the square section, ν = 0.5) the twist is larger than on
+  the paper's honeycomb arm, which its Assumption 2 relies on.
+"""

@@ -15,8 +15,16 @@ import numpy as np
 
 import puj
 
-from ._closed_loop import LOADS_KG, MODELS, Plant, chambers, controller, run_plant
-from ._closed_loop import settling_time, steady_error
+from ._closed_loop import (
+    LOADS_KG,
+    MODELS,
+    Plant,
+    chambers,
+    controller,
+    run_plant,
+    settling_time,
+    steady_error,
+)
 from ._common import F64, Timer, markdown_table, prepare, progress, write_csv, write_json
 
 
@@ -63,17 +71,43 @@ def run(out: Path, quick: bool = False, config: Path | None = None) -> dict[str,
         err = trace.error_m
         times = trace.time_s
         curves[load][model].append(err)
-        rows.append([load, model, k, *goal, steady_error(trace.time_s, err, window),
-                     settling_time(trace.time_s, err), err.max()])
+        rows.append(
+            [
+                load,
+                model,
+                k,
+                *goal,
+                steady_error(trace.time_s, err, window),
+                settling_time(trace.time_s, err),
+                err.max(),
+            ]
+        )
     write_csv(
         out / "reach.csv",
-        ["load", "model", "target", "x_m", "y_m", "z_m", "steady_error_m", "settling_time_s",
-         "max_error_m"],
+        [
+            "load",
+            "model",
+            "target",
+            "x_m",
+            "y_m",
+            "z_m",
+            "steady_error_m",
+            "settling_time_s",
+            "max_error_m",
+        ],
         [list(c) for c in zip(*rows, strict=True)],
     )
-    summary: dict[str, Any] = {"loads": {}, "targets_m": goals, "settings": {
-        "targets": count, "duration_s": duration, "steady_window_s": window,
-        "rate_hz": puj.TaskSpaceController(cfg).rate_hz, **plant_model.describe()}}
+    summary: dict[str, Any] = {
+        "loads": {},
+        "targets_m": goals,
+        "settings": {
+            "targets": count,
+            "duration_s": duration,
+            "steady_window_s": window,
+            "rate_hz": puj.TaskSpaceController(cfg).rate_hz,
+            **plant_model.describe(),
+        },
+    }
     for load in LOADS_KG:
         summary["loads"][load] = {}
         for model in MODELS:
@@ -86,9 +120,11 @@ def run(out: Path, quick: bool = False, config: Path | None = None) -> dict[str,
             }
         for model in MODELS:
             e = np.array(curves[load][model])
-            write_csv(out / f"errors_{load}_{model}.csv",
-                      ["time_s", *[f"target{k}_error_m" for k in range(count)]],
-                      [times, *e])
+            write_csv(
+                out / f"errors_{load}_{model}.csv",
+                ["time_s", *[f"target{k}_error_m" for k in range(count)]],
+                [times, *e],
+            )
     summary["wall_time_s"] = timer.elapsed()
     write_json(out / "summary.json", summary)
     _plot(out, times, curves)
@@ -107,8 +143,14 @@ def _plot(out: Path, t: F64, curves: dict[str, dict[str, list[F64]]]) -> None:
     for ax, (load, per_model) in zip(axes, curves.items(), strict=True):
         for model, errs in per_model.items():
             for k, e in enumerate(errs):
-                ax.plot(t, e * 1e3, color=colors[model], alpha=0.6, lw=1,
-                        label=model if k == 0 else None)
+                ax.plot(
+                    t,
+                    e * 1e3,
+                    color=colors[model],
+                    alpha=0.6,
+                    lw=1,
+                    label=model if k == 0 else None,
+                )
         ax.set_title(f"tip load {load}")
         ax.set_xlabel("time (s)")
         ax.set_yscale("log")
@@ -126,10 +168,25 @@ def _report(summary: dict[str, Any]) -> str:
     for load, per in summary["loads"].items():
         for model, m in per.items():
             st = m["settling_time_s"]
-            rows.append([load, model, f"{m['mean_steady_error_m'] * 1e3:.2f}",
-                         "—" if st is None else f"{st:.2f}", m["unsettled_runs"]])
-    table = markdown_table(["load", "controller", "mean steady-state error (mm)",
-                            "mean 10 % settling time (s)", "runs not settled"], rows)
+            rows.append(
+                [
+                    load,
+                    model,
+                    f"{m['mean_steady_error_m'] * 1e3:.2f}",
+                    "—" if st is None else f"{st:.2f}",
+                    m["unsettled_runs"],
+                ]
+            )
+    table = markdown_table(
+        [
+            "load",
+            "controller",
+            "mean steady-state error (mm)",
+            "mean 10 % settling time (s)",
+            "runs not settled",
+        ],
+        rows,
+    )
     s = summary["settings"]
     return (
         "# Reaching random targets under unknown loads\n\n"

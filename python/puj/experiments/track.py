@@ -63,8 +63,13 @@ def record_reference(config: puj.Config, poses: int, quick: bool) -> tuple[F64, 
     return out, pressures
 
 
-def run(out: Path, quick: bool = False, config: Path | None = None,
-        loads: dict[str, float] | None = None, hold_s: float = 3.0) -> dict[str, Any]:
+def run(
+    out: Path,
+    quick: bool = False,
+    config: Path | None = None,
+    loads: dict[str, float] | None = None,
+    hold_s: float = 3.0,
+) -> dict[str, Any]:
     out = prepare(out)
     cfg = puj.Config.load(config) if config else puj.Config.paper_arm()
     loads = LOADS_KG if loads is None else loads
@@ -102,12 +107,19 @@ def run(out: Path, quick: bool = False, config: Path | None = None,
             "max_error_m": float(err.max()),
         }
         paths.setdefault(load, {})[model] = tracked
-        write_csv(out / f"track_{load}_{model}.csv",
-                  ["tick", "x_m", "y_m", "z_m", "ref_x_m", "ref_y_m", "ref_z_m"],
-                  [np.arange(poses), *tracked.T, *xs.T])
-    results["settings"] = {"poses": poses, "record_hz": RECORD_HZ, "rate_hz": rate,
-                           "hold_s": hold_s, "duration_s": poses * period,
-                           **plant_model.describe()}
+        write_csv(
+            out / f"track_{load}_{model}.csv",
+            ["tick", "x_m", "y_m", "z_m", "ref_x_m", "ref_y_m", "ref_z_m"],
+            [np.arange(poses), *tracked.T, *xs.T],
+        )
+    results["settings"] = {
+        "poses": poses,
+        "record_hz": RECORD_HZ,
+        "rate_hz": rate,
+        "hold_s": hold_s,
+        "duration_s": poses * period,
+        **plant_model.describe(),
+    }
     results["reference_extent_m"] = (xs.max(axis=0) - xs.min(axis=0)).tolist()
     results["wall_time_s"] = timer.elapsed()
     write_json(out / "summary.json", results)
@@ -141,8 +153,11 @@ def plot(path: Path, xs: F64, paths: dict[str, dict[str, F64]]) -> None:
 
 
 def report(results: dict[str, Any]) -> str:
-    rows = [[load, model, f"{m['rmse_m'] * 1e3:.2f}", f"{m['max_error_m'] * 1e3:.2f}"]
-            for load, per in results["loads"].items() for model, m in per.items()]
+    rows = [
+        [load, model, f"{m['rmse_m'] * 1e3:.2f}", f"{m['max_error_m'] * 1e3:.2f}"]
+        for load, per in results["loads"].items()
+        for model, m in per.items()
+    ]
     ext = results["reference_extent_m"]
     s = results["settings"]
     return (
@@ -150,5 +165,6 @@ def report(results: dict[str, Any]) -> str:
         f"{s['poses']} reference poses recorded at {s['record_hz']:g} Hz, tracked at "
         f"{s['rate_hz']:g} Hz ({s['duration_s']:.0f} s) after a {s['hold_s']:g} s hold at the top "
         f"vertex; the star spans {ext[0] * 1e3:.0f} × {ext[1] * 1e3:.0f} mm in x–y.\n\n"
-        + markdown_table(["load", "controller", "RMSE (mm)", "max error (mm)"], rows) + "\n"
+        + markdown_table(["load", "controller", "RMSE (mm)", "max error (mm)"], rows)
+        + "\n"
     )

@@ -16,12 +16,20 @@
 //!   Voronoi points on a segment boundary take the length-weighted mean).
 //!
 //! Time integration: position Verlet (half drift, kick, half drift) with the Cayley map for
-//! rotations, the explicit gyroscopic term `ω × Jω`, and mass-proportional damping applied
+//! rotations, the gyroscopic term `ω × Jω` as an exact precession of `(ωx, ωy)` for a symmetric
+//! section (explicit otherwise), and mass-proportional damping applied
 //! exactly as a decay `exp(−c h)` per substep, `c = 2 ζ ω1` (`ζ` = `sim.damping_ratio`, `ω1` the
 //! first bending frequency of [`RodModel::first_bending_frequency_rad_s`]); every mode then
 //! decays at the rate `ζ ω1`, the first mode with damping ratio exactly `ζ`. `ζ = 0` is
-//! conservative (bounded energy error, no drift). The substep is bounded by a CFL-type estimate
-//! over the axial, shear, rotational and tip-spring frequencies.
+//! conservative (bounded energy error, no drift). The substep is `CFL_SAFETY · 2 / ω_max` with
+//! `ω_max` a per-element estimate over the axial, shear, rotational (bending + shear, with the
+//! rotational inertia) and tip-spring frequencies; it is within 3 % of the exact largest
+//! eigenfrequency of the linearised rod over the paper arm's extreme states (tested), long runs
+//! stay bounded up to a safety of 0.95 and diverge at 0.99, so 0.9 keeps `h·ω_max ≤ 1.86 < 2`.
+//!
+//! Segment-end frames are material frames of the current shape: element frames carried to the
+//! node by the discrete curvature of the rod itself (never the rest curvature), see
+//! [`DynamicRod::frames_into`].
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -31,7 +39,8 @@ use super::statics::StaticSolution;
 use crate::error::{Error, Result};
 use crate::so3::{self, Pose};
 
-/// Fraction of the stability bound `2 / ω_max` used as the substep.
+/// Fraction of the stability bound `2 / ω_max` used as the substep (module docs: measured
+/// limit 0.95–0.99 with the estimate up to 2 % low; 0.9 leaves ≥ 7 % on the exact frequency).
 const CFL_SAFETY: f64 = 0.9;
 /// Most substeps a single `advance` may take (guards against hangs on absurd `dt`).
 const MAX_SUBSTEPS: usize = 50_000_000;
