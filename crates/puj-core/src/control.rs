@@ -376,17 +376,6 @@ impl ControllerState {
         Ok(())
     }
 
-    /// Copies `other` into `self` without reallocating when the sizes match.
-    fn copy_from(&mut self, other: &Self) {
-        self.integral = other.integral;
-        self.previous_error = other.previous_error;
-        self.previous_active = other.previous_active;
-        self.torques.clone_from(&other.torques);
-        self.pressures.clone_from(&other.pressures);
-        self.saturated = other.saturated;
-        self.ticks = other.ticks;
-    }
-
     fn is_finite(&self) -> bool {
         self.integral.iter().all(|v| v.is_finite())
             && self.previous_error.iter().all(|v| v.is_finite())
@@ -408,6 +397,8 @@ pub struct Scratch {
     pub dq: Vec<f64>,
     /// The candidate next state of [`TaskSpaceController::update`].
     candidate: ControllerState,
+    /// `τ + K Δq` per segment from the first solve (reused when nothing is frozen).
+    wanted: Vec<[f64; 3]>,
 }
 
 /// Diagnostics of one tick.
@@ -517,6 +508,7 @@ impl TaskSpaceController {
             q: vec![0.0; dof],
             dq: vec![0.0; dof],
             candidate: self.state(),
+            wanted: vec![[0.0; 3]; self.n],
         }
     }
 
@@ -531,6 +523,7 @@ impl TaskSpaceController {
         check_len("scratch.dq", s.dq.len(), dof)?;
         check_len("scratch.jacobian columns", s.data.jacobian.ncols(), dof)?;
         check_len("scratch.weighted columns", s.weighted.ncols(), dof)?;
+        check_len("scratch.wanted", s.wanted.len(), self.n)?;
         check_len("scratch.frames", s.data.frames.len(), self.n + 1)
     }
 
@@ -577,11 +570,10 @@ impl TaskSpaceController {
         &self,
         i: usize,
         state: &ControllerState,
-        q: &[f64],
-        dq: &[f64],
+        wanted: [f64; 3],
     ) -> (bool, bool) {
         let a = &self.actuation;
-        let want = a.components_from_torque(self.wanted_torque(i, state, q, dq));
+        let want = a.components_from_torque(wanted);
         if !want.iter().all(|v| v.is_finite()) {
             return (false, false);
         }
@@ -754,9 +746,12 @@ impl TaskSpaceController {
         scratch.weighted.copy_from(&scratch.data.jacobian);
         let w = self.orientation_scale;
         let mut uw = u * dt;
-        for r in 3..6 {
-            scratch.weighted.row_mut(r).scale_mut(w);
-            uw[r] *= w;
+        // Inactive rows are ignored by the solve, so only active orientation rows are scaled.
+        if orientation {
+            for r in 3..6 {
+                scratch.weighted.row_mut(r).scale_mut(w);
+                uw[r] *= w;
+            }
         }
         let mut lambda = self
             .dls
@@ -769,7 +764,9 @@ impl TaskSpaceController {
         // take over the task instead of the correction being lost in the clamp.
         let mut frozen_any = false;
         for i in 0..self.n {
-            let (bend, axial) = self.pushes_into_limit(i, state, &scratch.q, &scratch.dq);
+            let wanted = self.wanted_torque(i, state, &scratch.q, &scratch.dq);
+            scratch.wanted[i] = wanted;
+            let (bend, axial) = self.pushes_into_limit(i, state, wanted);
             let (bend_cols, axial_cols) = self.columns(i);
             for (frozen, cols) in [(bend, bend_cols), (axial, axial_cols)] {
                 if frozen {
@@ -792,9 +789,13 @@ impl TaskSpaceController {
         let (p_lo, p_hi) = self.actuation.limits();
         let mut pressure_limited = false;
         let mut rate_limited = false;
-        next.copy_from(state);
+        // Every field of `next` is written below, so nothing is copied from `state`.
         for i in 0..self.n {
-            let wanted = self.wanted_torque(i, state, &scratch.q, &scratch.dq);
+            let wanted = if frozen_any {
+                self.wanted_torque(i, state, &scratch.q, &scratch.dq)
+            } else {
+                scratch.wanted[i]
+            };
             if !wanted.iter().all(|v| v.is_finite()) {
                 return Err(Error::NonFinite {
                     argument: "τ",

@@ -74,9 +74,30 @@ pub enum Error {
         residual: f64,
         tolerance: f64,
     },
+    /// An error of one item of a batch.
+    #[error("batch item {index}: {source}")]
+    Batch { index: usize, source: Box<Error> },
     /// Reading a file failed.
     #[error("{path}: {message}")]
     Io { path: String, message: String },
+}
+
+impl Error {
+    /// Wraps `self` as the error of batch item `index`.
+    pub fn in_batch(self, index: usize) -> Self {
+        Error::Batch {
+            index,
+            source: Box::new(self),
+        }
+    }
+
+    /// The error itself, below any batch wrapping.
+    pub fn root(&self) -> &Error {
+        match self {
+            Error::Batch { source, .. } => source.root(),
+            e => e,
+        }
+    }
 }
 
 /// Fails with [`Error::Shape`] unless `got == expected`.

@@ -161,6 +161,36 @@ impl Arm {
         self.estimate_with(frames, &Estimator::from(self.estimation()), q, None)
     }
 
+    /// Batch estimation: `frames` holds B·(n + 1) poses, `q` receives B·4n values and
+    /// `diagnostics`, if given, B·n entries. Errors name the batch item.
+    pub fn estimate_batch(
+        &self,
+        frames: &[Pose],
+        estimator: &Estimator,
+        q: &mut [f64],
+        mut diagnostics: Option<&mut [SegmentDiagnostics]>,
+    ) -> Result<()> {
+        let (n, dof) = (self.n_segments(), self.dof());
+        let b = crate::kinematics::batch_len("frames", frames.len(), n + 1)?;
+        check_len("q", q.len(), b * dof)?;
+        if let Some(d) = diagnostics.as_deref() {
+            check_len("diagnostics", d.len(), b * n)?;
+        }
+        for k in 0..b {
+            let d = diagnostics
+                .as_deref_mut()
+                .map(|d| &mut d[k * n..(k + 1) * n]);
+            self.estimate_with(
+                &frames[k * (n + 1)..(k + 1) * (n + 1)],
+                estimator,
+                &mut q[k * dof..(k + 1) * dof],
+                d,
+            )
+            .map_err(|e| e.in_batch(k))?;
+        }
+        Ok(())
+    }
+
     /// Like [`Arm::estimate_into`] with explicit settings and optional per-segment diagnostics
     /// (`diagnostics` must then hold `n` entries). Frames are checked for orthonormality.
     pub fn estimate_with(

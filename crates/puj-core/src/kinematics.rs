@@ -175,6 +175,60 @@ impl Arm {
         Ok(t)
     }
 
+    /// Batch forward kinematics: `qs` holds B configurations (B·4n values), `frames` receives
+    /// B·(n + 1) poses. Errors name the batch item.
+    pub fn forward_batch(&self, qs: &[f64], frames: &mut [Pose]) -> Result<()> {
+        let (dof, n1) = (self.dof(), self.n_segments() + 1);
+        let b = batch_len("q", qs.len(), dof)?;
+        check_len("frames", frames.len(), b * n1)?;
+        for (k, (q, f)) in qs
+            .chunks_exact(dof)
+            .zip(frames.chunks_exact_mut(n1))
+            .enumerate()
+        {
+            self.forward_into(q, f).map_err(|e| e.in_batch(k))?;
+        }
+        Ok(())
+    }
+
+    /// Batch tip poses: B configurations in, B poses out.
+    pub fn tip_batch(&self, qs: &[f64], tips: &mut [Pose]) -> Result<()> {
+        let dof = self.dof();
+        let b = batch_len("q", qs.len(), dof)?;
+        check_len("tips", tips.len(), b)?;
+        for (k, (q, t)) in qs.chunks_exact(dof).zip(tips.iter_mut()).enumerate() {
+            *t = self.tip(q).map_err(|e| e.in_batch(k))?;
+        }
+        Ok(())
+    }
+
+    /// Batch Jacobians, written row-major as B × (6 × 4n) values (the layout of a numpy array
+    /// of shape (B, 6, 4n)); `finite_difference_step` selects the paper's numerical Jacobian.
+    pub fn jacobian_batch(
+        &self,
+        qs: &[f64],
+        finite_difference_step: Option<f64>,
+        data: &mut ArmData,
+        out: &mut [f64],
+    ) -> Result<()> {
+        let dof = self.dof();
+        let b = batch_len("q", qs.len(), dof)?;
+        check_len("out", out.len(), b * 6 * dof)?;
+        for (k, (q, o)) in qs
+            .chunks_exact(dof)
+            .zip(out.chunks_exact_mut(6 * dof))
+            .enumerate()
+        {
+            match finite_difference_step {
+                None => self.jacobian(q, data),
+                Some(h) => self.jacobian_finite_difference(q, h, data),
+            }
+            .map_err(|e| e.in_batch(k))?;
+            write_row_major(&data.jacobian, o);
+        }
+        Ok(())
+    }
+
     /// Analytic tip Jacobian (DESIGN.md §4.5) into `data.jacobian`; also fills `data.frames`.
     /// Columns follow `q`; rows are `[v; ω]` in the base frame. No allocation.
     pub fn jacobian(&self, q: &[f64], data: &mut ArmData) -> Result<()> {
@@ -245,6 +299,29 @@ impl Arm {
         }
         data.frames[self.n_segments()] = t0;
         Ok(())
+    }
+}
+
+/// The number of items of `per` values in `len` values.
+pub(crate) fn batch_len(argument: &'static str, len: usize, per: usize) -> Result<usize> {
+    if per == 0 || len % per != 0 {
+        return Err(crate::error::Error::Shape {
+            argument,
+            expected: format!("a multiple of {per} values"),
+            got: format!("{len} values"),
+        });
+    }
+    Ok(len / per)
+}
+
+/// Writes a 6×m matrix row-major into `out` (6·m values).
+#[inline]
+pub fn write_row_major(j: &Matrix6xX<f64>, out: &mut [f64]) {
+    let m = j.ncols();
+    for r in 0..6 {
+        for c in 0..m {
+            out[r * m + c] = j[(r, c)];
+        }
     }
 }
 

@@ -199,6 +199,17 @@ impl DampedLeastSquares {
     ) -> Result<f64> {
         check_len("dq", dq.len(), j.ncols())?;
         check_finite("u", u.as_slice())?;
+        // The controller's masks (position rows, or all six) first try a compact M×M solve
+        // that only succeeds when it proves λ = 0; everything else takes the general path.
+        const POSITION: [bool; 6] = [true, true, true, false, false, false];
+        let fast = match *active {
+            POSITION => self.solve_undamped_prefix::<3>(j, u, dq),
+            [true, true, true, true, true, true] => self.solve_undamped_prefix::<6>(j, u, dq),
+            _ => false,
+        };
+        if fast {
+            return Ok(0.0);
+        }
         let (g, lambda, _) = self.factor(j, active)?;
         let mut y = *u;
         for r in 0..6 {
@@ -213,6 +224,96 @@ impl DampedLeastSquares {
             *d = Vector6::from_column_slice(col).dot(&y);
         }
         Ok(lambda)
+    }
+
+    /// `dq = J†u` on the first `M` rows when the bound `tr((J_M J_Mᵀ)⁻¹)·σ₀² ≤ 1` proves
+    /// `σ_min ≥ σ₀` (so λ = 0); returns false, with `dq` unspecified, when it cannot (then the
+    /// general path decides λ). The same arithmetic as the general path on the active block
+    /// (inactive rows there are decoupled and contribute exact zeros), without the padding,
+    /// the 6×6 sizes or the Gram copy. No allocation.
+    #[inline]
+    fn solve_undamped_prefix<const M: usize>(
+        &self,
+        j: &Matrix6xX<f64>,
+        u: &Vector6<f64>,
+        dq: &mut [f64],
+    ) -> bool {
+        let data = j.as_slice();
+        if !all_finite(data) {
+            return false;
+        }
+        // Upper triangle of the Gram matrix, accumulated column by column as in `Gram::new`.
+        let mut a = [[0.0f64; M]; M];
+        for col in data.chunks_exact(6) {
+            for r in 0..M {
+                for c in r..M {
+                    a[r][c] += col[r] * col[c];
+                }
+            }
+        }
+        // Cholesky L Lᵀ = A (as `cholesky6`, reading the upper triangle).
+        let mut l = [[0.0f64; M]; M];
+        for c in 0..M {
+            let mut d = a[c][c];
+            for k in 0..c {
+                d -= l[c][k] * l[c][k];
+            }
+            if !(d > 0.0 && d.is_finite()) {
+                return false;
+            }
+            let d = d.sqrt();
+            l[c][c] = d;
+            let inv = 1.0 / d;
+            for r in c + 1..M {
+                let mut s = a[c][r];
+                for k in 0..c {
+                    s -= l[r][k] * l[c][k];
+                }
+                l[r][c] = s * inv;
+            }
+        }
+        // W = L⁻¹ (as `lower_inverse6`) and tr(A⁻¹) = ‖W‖²_F.
+        let mut w = [[0.0f64; M]; M];
+        let mut trace_inv = 0.0;
+        for c in 0..M {
+            w[c][c] = 1.0 / l[c][c];
+            trace_inv += w[c][c] * w[c][c];
+            for r in c + 1..M {
+                let mut s = 0.0;
+                for k in c..r {
+                    s -= l[r][k] * w[k][c];
+                }
+                w[r][c] = s / l[r][r];
+                trace_inv += w[r][c] * w[r][c];
+            }
+        }
+        let s0 = self.singular_threshold;
+        if !(s0 == 0.0 || trace_inv * s0 * s0 <= 1.0) {
+            return false;
+        }
+        // y = Wᵀ (W u), then dq_k = J[:, k] · y.
+        let mut v = [0.0f64; M];
+        for c in 0..M {
+            for r in c..M {
+                v[r] += w[r][c] * u[c];
+            }
+        }
+        let mut y = [0.0f64; M];
+        for r in 0..M {
+            let mut s = 0.0;
+            for k in r..M {
+                s += w[k][r] * v[k];
+            }
+            y[r] = s;
+        }
+        for (d, col) in dq.iter_mut().zip(data.chunks_exact(6)) {
+            let mut s = 0.0;
+            for r in 0..M {
+                s += col[r] * y[r];
+            }
+            *d = s;
+        }
+        true
     }
 
     /// The whole damped pseudo-inverse `J† = Jᵀ(JJᵀ + λ²I)⁻¹` (n×6) into `out`; returns λ.
@@ -586,6 +687,52 @@ mod tests {
                 assert!((dq[i] - want[i]).abs() < 1e-9 * want.amax().max(1.0));
             }
         }
+    }
+
+    #[test]
+    fn compact_solve_agrees_with_the_general_path() {
+        // `solve` takes the compact M×M path for the position and full masks whenever it
+        // proves λ = 0; `pinv_into` always takes the general 6×6 path.
+        let mut s = 0x5EED_0044u64;
+        let dls = DampedLeastSquares::default();
+        let masks = [[true; 6], [true, true, true, false, false, false]];
+        let mut compact = 0;
+        for case in 0..400 {
+            let mut j = Matrix6xX::from_fn(16, |_, _| lcg(&mut s));
+            // From well conditioned to singular, so both paths and the boundary are hit.
+            let k = [1.0, 0.2, 0.06, 0.04, 1e-3, 0.0][case % 6];
+            let r = j.row(case % 3) * k;
+            j.row_mut(case % 3).copy_from(&r);
+            let active = masks[case % 2];
+            let u = Vector6::new(0.1, -0.2, 0.3, 0.05, -0.01, 0.2);
+            let mut dq = vec![0.0; 16];
+            let lambda = dls.solve(&j, &active, &u, &mut dq).unwrap();
+            let mut out = MatrixXx6::zeros(16);
+            let lambda_general = dls.pinv_into(&j, &active, &mut out).unwrap();
+            assert!((lambda - lambda_general).abs() < 1e-12, "case {case}");
+            let mut probe = vec![0.0; 16];
+            compact += usize::from(if case % 2 == 0 {
+                dls.solve_undamped_prefix::<6>(&j, &u, &mut probe)
+            } else {
+                dls.solve_undamped_prefix::<3>(&j, &u, &mut probe)
+            });
+            let mut uu = u;
+            for r in 0..6 {
+                if !active[r] {
+                    uu[r] = 0.0;
+                }
+            }
+            let want = &out * uu;
+            for i in 0..16 {
+                assert!(
+                    (dq[i] - want[i]).abs() <= 1e-12 * want.amax().max(1.0),
+                    "case {case} [{i}]: {} vs {}",
+                    dq[i],
+                    want[i]
+                );
+            }
+        }
+        assert!(compact > 100, "{compact}");
     }
 
     #[test]

@@ -8,10 +8,11 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 use puj_core::estimation::Estimator;
+use puj_core::kinematics::write_row_major;
 use puj_core::{Arm, ArmData, DampedLeastSquares, EstimationMethod, Pose, SegmentDiagnostics};
 
 use crate::convert::{
-    IntoPy, array, err, err_at, new_array, read_pose, shape_error, to_vec, with_slice, write_pose,
+    IntoPy, array, new_array, read_poses, shape_error, to_vec, with_slice, write_pose, write_poses,
 };
 
 /// A PUJ arm model: n segments, each `(d1, θ1, θ2, d2)` in (m, rad, rad, m).
@@ -149,22 +150,13 @@ impl PyArm {
             })?,
             Some(b) => {
                 let qs = to_vec(&qa)?;
-                let out = py.detach(|| -> Result<Vec<f64>, (usize, puj_core::Error)> {
-                    let mut frames = vec![Pose::identity(); n1];
-                    let mut out = vec![0.0; b * n1 * 16];
-                    for k in 0..b {
-                        self.arm
-                            .forward_into(&qs[k * dof..(k + 1) * dof], &mut frames)
-                            .map_err(|e| (k, e))?;
-                        for (i, f) in frames.iter().enumerate() {
-                            let o = (k * n1 + i) * 16;
-                            write_pose(f, &mut out[o..o + 16]);
-                        }
-                    }
-                    Ok(out)
-                });
-                let out = out.map_err(|(k, e)| err_at(e, k))?;
-                new_array(py, &self.frames_shape(Some(b)), |o| o.copy_from_slice(&out))
+                let frames = py
+                    .detach(|| {
+                        let mut frames = vec![Pose::identity(); b * n1];
+                        self.arm.forward_batch(&qs, &mut frames).map(|_| frames)
+                    })
+                    .py()?;
+                new_array(py, &self.frames_shape(Some(b)), |o| write_poses(&frames, o))
             }
         }
     }
@@ -184,19 +176,13 @@ impl PyArm {
             }
             Some(b) => {
                 let qs = to_vec(&qa)?;
-                let out = py.detach(|| -> Result<Vec<f64>, (usize, puj_core::Error)> {
-                    let mut out = vec![0.0; b * 16];
-                    for k in 0..b {
-                        let t = self
-                            .arm
-                            .tip(&qs[k * dof..(k + 1) * dof])
-                            .map_err(|e| (k, e))?;
-                        write_pose(&t, &mut out[16 * k..16 * k + 16]);
-                    }
-                    Ok(out)
-                });
-                let out = out.map_err(|(k, e)| err_at(e, k))?;
-                new_array(py, &[b, 4, 4], |o| o.copy_from_slice(&out))
+                let tips = py
+                    .detach(|| {
+                        let mut tips = vec![Pose::identity(); b];
+                        self.arm.tip_batch(&qs, &mut tips).map(|_| tips)
+                    })
+                    .py()?;
+                new_array(py, &[b, 4, 4], |o| write_poses(&tips, o))
             }
         }
     }
@@ -222,39 +208,28 @@ impl PyArm {
         let dof = self.arm.dof();
         let batch = batch_of("frames", fa.shape(), &[n + 1, 4, 4])?;
         let b = batch.unwrap_or(1);
-        let run =
-            |fs: &[f64]| -> Result<(Vec<f64>, Vec<SegmentDiagnostics>), (usize, puj_core::Error)> {
-                let mut poses = vec![Pose::identity(); n + 1];
-                let mut q = vec![0.0; b * dof];
-                let mut diag = vec![SegmentDiagnostics::default(); b * n];
-                for k in 0..b {
-                    for (i, p) in poses.iter_mut().enumerate() {
-                        let o = (k * (n + 1) + i) * 16;
-                        *p = read_pose(&fs[o..o + 16], est.orthonormality_tolerance, "frames", i)
-                            .map_err(|e| (k, e))?;
-                    }
-                    self.arm
-                        .estimate_with(
-                            &poses,
-                            &est,
-                            &mut q[k * dof..(k + 1) * dof],
-                            Some(&mut diag[k * n..(k + 1) * n]),
-                        )
-                        .map_err(|e| (k, e))?;
-                }
-                Ok((q, diag))
-            };
-        let result = match batch {
+        let tol = est.orthonormality_tolerance;
+        let run = |fs: &[f64]| -> Result<(Vec<f64>, Vec<SegmentDiagnostics>), puj_core::Error> {
+            let poses = read_poses(fs, tol, n + 1)?;
+            let mut q = vec![0.0; b * dof];
+            let mut diag = vec![SegmentDiagnostics::default(); b * n];
+            self.arm
+                .estimate_batch(&poses, &est, &mut q, Some(&mut diag))
+                .map_err(|e| match batch {
+                    // A single configuration is not a batch: report the error itself.
+                    None => e.root().clone(),
+                    Some(_) => e,
+                })?;
+            Ok((q, diag))
+        };
+        let (q, diag) = match batch {
             None => with_slice(&fa, run)?,
             Some(_) => {
                 let fs = to_vec(&fa)?;
                 py.detach(|| run(&fs))
             }
-        };
-        let (q, diag) = result.map_err(|(k, e)| match batch {
-            None => err(e),
-            Some(_) => err_at(e, k),
-        })?;
+        }
+        .py()?;
         let (qshape, dshape) = match batch {
             None => (vec![dof], vec![n]),
             Some(b) => (vec![b, dof], vec![b, n]),
@@ -308,39 +283,29 @@ impl PyArm {
         }
         let qa = array(q, "q")?;
         let dof = self.arm.dof();
-        let compute = |qs: &[f64], d: &mut ArmData| {
-            if fd {
-                self.arm.jacobian_finite_difference(qs, step, d)
-            } else {
-                self.arm.jacobian(qs, d)
-            }
-        };
-        let write = |d: &ArmData, o: &mut [f64]| {
-            for r in 0..6 {
-                for c in 0..dof {
-                    o[r * dof + c] = d.jacobian[(r, c)];
-                }
-            }
-        };
+        let fd_step = fd.then_some(step);
         match batch_of("q", qa.shape(), &[dof])? {
             None => with_slice(&qa, |qs| {
                 self.with_data(|d| -> PyResult<_> {
-                    compute(qs, d).py()?;
-                    new_array(py, &[6, dof], |o| write(d, o))
+                    match fd_step {
+                        None => self.arm.jacobian(qs, d),
+                        Some(h) => self.arm.jacobian_finite_difference(qs, h, d),
+                    }
+                    .py()?;
+                    new_array(py, &[6, dof], |o| write_row_major(&d.jacobian, o))
                 })
             })?,
             Some(b) => {
                 let qs = to_vec(&qa)?;
-                let out = py.detach(|| -> Result<Vec<f64>, (usize, puj_core::Error)> {
-                    let mut d = self.arm.data();
-                    let mut out = vec![0.0; b * 6 * dof];
-                    for k in 0..b {
-                        compute(&qs[k * dof..(k + 1) * dof], &mut d).map_err(|e| (k, e))?;
-                        write(&d, &mut out[k * 6 * dof..(k + 1) * 6 * dof]);
-                    }
-                    Ok(out)
-                });
-                let out = out.map_err(|(k, e)| err_at(e, k))?;
+                let out = py
+                    .detach(|| {
+                        let mut d = self.arm.data();
+                        let mut out = vec![0.0; b * 6 * dof];
+                        self.arm
+                            .jacobian_batch(&qs, fd_step, &mut d, &mut out)
+                            .map(|_| out)
+                    })
+                    .py()?;
                 new_array(py, &[b, 6, dof], |o| o.copy_from_slice(&out))
             }
         }

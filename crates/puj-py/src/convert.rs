@@ -23,7 +23,7 @@ pub fn err(e: Error) -> PyErr {
 }
 
 fn exception(e: &Error, msg: String) -> PyErr {
-    match e {
+    match e.root() {
         Error::NotConverged { .. } => ConvergenceError::new_err(msg),
         Error::Io { .. } => PyOSError::new_err(msg),
         _ => PyValueError::new_err(msg),
@@ -157,8 +157,23 @@ pub fn parametrization(name: &str) -> PyResult<Parametrization> {
     Parametrization::parse(name).py()
 }
 
-/// Like [`err`], naming the batch item the error came from.
-pub fn err_at(e: Error, b: usize) -> PyErr {
-    let msg = format!("batch item {b}: {e}");
-    exception(&e, msg)
+/// Reads `poses_per_item`-sized groups of row-major 4×4 matrices as validated poses; errors name
+/// the batch item when there is more than one group.
+pub fn read_poses(m: &[f64], tolerance: f64, poses_per_item: usize) -> Result<Vec<Pose>, Error> {
+    let count = m.len() / 16;
+    let batch = count > poses_per_item;
+    (0..count)
+        .map(|k| {
+            let (item, index) = (k / poses_per_item, k % poses_per_item);
+            read_pose(&m[16 * k..16 * k + 16], tolerance, "frames", index)
+                .map_err(|e| if batch { e.in_batch(item) } else { e })
+        })
+        .collect()
+}
+
+/// Writes poses as consecutive row-major 4×4 matrices.
+pub fn write_poses(poses: &[Pose], out: &mut [f64]) {
+    for (p, o) in poses.iter().zip(out.chunks_exact_mut(16)) {
+        write_pose(p, o);
+    }
 }

@@ -1,34 +1,40 @@
-//! The controller tick allocates nothing (DESIGN.md §7): a counting global allocator around
+//! The per-tick paths allocate nothing (DESIGN.md §7): a counting global allocator around the
+//! single-configuration kinematics (FK, frame → q, Jacobians, damped pseudo-inverse) and around
 //! [`TaskSpaceController::update`] for both models and both tasks, in steady state and while the
-//! pressure and slew limits are active.
+//! pressure and slew limits are active. Counting is per thread, so the tests may run in parallel.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::cell::Cell;
 
-use nalgebra::{Vector3, Vector6};
+use nalgebra::{MatrixXx6, Vector3, Vector6};
 use puj_core::control::{ControlModel, Target, Task, TaskSpaceController};
-use puj_core::{Arm, Config, Parametrization, Pose};
+use puj_core::{
+    Arm, Config, DampedLeastSquares, Estimator, Parametrization, Pose, SegmentDiagnostics,
+};
 
 struct Counting;
 
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    /// `Some(count)` while this thread counts.
+    static ALLOCATIONS: Cell<Option<usize>> = const { Cell::new(None) };
+}
+
+fn count_one() {
+    // `try_with`: the thread-local may already be gone while a thread shuts down.
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get().map(|n| n + 1)));
+}
 
 // SAFETY: forwards to the system allocator; only counts.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        count_one();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        count_one();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -36,13 +42,53 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-/// Counts allocations made by `f` (this test binary runs one test, so no other thread counts).
+/// Counts the allocations this thread makes in `f`.
 fn allocations(f: impl FnOnce()) -> usize {
-    ALLOCATIONS.store(0, Ordering::SeqCst);
-    COUNTING.store(true, Ordering::SeqCst);
+    ALLOCATIONS.with(|c| c.set(Some(0)));
     f();
-    COUNTING.store(false, Ordering::SeqCst);
-    ALLOCATIONS.load(Ordering::SeqCst)
+    ALLOCATIONS.with(|c| c.replace(None)).unwrap_or(0)
+}
+
+#[test]
+fn kinematics_paths_do_not_allocate() {
+    assert!(allocations(|| drop(std::hint::black_box(vec![0u8; 16]))) >= 1);
+    let q = [
+        0.07, 0.3, -0.2, 0.08, 0.08, -0.4, 0.1, 0.07, 0.075, 0.2, 0.3, 0.075, 0.07, 0.0, -0.5, 0.08,
+    ];
+    for p in [Parametrization::Paper, Parametrization::TorsionFree] {
+        let arm = Arm::new(4, p).unwrap();
+        let mut data = arm.data();
+        let mut measured = vec![Pose::identity(); 5];
+        arm.forward_into(&q, &mut measured).unwrap();
+        let mut q_hat = [0.0; 16];
+        let mut diagnostics = [SegmentDiagnostics::default(); 4];
+        let estimator = Estimator::from(arm.estimation());
+        let dls = DampedLeastSquares::default();
+        let mut pinv = MatrixXx6::zeros(16);
+        let mut dq = [0.0; 16];
+        let u = Vector6::new(0.01, -0.02, 0.0, 0.1, 0.0, 0.0);
+        let straight = arm.rest_configuration();
+        let mut straight_data = arm.data();
+        arm.jacobian(&straight, &mut straight_data).unwrap();
+        let n = allocations(|| {
+            for _ in 0..100 {
+                arm.forward(&q, &mut data).unwrap();
+                let _ = std::hint::black_box(arm.tip(&q).unwrap());
+                arm.estimate_into(&measured, &mut q_hat).unwrap();
+                arm.estimate_with(&measured, &estimator, &mut q_hat, Some(&mut diagnostics))
+                    .unwrap();
+                arm.jacobian(&q, &mut data).unwrap();
+                arm.jacobian_finite_difference(&q, 1e-7, &mut data).unwrap();
+                dls.pinv_into(&data.jacobian, &[true; 6], &mut pinv)
+                    .unwrap();
+                dls.solve(&data.jacobian, &[true; 6], &u, &mut dq).unwrap();
+                // The singular straight pose takes the damped branch.
+                dls.pinv_into(&straight_data.jacobian, &[true; 6], &mut pinv)
+                    .unwrap();
+            }
+        });
+        assert_eq!(n, 0, "{p:?}: {n} allocations");
+    }
 }
 
 #[test]
