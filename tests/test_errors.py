@@ -122,6 +122,8 @@ CRASH_PRONE = textwrap.dedent(
     """
     import numpy as np, puj
     arm = puj.Arm(segments=4)
+    sim = puj.sim.SoftArmSim(puj.Config.paper_arm())
+    ctl = puj.TaskSpaceController(puj.Config.paper_arm())
     cases = [
         lambda: arm.forward(np.zeros((0, 16))),                    # empty batch
         lambda: arm.forward(np.zeros(32)[::2]),                    # non-contiguous
@@ -142,6 +144,22 @@ CRASH_PRONE = textwrap.dedent(
         lambda: puj.Arm(segments=0),
         lambda: puj.Arm(segments=10**9),
         lambda: puj.Config.from_toml("\\x00["),
+        lambda: sim.step(float("nan")),
+        lambda: sim.step(1e12),
+        lambda: sim.step(-1.0),
+        lambda: sim.set_pressures(np.full((4, 4), 1e300)),
+        lambda: sim.set_pressures(np.zeros((4, 3))),
+        lambda: sim.solve_static(np.full((4, 4), np.nan)),
+        lambda: sim.solve_static(None, tip_mass=1e300),
+        lambda: sim.solve_static(None, tip_force=[1e308, 0, 0]),
+        lambda: sim.set_loads(tip_spring=([0, 0, 0.6], -5.0)),
+        lambda: sim.reset(object()),
+        lambda: ctl.update(np.full((5, 4, 4), np.nan), [0, 0, 0.5], 0.05),
+        lambda: ctl.update(arm.forward(arm.rest_configuration()), [0, 0, 1e308], 0.05),
+        lambda: ctl.update(arm.forward(arm.rest_configuration()), [0, 0, 0.5], 0.0),
+        lambda: ctl.update(arm.forward(arm.rest_configuration()), np.eye(3), 0.05),
+        lambda: ctl.reset(np.full((4, 4), -1.0)),
+        lambda: ctl.torques_of(np.zeros((2, 2))),
     ]
     for i, case in enumerate(cases):
         try:

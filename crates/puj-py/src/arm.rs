@@ -141,11 +141,7 @@ impl PyArm {
             None => with_slice(&qa, |qs| {
                 self.with_data(|d| -> PyResult<_> {
                     self.arm.forward(qs, d).py()?;
-                    new_array(py, &self.frames_shape(None), |o| {
-                        for (i, f) in d.frames.iter().enumerate() {
-                            write_pose(f, &mut o[16 * i..16 * i + 16]);
-                        }
-                    })
+                    new_array(py, &self.frames_shape(None), |o| write_poses(&d.frames, o))
                 })
             })?,
             Some(b) => {

@@ -8,7 +8,7 @@ use puj_core::so3::DEFAULT_ORTHONORMALITY_TOLERANCE;
 use puj_core::{PccArm, Pose, pcc};
 
 use crate::convert::{
-    IntoPy, array, new_array, read_pose, shape_error, to_vec, with_slice, write_pose,
+    IntoPy, array, new_array, read_pose, shape_error, to_vec, with_slice, write_pose, write_poses,
 };
 
 fn finite(argument: &str, v: f64) -> PyResult<f64> {
@@ -116,11 +116,7 @@ impl PyPccArm {
         }
         let mut frames = vec![Pose::identity(); n1];
         with_slice(&ca, |cs| self.arm.forward_into(cs, &mut frames))?.py()?;
-        new_array(py, &[n1, 4, 4], |o| {
-            for (i, f) in frames.iter().enumerate() {
-                write_pose(f, &mut o[16 * i..16 * i + 16]);
-            }
-        })
+        new_array(py, &[n1, 4, 4], |o| write_poses(&frames, o))
     }
 
     /// Fits every segment to measured frames (n+1, 4, 4) → c (3n,).

@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 
 use puj_core::sim::{Loads, SoftArmSim, StaticSolution, TipSpring};
 
-use crate::convert::{IntoPy, array, new_array, shape_error, to_vec, write_pose};
+use crate::convert::{IntoPy, array, new_array, shape_error, to_vec, write_poses};
 
 /// `(3,)` vector argument (finiteness is checked by the core, naming the argument).
 fn vec3(obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<Vector3<f64>> {
@@ -36,11 +36,7 @@ fn frames_array<'py>(
     py: Python<'py>,
     frames: &[puj_core::Pose],
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    new_array(py, &[frames.len(), 4, 4], |o| {
-        for (f, chunk) in frames.iter().zip(o.chunks_exact_mut(16)) {
-            write_pose(f, chunk);
-        }
-    })
+    new_array(py, &[frames.len(), 4, 4], |o| write_poses(frames, o))
 }
 
 fn points_array<'py>(
