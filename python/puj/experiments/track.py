@@ -134,7 +134,9 @@ def plot(path: Path, xs: F64, paths: dict[str, dict[str, F64]]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(paths), figsize=(4 * len(paths), 4.2), squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(paths), figsize=(max(4.0 * len(paths), 6.0), 4.6), squeeze=False
+    )
     colors = {"puj": "tab:blue", "baseline": "tab:orange"}
     for ax, (load, per_model) in zip(axes[0], paths.items(), strict=True):
         ax.plot(xs[:, 0] * 1e3, xs[:, 1] * 1e3, "k--", lw=1.2, label="reference")
@@ -146,7 +148,7 @@ def plot(path: Path, xs: F64, paths: dict[str, dict[str, F64]]) -> None:
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("y (mm)")
     axes[0][0].legend(fontsize=8)
-    fig.suptitle("Tracking a star at 20 Hz under unknown loads (cf. Fig. 9)")
+    fig.suptitle("Tracking a star at 20 Hz under unknown loads (cf. Fig. 9)", fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
