@@ -30,8 +30,8 @@ def test_actuated_arc_matches_pcc_without_gravity(sim):
     s = sim.solve_static(p, gravity=[0.0, 0.0, 0.0])
     rel = np.linalg.inv(s.frames[0]) @ s.frames[1]
     expected = puj.pcc.transform(0.0, 62.5 * 0.15 / (1e6 * 0.1**4 / 12), 0.15 * (1 + 2500.0 / 1e4))
-    # Default RK4 (2 steps per element): ~1e-7 here; finer steps converge as h⁴ (Rust tests).
-    np.testing.assert_allclose(rel, expected, atol=1e-6)
+    # The shooting integrates on SE(3) (RKMK4): a constant-strain arc is exact up to round-off.
+    np.testing.assert_allclose(rel, expected, atol=1e-10)
 
 
 def test_tip_load_and_loads_keywords(sim):

@@ -11,10 +11,14 @@
 //!
 //! with `p(0) = 0`, `R(0) = I` and, at the tip, `n(L) = F_tip + m_tip g − k (p(L) − anchor)`,
 //! `m(L) = M_tip`. The unknowns `(n(0), m(0))` are found by Newton's method on the tip residual
-//! (finite-difference Jacobian, backtracking line search, step cap), integrating with fixed-step
-//! RK4 whose steps fall on the segment boundaries (`R` re-orthonormalised every step). A
-//! failed solve from the warm/cold guess falls back to continuation in the loads and actuation
-//! from the straight unloaded rod. Every loop is bounded.
+//! (finite-difference Jacobian, backtracking line search, step cap), integrating with the
+//! fixed-step Munthe-Kaas RK4 Lie-group method on SE(3) × ℝ⁶ whose steps fall on the segment
+//! boundaries: the frame advances as `(R, p) ← (R, p)·exp(Θ)` with the SE(3) exponential, so
+//! `R` stays a rotation without re-orthonormalisation and a constant-strain stretch (an
+//! actuated, unloaded segment: an exact arc; an end-moment helix) is integrated exactly, to
+//! round-off, at any step count, while varying strain is integrated to 4th order. A failed
+//! solve from the warm/cold guess falls back to continuation in the loads and actuation from
+//! the straight unloaded rod. Every loop is bounded.
 
 use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 
@@ -34,6 +38,7 @@ pub(crate) struct SegCoeffs {
     dist_force: Vector3<f64>,
 }
 
+/// A point of the shooting trajectory: the frame `(R, p)` ∈ SE(3) and the wrench `(n, m)`.
 #[derive(Debug, Clone, Copy)]
 struct Y {
     p: Vector3<f64>,
@@ -42,20 +47,127 @@ struct Y {
     m: Vector3<f64>,
 }
 
-impl Y {
-    #[inline]
-    fn axpy(&self, h: f64, d: &Y) -> Y {
-        Y {
-            p: self.p + d.p * h,
-            r: self.r + d.r * h,
+/// An element of se(3) (body twist: angular `w`, linear `v`) together with a tangent of the
+/// wrench `(n, m)`: the right-hand side of one stage, or a combination of stages.
+#[derive(Debug, Clone, Copy)]
+struct D {
+    w: Vector3<f64>,
+    v: Vector3<f64>,
+    n: Vector3<f64>,
+    m: Vector3<f64>,
+}
+
+impl D {
+    #[inline(always)]
+    fn scale(&self, h: f64) -> D {
+        D {
+            w: self.w * h,
+            v: self.v * h,
+            n: self.n * h,
+            m: self.m * h,
+        }
+    }
+
+    /// `self + h · d`.
+    #[inline(always)]
+    fn axpy(&self, h: f64, d: &D) -> D {
+        D {
+            w: self.w + d.w * h,
+            v: self.v + d.v * h,
             n: self.n + d.n * h,
             m: self.m + d.m * h,
         }
     }
 }
 
-#[inline]
-fn deriv(y: &Y, c: &SegCoeffs) -> Y {
+/// `(sin θ/θ, (1 − cos θ)/θ², (θ − sin θ)/θ³)` from `θ²`: their Taylor series in `θ²` (no
+/// square root or trigonometry, accurate to an ulp or so) while `θ² < 1/4` — every step of a
+/// shot of a rod of practical curvature — else [`so3::rodrigues_coefficients`].
+#[inline(always)]
+fn rodrigues_coefficients_sq(t: f64) -> (f64, f64, f64) {
+    if t < 0.25 {
+        // Σ (−t)^k / (2k+1)!, Σ (−t)^k / (2k+2)!, Σ (−t)^k / (2k+3)!, k = 0..=7: the first
+        // omitted term is below 0.25⁸/17! ≈ 4e-20.
+        const C: [[f64; 8]; 3] = {
+            let mut f = [1.0; 18];
+            let mut i = 1;
+            while i < 18 {
+                f[i] = f[i - 1] * i as f64;
+                i += 1;
+            }
+            let mut c = [[0.0; 8]; 3];
+            let mut o = 0;
+            while o < 3 {
+                let mut k = 0;
+                while k < 8 {
+                    let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+                    c[o][k] = sign / f[2 * k + o + 1];
+                    k += 1;
+                }
+                o += 1;
+            }
+            c
+        };
+        let series = |c: &[f64; 8]| c.iter().rev().fold(0.0, |acc, &ck| acc * t + ck);
+        (series(&C[0]), series(&C[1]), series(&C[2]))
+    } else {
+        so3::rodrigues_coefficients(t.sqrt())
+    }
+}
+
+impl Y {
+    /// `y · exp(d)`: the frame moved by the SE(3) exponential of the body twist `(d.w, d.v)`
+    /// (`R exp(ŵ)`, `p + R J_l(w) v`, as `so3::exp` and `so3::left_jacobian`), the wrench
+    /// translated by `(d.n, d.m)`.
+    #[inline(always)]
+    fn exp_right(&self, d: &D) -> Y {
+        let (a, b, c) = rodrigues_coefficients_sq(d.w.norm_squared());
+        let wv = d.w.cross(&d.v);
+        let t = d.v + wv * b + d.w.cross(&wv) * c;
+        Y {
+            p: self.p + self.r * t,
+            r: self.r * rotation(&d.w, a, b),
+            n: self.n + d.n,
+            m: self.m + d.m,
+        }
+    }
+
+    /// The point of a Runge–Kutta stage, `y · exp(d)` without the position (the right-hand
+    /// side does not depend on it).
+    #[inline(always)]
+    fn stage(&self, d: &D) -> Y {
+        let (a, b, _) = rodrigues_coefficients_sq(d.w.norm_squared());
+        Y {
+            p: self.p,
+            r: self.r * rotation(&d.w, a, b),
+            n: self.n + d.n,
+            m: self.m + d.m,
+        }
+    }
+}
+
+/// `exp(ŵ) = I + a ŵ + b ŵ²` with `ŵ² = w wᵀ − |w|² I`.
+#[inline(always)]
+fn rotation(w: &Vector3<f64>, a: f64, b: f64) -> Matrix3<f64> {
+    let (aw, bw) = (w * a, w * b);
+    let d = 1.0 - b * w.norm_squared();
+    Matrix3::new(
+        d + bw.x * w.x,
+        bw.x * w.y - aw.z,
+        bw.x * w.z + aw.y,
+        bw.y * w.x + aw.z,
+        d + bw.y * w.y,
+        bw.y * w.z - aw.x,
+        bw.z * w.x - aw.y,
+        bw.z * w.y + aw.x,
+        d + bw.z * w.z,
+    )
+}
+
+/// The right-hand side at `y`: body strains `(u, v)` (`R' = R û`, `p' = R v`) and
+/// `n' = −ρ A g`, `m' = −p' × n`.
+#[inline(always)]
+fn deriv(y: &Y, c: &SegCoeffs) -> D {
     let nb = y.r.tr_mul(&y.n);
     let mb = y.r.tr_mul(&y.m);
     let v = Vector3::new(
@@ -65,21 +177,63 @@ fn deriv(y: &Y, c: &SegCoeffs) -> Y {
     );
     let u = (mb + c.m_act).component_mul(&c.inv_bt);
     let dp = y.r * v;
-    Y {
-        p: dp,
-        r: y.r * so3::hat(&u),
+    D {
+        w: u,
+        v,
         n: -c.dist_force,
         m: -dp.cross(&y.n),
     }
 }
 
-/// One Newton–Schulz step towards the nearest rotation: `R (3I − RᵀR) / 2`.
-#[inline]
-fn reorthonormalize(r: &Matrix3<f64>) -> Matrix3<f64> {
-    r * (Matrix3::identity() * 3.0 - r.tr_mul(r)) * 0.5
+/// `dexp⁻¹_{−U}(F) ≈ F + [U, F]/2 + [U, [U, F]]/12` on the twist (right trivialisation: the
+/// derivative of `Ω` in `y(s) = y₀·exp(Ω(s))`), truncated where a 4th-order method allows; the
+/// wrench part (a vector space) passes unchanged.
+#[inline(always)]
+fn dexpinv(u: &D, f: &D) -> D {
+    let w1 = u.w.cross(&f.w);
+    let v1 = u.w.cross(&f.v) - f.w.cross(&u.v);
+    let w2 = u.w.cross(&w1);
+    let v2 = u.w.cross(&v1) - w1.cross(&u.v);
+    D {
+        w: f.w + w1 * 0.5 + w2 * (1.0 / 12.0),
+        v: f.v + v1 * 0.5 + v2 * (1.0 / 12.0),
+        n: f.n,
+        m: f.m,
+    }
 }
 
-/// Where a shot stores its trajectory (every RK4 step boundary).
+/// One step of length `h` of the Runge–Kutta–Munthe-Kaas method of order 4 on SE(3) × ℝ⁶
+/// (Munthe-Kaas 1999; Iserles et al., Acta Numerica 2000, §8): classical RK4 applied to the
+/// local exponential coordinates `Ω` of `y(s) = yₙ·exp(Ω(s))`, `Ω' = dexp⁻¹_{−Ω}(f(y))`,
+///
+/// ```text
+/// k1 = h f(yₙ),  k_i = dexp⁻¹_{−U_i}(h f(yₙ·exp(U_i))),  U_2 = k1/2, U_3 = k2/2, U_4 = k3,
+/// yₙ₊₁ = yₙ·exp((k1 + 2k2 + 2k3 + k4)/6).
+/// ```
+///
+/// Fourth order; the frame stays on SE(3) (no re-orthonormalisation); and a constant strain
+/// (all stage twists equal, every bracket zero) is integrated exactly: the step is then the
+/// exact SE(3) exponential, a circular or helical arc, at any step count. (Of the 4th-order
+/// Lie-group schemes tried — this one, the bracket-reduced MK4 of Iserles et al. and the
+/// commutator-free CF4 of Celledoni et al. — this had the smallest error on the Bisshopp–
+/// Drucker cantilever and the end-moment helix.)
+#[inline(always)]
+fn rkmk4_step(y: &Y, h: f64, c: &SegCoeffs) -> Y {
+    let k1 = deriv(y, c).scale(h);
+    let u2 = k1.scale(0.5);
+    let k2 = dexpinv(&u2, &deriv(&y.stage(&u2), c).scale(h));
+    let u3 = k2.scale(0.5);
+    let k3 = dexpinv(&u3, &deriv(&y.stage(&u3), c).scale(h));
+    let k4 = dexpinv(&k3, &deriv(&y.stage(&k3), c).scale(h));
+    let theta = k1
+        .axpy(2.0, &k2)
+        .axpy(2.0, &k3)
+        .axpy(1.0, &k4)
+        .scale(1.0 / 6.0);
+    y.exp_right(&theta)
+}
+
+/// Where a shot stores its trajectory (every integration step boundary).
 pub(crate) struct Store<'a> {
     pub positions: &'a mut [Vector3<f64>],
     pub rotations: &'a mut [Matrix3<f64>],
@@ -106,16 +260,7 @@ fn integrate(
     for c in segs {
         let h = c.length / c.steps as f64;
         for _ in 0..c.steps {
-            let k1 = deriv(&y, c);
-            let k2 = deriv(&y.axpy(0.5 * h, &k1), c);
-            let k3 = deriv(&y.axpy(0.5 * h, &k2), c);
-            let k4 = deriv(&y.axpy(h, &k3), c);
-            y = Y {
-                p: y.p + (k1.p + (k2.p + k3.p) * 2.0 + k4.p) * (h / 6.0),
-                r: reorthonormalize(&(y.r + (k1.r + (k2.r + k3.r) * 2.0 + k4.r) * (h / 6.0))),
-                n: y.n + (k1.n + (k2.n + k3.n) * 2.0 + k4.n) * (h / 6.0),
-                m: y.m + (k1.m + (k2.m + k3.m) * 2.0 + k4.m) * (h / 6.0),
-            };
+            y = rkmk4_step(&y, h, c);
             k += 1;
             if let Some(s) = store.as_mut() {
                 s.positions[k] = y.p;
@@ -170,13 +315,19 @@ fn residual(
     r.iter().all(|v| v.is_finite()).then_some(r)
 }
 
-/// Newton with a finite-difference Jacobian, a step cap and backtracking. Returns
-/// `(converged, |r|∞)`; `x` holds the best iterate.
+/// Newton with a finite-difference Jacobian, a step cap and backtracking, accelerated by
+/// Broyden updates: after an accepted step the Jacobian gets the rank-one secant update and is
+/// reused while each quasi-Newton step at least halves the residual (one shot per iteration
+/// instead of seven); otherwise it is recomputed by finite differences. `jac` carries the
+/// Jacobian in and out (the warm start of the next solve). Returns `(converged, |r|∞)`; `x`
+/// holds the best iterate.
+#[allow(clippy::too_many_arguments)]
 fn newton(
     segs: &[SegCoeffs],
     tip: &TipLoads,
     sc: &Scales,
     x: &mut Vector6<f64>,
+    jac: &mut Option<Matrix6<f64>>,
     max_iter: usize,
     tol: f64,
     iterations: &mut usize,
@@ -191,22 +342,32 @@ fn newton(
             return (true, norm);
         }
         *iterations += 1;
-        let mut jac = Matrix6::zeros();
-        for i in 0..6 {
-            let h = 1e-7 * x[i].abs().max(1.0);
-            let mut xp = *x;
-            xp[i] += h;
-            let Some(rp) = residual(segs, tip, sc, &xp) else {
-                return (false, norm);
-            };
-            jac.set_column(i, &((rp - r) / h));
-        }
-        let dx = match jac.lu().solve(&(-r)) {
+        let (j, fresh) = match *jac {
+            Some(j) => (j, false),
+            None => {
+                let mut j = Matrix6::zeros();
+                for i in 0..6 {
+                    let h = 1e-7 * x[i].abs().max(1.0);
+                    let mut xp = *x;
+                    xp[i] += h;
+                    let Some(rp) = residual(segs, tip, sc, &xp) else {
+                        return (false, norm);
+                    };
+                    j.set_column(i, &((rp - r) / h));
+                }
+                (j, true)
+            }
+        };
+        let dx = match j.lu().solve(&(-r)) {
             Some(d) if d.iter().all(|v| v.is_finite()) => d,
+            _ if !fresh => {
+                *jac = None;
+                continue;
+            }
             _ => {
                 // Singular Jacobian: a damped least-squares step.
-                let jt = jac.transpose();
-                let a = jt * jac + Matrix6::identity() * 1e-8 * (jt * jac).trace().max(1e-30);
+                let jt = j.transpose();
+                let a = jt * j + Matrix6::identity() * 1e-8 * (jt * j).trace().max(1e-30);
                 match a.cholesky() {
                     Some(ch) => ch.solve(&(-(jt * r))),
                     None => return (false, norm),
@@ -215,23 +376,42 @@ fn newton(
         };
         let cap = dx.amax();
         let mut alpha = if cap > MAX_STEP { MAX_STEP / cap } else { 1.0 };
-        let mut accepted = false;
-        for _ in 0..12 {
+        let mut accepted = None;
+        // A reused (quasi-Newton) Jacobian gets one try, which must halve the residual.
+        for _ in 0..if fresh { 12 } else { 1 } {
             let xt = *x + dx * alpha;
             if let Some(rt) = residual(segs, tip, sc, &xt) {
                 let nt = rt.amax();
-                if nt < (1.0 - 1e-4 * alpha) * norm || nt <= tol {
-                    *x = xt;
-                    r = rt;
-                    norm = nt;
-                    accepted = true;
+                let enough = if fresh {
+                    nt < (1.0 - 1e-4 * alpha) * norm
+                } else {
+                    nt < 0.5 * norm
+                };
+                if enough || nt <= tol {
+                    accepted = Some((xt, rt, nt));
                     break;
                 }
             }
             alpha *= 0.5;
         }
-        if !accepted {
-            return (norm <= tol, norm);
+        match accepted {
+            Some((xt, rt, nt)) => {
+                let s = xt - *x;
+                let ss = s.norm_squared();
+                *jac = if ss > 0.0 {
+                    Some(j + (rt - r - j * s) * (s.transpose() / ss))
+                } else {
+                    Some(j)
+                };
+                *x = xt;
+                r = rt;
+                norm = nt;
+            }
+            None if fresh => {
+                *jac = Some(j);
+                return (norm <= tol, norm);
+            }
+            None => *jac = None,
         }
     }
     (norm <= tol, norm)
@@ -303,6 +483,8 @@ impl StaticSolution {
 pub(crate) struct StaticWorkspace {
     segs: Vec<SegCoeffs>,
     warm: Option<Vector6<f64>>,
+    /// The (Broyden-updated) Jacobian of the last converged solve, reused by a warm start.
+    jac: Option<Matrix6<f64>>,
 }
 
 impl StaticWorkspace {
@@ -310,12 +492,14 @@ impl StaticWorkspace {
         Self {
             segs: vec![SegCoeffs::default(); model.n_segments()],
             warm: None,
+            jac: None,
         }
     }
 
     /// Forgets the warm start (the next solve is cold).
     pub fn clear_warm_start(&mut self) {
         self.warm = None;
+        self.jac = None;
     }
 }
 
@@ -361,19 +545,16 @@ fn cold_guess(segs: &mut [SegCoeffs], tip: &TipLoads, sc: &Scales) -> Vector6<f6
         m: Vector3::zeros(),
     };
     for c in segs.iter() {
+        // Unloaded (n = m = 0): constant strain, every step is an exact SE(3) exponential.
         let unloaded = SegCoeffs {
             dist_force: Vector3::zeros(),
             ..*c
         };
         let h = c.length / c.steps as f64;
+        let step = deriv(&y, &unloaded).scale(h);
         for _ in 0..c.steps {
             let p_a = y.p;
-            let k1 = deriv(&y, &unloaded);
-            let k2 = deriv(&y.axpy(0.5 * h, &k1), &unloaded);
-            let k3 = deriv(&y.axpy(0.5 * h, &k2), &unloaded);
-            let k4 = deriv(&y.axpy(h, &k3), &unloaded);
-            y.p += (k1.p + (k2.p + k3.p) * 2.0 + k4.p) * (h / 6.0);
-            y.r = reorthonormalize(&(y.r + (k1.r + (k2.r + k3.r) * 2.0 + k4.r) * (h / 6.0)));
+            y = y.exp_right(&step);
             let f = c.dist_force * h;
             n0 += f;
             m0 += ((p_a + y.p) * 0.5).cross(&f);
@@ -415,13 +596,34 @@ pub(crate) fn solve(
         Some(w) => w,
         None => cold_guess(&mut ws.segs, &tip, &sc),
     };
-    let (mut ok, mut norm) = newton(&ws.segs, &tip, &sc, &mut x, max_iter, tol, &mut iterations);
+    // A warm start also reuses the last Jacobian (quasi-Newton steps, refreshed when they stall).
+    let mut jac = if ws.warm.is_some() { ws.jac } else { None };
+    let (mut ok, mut norm) = newton(
+        &ws.segs,
+        &tip,
+        &sc,
+        &mut x,
+        &mut jac,
+        max_iter,
+        tol,
+        &mut iterations,
+    );
     if !ok && ws.warm.is_some() {
         // The warm start may be far off (loads changed a lot): retry cold.
         let mut xc = cold_guess(&mut ws.segs, &tip, &sc);
-        let (okc, nc) = newton(&ws.segs, &tip, &sc, &mut xc, max_iter, tol, &mut iterations);
+        let mut jc = None;
+        let (okc, nc) = newton(
+            &ws.segs,
+            &tip,
+            &sc,
+            &mut xc,
+            &mut jc,
+            max_iter,
+            tol,
+            &mut iterations,
+        );
         if okc || nc < norm {
-            (ok, norm, x) = (okc, nc, xc);
+            (ok, norm, x, jac) = (okc, nc, xc, jc);
         }
     }
     if !ok {
@@ -429,17 +631,20 @@ pub(crate) fn solve(
         let mut lambda: f64 = 0.0;
         let mut dl: f64 = 0.25;
         let mut xl = Vector6::zeros();
+        let mut jl = None;
         let mut stages = 0;
         while lambda < 1.0 && dl >= 1.0 / 1024.0 && stages < 200 {
             stages += 1;
             let lt = (lambda + dl).min(1.0);
             let tip_t = build(model, pressures, loads, lt, &mut ws.segs);
             let mut xt = xl;
+            let mut jt = jl;
             let (okt, _) = newton(
                 &ws.segs,
                 &tip_t,
                 &sc,
                 &mut xt,
+                &mut jt,
                 max_iter,
                 tol,
                 &mut iterations,
@@ -447,6 +652,7 @@ pub(crate) fn solve(
             if okt {
                 lambda = lt;
                 xl = xt;
+                jl = jt;
                 dl = (dl * 1.5).min(0.5);
             } else {
                 dl *= 0.5;
@@ -459,12 +665,13 @@ pub(crate) fn solve(
                 &tip1,
                 &sc,
                 &mut xl,
+                &mut jl,
                 max_iter,
                 tol,
                 &mut iterations,
             );
             if okc || nc < norm {
-                (ok, norm, x) = (okc, nc, xl);
+                (ok, norm, x, jac) = (okc, nc, xl, jl);
             }
         }
     }
@@ -493,5 +700,9 @@ pub(crate) fn solve(
     out.pressures.clear();
     out.pressures.extend_from_slice(pressures);
     out.loads = *loads;
-    ws.warm = if out.converged { Some(x) } else { None };
+    (ws.warm, ws.jac) = if out.converged {
+        (Some(x), jac)
+    } else {
+        (None, None)
+    };
 }

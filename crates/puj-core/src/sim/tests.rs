@@ -228,8 +228,9 @@ proptest! {
     fn actuation_alone_gives_exact_arcs(p in proptest::collection::vec(-1.0e5..2.5e5f64, 16)) {
         let mut c = Config::with_segments(4, Default::default()).unwrap();
         c.sim.gravity_m_s2 = [0.0; 3];
-        // 4 RK4 steps per element: the RK4 arc error (O(h⁴)) then stays below 1e-8 m, 1e-8 rad.
-        c.sim.static_steps_per_element = 4;
+        // The Lie-group (RKMK4) shooting integrates a constant strain exactly, at any step
+        // count: only round-off remains (~1e-15 m, rad); one step per element to show it.
+        c.sim.static_steps_per_element = 1;
         let mut sim = SoftArmSim::from_config(&c).unwrap();
         let pr: Vec<[f64; 4]> = p.chunks(4).map(|r| [r[0], r[1], r[2], r[3]]).collect();
         let s = sim.solve_static(&pr, &no_gravity()).unwrap();
@@ -240,7 +241,7 @@ proptest! {
             let got = s.frames[i].inverse() * s.frames[i + 1];
             let dp = (got.translation.vector - expected.translation.vector).norm();
             let dr = (got.rotation.matrix() - expected.rotation.matrix()).amax();
-            prop_assert!(dp < 1e-8 && dr < 1e-8, "segment {i}: dp {dp:e} dr {dr:e}");
+            prop_assert!(dp < 1e-12 && dr < 1e-12, "segment {i}: dp {dp:e} dr {dr:e}");
         }
     }
 }
