@@ -214,6 +214,8 @@ def test_bad_frames_raise_and_leave_state_unchanged(arm):
         ({"target": [np.nan, 0.0, 0.5]}, r"target\[0\] is not finite"),
         ({"target": np.zeros(4)}, r"target: expected shape \(3,\) or \(4, 4\)"),
         ({"target": np.eye(4) * 2}, "target"),
+        ({"target": np.diag([1.01, 1.0, 1.0, 1.0])}, r"target\[0\].*orthonormal"),
+        ({"target": np.diag([1.0, 1.0, 1.0, 1.5])}, r"target\[0\].*last row"),
         ({"dt": 0.0}, "dt"),
         ({"dt": -0.05}, "dt"),
         ({"dt": float("nan")}, "dt"),

@@ -156,7 +156,7 @@ impl Actuation {
     }
 
     /// Eq. (7): `(p_y, p_x, p_z)` (Pa) → `τ = (τ_y, τ_x, F_z)` (N·m, N·m, N).
-    #[inline]
+    #[inline(always)]
     pub fn torque_from_components(&self, c: [f64; 3]) -> [f64; 3] {
         [
             2.0 * self.area * self.ly * c[0],
@@ -178,7 +178,7 @@ impl Actuation {
     /// Inverse of eq. (6): chamber pressures → `(p_y, p_x, p_z)` (Pa). Exact on the constraint
     /// plane; off it, `p_y`, `p_x` are the column/row differences and `p_z` is fitted to the
     /// mean pressure.
-    #[inline]
+    #[inline(always)]
     pub fn components_from_chambers(p: [f64; 4]) -> [f64; 3] {
         let py = ((p[0] + p[2]) - (p[1] + p[3])) * 0.5;
         let px = ((p[0] + p[1]) - (p[2] + p[3])) * 0.5;
@@ -230,7 +230,7 @@ impl Actuation {
     }
 
     /// Chamber pressures `[p1..p4]` (Pa) → `τ = (τ_y, τ_x, F_z)` via the inverse of eqs. (6)–(7).
-    #[inline]
+    #[inline(always)]
     pub fn torque(&self, p: [f64; 4]) -> [f64; 3] {
         self.torque_from_components(Self::components_from_chambers(p))
     }

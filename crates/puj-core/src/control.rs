@@ -377,10 +377,14 @@ impl ControllerState {
     }
 
     fn is_finite(&self) -> bool {
-        self.integral.iter().all(|v| v.is_finite())
-            && self.previous_error.iter().all(|v| v.is_finite())
-            && self.torques.iter().flatten().all(|v| v.is_finite())
-            && self.pressures.iter().flatten().all(|v| v.is_finite())
+        // Branch-free (exponent bits all ones ⇔ NaN or ±∞): this runs twice per tick.
+        const EXP: u64 = 0x7FF0_0000_0000_0000;
+        let bad = |acc: u64, v: &f64| acc | u64::from(v.to_bits() & EXP == EXP);
+        let mut acc = self.integral.as_slice().iter().fold(0, bad);
+        acc = self.previous_error.as_slice().iter().fold(acc, bad);
+        acc = self.torques.as_flattened().iter().fold(acc, bad);
+        acc = self.pressures.as_flattened().iter().fold(acc, bad);
+        acc == 0
     }
 }
 

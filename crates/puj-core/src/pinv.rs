@@ -143,7 +143,13 @@ impl DampedLeastSquares {
             });
         }
         let s0 = self.singular_threshold;
-        let mut g = Gram::new(j, active, s0 * s0);
+        self.factor_gram(Gram::new(j, active, s0 * s0))
+    }
+
+    /// [`DampedLeastSquares::factor`] from the Gram matrix on.
+    #[inline]
+    fn factor_gram(&self, mut g: Gram) -> Result<(Gram, f64, f64)> {
+        let s0 = self.singular_threshold;
         if g.m == 0 {
             return Err(Error::Incompatible("no active task rows".into()));
         }
@@ -201,16 +207,30 @@ impl DampedLeastSquares {
         check_finite("u", u.as_slice())?;
         // The controller's masks (position rows, or all six) first try a compact M×M solve
         // that only succeeds when it proves λ = 0; everything else takes the general path.
+        // When the full mask cannot prove λ = 0, its Gram matrix is handed on, not recomputed.
         const POSITION: [bool; 6] = [true, true, true, false, false, false];
-        let fast = match *active {
-            POSITION => self.solve_undamped_prefix::<3>(j, u, dq),
-            [true, true, true, true, true, true] => self.solve_undamped_prefix::<6>(j, u, dq),
-            _ => false,
-        };
-        if fast {
-            return Ok(0.0);
+        let mut gram = None;
+        match *active {
+            POSITION => {
+                let mut a = [[0.0; 3]; 3];
+                if let Prefix::Solved = self.solve_undamped_prefix::<3>(j, u, dq, &mut a) {
+                    return Ok(0.0);
+                }
+            }
+            [true, true, true, true, true, true] => {
+                let mut a = [[0.0; 6]; 6];
+                match self.solve_undamped_prefix::<6>(j, u, dq, &mut a) {
+                    Prefix::Solved => return Ok(0.0),
+                    Prefix::Gram => gram = Some(Gram::from_upper(&a)),
+                    Prefix::Nothing => {}
+                }
+            }
+            _ => {}
         }
-        let (g, lambda, _) = self.factor(j, active)?;
+        let (g, lambda, _) = match gram {
+            Some(g) => self.factor_gram(g)?,
+            None => self.factor(j, active)?,
+        };
         let mut y = *u;
         for r in 0..6 {
             if !active[r] {
@@ -227,23 +247,26 @@ impl DampedLeastSquares {
     }
 
     /// `dq = J†u` on the first `M` rows when the bound `tr((J_M J_Mᵀ)⁻¹)·σ₀² ≤ 1` proves
-    /// `σ_min ≥ σ₀` (so λ = 0); returns false, with `dq` unspecified, when it cannot (then the
-    /// general path decides λ). The same arithmetic as the general path on the active block
+    /// `σ_min ≥ σ₀` (so λ = 0); otherwise `dq` is unspecified and the general path decides λ,
+    /// and [`Prefix::Gram`] says that `gram` holds the upper triangle of `J_M J_Mᵀ` (J finite). The same arithmetic as the general path on the active block
     /// (inactive rows there are decoupled and contribute exact zeros), without the padding,
     /// the 6×6 sizes or the Gram copy. No allocation.
     #[inline]
+    // Index loops on purpose: they spell out the factorization as in `cholesky6`.
+    #[allow(clippy::needless_range_loop)]
     fn solve_undamped_prefix<const M: usize>(
         &self,
         j: &Matrix6xX<f64>,
         u: &Vector6<f64>,
         dq: &mut [f64],
-    ) -> bool {
+        a: &mut [[f64; M]; M],
+    ) -> Prefix {
         let data = j.as_slice();
         if !all_finite(data) {
-            return false;
+            return Prefix::Nothing;
         }
         // Upper triangle of the Gram matrix, accumulated column by column as in `Gram::new`.
-        let mut a = [[0.0f64; M]; M];
+        *a = [[0.0f64; M]; M];
         for col in data.chunks_exact(6) {
             for r in 0..M {
                 for c in r..M {
@@ -259,7 +282,7 @@ impl DampedLeastSquares {
                 d -= l[c][k] * l[c][k];
             }
             if !(d > 0.0 && d.is_finite()) {
-                return false;
+                return Prefix::Gram;
             }
             let d = d.sqrt();
             l[c][c] = d;
@@ -272,24 +295,28 @@ impl DampedLeastSquares {
                 l[r][c] = s * inv;
             }
         }
-        // W = L⁻¹ (as `lower_inverse6`) and tr(A⁻¹) = ‖W‖²_F.
+        // W = L⁻¹ (forward substitution as `lower_inverse6`) and tr(A⁻¹) = ‖W‖²_F.
+        // The diagonal reciprocals first, so the substitution multiplies instead of dividing
+        // (a chain of M(M−1)/2 dependent divisions is most of a 6×6 inverse's latency).
         let mut w = [[0.0f64; M]; M];
         let mut trace_inv = 0.0;
         for c in 0..M {
             w[c][c] = 1.0 / l[c][c];
             trace_inv += w[c][c] * w[c][c];
+        }
+        for c in 0..M {
             for r in c + 1..M {
                 let mut s = 0.0;
                 for k in c..r {
                     s -= l[r][k] * w[k][c];
                 }
-                w[r][c] = s / l[r][r];
+                w[r][c] = s * w[r][r];
                 trace_inv += w[r][c] * w[r][c];
             }
         }
         let s0 = self.singular_threshold;
         if !(s0 == 0.0 || trace_inv * s0 * s0 <= 1.0) {
-            return false;
+            return Prefix::Gram;
         }
         // y = Wᵀ (W u), then dq_k = J[:, k] · y.
         let mut v = [0.0f64; M];
@@ -313,7 +340,7 @@ impl DampedLeastSquares {
             }
             *d = s;
         }
-        true
+        Prefix::Solved
     }
 
     /// The whole damped pseudo-inverse `J† = Jᵀ(JJᵀ + λ²I)⁻¹` (n×6) into `out`; returns λ.
@@ -351,6 +378,16 @@ impl DampedLeastSquares {
         }
         g.smallest_eigenvalue().max(0.0).sqrt()
     }
+}
+
+/// Outcome of [`DampedLeastSquares::solve_undamped_prefix`].
+enum Prefix {
+    /// λ = 0 proven and `dq` written.
+    Solved,
+    /// Not proven; the Gram matrix is valid.
+    Gram,
+    /// Not proven; nothing valid (non-finite J).
+    Nothing,
 }
 
 /// The Gram matrix `A = J Jᵀ` of the active rows. Inactive rows and columns are zero except
@@ -412,6 +449,26 @@ impl Gram {
             a,
             w: Matrix6::zeros(),
             m,
+            trace,
+        }
+    }
+
+    /// The Gram matrix of all six rows from its upper triangle (as [`Gram::new`] builds it).
+    #[inline]
+    fn from_upper(u: &[[f64; 6]; 6]) -> Self {
+        let mut a = Matrix6::zeros();
+        let mut trace = 0.0;
+        for r in 0..6 {
+            for c in r..6 {
+                a[(r, c)] = u[r][c];
+                a[(c, r)] = u[r][c];
+            }
+            trace += u[r][r];
+        }
+        Self {
+            a,
+            w: Matrix6::zeros(),
+            m: 6,
             trace,
         }
     }
@@ -711,11 +768,12 @@ mod tests {
             let lambda_general = dls.pinv_into(&j, &active, &mut out).unwrap();
             assert!((lambda - lambda_general).abs() < 1e-12, "case {case}");
             let mut probe = vec![0.0; 16];
-            compact += usize::from(if case % 2 == 0 {
-                dls.solve_undamped_prefix::<6>(&j, &u, &mut probe)
+            let solved = if case % 2 == 0 {
+                dls.solve_undamped_prefix::<6>(&j, &u, &mut probe, &mut [[0.0; 6]; 6])
             } else {
-                dls.solve_undamped_prefix::<3>(&j, &u, &mut probe)
-            });
+                dls.solve_undamped_prefix::<3>(&j, &u, &mut probe, &mut [[0.0; 3]; 3])
+            };
+            compact += usize::from(matches!(solved, Prefix::Solved));
             let mut uu = u;
             for r in 0..6 {
                 if !active[r] {

@@ -119,8 +119,17 @@ pub fn pose(r: Matrix3<f64>, p: Vector3<f64>) -> Pose {
 
 /// Deviation of `r` from a proper rotation: `max(max |RᵀR − I|, |det R − 1|)`.
 pub fn orthonormality_deviation(r: &Matrix3<f64>) -> f64 {
-    let e = r.transpose() * r - Matrix3::identity();
-    let m = e.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    // (RᵀR)ᵢⱼ = cᵢ·cⱼ over the columns cᵢ, summed in the same order as the matrix product;
+    // RᵀR is symmetric, so the six upper entries carry every value of the nine.
+    let c = [r.column(0), r.column(1), r.column(2)];
+    let dot = |i: usize, j: usize| c[i][0] * c[j][0] + c[i][1] * c[j][1] + c[i][2] * c[j][2];
+    let mut m = 0.0_f64;
+    for i in 0..3 {
+        m = m.max((dot(i, i) - 1.0).abs());
+        for j in i + 1..3 {
+            m = m.max(dot(i, j).abs());
+        }
+    }
     m.max((r.determinant() - 1.0).abs())
 }
 
@@ -180,7 +189,17 @@ pub fn check_rotation(
 ) -> Result<()> {
     let r = p.rotation.matrix();
     let t = &p.translation.vector;
-    if let Some(k) = r.iter().chain(t.iter()).position(|v| !v.is_finite()) {
+    // One branch-free pass over the 12 numbers (exponent bits all ones ⇔ NaN or ±∞); the
+    // culprit is located only on failure.
+    const EXP: u64 = 0x7FF0_0000_0000_0000;
+    let bad = r
+        .as_slice()
+        .iter()
+        .chain(t.as_slice())
+        .fold(0u64, |acc, v| acc | u64::from(v.to_bits() & EXP == EXP));
+    if bad != 0
+        && let Some(k) = r.iter().chain(t.iter()).position(|v| !v.is_finite())
+    {
         // Column-major 3×3 block first, then the translation column.
         let (row, col) = if k < 9 { (k % 3, k / 3) } else { (k - 9, 3) };
         let value = if k < 9 { r[(row, col)] } else { t[row] };
@@ -205,6 +224,35 @@ pub fn check_rotation(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn orthonormality_deviation_is_the_matrix_form() {
+        let mut x = 0x5EED_0045u64;
+        let mut next = || {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((x >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        for k in 0..2000 {
+            let w = Vector3::new(next(), next(), next()) * 3.0;
+            let noise = [1e-3, 1e-7, 1e-12, 0.0][k % 4];
+            let mut r = exp(&w) + Matrix3::from_fn(|_, _| next() * noise);
+            if k % 97 == 0 {
+                r[(k % 3, (k / 3) % 3)] = [f64::NAN, f64::INFINITY][k % 2];
+            }
+            let e = r.transpose() * r - Matrix3::identity();
+            let want = e
+                .iter()
+                .fold(0.0_f64, |m, v| m.max(v.abs()))
+                .max((r.determinant() - 1.0).abs());
+            let got = orthonormality_deviation(&r);
+            assert!(
+                got == want || (got.is_nan() && want.is_nan()),
+                "{k}: {got} {want}"
+            );
+        }
+    }
 
     #[test]
     fn exp_matches_elementary_rotations() {

@@ -13,7 +13,51 @@ use pyo3::prelude::*;
 use puj_core::Pose;
 use puj_core::control::{ControllerState, Scratch, StepInfo, Target, TaskSpaceController};
 
-use crate::convert::{IntoPy, array, new_array, read_pose, shape_error, with_slice};
+use crate::convert::{IntoPy, array, new_array, shape_error, with_slice};
+
+/// A row-major 4×4 `m` as a pose, checking what the core step does not: every entry finite
+/// (the first culprit row-major, as `read_pose` reports it) and the last row `[0, 0, 0, 1]`
+/// within `tolerance`. Orthonormality of the rotation is left to the core, which checks it on
+/// every tick anyway ([`TaskSpaceController::step`] via `Arm::estimate_with` for frames, and for
+/// a target pose), with the same `argument` and `index` in the error; checking it here too would
+/// do that work twice per tick.
+fn read_pose_for_step(
+    m: &[f64],
+    tolerance: f64,
+    argument: &'static str,
+    index: usize,
+) -> Result<Pose, puj_core::Error> {
+    const EXP: u64 = 0x7FF0_0000_0000_0000;
+    let bad = m
+        .iter()
+        .fold(0u64, |acc, v| acc | u64::from(v.to_bits() & EXP == EXP));
+    if bad != 0
+        && let Some(k) = m.iter().position(|v| !v.is_finite())
+    {
+        return Err(puj_core::Error::NonFinite {
+            argument,
+            index: format!("[{index}][{}, {}]", k / 4, k % 4),
+            value: m[k],
+        });
+    }
+    let last = m[12]
+        .abs()
+        .max(m[13].abs())
+        .max(m[14].abs())
+        .max((m[15] - 1.0).abs());
+    if last > tolerance {
+        return Err(puj_core::Error::NotHomogeneous {
+            argument,
+            index,
+            deviation: last,
+            tolerance,
+        });
+    }
+    Ok(puj_core::so3::pose(
+        nalgebra::Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]),
+        Vector3::new(m[3], m[7], m[11]),
+    ))
+}
 
 struct Inner {
     state: ControllerState,
@@ -45,7 +89,7 @@ fn read_target(obj: &Bound<'_, PyAny>, tolerance: f64) -> PyResult<Target> {
     match a.shape() {
         [3] => with_slice(&a, |s| Target::Position(Vector3::new(s[0], s[1], s[2]))),
         [4, 4] => Ok(Target::Pose(
-            with_slice(&a, |s| read_pose(s, tolerance, "target", 0))?.py()?,
+            with_slice(&a, |s| read_pose_for_step(s, tolerance, "target", 0))?.py()?,
         )),
         other => Err(shape_error("target", "(3,) or (4, 4)", other)),
     }
@@ -162,7 +206,7 @@ impl PyTaskSpaceController {
         self.with_inner(|inner| -> PyResult<_> {
             with_slice(&fa, |s| -> Result<(), puj_core::Error> {
                 for (i, p) in inner.poses.iter_mut().enumerate() {
-                    *p = read_pose(&s[16 * i..16 * i + 16], tol, "frames", i)?;
+                    *p = read_pose_for_step(&s[16 * i..16 * i + 16], tol, "frames", i)?;
                 }
                 Ok(())
             })?
