@@ -290,22 +290,11 @@ impl Actuation {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::runner;
     use proptest::prelude::*;
-    use proptest::test_runner::{Config as PtConfig, RngAlgorithm, TestRng, TestRunner};
 
     fn paper() -> Actuation {
         Actuation::from_config(&ActuationConfig::default()).unwrap()
-    }
-
-    fn runner(cases: u32, seed: u8) -> TestRunner {
-        TestRunner::new_with_rng(
-            PtConfig {
-                cases,
-                failure_persistence: None,
-                ..PtConfig::default()
-            },
-            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
-        )
     }
 
     /// Torques from well inside to far outside the reachable range, plus hostile magnitudes.

@@ -860,19 +860,8 @@ impl TaskSpaceController {
 mod tests {
     use super::*;
     use crate::config::Parametrization;
+    use crate::testing::runner;
     use proptest::prelude::*;
-    use proptest::test_runner::{Config as PtConfig, RngAlgorithm, TestRng, TestRunner};
-
-    fn runner(cases: u32, seed: u8) -> TestRunner {
-        TestRunner::new_with_rng(
-            PtConfig {
-                cases,
-                failure_persistence: None,
-                ..PtConfig::default()
-            },
-            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
-        )
-    }
 
     /// A static linear plant `q = q_rest + K⁻¹ τ` (d1 = d2 share the elongation), observed
     /// through its PUJ forward kinematics.

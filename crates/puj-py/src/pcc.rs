@@ -4,11 +4,13 @@ use numpy::{PyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
+use puj_core::kinematics::write_row_major;
 use puj_core::so3::DEFAULT_ORTHONORMALITY_TOLERANCE;
 use puj_core::{PccArm, Pose, pcc};
 
 use crate::convert::{
-    IntoPy, array, new_array, read_pose, shape_error, to_vec, with_slice, write_pose, write_poses,
+    IntoPy, array, new_array, read_pose, read_poses, shape_error, to_vec, with_slice, write_pose,
+    write_poses,
 };
 
 fn finite(argument: &str, v: f64) -> PyResult<f64> {
@@ -132,10 +134,7 @@ impl PyPccArm {
         }
         let fs = to_vec(&fa)?;
         let tol = DEFAULT_ORTHONORMALITY_TOLERANCE;
-        let poses = (0..n1)
-            .map(|i| read_pose(&fs[16 * i..16 * i + 16], tol, "frames", i))
-            .collect::<Result<Vec<_>, _>>()
-            .py()?;
+        let poses = read_poses(&fs, tol, n1).py()?;
         let mut c = vec![0.0; self.arm.dof()];
         self.arm.estimate_into(&poses, tol, &mut c).py()?;
         new_array(py, &[c.len()], |o| o.copy_from_slice(&c))
@@ -155,13 +154,7 @@ impl PyPccArm {
         let mut frames = vec![Pose::identity(); self.arm.n_segments() + 1];
         let mut j = nalgebra::Matrix6xX::zeros(dof);
         with_slice(&ca, |cs| self.arm.jacobian_into(cs, &mut frames, &mut j))?.py()?;
-        new_array(py, &[6, dof], |o| {
-            for r in 0..6 {
-                for k in 0..dof {
-                    o[r * dof + k] = j[(r, k)];
-                }
-            }
-        })
+        new_array(py, &[6, dof], |o| write_row_major(&j, o))
     }
 
     fn __repr__(&self) -> String {
