@@ -16,7 +16,8 @@ cargo test -p puj-core --release --locked
 step "ruff"
 "$PY" -m ruff check python tests benches examples
 "$PY" -m ruff format --check python tests benches examples
-step "stub check"
+step "stub check and type check"
 "$PY" -m mypy.stubtest puj._core
+"$PY" -m mypy python/puj
 step "pytest"
 "$PY" -m pytest -q

@@ -49,6 +49,9 @@ def _calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+CONFIG_HELP = "configuration TOML (default: the shipped paper arm)"
+
+
 def parser() -> argparse.ArgumentParser:
     from .experiments import EXPERIMENTS
 
@@ -56,28 +59,23 @@ def parser() -> argparse.ArgumentParser:
         prog="puj", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     sub = p.add_subparsers(dest="command", required=True)
-    config = {
-        "type": Path,
-        "default": None,
-        "help": "configuration TOML (default: the shipped paper arm)",
-    }
 
     d = sub.add_parser("demo", help="track a star with an unknown 200 g load (simulated arm)")
     d.add_argument("--out", default="puj-demo", help="output directory (default ./puj-demo)")
-    d.add_argument("--config", **config)
+    d.add_argument("--config", type=Path, default=None, help=CONFIG_HELP)
     d.set_defaults(func=_demo)
 
     e = sub.add_parser("experiment", help="run one of the paper's studies on the simulated arm")
     e.add_argument("name", choices=sorted(EXPERIMENTS))
     e.add_argument("--out", required=True, help="output directory")
     e.add_argument("--quick", action="store_true", help="coarser and shorter (for tests)")
-    e.add_argument("--config", **config)
+    e.add_argument("--config", type=Path, default=None, help=CONFIG_HELP)
     e.set_defaults(func=_experiment)
 
     c = sub.add_parser("calibrate", help="fit the diagonal stiffness K (simulated arm)")
     c.add_argument("--out", default="calibration.toml", help="TOML fragment to write")
     c.add_argument("--quick", action="store_true", help="shorter settling (for tests)")
-    c.add_argument("--config", **config)
+    c.add_argument("--config", type=Path, default=None, help=CONFIG_HELP)
     c.set_defaults(func=_calibrate)
     return p
 

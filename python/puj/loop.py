@@ -14,6 +14,7 @@ the next tick" means: advancing the simulation, or sleeping on the wall clock.
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections import deque
 from collections.abc import Callable
@@ -23,6 +24,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from ._core import Config
 from .mocap import SimulatedMocap
 
 F64 = NDArray[np.float64]
@@ -91,7 +93,7 @@ class SimulatedArm:
     advances the simulation). Loads are unknown to the controller: they live only here.
     """
 
-    config: object
+    config: Config | str | os.PathLike[str]
     tip_mass_kg: float = 0.0
     tip_spring: tuple[tuple[float, float, float], float] | None = None
     mocap: SimulatedMocap = field(default_factory=SimulatedMocap)

@@ -51,7 +51,7 @@ def _jsonable(o: Any) -> Any:
     raise TypeError(f"not JSON serializable: {type(o).__name__}")
 
 
-def write_csv(path: Path, header: Sequence[str], columns: Sequence[Sequence[Any]]) -> None:
+def write_csv(path: Path, header: Sequence[str], columns: Sequence[Any]) -> None:
     """One column per header entry; every column has the same length."""
     with path.open("w", newline="") as f:
         w = csv.writer(f)

@@ -36,7 +36,8 @@ def targets(config: puj.Config, count: int, seed: int) -> tuple[F64, F64]:
     sim = SoftArmSim(config)
     n = config.segments
     p_max = puj.TaskSpaceController(config).pressure_limits[1]
-    out, pressures = [], []
+    out: list[F64] = []
+    pressures: list[F64] = []
     while len(out) < count:
         p = np.empty((n, 4))
         for i in range(n):
