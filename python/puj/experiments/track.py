@@ -112,6 +112,7 @@ def run(
             ["tick", "x_m", "y_m", "z_m", "ref_x_m", "ref_y_m", "ref_z_m"],
             [np.arange(poses), *tracked.T, *xs.T],
         )
+    next(bar, None)  # lets the bar count the last tick and close
     results["settings"] = {
         "poses": poses,
         "record_hz": RECORD_HZ,
