@@ -11,6 +11,8 @@ step "cargo fmt --check"
 cargo fmt --all -- --check
 step "cargo clippy -D warnings"
 cargo clippy --workspace --all-targets --locked -- -D warnings
+step "cargo doc -D warnings"
+RUSTDOCFLAGS="-D warnings" cargo doc -p puj-core --no-deps --locked
 step "cargo test (puj-core, release)"
 cargo test -p puj-core --release --locked
 step "ruff"

@@ -146,7 +146,7 @@ impl Arm {
         check_finite("q", q)
     }
 
-    /// Forward kinematics: fills `frames[0..=n]` with `T_0^i` (frames[0] is the identity).
+    /// Forward kinematics: fills `frames[0..=n]` with `T_0^i` (`frames[0]` is the identity).
     /// `frames` must hold `n + 1` poses. No allocation.
     pub fn forward_into(&self, q: &[f64], frames: &mut [Pose]) -> Result<()> {
         self.check_q(q)?;

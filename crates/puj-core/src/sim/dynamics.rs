@@ -466,7 +466,7 @@ impl DynamicRod {
     ///
     /// Node frames at a segment boundary (and the tip) are not stored: each neighbouring
     /// element's frame is carried by half an element with the discrete curvature of its own
-    /// side ([`Self::half_element_curvature`]; the curvature jumps at a boundary, so neither side may
+    /// side (`half_element_curvature`; the curvature jumps at a boundary, so neither side may
     /// look across it), and the two (nearly equal) estimates are averaged on SO(3).
     pub fn frames_into(&self, n_segments: usize, out: &mut [Pose]) {
         let e = self.elements_per_segment;
