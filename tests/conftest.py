@@ -1,5 +1,7 @@
 """Shared helpers for the test suite: independent numpy reference formulas."""
 
+import importlib
+import os
 from pathlib import Path
 
 import numpy as np
@@ -8,6 +10,14 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
 SHARED = ROOT.parent / "shared"
+
+
+def require(module: str):
+    """Imports a peer library; skips without it locally, but fails in CI (CI=true), where the
+    test extra installs it and a silent skip would hide a broken peer check."""
+    if os.environ.get("CI", "").lower() == "true":
+        return importlib.import_module(module)
+    return pytest.importorskip(module)
 
 
 def rot_x(a: float) -> np.ndarray:

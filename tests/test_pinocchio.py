@@ -8,7 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("pinocchio")
+from conftest import require
+
+require("pinocchio")
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benches"))
 import puj  # noqa: E402

@@ -8,7 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("elastica")
+from conftest import require
+
+require("elastica")
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benches"))
 import peers_sim as peer  # noqa: E402
