@@ -363,17 +363,9 @@ impl DynamicRod {
 
     /// Advances by `dt` (s) in `ceil(dt / dt_max)` equal substeps.
     pub fn advance(&mut self, dt: f64) -> Result<()> {
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(Error::OutOfRange {
-                argument: "dt",
-                index: String::new(),
-                value: dt,
-                min: f64::MIN_POSITIVE,
-                max: self.dt_max * MAX_SUBSTEPS as f64,
-            });
-        }
         let n = (dt / self.dt_max).ceil();
-        if n > MAX_SUBSTEPS as f64 {
+        // `!(… > 0)` also catches NaN; the cap keeps one call from running unbounded.
+        if !(dt.is_finite() && dt > 0.0 && n <= MAX_SUBSTEPS as f64) {
             return Err(Error::OutOfRange {
                 argument: "dt",
                 index: String::new(),
