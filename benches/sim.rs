@@ -2,15 +2,15 @@
 //! paper arm and of the 50-element peer rod, and static solves of the loaded paper arm, cold
 //! (no warm start) and warm (warm-started from a neighbouring solve, as in a control loop).
 //!
-//! `cargo bench -p puj-core --bench sim`
+//! `cargo bench -p puj-sim --bench sim`
 
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
 use puj_core::config::{CrossSection, SegmentLengths};
-use puj_core::sim::{Loads, SoftArmSim, StaticSolution};
 use puj_core::{Config, Parametrization};
+use puj_sim::{Loads, SoftArmSim, StaticSolution};
 
 fn paper_arm() -> (SoftArmSim, Loads, Vec<[f64; 4]>) {
     let c = Config::with_segments(4, Parametrization::Paper).unwrap();

@@ -32,7 +32,6 @@ pub mod estimation;
 pub mod kinematics;
 pub mod pcc;
 pub mod pinv;
-pub mod sim;
 pub mod so3;
 
 pub use config::{Config, EstimationMethod, Parametrization};
@@ -41,7 +40,6 @@ pub use estimation::{Estimator, SegmentDiagnostics};
 pub use kinematics::{Arm, ArmData, segment_transform};
 pub use pcc::PccArm;
 pub use pinv::DampedLeastSquares;
-pub use sim::{Loads, SoftArmSim, StaticSolution, TipSpring};
 pub use so3::Pose;
 
 /// Shared helpers of the unit tests.

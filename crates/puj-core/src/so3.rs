@@ -44,7 +44,7 @@ pub fn hat(w: &Vector3<f64>) -> Matrix3<f64> {
 
 /// `(sin θ / θ, (1 − cos θ) / θ², (θ − sin θ) / θ³)` for `θ = |w|`, with series near zero.
 #[inline]
-pub(crate) fn rodrigues_coefficients(theta: f64) -> (f64, f64, f64) {
+pub fn rodrigues_coefficients(theta: f64) -> (f64, f64, f64) {
     if theta < SMALL_ANGLE {
         let t2 = theta * theta;
         (1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0)

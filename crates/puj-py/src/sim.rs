@@ -6,7 +6,7 @@ use numpy::{PyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use puj_core::sim::{Loads, SoftArmSim, StaticSolution, TipSpring};
+use puj_sim::{Loads, SoftArmSim, StaticSolution, TipSpring};
 
 use crate::convert::{IntoPy, array, new_array, shape_error, to_vec, write_poses};
 

@@ -19,8 +19,8 @@
 
 use nalgebra::Vector3;
 
-use crate::config::{Config, CrossSection, MaterialConfig};
-use crate::error::{Error, Result};
+use puj_core::config::{Config, CrossSection, MaterialConfig};
+use puj_core::error::{Error, Result};
 
 /// Saint-Venant torsion coefficient of a square section: `J = β w⁴`.
 const SQUARE_TORSION_BETA: f64 = 0.140_577;

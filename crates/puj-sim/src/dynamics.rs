@@ -36,8 +36,8 @@ use nalgebra::{Matrix3, Vector3};
 use super::Loads;
 use super::rod::RodModel;
 use super::statics::StaticSolution;
-use crate::error::{Error, Result};
-use crate::so3::{self, Pose};
+use puj_core::error::{Error, Result};
+use puj_core::so3::{self, Pose};
 
 /// Fraction of the stability bound `2 / ω_max` used as the substep (module docs: measured
 /// limit 0.95–0.99 with the estimate up to 2 % low; 0.9 leaves ≥ 7 % on the exact frequency).
@@ -483,7 +483,7 @@ impl DynamicRod {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::Config;
+    use puj_core::config::Config;
 
     /// The largest eigenfrequency (rad/s) of the rod linearised at its current state: the dense
     /// mass-scaled stiffness `M^{-1/2} K M^{-1/2}` from central differences of the forces
@@ -642,7 +642,7 @@ pub(super) fn long_run(
     safety: f64,
     substeps: usize,
 ) -> (bool, f64, f64, f64) {
-    use crate::config::Config;
+    use puj_core::config::Config;
     let mut c = Config::with_segments(4, Default::default()).unwrap();
     c.sim.damping_ratio = zeta;
     let model = RodModel::from_config(&c).unwrap();

@@ -15,7 +15,7 @@
 //!
 //! ```
 //! use puj_core::Config;
-//! use puj_core::sim::{Loads, SoftArmSim};
+//! use puj_sim::{Loads, SoftArmSim};
 //! let config = Config::with_segments(4, Default::default()).unwrap();
 //! let mut sim = SoftArmSim::from_config(&config).unwrap();
 //! let mut loads = sim.loads();
@@ -38,9 +38,9 @@ pub use dynamics::DynamicRod;
 pub use rod::{RodModel, Section};
 pub use statics::StaticSolution;
 
-use crate::config::Config;
-use crate::error::{Error, Result};
-use crate::so3::Pose;
+use puj_core::config::Config;
+use puj_core::error::{Error, Result};
+use puj_core::so3::Pose;
 use statics::StaticWorkspace;
 
 /// A linear spring pulling the tip point towards an anchor: `F = −k (p_tip − anchor)`.
@@ -270,7 +270,7 @@ impl SoftArmSim {
 
     /// Segment-end frames `(n + 1)` of the dynamic rod into `out`.
     pub fn frames_into(&self, out: &mut [Pose]) -> Result<()> {
-        crate::error::check_len("frames", out.len(), self.n_segments() + 1)?;
+        puj_core::error::check_len("frames", out.len(), self.n_segments() + 1)?;
         self.rod.frames_into(self.n_segments(), out);
         Ok(())
     }

@@ -7,9 +7,9 @@ use nalgebra::Vector3;
 use proptest::prelude::*;
 
 use super::*;
-use crate::config::{Config, CrossSection, SegmentLengths};
-use crate::kinematics::Arm;
-use crate::pcc::{self, PccArm};
+use puj_core::config::{Config, CrossSection, SegmentLengths};
+use puj_core::kinematics::Arm;
+use puj_core::pcc::{self, PccArm};
 
 /// A slender isotropic circular rod of one or more segments, no gravity.
 fn slender(segments: usize, length: f64, radius: f64, elements: usize) -> Config {
@@ -481,7 +481,7 @@ fn damped_dynamics_settle_onto_statics() {
     let l = 0.6;
     for i in 1..=4 {
         let dp = (f[i].translation.vector - s.frames[i].translation.vector).norm();
-        let dr = crate::so3::angle(
+        let dr = puj_core::so3::angle(
             &(f[i].rotation.matrix().transpose() * s.frames[i].rotation.matrix()),
         );
         eprintln!("frame {i}: {dp:e} m, {dr:e} rad");
@@ -585,7 +585,7 @@ fn dynamic_frames_of_a_static_state_match_its_frames() {
         sim.reset(Some(&s)).unwrap();
         let f = sim.frames();
         for i in 1..=4 {
-            let dr = crate::so3::angle(
+            let dr = puj_core::so3::angle(
                 &(f[i].rotation.matrix().transpose() * s.frames[i].rotation.matrix()),
             );
             eprintln!("mass {tip_mass}, g {g}: frame {i}: {dr:e} rad");

@@ -24,7 +24,7 @@ use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 
 use super::rod::RodModel;
 use super::{Loads, TipSpring};
-use crate::so3::{self, Pose};
+use puj_core::so3::{self, Pose};
 
 /// Per-segment coefficients of the ODE for one solve.
 #[derive(Debug, Clone, Copy, Default)]

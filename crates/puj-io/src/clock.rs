@@ -1,0 +1,131 @@
+//! Time: the [`Clock`] trait the runner waits on, the process-wide monotonic time base, a wall
+//! clock and a manual (mock) clock.
+//!
+//! Every time in a run is in seconds on one time base. Real devices stamp what they receive with
+//! [`monotonic_s`], and [`WallClock`] reads the same base, so stamps and the loop's `now` compare
+//! directly. A simulated rig is its own clock (simulated time); a replay's clock is the recorded
+//! time.
+
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+/// The loop's time source: `now` and an absolute `wait_until`.
+pub trait Clock {
+    /// Current time (s).
+    fn now(&mut self) -> f64;
+    /// Returns at (or, if already past, immediately after) `deadline_s`. A simulated clock
+    /// advances its simulation to the deadline.
+    fn wait_until(&mut self, deadline_s: f64);
+}
+
+fn epoch() -> Instant {
+    static EPOCH: OnceLock<Instant> = OnceLock::new();
+    *EPOCH.get_or_init(Instant::now)
+}
+
+/// Seconds on the process-wide monotonic time base (`CLOCK_MONOTONIC` since the first call in
+/// this process). Drivers stamp received data with it.
+pub fn monotonic_s() -> f64 {
+    epoch().elapsed().as_secs_f64()
+}
+
+/// The monotonic clock of real runs: sleeps until absolute deadlines (no drift). The last
+/// stretch of a wait spins, so the wake-up error is a few µs rather than the scheduler's slack.
+#[derive(Debug, Clone, Copy)]
+pub struct WallClock {
+    /// Sleep until this long before a deadline, then spin (s); 0 sleeps all the way.
+    pub spin_s: f64,
+}
+
+impl Default for WallClock {
+    fn default() -> Self {
+        Self { spin_s: 200e-6 }
+    }
+}
+
+impl Clock for WallClock {
+    fn now(&mut self) -> f64 {
+        monotonic_s()
+    }
+
+    fn wait_until(&mut self, deadline_s: f64) {
+        loop {
+            let left = deadline_s - monotonic_s();
+            if left <= 0.0 {
+                return;
+            }
+            if left > self.spin_s {
+                std::thread::sleep(Duration::from_secs_f64(left - self.spin_s));
+            } else {
+                std::hint::spin_loop();
+            }
+        }
+    }
+}
+
+/// A clock that moves only when told: `wait_until` jumps to the deadline (plus an optional
+/// per-wait lateness, to script overruns). The mock clock of the supervisor and runner tests.
+#[derive(Debug, Clone, Default)]
+pub struct ManualClock {
+    /// Current time (s).
+    pub now_s: f64,
+    /// Added to every deadline reached by `wait_until` (s): scripted lateness.
+    pub lateness_s: f64,
+}
+
+impl ManualClock {
+    /// A clock at `now_s`.
+    pub fn at(now_s: f64) -> Self {
+        Self {
+            now_s,
+            lateness_s: 0.0,
+        }
+    }
+
+    /// Moves the clock forward by `dt_s`.
+    pub fn advance(&mut self, dt_s: f64) {
+        self.now_s += dt_s;
+    }
+}
+
+impl Clock for ManualClock {
+    fn now(&mut self) -> f64 {
+        self.now_s
+    }
+
+    fn wait_until(&mut self, deadline_s: f64) {
+        self.now_s = self.now_s.max(deadline_s + self.lateness_s);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn monotonic_base_never_goes_back() {
+        let a = monotonic_s();
+        let b = monotonic_s();
+        assert!(b >= a && a >= 0.0);
+    }
+
+    #[test]
+    fn wall_clock_reaches_its_deadline() {
+        let mut c = WallClock::default();
+        let deadline = c.now() + 2e-3;
+        c.wait_until(deadline);
+        assert!(c.now() >= deadline);
+    }
+
+    #[test]
+    fn manual_clock_jumps_and_never_goes_back() {
+        let mut c = ManualClock::at(1.0);
+        c.wait_until(1.5);
+        assert_eq!(c.now(), 1.5);
+        c.wait_until(1.2);
+        assert_eq!(c.now(), 1.5);
+        c.lateness_s = 0.01;
+        c.wait_until(2.0);
+        assert_eq!(c.now(), 2.01);
+    }
+}
