@@ -190,6 +190,7 @@ mod tests {
         let mut b = sink.clone();
         a.write(&[[1.0; 4]]).unwrap();
         b.vent().unwrap();
-        assert_eq!((sink.lock().writes, sink.lock().vents), (1, 1));
+        let s = sink.lock();
+        assert_eq!((s.writes, s.vents), (1, 1));
     }
 }

@@ -349,7 +349,7 @@ fn merge_tables(base: &mut toml::Table, over: toml::Table) {
 }
 
 /// The text of `configs/paper_arm.toml`.
-pub const PAPER_ARM_TOML: &str = include_str!("../../../configs/paper_arm.toml");
+pub const PAPER_ARM_TOML: &str = include_str!("../../../../configs/paper_arm.toml");
 
 /// Most segments an arm may have.
 pub const MAX_SEGMENTS: usize = 64;
