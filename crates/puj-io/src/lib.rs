@@ -17,8 +17,27 @@ pub mod clock;
 pub mod device;
 pub mod error;
 pub mod measurement;
+pub mod safety;
 
 pub use clock::{Clock, ManualClock, WallClock};
 pub use device::{NullSink, ScriptedSource, Shared, Sink, Source};
 pub use error::{Error, Result};
 pub use measurement::Measurement;
+
+/// Shared helpers of the unit tests.
+#[cfg(test)]
+pub(crate) mod testing {
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+
+    /// A proptest runner with `cases` cases and a fixed seed, no failure files.
+    pub fn runner(cases: u32, seed: u8) -> TestRunner {
+        TestRunner::new_with_rng(
+            Config {
+                cases,
+                failure_persistence: None,
+                ..Config::default()
+            },
+            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
+        )
+    }
+}

@@ -18,6 +18,10 @@ use std::path::Path;
 
 use serde::{Deserialize, Deserializer, Serialize};
 
+pub mod safety;
+
+pub use safety::SafetyConfig;
+
 use crate::error::{Error, Result};
 use crate::so3::DEFAULT_ORTHONORMALITY_TOLERANCE;
 
@@ -315,6 +319,8 @@ pub struct Config {
     /// `[controller]`: the task-space controller (see [`crate::control`]).
     #[serde(default)]
     pub controller: crate::control::ControllerConfig,
+    #[serde(default)]
+    pub safety: SafetyConfig,
 }
 
 fn positive(key: &str, v: f64) -> Result<()> {
@@ -538,6 +544,7 @@ impl Config {
             }
         }
         self.controller.validate(n)?;
+        self.safety.validate(a.max_pressure_pa)?;
         Ok(())
     }
 }

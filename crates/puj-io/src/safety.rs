@@ -1,0 +1,517 @@
+//! The safety supervisor: a pure state machine between the controller and any sink.
+//!
+//! Time is passed in (s, the run's time base), so every rule is tested on a mock clock. Per tick
+//! the runner asks [`Supervisor::assess`] whether the measurement may be controlled on, passes
+//! the controller's output through [`Supervisor::limit`], and reports faults (estimator
+//! rejections, sink errors, overruns). The rules (`[safety]`, see `docs/architecture.md`):
+//!
+//! * every command that reaches a sink is finite, within `[0, max_pressure_pa]` and changes by
+//!   at most `max_pressure_rate_pa_s · Δt` per chamber since the previous write — whatever the
+//!   controller produced; a non-finite command vents and latches;
+//! * a measurement older than `stale_after_periods` control periods, or with any frame not
+//!   valid → [`SafetyState::Hold`]: the last good command is written again and the controller
+//!   does not run (its integrators freeze); a valid, fresh measurement within `hold_s` resumes
+//!   without a pressure jump; after `hold_s` the valves vent and the fault latches;
+//! * an estimator rejection, a source or sink error, or `max_overrun_streak` overruns in a row →
+//!   vent at once and latch ([`SafetyState::Fault`]); only [`Supervisor::reset`] leaves it;
+//! * every transition is an [`Event`] with its cause.
+
+use puj_core::Config;
+
+use crate::measurement::Measurement;
+
+/// The supervisor's state; the `u8` values are those of the recording.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum SafetyState {
+    /// Commands flow.
+    Run = 0,
+    /// Holding the last good command while measurements are stale or invalid.
+    Hold = 1,
+    /// The run ended normally; valves vented.
+    Stopped = 2,
+    /// A fault latched; valves vented until [`Supervisor::reset`].
+    Fault = 3,
+}
+
+impl SafetyState {
+    /// Lower-case name (`"run"`, `"hold"`, `"stopped"`, `"fault"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Run => "run",
+            Self::Hold => "hold",
+            Self::Stopped => "stopped",
+            Self::Fault => "fault",
+        }
+    }
+}
+
+/// What the runner does this tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Run the controller and write its (limited) command.
+    Control,
+    /// Write the last good command again; do not run the controller.
+    Hold,
+    /// Vent.
+    Vent,
+}
+
+/// A state transition and its cause.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Event {
+    /// Tick index of the run.
+    pub tick: u64,
+    /// Time of the transition (s).
+    pub now_s: f64,
+    pub from: SafetyState,
+    pub to: SafetyState,
+    /// What caused it, for people.
+    pub cause: String,
+}
+
+/// The numbers the supervisor enforces, resolved from a [`Config`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Highest pressure of any command (Pa).
+    pub max_pressure_pa: f64,
+    /// Largest change per chamber per second (Pa/s).
+    pub max_pressure_rate_pa_s: f64,
+    /// Age of a measurement beyond which it is stale (s).
+    pub stale_after_s: f64,
+    /// Hold before venting (s).
+    pub hold_s: f64,
+    /// Overruns in a row that latch a fault.
+    pub max_overrun_streak: u32,
+}
+
+impl Limits {
+    /// The `[safety]` limits of `config` at control period `period_s`.
+    pub fn from_config(config: &Config, period_s: f64) -> Self {
+        let s = &config.safety;
+        Self {
+            max_pressure_pa: s
+                .max_pressure_pa
+                .unwrap_or(config.actuation.max_pressure_pa),
+            max_pressure_rate_pa_s: s
+                .max_pressure_rate_pa_s
+                .unwrap_or(config.controller.max_pressure_rate_pa_s),
+            stale_after_s: s.stale_after_periods * period_s,
+            hold_s: s.hold_s,
+            max_overrun_streak: s.max_overrun_streak,
+        }
+    }
+}
+
+/// The safety supervisor of one run. See the module documentation for its rules.
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    limits: Limits,
+    state: SafetyState,
+    tick: u64,
+    hold_since_s: f64,
+    overrun_streak: u32,
+    last: Vec<[f64; 4]>,
+    last_write_s: f64,
+    events: Vec<Event>,
+}
+
+/// Slack on time comparisons (s): stamps that are equal up to rounding count as equal.
+const TIME_SLACK_S: f64 = 1e-9;
+
+impl Supervisor {
+    /// A supervisor for `n` segments, in [`SafetyState::Run`], whose last command is `initial`
+    /// (n × `[p1..p4]` Pa: what the valves hold at the start), written at `now_s`.
+    pub fn new(limits: Limits, initial: &[[f64; 4]], now_s: f64) -> Self {
+        Self {
+            limits,
+            state: SafetyState::Run,
+            tick: 0,
+            hold_since_s: f64::NAN,
+            overrun_streak: 0,
+            last: initial.to_vec(),
+            last_write_s: now_s,
+            events: Vec::with_capacity(16),
+        }
+    }
+
+    /// The limits in force.
+    pub fn limits(&self) -> &Limits {
+        &self.limits
+    }
+
+    /// The current state.
+    pub fn state(&self) -> SafetyState {
+        self.state
+    }
+
+    /// Every transition so far.
+    pub fn events(&self) -> &[Event] {
+        &self.events
+    }
+
+    /// The last command that was let through (zeros after a vent).
+    pub fn last_command(&self) -> &[[f64; 4]] {
+        &self.last
+    }
+
+    /// Sets the tick index that events carry.
+    pub fn begin_tick(&mut self, tick: u64) {
+        self.tick = tick;
+    }
+
+    fn go(&mut self, now_s: f64, to: SafetyState, cause: String) {
+        if self.state == to {
+            return;
+        }
+        self.events.push(Event {
+            tick: self.tick,
+            now_s,
+            from: self.state,
+            to,
+            cause,
+        });
+        self.state = to;
+    }
+
+    /// Judges the newest measurement `m` at `now_s`.
+    pub fn assess(&mut self, now_s: f64, m: &Measurement) -> Verdict {
+        if matches!(self.state, SafetyState::Fault | SafetyState::Stopped) {
+            return Verdict::Vent;
+        }
+        let age = now_s - m.stamp_s;
+        let problem = if !(age <= self.limits.stale_after_s + TIME_SLACK_S) {
+            Some(if m.stamp_s.is_finite() {
+                format!(
+                    "measurement stale: {:.1} ms old > {:.1} ms",
+                    age * 1e3,
+                    self.limits.stale_after_s * 1e3
+                )
+            } else {
+                "no measurement yet".to_owned()
+            })
+        } else {
+            m.valid
+                .iter()
+                .position(|v| !v)
+                .map(|i| format!("frame {i} not valid (not tracked)"))
+        };
+        match (problem, self.state) {
+            (None, SafetyState::Hold) => {
+                let held = now_s - self.hold_since_s;
+                self.go(
+                    now_s,
+                    SafetyState::Run,
+                    format!("recovered after {:.1} ms", held * 1e3),
+                );
+                Verdict::Control
+            }
+            (None, _) => Verdict::Control,
+            (Some(cause), SafetyState::Run) => {
+                self.hold_since_s = now_s;
+                self.go(now_s, SafetyState::Hold, cause);
+                self.hold_or_vent(now_s)
+            }
+            (Some(cause), _) => {
+                if self.hold_or_vent(now_s) == Verdict::Vent {
+                    self.fault(
+                        now_s,
+                        format!(
+                            "no good measurement for {:.1} ms ≥ hold_s: {cause}",
+                            (now_s - self.hold_since_s) * 1e3
+                        ),
+                    );
+                    return Verdict::Vent;
+                }
+                Verdict::Hold
+            }
+        }
+    }
+
+    fn hold_or_vent(&mut self, now_s: f64) -> Verdict {
+        if now_s - self.hold_since_s + TIME_SLACK_S >= self.limits.hold_s {
+            if self.state == SafetyState::Hold && self.limits.hold_s == 0.0 {
+                self.fault(now_s, "no good measurement and hold_s = 0".to_owned());
+            }
+            Verdict::Vent
+        } else {
+            Verdict::Hold
+        }
+    }
+
+    /// Latches a fault with `cause` (the runner vents).
+    pub fn fault(&mut self, now_s: f64, cause: String) {
+        if self.state != SafetyState::Fault {
+            self.go(now_s, SafetyState::Fault, cause);
+        }
+    }
+
+    /// Clears a latched fault: back to [`SafetyState::Run`] from vented valves.
+    pub fn reset(&mut self, now_s: f64) {
+        if self.state == SafetyState::Fault {
+            self.last.iter_mut().for_each(|p| *p = [0.0; 4]);
+            self.last_write_s = now_s;
+            self.go(now_s, SafetyState::Run, "reset".to_owned());
+        }
+    }
+
+    /// Ends the run normally (the runner vents).
+    pub fn stop(&mut self, now_s: f64, cause: &str) {
+        if self.state != SafetyState::Fault {
+            self.go(now_s, SafetyState::Stopped, cause.to_owned());
+        }
+    }
+
+    /// Records that the valves were vented at `now_s`.
+    pub fn vented(&mut self, now_s: f64) {
+        self.last.iter_mut().for_each(|p| *p = [0.0; 4]);
+        self.last_write_s = now_s;
+    }
+
+    /// Passes the controller's `raw` command through the limits into `out` (both n × 4 Pa) and
+    /// returns whether to write it ([`Verdict::Control`]; `out` then holds the command) or to
+    /// vent (a non-finite value latched a fault). `out` becomes the last command, written at
+    /// `now_s`. Returns also whether any limit changed a value.
+    pub fn limit(&mut self, now_s: f64, raw: &[[f64; 4]], out: &mut [[f64; 4]]) -> (Verdict, bool) {
+        if let Some((i, k, v)) = raw.iter().enumerate().find_map(|(i, p)| {
+            p.iter()
+                .enumerate()
+                .find(|(_, v)| !v.is_finite())
+                .map(|(k, v)| (i, k, *v))
+        }) {
+            self.fault(
+                now_s,
+                format!("non-finite command refused: pressures[{i}, {k}] = {v}"),
+            );
+            return (Verdict::Vent, false);
+        }
+        let dt = (now_s - self.last_write_s).max(0.0);
+        let step = self.limits.max_pressure_rate_pa_s * dt;
+        let hi = self.limits.max_pressure_pa;
+        let mut limited = false;
+        for ((o, r), l) in out.iter_mut().zip(raw).zip(&self.last) {
+            for k in 0..4 {
+                let v = r[k].clamp(0.0, hi).clamp(l[k] - step, l[k] + step);
+                limited |= v != r[k];
+                o[k] = v;
+            }
+        }
+        self.last.copy_from_slice(out);
+        self.last_write_s = now_s;
+        (Verdict::Control, limited)
+    }
+
+    /// Marks the last command as written again at `now_s` (a hold tick).
+    pub fn held(&mut self, now_s: f64) {
+        self.last_write_s = now_s;
+    }
+
+    /// Counts `skipped` overrun ticks at `now_s` (0: the tick was on time, the streak ends).
+    /// Returns `true` when the streak reached `max_overrun_streak` and a fault latched.
+    pub fn overrun(&mut self, now_s: f64, skipped: u64) -> bool {
+        if skipped == 0 {
+            self.overrun_streak = 0;
+            return false;
+        }
+        self.overrun_streak = self.overrun_streak.saturating_add(1);
+        if self.overrun_streak >= self.limits.max_overrun_streak {
+            self.fault(
+                now_s,
+                format!(
+                    "{} overruns in a row (max_overrun_streak = {})",
+                    self.overrun_streak, self.limits.max_overrun_streak
+                ),
+            );
+            return true;
+        }
+        false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::{Clock, ManualClock};
+    use puj_core::Pose;
+    use proptest::prelude::*;
+
+    const PERIOD: f64 = 0.05;
+
+    fn limits() -> Limits {
+        Limits {
+            max_pressure_pa: 2.0e5,
+            max_pressure_rate_pa_s: 1.0e5,
+            stale_after_s: 2.0 * PERIOD,
+            hold_s: 0.25,
+            max_overrun_streak: 3,
+        }
+    }
+
+    fn measurement(stamp_s: f64) -> Measurement {
+        Measurement::new(stamp_s, 0, vec![Pose::identity(); 3])
+    }
+
+    fn supervisor(now: f64) -> Supervisor {
+        Supervisor::new(limits(), &[[1.0e4; 4]; 2], now)
+    }
+
+    #[test]
+    fn limits_resolve_from_config_defaults() {
+        let c = Config::paper_arm();
+        let l = Limits::from_config(&c, 0.05);
+        assert_eq!(l.max_pressure_pa, c.actuation.max_pressure_pa);
+        assert_eq!(
+            l.max_pressure_rate_pa_s,
+            c.controller.max_pressure_rate_pa_s
+        );
+        assert!((l.stale_after_s - 0.1).abs() < 1e-15);
+    }
+
+    #[test]
+    fn stale_after_exactly_stale_after_periods() {
+        let mut clock = ManualClock::at(10.0);
+        let mut s = supervisor(clock.now());
+        let m = measurement(10.0);
+        // On ticks of the control period, the measurement is fresh up to two periods old …
+        for _ in 0..2 {
+            clock.advance(PERIOD);
+            assert_eq!(s.assess(clock.now(), &m), Verdict::Control);
+        }
+        assert_eq!(s.state(), SafetyState::Run);
+        // … and stale the instant it is older.
+        clock.advance(1e-6);
+        assert_eq!(s.assess(clock.now(), &m), Verdict::Hold);
+        assert_eq!(s.state(), SafetyState::Hold);
+        assert!(s.events()[0].cause.contains("stale"), "{:?}", s.events());
+    }
+
+    #[test]
+    fn vents_after_hold_s_and_latches() {
+        let mut clock = ManualClock::at(0.0);
+        let mut s = supervisor(0.0);
+        let m = measurement(0.0);
+        clock.advance(0.1 + 1e-6);
+        assert_eq!(s.assess(clock.now(), &m), Verdict::Hold);
+        let hold_start = clock.now();
+        while clock.now() + PERIOD < hold_start + 0.25 - 1e-6 {
+            clock.advance(PERIOD);
+            assert_eq!(s.assess(clock.now(), &m), Verdict::Hold, "t = {}", clock.now());
+        }
+        clock.now_s = hold_start + 0.25;
+        assert_eq!(s.assess(clock.now(), &m), Verdict::Vent);
+        assert_eq!(s.state(), SafetyState::Fault);
+        // Latched: fresh, valid measurements do not resume.
+        clock.advance(PERIOD);
+        assert_eq!(s.assess(clock.now(), &measurement(clock.now())), Verdict::Vent);
+        s.reset(clock.now());
+        assert_eq!(s.state(), SafetyState::Run);
+        assert_eq!(s.last_command(), &[[0.0; 4]; 2], "after a reset the valves are vented");
+        assert_eq!(s.assess(clock.now(), &measurement(clock.now())), Verdict::Control);
+        let to: Vec<_> = s.events().iter().map(|e| e.to).collect();
+        assert_eq!(to, [SafetyState::Hold, SafetyState::Fault, SafetyState::Run]);
+    }
+
+    #[test]
+    fn recovery_within_hold_is_bumpless() {
+        let mut s = supervisor(0.0);
+        let mut out = [[0.0; 4]; 2];
+        assert_eq!(s.limit(0.05, &[[2.0e4; 4]; 2], &mut out).0, Verdict::Control);
+        let good = out;
+        // Frame 1 drops out for 0.15 s: hold the last good command.
+        let mut m = measurement(0.1);
+        m.valid[1] = false;
+        assert_eq!(s.assess(0.1, &m), Verdict::Hold);
+        assert!(s.events()[0].cause.contains("frame 1"), "{:?}", s.events());
+        s.held(0.1);
+        assert_eq!(s.last_command(), &good);
+        assert_eq!(s.assess(0.2, &m), Verdict::Hold);
+        s.held(0.2);
+        // Back within hold_s: control resumes from the held command, rate-limited from it.
+        assert_eq!(s.assess(0.25, &measurement(0.25)), Verdict::Control);
+        assert_eq!(s.state(), SafetyState::Run);
+        let (_, limited) = s.limit(0.25, &[[2.0e5; 4]; 2], &mut out);
+        assert!(limited);
+        for (o, g) in out.iter().zip(&good) {
+            for k in 0..4 {
+                assert!((o[k] - g[k] - 1.0e5 * 0.05).abs() < 1e-6, "{o:?} vs {g:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn non_finite_command_vents_and_latches() {
+        let mut s = supervisor(0.0);
+        let mut out = [[0.0; 4]; 2];
+        let (v, _) = s.limit(0.05, &[[1.0, 2.0, f64::NAN, 3.0], [0.0; 4]], &mut out);
+        assert_eq!(v, Verdict::Vent);
+        assert_eq!(s.state(), SafetyState::Fault);
+        assert!(s.events()[0].cause.contains("pressures[0, 2] = NaN"), "{:?}", s.events());
+    }
+
+    #[test]
+    fn overrun_streak_latches() {
+        let mut s = supervisor(0.0);
+        assert!(!s.overrun(0.1, 1));
+        assert!(!s.overrun(0.2, 0), "an on-time tick ends the streak");
+        assert!(!s.overrun(0.3, 1));
+        assert!(!s.overrun(0.4, 2));
+        assert!(s.overrun(0.5, 1));
+        assert_eq!(s.state(), SafetyState::Fault);
+        assert!(s.events()[0].cause.contains("3 overruns"), "{:?}", s.events());
+    }
+
+    #[test]
+    fn no_measurement_yet_holds_then_vents() {
+        let mut s = supervisor(0.0);
+        let m = Measurement::empty(3);
+        assert_eq!(s.assess(0.0, &m), Verdict::Hold);
+        assert!(s.events()[0].cause.contains("no measurement yet"));
+        assert_eq!(s.assess(0.3, &m), Verdict::Vent);
+    }
+
+    fn any_value() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            8 => -5.0e5..5.0e5f64,
+            1 => Just(f64::NAN),
+            1 => Just(f64::INFINITY),
+            1 => Just(f64::NEG_INFINITY),
+            1 => Just(0.0),
+            1 => Just(2.0e5),
+        ]
+    }
+
+    #[test]
+    fn commands_stay_inside_limits_for_any_controller_output() {
+        // 10⁵ random controller outputs (NaN and ±∞ among them) at random periods.
+        let mut runner = crate::testing::runner(100_000, 17);
+        let case = (
+            proptest::collection::vec(any_value(), 8),
+            1e-4..0.2f64,
+            proptest::collection::vec(0.0..2.0e5f64, 8),
+        );
+        runner
+            .run(&case, |(raw, dt, start)| {
+                let initial = [
+                    [start[0], start[1], start[2], start[3]],
+                    [start[4], start[5], start[6], start[7]],
+                ];
+                let mut s = Supervisor::new(limits(), &initial, 0.0);
+                let raw = [
+                    [raw[0], raw[1], raw[2], raw[3]],
+                    [raw[4], raw[5], raw[6], raw[7]],
+                ];
+                let mut out = [[f64::NAN; 4]; 2];
+                let (v, _) = s.limit(dt, &raw, &mut out);
+                let finite = raw.as_flattened().iter().all(|v| v.is_finite());
+                prop_assert_eq!(v == Verdict::Control, finite);
+                if v == Verdict::Control {
+                    for (o, p) in out.as_flattened().iter().zip(initial.as_flattened()) {
+                        prop_assert!(o.is_finite() && *o >= 0.0 && *o <= 2.0e5);
+                        prop_assert!((o - p).abs() <= 1.0e5 * dt * (1.0 + 1e-12));
+                    }
+                }
+                Ok(())
+            })
+            .unwrap();
+    }
+}
