@@ -29,12 +29,14 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod dynamics;
+pub mod rig;
 pub mod rod;
 pub mod statics;
 
 use nalgebra::Vector3;
 
 pub use dynamics::DynamicRod;
+pub use rig::{Capture, RigOptions, SimulatedRig};
 pub use rod::{RodModel, Section};
 pub use statics::StaticSolution;
 
