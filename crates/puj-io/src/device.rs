@@ -21,10 +21,11 @@ pub trait Source {
     /// `out` has the arm's n + 1 frames; a source must not allocate when the sizes agree.
     fn read(&mut self, out: &mut Measurement) -> Result<bool>;
 
-    /// The true segment-end frames (n + 1) where the source knows them (a simulation), for
-    /// the record; `None` for real devices.
-    fn truth(&self) -> Option<&[Pose]> {
-        None
+    /// Copies the true segment-end frames (n + 1) into `out` and returns `true` where the
+    /// source knows them (a simulation), for the record; `false` for real devices.
+    fn truth(&self, out: &mut [Pose]) -> bool {
+        let _ = out;
+        false
     }
 }
 
@@ -130,6 +131,10 @@ impl<T> Shared<T> {
 impl<T: Source> Source for Shared<T> {
     fn read(&mut self, out: &mut Measurement) -> Result<bool> {
         self.lock().read(out)
+    }
+
+    fn truth(&self, out: &mut [Pose]) -> bool {
+        self.lock().truth(out)
     }
 }
 

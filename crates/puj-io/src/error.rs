@@ -15,6 +15,9 @@ pub enum Error {
     /// A device did not answer within its timeout (s).
     #[error("{device}: no answer within {timeout_s} s")]
     Timeout { device: String, timeout_s: f64 },
+    /// Bad input to the loop (a trajectory file, a recording, an option); `message` says where.
+    #[error("{argument}: {message}")]
+    Input { argument: String, message: String },
     /// A Python source or sink raised (the bindings put the exception's text here).
     #[error("{role} raised: {message}")]
     Callback { role: &'static str, message: String },
@@ -27,5 +30,17 @@ impl Error {
             device: device.into(),
             message: message.into(),
         }
+    }
+}
+
+/// Checks that a source's frame count matches the loop's buffer (n + 1).
+pub(crate) fn check_frames(expected: usize, got: usize) -> Result<()> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(Error::Input {
+            argument: "measurement".into(),
+            message: format!("{got} frames from the source; the arm has {expected}"),
+        })
     }
 }

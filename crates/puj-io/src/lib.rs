@@ -17,12 +17,18 @@ pub mod clock;
 pub mod device;
 pub mod error;
 pub mod measurement;
+pub mod reference;
+pub mod rig;
+pub mod runner;
 pub mod safety;
 
 pub use clock::{Clock, ManualClock, WallClock};
 pub use device::{NullSink, ScriptedSource, Shared, Sink, Source};
 pub use error::{Error, Result};
 pub use measurement::Measurement;
+pub use reference::{Reference, Trajectory};
+pub use runner::{Devices, Observer, RunOptions, RunReport, Runner, TickRecord};
+pub use safety::{Event, SafetyState, Supervisor};
 
 /// Shared helpers of the unit tests.
 #[cfg(test)]

@@ -1,0 +1,315 @@
+//! The runner on the simulated rig and on scripted devices with a mock clock.
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+
+use nalgebra::Vector3;
+use puj_core::control::Target;
+use puj_core::{Arm, Config, Pose};
+use puj_io::clock::ManualClock;
+use puj_io::device::{NullSink, Shared, Sink, Source};
+use puj_io::runner::{Devices, RunOptions, Runner};
+use puj_io::{Error, Measurement, Result, SafetyState};
+use puj_sim::{RigOptions, SimulatedRig};
+
+fn rest_frames(config: &Config) -> Vec<Pose> {
+    let arm = Arm::from_config(config).unwrap();
+    let mut frames = vec![Pose::identity(); arm.n_segments() + 1];
+    arm.forward_into(&arm.rest_configuration(), &mut frames)
+        .unwrap();
+    frames
+}
+
+/// Fresh rest-pose frames stamped with the clock's time until `stop_after_s`, then nothing new;
+/// NaN frames from `nan_after_s`.
+struct ScriptedArm {
+    clock: Shared<ManualClock>,
+    frames: Vec<Pose>,
+    stop_after_s: f64,
+    nan_after_s: f64,
+    seq: u64,
+}
+
+impl Source for ScriptedArm {
+    fn read(&mut self, out: &mut Measurement) -> Result<bool> {
+        let now = self.clock.lock().now_s;
+        if now > self.stop_after_s + 1e-9 {
+            return Ok(false);
+        }
+        self.seq += 1;
+        out.stamp_s = now;
+        out.seq = self.seq;
+        out.frames.copy_from_slice(&self.frames);
+        if now > self.nan_after_s + 1e-9 {
+            out.frames[2].translation.vector.x = f64::NAN;
+        }
+        out.valid.iter_mut().for_each(|v| *v = true);
+        Ok(true)
+    }
+}
+
+fn scripted(config: &Config, stop_after_s: f64, nan_after_s: f64) -> (ScriptedArm, Shared<ManualClock>) {
+    let clock = Shared::new(ManualClock::at(100.0));
+    let arm = ScriptedArm {
+        clock: clock.clone(),
+        frames: rest_frames(config),
+        stop_after_s: 100.0 + stop_after_s,
+        nan_after_s: 100.0 + nan_after_s,
+        seq: 0,
+    };
+    (arm, clock)
+}
+
+#[test]
+fn converges_on_the_simulated_rig() {
+    let config = Config::paper_arm();
+    let rig = SimulatedRig::new(
+        &config,
+        RigOptions {
+            noise_m: 0.2e-3,
+            latency_s: 0.01,
+            seed: 3,
+            ..RigOptions::default()
+        },
+    )
+    .unwrap();
+    let rig = Shared::new(rig);
+    let (mut source, mut sink, mut clock) = (rig.clone(), rig.clone(), rig.clone());
+    let mut runner = Runner::new(&config).unwrap();
+    // A reachable target: the tip of the static equilibrium under a known set of pressures.
+    let mut sim = puj_sim::SoftArmSim::from_config(&config).unwrap();
+    let loads = sim.loads();
+    let goal = sim
+        .solve_static(&[[6.0e4, 1.0e4, 7.0e4, 0.0]; 4], &loads)
+        .unwrap();
+    let goal = goal.frames[4].translation.vector;
+    let mut target = Target::Position(goal);
+    let report = runner
+        .run(
+            Devices {
+                source: &mut source,
+                sink: &mut sink,
+                clock: &mut clock,
+            },
+            &mut target,
+            RunOptions::for_duration(8.0),
+            None,
+            None,
+        )
+        .unwrap();
+    assert_eq!(report.ticks, 160);
+    assert_eq!(report.overruns, 0);
+    let e = report.final_true_error_m.unwrap();
+    assert!(e < 2e-3, "final error {e} m");
+    assert_eq!(report.final_state, SafetyState::Stopped);
+    assert_eq!(rig.lock().commanded(), &[[0.0; 4]; 4], "vented at the end");
+}
+
+#[test]
+fn a_source_that_stops_holds_then_vents_within_hold_s_plus_two_periods() {
+    let config = Config::paper_arm();
+    let (mut source, clock) = scripted(&config, 1.0, f64::INFINITY);
+    let mut sink = NullSink::default();
+    let mut clk = clock.clone();
+    let mut runner = Runner::new(&config).unwrap();
+    let mut target = Target::Position(Vector3::new(0.0, 0.0, 0.6));
+    let report = runner
+        .run(
+            Devices {
+                source: &mut source,
+                sink: &mut sink,
+                clock: &mut clk,
+            },
+            &mut target,
+            RunOptions::for_duration(3.0),
+            None,
+            None,
+        )
+        .unwrap();
+    let to: Vec<_> = report.events.iter().map(|e| e.to).collect();
+    assert_eq!(to, [SafetyState::Hold, SafetyState::Fault]);
+    let period = 1.0 / config.controller.rate_hz;
+    let first_missing = 100.0 + 1.0 + period;
+    let vent = report.events[1].now_s;
+    assert!(
+        vent - first_missing <= config.safety.hold_s + 2.0 * period + 1e-9,
+        "vented {:.3} s after the first missing measurement",
+        vent - first_missing
+    );
+    assert!(report.fault.unwrap().contains("stale"));
+    assert_eq!(sink.last, vec![[0.0; 4]; 4]);
+    assert!(sink.vents >= 1);
+}
+
+#[test]
+fn nan_frames_vent_and_latch() {
+    let config = Config::paper_arm();
+    let (mut source, clock) = scripted(&config, f64::INFINITY, 0.5);
+    let mut sink = NullSink::default();
+    let mut clk = clock.clone();
+    let mut runner = Runner::new(&config).unwrap();
+    let mut target = Target::Position(Vector3::new(0.05, 0.0, 0.58));
+    let report = runner
+        .run(
+            Devices {
+                source: &mut source,
+                sink: &mut sink,
+                clock: &mut clk,
+            },
+            &mut target,
+            RunOptions::for_duration(2.0),
+            None,
+            None,
+        )
+        .unwrap();
+    assert_eq!(report.final_state, SafetyState::Fault);
+    let cause = report.fault.unwrap();
+    assert!(cause.contains("not finite"), "{cause}");
+    assert!(report.ticks < 13, "stopped at the fault, after {} ticks", report.ticks);
+    assert_eq!(sink.last, vec![[0.0; 4]; 4]);
+}
+
+#[test]
+fn a_failing_sink_vents_with_a_clear_cause() {
+    let config = Config::paper_arm();
+    let (mut source, clock) = scripted(&config, f64::INFINITY, f64::INFINITY);
+    let mut sink = NullSink {
+        fail_writes: Some("connection reset by peer".into()),
+        ..NullSink::default()
+    };
+    let mut clk = clock.clone();
+    let mut runner = Runner::new(&config).unwrap();
+    let mut target = Target::Position(Vector3::new(0.05, 0.0, 0.58));
+    let report = runner
+        .run(
+            Devices {
+                source: &mut source,
+                sink: &mut sink,
+                clock: &mut clk,
+            },
+            &mut target,
+            RunOptions::for_duration(1.0),
+            None,
+            None,
+        )
+        .unwrap();
+    let cause = report.fault.unwrap();
+    assert!(cause.contains("sink failed") && cause.contains("connection reset"), "{cause}");
+    assert_eq!(report.ticks, 1);
+    assert!(sink.vents >= 1);
+}
+
+#[test]
+fn overruns_are_skipped_and_counted_not_caught_up() {
+    let config = Config::paper_arm();
+    let (mut source, clock) = scripted(&config, f64::INFINITY, f64::INFINITY);
+    let mut sink = NullSink::default();
+    // Every wait lands 1.5 periods late: each tick skips one slot.
+    let period = 1.0 / config.controller.rate_hz;
+    clock.lock().lateness_s = 1.5 * period;
+    let config = config.merged("[safety]\nmax_overrun_streak = 1000\n").unwrap();
+    let mut clk = clock.clone();
+    let mut runner = Runner::new(&config).unwrap();
+    let mut target = Target::Position(Vector3::new(0.0, 0.0, 0.6));
+    let report = runner
+        .run(
+            Devices {
+                source: &mut source,
+                sink: &mut sink,
+                clock: &mut clk,
+            },
+            &mut target,
+            RunOptions::for_duration(2.0),
+            None,
+            None,
+        )
+        .unwrap();
+    // 40 slots; tick 0 on time, then every wait ends 1.5 periods late and skips one slot.
+    assert_eq!((report.ticks, report.overruns), (20, 20));
+    assert!((report.max_lateness_s - 0.5 * period).abs() < 1e-9);
+    assert_eq!(report.final_state, SafetyState::Stopped);
+}
+
+#[test]
+fn an_overrun_streak_latches_a_fault() {
+    let config = Config::paper_arm();
+    let (mut source, clock) = scripted(&config, f64::INFINITY, f64::INFINITY);
+    let mut sink = NullSink::default();
+    clock.lock().lateness_s = 1.5 / config.controller.rate_hz;
+    let mut clk = clock.clone();
+    let mut runner = Runner::new(&config).unwrap();
+    let mut target = Target::Position(Vector3::new(0.0, 0.0, 0.6));
+    let report = runner
+        .run(
+            Devices {
+                source: &mut source,
+                sink: &mut sink,
+                clock: &mut clk,
+            },
+            &mut target,
+            RunOptions::for_duration(5.0),
+            None,
+            None,
+        )
+        .unwrap();
+    assert_eq!(report.final_state, SafetyState::Fault);
+    assert_eq!(report.ticks, 1 + u64::from(config.safety.max_overrun_streak));
+    assert!(report.fault.unwrap().contains("overruns in a row"));
+}
+
+struct PanickingSource;
+
+impl Source for PanickingSource {
+    fn read(&mut self, _out: &mut Measurement) -> Result<bool> {
+        panic!("driver bug");
+    }
+}
+
+#[test]
+fn a_panic_inside_the_loop_still_vents() {
+    let config = Config::paper_arm();
+    let sink = Shared::new(NullSink::default());
+    let mut s = sink.clone();
+    s.write(&[[1.0e4; 4]; 4]).unwrap();
+    let r = catch_unwind(AssertUnwindSafe(|| {
+        let mut runner = Runner::new(&config).unwrap();
+        let mut clock = ManualClock::at(0.0);
+        let mut target = Target::Position(Vector3::new(0.0, 0.0, 0.6));
+        let _ = runner.run(
+            Devices {
+                source: &mut PanickingSource,
+                sink: &mut s,
+                clock: &mut clock,
+            },
+            &mut target,
+            RunOptions::for_duration(1.0),
+            None,
+            None,
+        );
+    }));
+    assert!(r.is_err());
+    let sink = sink.lock();
+    assert_eq!((sink.vents, sink.last[0]), (1, [0.0; 4]));
+}
+
+#[test]
+fn bad_duration_is_an_error_naming_it() {
+    let config = Config::paper_arm();
+    let mut runner = Runner::new(&config).unwrap();
+    let (mut source, clock) = scripted(&config, 1.0, 1.0);
+    let mut clk = clock.clone();
+    let mut sink = NullSink::default();
+    let e = runner
+        .run(
+            Devices {
+                source: &mut source,
+                sink: &mut sink,
+                clock: &mut clk,
+            },
+            &mut Target::Position(Vector3::zeros()),
+            RunOptions::for_duration(f64::NAN),
+            None,
+            None,
+        )
+        .unwrap_err();
+    assert!(matches!(e, Error::Input { .. }) && e.to_string().contains("duration_s"), "{e}");
+}
