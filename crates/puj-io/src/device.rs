@@ -158,6 +158,15 @@ impl<T: Clock> Clock for Shared<T> {
     }
 }
 
+impl<T: crate::reference::Reference> crate::reference::Reference for Shared<T> {
+    fn at(
+        &mut self,
+        t_s: f64,
+    ) -> Result<(puj_core::control::Target, Option<nalgebra::Vector6<f64>>)> {
+        self.lock().at(t_s)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -18,6 +18,7 @@ pub mod device;
 pub mod error;
 pub mod measurement;
 pub mod reference;
+pub mod replay;
 pub mod rig;
 pub mod runner;
 pub mod safety;
