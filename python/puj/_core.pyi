@@ -1,7 +1,8 @@
 """Type stubs of the compiled extension ``puj._core`` (checked by ``mypy.stubtest``)."""
 
 import os
-from typing import Literal, final, overload
+from collections.abc import Callable, Sequence
+from typing import Any, Literal, final, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -10,10 +11,15 @@ __all__ = [
     "Arm",
     "Config",
     "ConvergenceError",
+    "Measurement",
     "PccArm",
+    "RunReport",
+    "Runner",
+    "SimulatedRig",
     "SoftArmSim",
     "StaticState",
     "TaskSpaceController",
+    "Trajectory",
     "__version__",
     "pcc_from_transform",
     "pcc_to_puj",
@@ -249,3 +255,126 @@ class SoftArmSim:
     def clear_warm_start(self) -> None: ...
 
 # ---- end SoftArmSim ------------------------------------------------------------------------------
+
+# ---- the loop (puj.io) ---------------------------------------------------------------------------
+
+@final
+class Measurement:
+    """One capture: receive stamp (s, local monotonic), frames (n+1, 4, 4), valid (n+1,) bool."""
+
+    def __new__(
+        cls,
+        stamp_s: float,
+        frames: ArrayLike,
+        valid: Sequence[bool] | None = None,
+        seq: int = 0,
+        device_stamp_s: float | None = None,
+    ) -> Measurement: ...
+    @property
+    def stamp_s(self) -> float: ...
+    @property
+    def device_stamp_s(self) -> float | None: ...
+    @property
+    def seq(self) -> int: ...
+    @property
+    def frames(self) -> _F64: ...
+    @property
+    def valid(self) -> NDArray[np.bool_]: ...
+
+@final
+class SimulatedRig:
+    """The simulated arm with simulated motion capture and valves: source, sink and clock."""
+
+    def __new__(
+        cls,
+        config: Config | str | os.PathLike[str] | None = None,
+        *,
+        tip_mass_kg: float = 0.0,
+        tip_spring: tuple[ArrayLike, float] | None = None,
+        pivot_offset_m: float = 0.0,
+        marker_radius_m: float = 0.05,
+        noise_m: float = 0.0,
+        latency_s: float = 0.0,
+        valve_time_constant_s: float = 0.05,
+        start_pressures: ArrayLike | None = None,
+        seed: int = 0,
+    ) -> SimulatedRig: ...
+    @property
+    def n_segments(self) -> int: ...
+    def now(self) -> float: ...
+    def wait_until(self, deadline_s: float) -> None: ...
+    def read(self) -> Measurement | None: ...
+    def write(self, pressures: ArrayLike) -> None: ...
+    def vent(self) -> None: ...
+    def true_frames(self) -> _F64: ...
+    @property
+    def commanded(self) -> _F64: ...
+    @property
+    def actual(self) -> _F64: ...
+    def set_loads(
+        self, tip_mass_kg: float | None = None, tip_spring: tuple[ArrayLike, float] | None = None
+    ) -> None: ...
+
+@final
+class Trajectory:
+    """A piecewise-linear reference from CSV: ``t,x,y,z`` or ``t,x,y,z,qx,qy,qz,qw``."""
+
+    @staticmethod
+    def from_csv(text: str) -> Trajectory: ...
+    @staticmethod
+    def load(path: str | os.PathLike[str]) -> Trajectory: ...
+    @property
+    def duration_s(self) -> float: ...
+    def at(self, t_s: float) -> tuple[_F64, _F64]: ...
+
+@final
+class RunReport:
+    """What a run did (see ``puj.io``)."""
+
+    @property
+    def ticks(self) -> int: ...
+    @property
+    def overruns(self) -> int: ...
+    @property
+    def max_lateness_s(self) -> float: ...
+    @property
+    def final_error_m(self) -> float: ...
+    @property
+    def final_true_error_m(self) -> float | None: ...
+    @property
+    def fault(self) -> str | None: ...
+    @property
+    def interrupted(self) -> bool: ...
+    @property
+    def final_state(self) -> str: ...
+    @property
+    def events(self) -> list[dict[str, Any]]: ...
+    @property
+    def stages(self) -> dict[str, dict[str, int]]: ...
+    @property
+    def jitter(self) -> dict[str, int]: ...
+    @property
+    def trace(self) -> dict[str, Any]: ...
+
+@final
+class Runner:
+    """read → check → update → limit → write → record, with the safety supervisor."""
+
+    def __new__(
+        cls,
+        config: Config | str | os.PathLike[str],
+        source: Any,
+        sink: Any,
+        *,
+        clock: Any | None = None,
+        controller: TaskSpaceController | None = None,
+        record: str | os.PathLike[str] | None = None,
+    ) -> Runner: ...
+    def run(
+        self,
+        reference: Any,
+        duration_s: float,
+        *,
+        progress: Callable[[int, int], object] | None = None,
+        progress_every: int = 10,
+    ) -> RunReport: ...

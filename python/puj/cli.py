@@ -3,6 +3,8 @@
 puj demo                                   the main job: star tracking on the simulated arm
 puj experiment NAME --out DIR [--quick]    one of the paper's studies (see --help)
 puj calibrate [--out FILE]                 fit the stiffness K on the (simulated) arm
+puj run --sim (--target X,Y,Z | --trajectory F.csv) [--duration S] [--record F.mcap]
+                                           the closed loop (simulated arm, or the drivers)
 """
 
 from __future__ import annotations
@@ -49,6 +51,28 @@ def _calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run(args: argparse.Namespace) -> int:
+    from . import runs
+    from .io import Trajectory
+
+    config = runs.config_from(args.config)
+    target = runs.parse_target(args.target) if args.target else None
+    trajectory = Trajectory.load(args.trajectory) if args.trajectory else None
+    duration = args.duration
+    if duration is None:
+        duration = trajectory.duration_s if trajectory is not None else 8.0
+    report = runs.run(
+        config,
+        sim=args.sim,
+        target=target,
+        trajectory=trajectory,
+        duration_s=duration,
+        record=args.record,
+    )
+    print(runs.summary(report, args.record))
+    return runs.exit_code(report)
+
+
 CONFIG_HELP = "configuration TOML (default: the shipped paper arm)"
 
 
@@ -77,6 +101,18 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--quick", action="store_true", help="shorter settling (for tests)")
     c.add_argument("--config", type=Path, default=None, help=CONFIG_HELP)
     c.set_defaults(func=_calibrate)
+
+    r = sub.add_parser("run", help="run the closed loop (--sim: on the simulated arm)")
+    r.add_argument("--config", type=Path, default=None, help=CONFIG_HELP)
+    r.add_argument("--sim", action="store_true", help="the simulated arm instead of drivers")
+    goal = r.add_mutually_exclusive_group(required=True)
+    goal.add_argument("--target", help="fixed tip target X,Y,Z in metres (world frame)")
+    goal.add_argument(
+        "--trajectory", type=Path, help="CSV with header t,x,y,z[,qx,qy,qz,qw] (s, m)"
+    )
+    r.add_argument("--duration", type=float, default=None, help="seconds (default 8)")
+    r.add_argument("--record", type=Path, default=None, help="record every tick to this MCAP")
+    r.set_defaults(func=_run)
     return p
 
 

@@ -47,9 +47,12 @@ impl Trajectory {
             .enumerate()
             .map(|(i, l)| (i + 1, l.trim()))
             .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
-        let (hl, header) = lines
-            .next()
-            .ok_or_else(|| bad(1, "empty file; expected a header t,x,y,z[,qx,qy,qz,qw]".into()))?;
+        let (hl, header) = lines.next().ok_or_else(|| {
+            bad(
+                1,
+                "empty file; expected a header t,x,y,z[,qx,qy,qz,qw]".into(),
+            )
+        })?;
         let names: Vec<&str> = header.split(',').map(str::trim).collect();
         let pose = match names.as_slice() {
             ["t", "x", "y", "z"] => false,
@@ -70,7 +73,10 @@ impl Trajectory {
                 .enumerate()
                 .map(|(c, s)| {
                     let x: f64 = s.trim().parse().map_err(|_| {
-                        bad(ln, format!("column {} ({:?}) is not a number", c + 1, s.trim()))
+                        bad(
+                            ln,
+                            format!("column {} ({:?}) is not a number", c + 1, s.trim()),
+                        )
                     })?;
                     if x.is_finite() {
                         Ok(x)
@@ -153,10 +159,7 @@ impl Reference for Trajectory {
                 )
             }
         };
-        Ok((
-            target,
-            Some(Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z)),
-        ))
+        Ok((target, Some(Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z))))
     }
 }
 
@@ -208,7 +211,9 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("line 3") && e.contains("must exceed"), "{e}");
-        let e = Trajectory::from_csv("t,x,y,z\n0,0,nan,0\n").unwrap_err().to_string();
+        let e = Trajectory::from_csv("t,x,y,z\n0,0,nan,0\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("not finite"), "{e}");
     }
 }

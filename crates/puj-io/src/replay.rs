@@ -127,8 +127,7 @@ impl ReplayCheck {
 
 fn same(a: &[[f64; 4]], b: &[[f64; 4]]) -> bool {
     a.len() == b.len()
-        && a
-            .as_flattened()
+        && a.as_flattened()
             .iter()
             .zip(b.as_flattened())
             .all(|(x, y)| x.to_bits() == y.to_bits())

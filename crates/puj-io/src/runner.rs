@@ -210,7 +210,8 @@ fn ns(d: std::time::Duration) -> u32 {
 
 fn histogram() -> Histogram<u64> {
     // 1 ns … 1000 s at 3 significant digits; bounds are valid, so this cannot fail.
-    Histogram::new_with_bounds(1, 1_000_000_000_000, 3).unwrap_or_else(|_| Histogram::new(3).unwrap())
+    Histogram::new_with_bounds(1, 1_000_000_000_000, 3)
+        .unwrap_or_else(|_| Histogram::new(3).unwrap())
 }
 
 impl Runner {
@@ -439,9 +440,7 @@ impl Runner {
                 let (v, _) = supervisor.limit(now, &self.state.pressures, &mut rec.command);
                 verdict = v;
             } else {
-                rec.command_raw
-                    .iter_mut()
-                    .for_each(|p| *p = [f64::NAN; 4]);
+                rec.command_raw.iter_mut().for_each(|p| *p = [f64::NAN; 4]);
             }
             let t_limit = t.elapsed();
 
@@ -482,9 +481,8 @@ impl Runner {
             };
             rec.target = target_pose;
             rec.target_is_pose = is_pose;
-            rec.target_velocity = velocity.map(|v: Vector6<f64>| {
-                [v[0], v[1], v[2], v[3], v[4], v[5]]
-            });
+            rec.target_velocity =
+                velocity.map(|v: Vector6<f64>| [v[0], v[1], v[2], v[3], v[4], v[5]]);
             rec.safety_state = supervisor.state();
             rec.timings_ns = [
                 ns(t_read),
@@ -494,7 +492,9 @@ impl Runner {
                 ns(t_write),
                 record_ns,
             ];
-            let buf = rec.truth.get_or_insert_with(|| vec![Pose::identity(); n + 1]);
+            let buf = rec
+                .truth
+                .get_or_insert_with(|| vec![Pose::identity(); n + 1]);
             if !source.truth(buf) {
                 rec.truth = None;
             }

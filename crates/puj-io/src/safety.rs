@@ -332,8 +332,8 @@ impl Supervisor {
 mod tests {
     use super::*;
     use crate::clock::{Clock, ManualClock};
-    use puj_core::Pose;
     use proptest::prelude::*;
+    use puj_core::Pose;
 
     const PERIOD: f64 = 0.05;
 
@@ -395,27 +395,48 @@ mod tests {
         let hold_start = clock.now();
         while clock.now() + PERIOD < hold_start + 0.25 - 1e-6 {
             clock.advance(PERIOD);
-            assert_eq!(s.assess(clock.now(), &m), Verdict::Hold, "t = {}", clock.now());
+            assert_eq!(
+                s.assess(clock.now(), &m),
+                Verdict::Hold,
+                "t = {}",
+                clock.now()
+            );
         }
         clock.now_s = hold_start + 0.25;
         assert_eq!(s.assess(clock.now(), &m), Verdict::Vent);
         assert_eq!(s.state(), SafetyState::Fault);
         // Latched: fresh, valid measurements do not resume.
         clock.advance(PERIOD);
-        assert_eq!(s.assess(clock.now(), &measurement(clock.now())), Verdict::Vent);
+        assert_eq!(
+            s.assess(clock.now(), &measurement(clock.now())),
+            Verdict::Vent
+        );
         s.reset(clock.now());
         assert_eq!(s.state(), SafetyState::Run);
-        assert_eq!(s.last_command(), &[[0.0; 4]; 2], "after a reset the valves are vented");
-        assert_eq!(s.assess(clock.now(), &measurement(clock.now())), Verdict::Control);
+        assert_eq!(
+            s.last_command(),
+            &[[0.0; 4]; 2],
+            "after a reset the valves are vented"
+        );
+        assert_eq!(
+            s.assess(clock.now(), &measurement(clock.now())),
+            Verdict::Control
+        );
         let to: Vec<_> = s.events().iter().map(|e| e.to).collect();
-        assert_eq!(to, [SafetyState::Hold, SafetyState::Fault, SafetyState::Run]);
+        assert_eq!(
+            to,
+            [SafetyState::Hold, SafetyState::Fault, SafetyState::Run]
+        );
     }
 
     #[test]
     fn recovery_within_hold_is_bumpless() {
         let mut s = supervisor(0.0);
         let mut out = [[0.0; 4]; 2];
-        assert_eq!(s.limit(0.05, &[[2.0e4; 4]; 2], &mut out).0, Verdict::Control);
+        assert_eq!(
+            s.limit(0.05, &[[2.0e4; 4]; 2], &mut out).0,
+            Verdict::Control
+        );
         let good = out;
         // Frame 1 drops out for 0.15 s: hold the last good command.
         let mut m = measurement(0.1);
@@ -445,7 +466,11 @@ mod tests {
         let (v, _) = s.limit(0.05, &[[1.0, 2.0, f64::NAN, 3.0], [0.0; 4]], &mut out);
         assert_eq!(v, Verdict::Vent);
         assert_eq!(s.state(), SafetyState::Fault);
-        assert!(s.events()[0].cause.contains("pressures[0, 2] = NaN"), "{:?}", s.events());
+        assert!(
+            s.events()[0].cause.contains("pressures[0, 2] = NaN"),
+            "{:?}",
+            s.events()
+        );
     }
 
     #[test]
@@ -457,7 +482,11 @@ mod tests {
         assert!(!s.overrun(0.4, 2));
         assert!(s.overrun(0.5, 1));
         assert_eq!(s.state(), SafetyState::Fault);
-        assert!(s.events()[0].cause.contains("3 overruns"), "{:?}", s.events());
+        assert!(
+            s.events()[0].cause.contains("3 overruns"),
+            "{:?}",
+            s.events()
+        );
     }
 
     #[test]

@@ -47,7 +47,11 @@ impl Source for ScriptedArm {
     }
 }
 
-fn scripted(config: &Config, stop_after_s: f64, nan_after_s: f64) -> (ScriptedArm, Shared<ManualClock>) {
+fn scripted(
+    config: &Config,
+    stop_after_s: f64,
+    nan_after_s: f64,
+) -> (ScriptedArm, Shared<ManualClock>) {
     let clock = Shared::new(ManualClock::at(100.0));
     let arm = ScriptedArm {
         clock: clock.clone(),
@@ -164,7 +168,11 @@ fn nan_frames_vent_and_latch() {
     assert_eq!(report.final_state, SafetyState::Fault);
     let cause = report.fault.unwrap();
     assert!(cause.contains("not finite"), "{cause}");
-    assert!(report.ticks < 13, "stopped at the fault, after {} ticks", report.ticks);
+    assert!(
+        report.ticks < 13,
+        "stopped at the fault, after {} ticks",
+        report.ticks
+    );
     assert_eq!(sink.last, vec![[0.0; 4]; 4]);
 }
 
@@ -193,7 +201,10 @@ fn a_failing_sink_vents_with_a_clear_cause() {
         )
         .unwrap();
     let cause = report.fault.unwrap();
-    assert!(cause.contains("sink failed") && cause.contains("connection reset"), "{cause}");
+    assert!(
+        cause.contains("sink failed") && cause.contains("connection reset"),
+        "{cause}"
+    );
     assert_eq!(report.ticks, 1);
     assert!(sink.vents >= 1);
 }
@@ -206,7 +217,9 @@ fn overruns_are_skipped_and_counted_not_caught_up() {
     // Every wait lands 1.5 periods late: each tick skips one slot.
     let period = 1.0 / config.controller.rate_hz;
     clock.lock().lateness_s = 1.5 * period;
-    let config = config.merged("[safety]\nmax_overrun_streak = 1000\n").unwrap();
+    let config = config
+        .merged("[safety]\nmax_overrun_streak = 1000\n")
+        .unwrap();
     let mut clk = clock.clone();
     let mut runner = Runner::new(&config).unwrap();
     let mut target = Target::Position(Vector3::new(0.0, 0.0, 0.6));
@@ -252,7 +265,10 @@ fn an_overrun_streak_latches_a_fault() {
         )
         .unwrap();
     assert_eq!(report.final_state, SafetyState::Fault);
-    assert_eq!(report.ticks, 1 + u64::from(config.safety.max_overrun_streak));
+    assert_eq!(
+        report.ticks,
+        1 + u64::from(config.safety.max_overrun_streak)
+    );
     assert!(report.fault.unwrap().contains("overruns in a row"));
 }
 
@@ -311,7 +327,10 @@ fn bad_duration_is_an_error_naming_it() {
             None,
         )
         .unwrap_err();
-    assert!(matches!(e, Error::Input { .. }) && e.to_string().contains("duration_s"), "{e}");
+    assert!(
+        matches!(e, Error::Input { .. }) && e.to_string().contains("duration_s"),
+        "{e}"
+    );
 }
 
 #[test]

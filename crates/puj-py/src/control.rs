@@ -69,11 +69,17 @@ struct Inner {
 /// The PUJ (or PCC baseline) task-space controller of paper eq. (5), with its state.
 #[pyclass(name = "TaskSpaceController", module = "puj._core", frozen)]
 pub struct PyTaskSpaceController {
+    config: puj_core::Config,
     ctl: TaskSpaceController,
     inner: Mutex<Inner>,
 }
 
 impl PyTaskSpaceController {
+    /// The config it was built from and a copy of its state (for `puj.io.Runner`).
+    pub fn snapshot(&self) -> (puj_core::Config, puj_core::control::ControllerState) {
+        (self.config.clone(), self.with_inner(|i| i.state.clone()))
+    }
+
     fn with_inner<R>(&self, f: impl FnOnce(&mut Inner) -> R) -> R {
         let mut guard = match self.inner.lock() {
             Ok(g) => g,
@@ -121,6 +127,7 @@ impl PyTaskSpaceController {
             last: StepInfo::default(),
         };
         Ok(Self {
+            config: c,
             ctl,
             inner: Mutex::new(inner),
         })

@@ -7,6 +7,7 @@ mod arm;
 mod config;
 mod control;
 mod convert;
+mod io;
 mod linalg;
 mod pcc;
 mod sim;
@@ -28,5 +29,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(pcc::pcc_to_puj, m)?)?;
     m.add_function(wrap_pyfunction!(linalg::pinv, m)?)?;
     sim::register(m)?;
+    io::register(m)?;
     Ok(())
 }

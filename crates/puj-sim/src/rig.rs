@@ -254,7 +254,11 @@ impl SimulatedRig {
             return Ok(());
         }
         let tc = self.options.valve_time_constant_s;
-        let a = if tc > 0.0 { 1.0 - (-dt / tc).exp() } else { 1.0 };
+        let a = if tc > 0.0 {
+            1.0 - (-dt / tc).exp()
+        } else {
+            1.0
+        };
         for (p, c) in self.actual.iter_mut().zip(&self.command) {
             for k in 0..4 {
                 p[k] += a * (c[k] - p[k]);
@@ -366,7 +370,11 @@ mod tests {
         rig.advance_to(0.05).unwrap();
         let before = rig.true_frames().to_vec();
         rig.advance_to(0.055).unwrap();
-        assert_eq!(rig.latest().time_s, 0.0, "the capture of 0.05 s is readable at 0.06 s");
+        assert_eq!(
+            rig.latest().time_s,
+            0.0,
+            "the capture of 0.05 s is readable at 0.06 s"
+        );
         rig.advance_to(0.06).unwrap();
         let c = rig.latest().clone();
         assert_eq!(c.time_s, 0.05);
@@ -374,7 +382,11 @@ mod tests {
             assert!((m.translation.vector - t.translation.vector).norm() < 1e-12);
         }
         rig.advance_to(0.08).unwrap();
-        assert_eq!(rig.latest().time_s, 0.06, "the newest capture at least 10 ms old");
+        assert_eq!(
+            rig.latest().time_s,
+            0.06,
+            "the newest capture at least 10 ms old"
+        );
     }
 
     #[test]

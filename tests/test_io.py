@@ -1,0 +1,133 @@
+"""The shared Rust loop from Python: runner, supervisor rules, Python devices, the CLI."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import puj
+from puj.io import Measurement, Runner, SimulatedRig
+
+CFG = puj.Config.paper_arm()
+PERIOD = 1.0 / puj.TaskSpaceController(CFG).rate_hz
+
+
+def reachable_target(pressures: list[float]) -> np.ndarray:
+    """The tip of the static equilibrium under known pressures: a target the arm can reach."""
+    sim = puj.sim.SoftArmSim(CFG)
+    state = sim.solve_static(np.tile(pressures, (4, 1)), tip_mass=0.0)
+    return np.asarray(state.frames[-1][:3, 3])
+
+
+class StoppingSource:
+    """The rig's measurements until ``stop_after_s``, then nothing new."""
+
+    def __init__(self, rig: SimulatedRig, stop_after_s: float, nan_after_s: float = np.inf):
+        self.rig, self.stop_after_s, self.nan_after_s = rig, stop_after_s, nan_after_s
+
+    def read(self) -> Measurement | None:
+        m = self.rig.read()
+        if m is None or self.rig.now() > self.stop_after_s + 1e-9:
+            return None
+        if self.rig.now() > self.nan_after_s + 1e-9:
+            frames = m.frames
+            frames[2, 0, 3] = np.nan
+            return Measurement(m.stamp_s, frames, seq=m.seq)
+        return m
+
+
+class FlakySink:
+    """Forwards to the rig; raises on the ``fail_at``-th write; counts vents."""
+
+    def __init__(self, rig: SimulatedRig, fail_at: int):
+        self.rig, self.fail_at, self.writes, self.vents = rig, fail_at, 0, 0
+
+    def write(self, p: np.ndarray) -> None:
+        self.writes += 1
+        if self.writes >= self.fail_at:
+            raise ConnectionError("valve terminal went away")
+        self.rig.write(p)
+
+    def vent(self) -> None:
+        self.vents += 1
+        self.rig.vent()
+
+
+def test_runner_converges_on_the_simulated_rig():
+    rig = SimulatedRig(CFG, noise_m=0.2e-3, latency_s=0.01, seed=2)
+    goal = reachable_target([6.0e4, 1.0e4, 7.0e4, 0.0])
+    report = Runner(CFG, rig, rig).run(goal, 8.0)
+    assert report.ticks == 160 and report.overruns == 0
+    assert report.final_true_error_m < 2e-3
+    assert report.final_state == "stopped"
+    assert np.all(rig.commanded == 0.0), "vented at the end"
+    tr = report.trace
+    assert tr["pressures_pa"].shape == (160, 4, 4) and tr["true_tip_m"].shape == (160, 3)
+    assert np.all(np.isfinite(tr["pressures_pa"]))
+    assert np.all(tr["pressures_pa"] >= 0) and np.all(tr["pressures_pa"] <= 2.5e5)
+
+
+def test_python_source_that_stops_holds_then_vents_within_hold_s_plus_two_periods():
+    rig = SimulatedRig(CFG)
+    source = StoppingSource(rig, stop_after_s=1.0)
+    report = Runner(CFG, source, rig, clock=rig).run(np.array([0.02, 0.0, 0.6]), 3.0)
+    assert [e["to"] for e in report.events] == ["hold", "fault"]
+    first_missing = 1.0 + PERIOD
+    vent = report.events[1]["time_s"]
+    assert vent - first_missing <= 0.25 + 2 * PERIOD + 1e-9
+    assert "stale" in report.fault
+    assert np.all(rig.commanded == 0.0)
+
+
+def test_nan_frames_vent():
+    rig = SimulatedRig(CFG)
+    source = StoppingSource(rig, stop_after_s=np.inf, nan_after_s=0.5)
+    report = Runner(CFG, source, rig, clock=rig).run(np.array([0.02, 0.0, 0.6]), 2.0)
+    assert report.final_state == "fault"
+    assert "frames[2]" in report.fault and "source" in report.fault, report.fault
+    assert np.all(rig.commanded == 0.0)
+
+
+def test_a_sink_that_raises_vents_with_a_clear_message():
+    rig = SimulatedRig(CFG)
+    sink = FlakySink(rig, fail_at=5)
+    report = Runner(CFG, rig, sink, clock=rig).run(np.array([0.03, 0.0, 0.6]), 2.0)
+    assert report.final_state == "fault"
+    assert "ConnectionError" in report.fault and "valve terminal went away" in report.fault
+    assert sink.vents >= 1 and np.all(rig.commanded == 0.0)
+
+
+def test_devices_without_the_methods_are_rejected_by_name():
+    rig = SimulatedRig(CFG)
+    with pytest.raises(TypeError, match=r"sink: object has no write\(\) method"):
+        Runner(CFG, rig, object())
+    with pytest.raises(ValueError, match="duration_s"):
+        Runner(CFG, rig, rig).run(np.zeros(3), float("nan"))
+
+
+def test_trajectory_reference_and_bad_csv(tmp_path):
+    rig = SimulatedRig(CFG)
+    csv = tmp_path / "t.csv"
+    csv.write_text("t,x,y,z\n0,0,0,0.6\n2,0.03,0,0.6\n")
+    report = Runner(CFG, rig, rig).run(puj.io.Trajectory.load(csv), 2.0)
+    assert np.allclose(report.trace["target_m"][-1], [0.03 * 1.95 / 2, 0, 0.6])
+    csv.write_text("t,x,y,z\n0,0,0,0.6\n1,0,zero,0.6\n")
+    with pytest.raises(ValueError, match="line 3: column 3"):
+        puj.io.Trajectory.load(csv)
+
+
+def test_puj_run_sim_converges_and_prints_the_summary():
+    goal = reachable_target([6.0e4, 1.0e4, 7.0e4, 0.0])
+    target = ",".join(f"{v:.6f}" for v in goal)
+    out = subprocess.run(
+        [sys.executable, "-m", "puj.cli", "run", "--sim", "--target", target, "--duration", "8"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    line = next(x for x in out.stdout.splitlines() if x.startswith("final error (simulated"))
+    assert float(line.split(":")[1].split()[0]) < 2.0, out.stdout
