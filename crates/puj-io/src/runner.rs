@@ -556,7 +556,7 @@ impl Runner {
             let _ = guard.sink.vent();
         }
         guard.armed = false;
-        if let Some(obs) = observer.as_deref_mut() {
+        if let Some(obs) = observer {
             for e in &supervisor.events()[events_seen..] {
                 if let Err(err) = obs.event(e) {
                     observer_error.get_or_insert(err);

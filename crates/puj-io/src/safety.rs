@@ -180,7 +180,7 @@ impl Supervisor {
             return Verdict::Vent;
         }
         let age = now_s - m.stamp_s;
-        let problem = if !(age <= self.limits.stale_after_s + TIME_SLACK_S) {
+        let problem = if age.is_nan() || age > self.limits.stale_after_s + TIME_SLACK_S {
             Some(if m.stamp_s.is_finite() {
                 format!(
                     "measurement stale: {:.1} ms old > {:.1} ms",

@@ -250,7 +250,7 @@ impl SimulatedRig {
     /// the command, the rod is stepped, and a capture is taken at the end.
     pub fn advance_to(&mut self, time_s: f64) -> Result<()> {
         let dt = time_s - self.sim.time();
-        if !(dt > 0.0) {
+        if dt.is_nan() || dt <= 0.0 {
             return Ok(());
         }
         let tc = self.options.valve_time_constant_s;
