@@ -18,7 +18,7 @@ import puj
 
 from .experiments._closed_loop import chambers
 from .experiments._common import F64, progress
-from .loop import Clock, CommandSink, MeasurementSource
+from .io import Clock, Sink, Source
 
 
 @dataclass(frozen=True)
@@ -38,8 +38,8 @@ class Excitation:
 
 
 def measure(
-    source: MeasurementSource,
-    sink: CommandSink,
+    source: Source,
+    sink: Sink,
     clock: Clock,
     pressures: F64,
     exc: Excitation,
@@ -48,13 +48,17 @@ def measure(
 ) -> F64:
     """Commands ``pressures``, waits ``settle_s``, and returns the mean q over ``average_s``."""
     sink.write(pressures)
-    t = 0.0
+    t0 = clock.now()
+    ticks = int(round((exc.settle_s + exc.average_s) / period))
     qs = []
-    while t < exc.settle_s + exc.average_s:
-        clock.wait(period)
-        t += period
-        if t >= exc.settle_s:
-            qs.append(arm.estimate(source.read()[1]))
+    last = None
+    for k in range(1, ticks + 1):
+        clock.wait_until(t0 + k * period)
+        last = source.read() or last
+        if k * period >= exc.settle_s - 1e-9 and last is not None:
+            qs.append(arm.estimate(last.frames))
+    if not qs:
+        raise RuntimeError("calibration: no measurement arrived while the pattern was held")
     return np.mean(qs, axis=0)
 
 
@@ -85,8 +89,8 @@ def fit(q_rest: F64, qs: F64, torques: F64) -> tuple[F64, F64]:
 
 def calibrate(
     config: puj.Config,
-    source: MeasurementSource,
-    sink: CommandSink,
+    source: Source,
+    sink: Sink,
     clock: Clock,
     exc: Excitation | None = None,
 ) -> dict[str, Any]:
@@ -105,7 +109,7 @@ def calibrate(
     )
     torques = np.array([ctl.torques_of(p) for p in patterns])
     k, r2 = fit(qs[0], qs[1:], torques[1:])
-    sink.write(np.zeros((n, 4)))
+    sink.vent()
     return {"stiffness": k, "r2": r2, "patterns": len(patterns), "q": qs}
 
 

@@ -14,6 +14,48 @@ Any object with ``read() -> Measurement | None`` is a source, any with ``write(p
 
 from __future__ import annotations
 
-from ._core import Measurement, RunReport, Runner, SimulatedRig, Trajectory
+from typing import Protocol
 
-__all__ = ["Measurement", "RunReport", "Runner", "SimulatedRig", "Trajectory"]
+import numpy as np
+from numpy.typing import NDArray
+
+from ._core import Measurement, Runner, RunReport, SimulatedRig, Trajectory
+
+__all__ = [
+    "Clock",
+    "Measurement",
+    "RunReport",
+    "Runner",
+    "SimulatedRig",
+    "Sink",
+    "Source",
+    "Trajectory",
+]
+
+
+class Source(Protocol):
+    """Where measurements come from."""
+
+    def read(self) -> Measurement | None:
+        """The newest measurement since the previous call, or None if nothing new arrived."""
+        ...
+
+
+class Sink(Protocol):
+    """Where pressure commands go."""
+
+    def write(self, pressures: NDArray[np.float64]) -> None:
+        """Commands chamber pressures (n, 4) in Pa."""
+        ...
+
+    def vent(self) -> None:
+        """Vents every chamber."""
+        ...
+
+
+class Clock(Protocol):
+    """The loop's time (s) and absolute waits."""
+
+    def now(self) -> float: ...
+
+    def wait_until(self, deadline_s: float) -> None: ...

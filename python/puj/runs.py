@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ._core import Config, TaskSpaceController
-from .io import RunReport, Runner, SimulatedRig, Trajectory
+from .io import Runner, RunReport, SimulatedRig, Trajectory
 
 STATES = ("run", "hold", "stopped", "fault")
 

@@ -368,14 +368,8 @@ impl PyTrajectory {
 fn callback_error(role: &'static str, e: PyErr) -> puj_io::Error {
     puj_io::Error::Callback {
         role,
-        message: Python::attach(|py| {
-            let name = e
-                .get_type(py)
-                .name()
-                .map(|n| n.to_string())
-                .unwrap_or_default();
-            format!("{name}: {e}")
-        }),
+        // `PyErr`'s text starts with the exception's type: "ConnectionError: …".
+        message: e.to_string(),
     }
 }
 
@@ -587,9 +581,9 @@ impl PyRunner {
     /// `config`: a `Config` or TOML path; `source`: an object with `read() -> Measurement |
     /// None`; `sink`: with `write(pressures (n, 4) Pa)` and `vent()`; `clock`: with `now()` and
     /// `wait_until(t)` (default: the source when it is a `SimulatedRig`, else the monotonic
-    /// wall clock); `controller`: a `TaskSpaceController` whose state the run starts from
-    /// (default: a new one from `config`, starting from the rig's pressures); `record`: an
-    /// MCAP path.
+    /// wall clock); `controller`: a `TaskSpaceController` (for the same arm) whose config and
+    /// state the run uses (default: a new one from `config`, starting from the pressures the
+    /// rig holds); `record`: an MCAP path.
     #[new]
     #[pyo3(signature = (config, source, sink, *, clock=None, controller=None, record=None))]
     fn new(
@@ -601,20 +595,28 @@ impl PyRunner {
         record: Option<PathBuf>,
     ) -> PyResult<Self> {
         let c = crate::config::resolve(Some(config), None, None)?;
-        let mut runner = Runner::new(&c).map_err(io_err)?;
-        if let Some(ctl) = controller {
-            let (ctl_config, state) = ctl.get().snapshot();
-            if ctl_config.controller != c.controller {
-                return Err(PyValueError::new_err(
-                    "controller: its [controller] settings differ from config's; build the \
-                     runner from the controller's config",
-                ));
+        let runner = match controller {
+            Some(ctl) => {
+                let (ctl_config, state) = ctl.get().snapshot();
+                if ctl_config.arm != c.arm {
+                    return Err(PyValueError::new_err(
+                        "controller: built for another arm ([arm] differs from config's)",
+                    ));
+                }
+                // The controller's own config is the run's (and the recording's).
+                let mut r = Runner::new(&ctl_config).map_err(io_err)?;
+                r.set_state(state).map_err(io_err)?;
+                r
             }
-            runner.set_state(state).map_err(io_err)?;
-        } else if let Ok(rig) = sink.cast::<PySimulatedRig>() {
-            let p = rig.get().rig.lock().commanded().to_vec();
-            runner.start_from(&p).map_err(io_err)?;
-        }
+            None => {
+                let mut r = Runner::new(&c).map_err(io_err)?;
+                if let Ok(rig) = sink.cast::<PySimulatedRig>() {
+                    let p = rig.get().rig.lock().commanded().to_vec();
+                    r.start_from(&p).map_err(io_err)?;
+                }
+                r
+            }
+        };
         for (role, obj, methods) in [
             ("source", source, &["read"][..]),
             ("sink", sink, &["write", "vent"][..]),

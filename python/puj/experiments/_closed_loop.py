@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 import puj
-from puj.loop import SimulatedArm, Trace, Valves, run
-from puj.mocap import SimulatedMocap
+from puj.io import Runner, SimulatedRig
 
 from ._common import F64
 
@@ -37,17 +38,32 @@ class Plant:
 
     def arm(
         self, config: puj.Config, tip_mass_kg: float, start_pressures: F64 | None = None
-    ) -> SimulatedArm:
-        return SimulatedArm(
+    ) -> SimulatedRig:
+        return SimulatedRig(
             config,
             tip_mass_kg=tip_mass_kg,
-            mocap=SimulatedMocap(
-                pivot_offset_m=self.mocap_pivot_offset_m, noise_m=self.mocap_noise_m, seed=self.seed
-            ),
+            pivot_offset_m=self.mocap_pivot_offset_m,
+            noise_m=self.mocap_noise_m,
+            seed=self.seed,
             latency_s=self.latency_s,
-            valves=Valves(self.valve_time_constant_s),
+            valve_time_constant_s=self.valve_time_constant_s,
             start_pressures=start_pressures,
         )
+
+
+@dataclass
+class Trace:
+    """One closed-loop run, one row per tick: the true tip after the tick (the simulated arm),
+    the target and the command of the tick."""
+
+    time_s: F64
+    tip_m: F64  # (T, 3)
+    target_m: F64  # (T, 3)
+    pressures_pa: F64  # (T, n, 4)
+
+    @property
+    def error_m(self) -> F64:
+        return np.linalg.norm(self.tip_m - self.target_m, axis=1)
 
 
 def controller(config: puj.Config, model: str) -> puj.TaskSpaceController:
@@ -65,21 +81,28 @@ def chambers(py: float, px: float, pz: float = 0.0) -> F64:
 def run_plant(
     config: puj.Config,
     ctl: puj.TaskSpaceController,
-    plant: SimulatedArm,
-    reference,
+    plant: SimulatedRig,
+    reference: Any,
     duration_s: float,
-    on_tick=None,
+    on_tick: Callable[[int, int], object] | None = None,
 ) -> Trace:
-    return run(
-        ctl,
-        plant,
-        plant,
-        plant,
-        reference,
-        duration_s,
-        ctl.rate_hz,
-        truth=plant.true_frames,
-        on_tick=on_tick,
+    """Runs the shared loop (:class:`puj.io.Runner`) of ``ctl`` on ``plant`` for ``duration_s``.
+
+    ``reference`` is anything ``Runner.run`` takes. The run has one tick more than
+    ``duration_s`` asks for, so that row k holds the true tip *after* tick k (the loop records
+    the arm at the start of each tick).
+    """
+    ticks = int(round(duration_s * ctl.rate_hz))
+    runner = Runner(config, plant, plant, controller=ctl)
+    report = runner.run(reference, (ticks + 1) / ctl.rate_hz, progress=on_tick, progress_every=1)
+    if report.fault:
+        raise RuntimeError(f"closed-loop run faulted: {report.fault}")
+    tr = report.trace
+    return Trace(
+        tr["time_s"][:ticks],
+        tr["true_tip_m"][1 : ticks + 1],
+        tr["target_m"][:ticks],
+        tr["pressures_pa"][:ticks],
     )
 
 

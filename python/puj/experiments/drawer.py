@@ -14,8 +14,9 @@ from typing import Any
 import numpy as np
 
 import puj
+from puj.io import SimulatedRig
 
-from ._closed_loop import MODELS, Plant, chambers, controller
+from ._closed_loop import MODELS, Plant, chambers, controller, run_plant
 from ._common import F64, Timer, markdown_table, prepare, progress, write_csv, write_json
 
 SPRING_N_M = 60.0
@@ -57,20 +58,22 @@ def run(out: Path, quick: bool = False, config: Path | None = None) -> dict[str,
     for model in progress(MODELS, len(MODELS), "drawer"):
         plant = plant_model.arm(cfg, 0.0)
         ctl = controller(cfg, model)
-        t = np.arange(ticks) * period
-        tip = np.empty((ticks, 3))
-        force = np.zeros(ticks)
-        for k in range(ticks):
-            if k == grab:
+        grabbed = False
+
+        def goal(t: float, plant: SimulatedRig = plant) -> F64:
+            nonlocal grabbed
+            if int(round(t / period)) < grab:
+                return handle
+            if not grabbed:
                 # Grab the handle where it is: the drawer spring now acts on the tip.
                 plant.set_loads(tip_spring=(tuple(handle), SPRING_N_M))
-            goal = handle if k < grab else target2
-            _, frames = plant.read()
-            plant.write(ctl.update(frames, goal, period))
-            plant.wait(period)
-            tip[k] = plant.true_frames()[-1][:3, 3]
-            if k >= grab:
-                force[k] = SPRING_N_M * np.linalg.norm(tip[k] - handle)
+                grabbed = True
+            return target2
+
+        trace = run_plant(cfg, ctl, plant, goal, ticks * period)
+        t, tip = trace.time_s, trace.tip_m
+        force = np.zeros(ticks)
+        force[grab:] = SPRING_N_M * np.linalg.norm(tip[grab:] - handle, axis=1)
         err1 = np.linalg.norm(tip[:grab] - handle, axis=1)
         err2 = np.linalg.norm(tip[grab:] - target2, axis=1)
         last = t[grab:] >= t[-1] - 2.0

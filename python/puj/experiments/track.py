@@ -15,7 +15,7 @@ import numpy as np
 
 import puj
 
-from ._closed_loop import LOADS_KG, MODELS, Plant, chambers, controller
+from ._closed_loop import LOADS_KG, MODELS, Plant, chambers, controller, run_plant
 from ._common import F64, Timer, markdown_table, prepare, progress, write_csv, write_json
 
 RECORD_HZ = 50.0
@@ -90,15 +90,15 @@ def run(
         plant = plant_model.arm(cfg, loads[load], start_pressures=ref_pressures[0])
         ctl = controller(cfg, model)
         ctl.reset(ref_pressures[0])
-        tips = np.empty((hold + poses, 3))
-        for k in range(hold + poses):
-            _, frames = plant.read()
-            j = max(k - hold, 0)
-            p = ctl.update(frames, xs[j], period, target_velocity=vel[j] if k >= hold else None)
-            plant.write(p)
-            plant.wait(period)
-            tips[k] = plant.true_frames()[-1][:3, 3]
-            next(bar, None)
+
+        def follow(t: float) -> tuple[F64, F64 | None]:
+            k = int(round(t / period))
+            j = min(max(k - hold, 0), poses - 1)
+            return xs[j], (vel[j] if k >= hold else None)
+
+        tips = run_plant(
+            cfg, ctl, plant, follow, (hold + poses) * period, lambda k, total: next(bar, None)
+        ).tip_m
         tracked = tips[hold:]
         # Compare the tip after tick k with the reference of tick k + 1.
         err = np.linalg.norm(tracked[:-1] - xs[1:], axis=1)
