@@ -29,7 +29,6 @@
 //! becoming a command.
 
 use nalgebra::{Matrix6xX, Vector3, Vector6};
-use serde::{Deserialize, Serialize};
 
 use crate::actuation::Actuation;
 use crate::config::Config;
@@ -40,255 +39,12 @@ use crate::pcc::PccArm;
 use crate::pinv::DampedLeastSquares;
 use crate::so3::{self, Pose};
 
+pub use crate::config::controller::{
+    ControlModel, ControllerConfig, PAPER_AXIAL_STIFFNESS, PAPER_BENDING_STIFFNESS, Stiffness, Task,
+};
+
 /// Longest accepted control period (s); a longer gap is an error, not a giant step.
 pub const MAX_DT_S: f64 = 1.0;
-
-/// What the controller regulates.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Task {
-    /// Tip position only (3 task rows).
-    #[default]
-    Position,
-    /// Tip position and orientation (6 task rows).
-    Pose,
-}
-
-impl Task {
-    /// Parses `"position"` or `"pose"`.
-    pub fn parse(name: &str) -> Result<Self> {
-        match name {
-            "position" => Ok(Self::Position),
-            "pose" => Ok(Self::Pose),
-            _ => Err(Error::UnknownName {
-                argument: "task",
-                value: name.to_owned(),
-                expected: "\"position\", \"pose\"",
-            }),
-        }
-    }
-
-    /// The name used in config files and from Python.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Position => "position",
-            Self::Pose => "pose",
-        }
-    }
-}
-
-/// Which kinematic model supplies `q̂` and `J`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ControlModel {
-    /// The PUJ model (the paper's controller).
-    #[default]
-    Puj,
-    /// The PCC model (our baseline): `c = (φ, ψ, l)` per segment, PCC Jacobian; the PCC rates
-    /// are mapped to `(θ1, θ2, d1 + d2)` rates by linearising the torsion-free bend vector
-    /// `(θ1, θ2) = ψ (cos φ, −sin φ)` and taking the arc length `l` for `d1 + d2`, then the
-    /// same stiffness and actuation are used.
-    Pcc,
-}
-
-impl ControlModel {
-    /// Parses `"puj"` or `"pcc"`.
-    pub fn parse(name: &str) -> Result<Self> {
-        match name {
-            "puj" => Ok(Self::Puj),
-            "pcc" => Ok(Self::Pcc),
-            _ => Err(Error::UnknownName {
-                argument: "model",
-                value: name.to_owned(),
-                expected: "\"puj\", \"pcc\"",
-            }),
-        }
-    }
-
-    /// The name used in config files and from Python.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Puj => "puj",
-            Self::Pcc => "pcc",
-        }
-    }
-}
-
-/// Per-segment stiffness `(k_θ1, k_θ2, k_d)` in (N·m/rad, N·m/rad, N/m), `k_d` acting on
-/// `d1 + d2`: one triple for every segment or one triple per segment.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum Stiffness {
-    All([f64; 3]),
-    Each(Vec<[f64; 3]>),
-}
-
-/// Bending stiffness of one paper segment, `EI / L` with `EI = E w⁴/12 = 1e6 · 0.1⁴ / 12 ≈
-/// 8.33 N·m²` and `L = 0.15 m` (N·m/rad).
-pub const PAPER_BENDING_STIFFNESS: f64 = 1.0e6 * 1.0e-4 / 12.0 / 0.15;
-/// Axial stiffness of one paper segment, `EA / L = 1e6 · 0.01 / 0.15` (N/m).
-pub const PAPER_AXIAL_STIFFNESS: f64 = 1.0e6 * 1.0e-2 / 0.15;
-
-/// `[controller]`: the task-space controller. Defaults are plausible for the paper's arm
-/// (4 × 0.15 m, 0.10 m square section, E = 1 MPa, chambers 5e-3 m² at 0.025 m, 2.5 bar) and
-/// untuned against the simulator.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ControllerConfig {
-    /// Nominal control rate (Hz); the paper runs at 20 Hz. The step itself uses the measured
-    /// `dt`; the rate is for runners and for `dt` sanity (default 20).
-    pub rate_hz: f64,
-    /// Proportional gain (1/s): the error decays like `exp(−kp t)` on an ideal static plant.
-    /// Default 0.8: on the simulated paper arm (first bending mode ≈ 1.4 Hz, damping ratio
-    /// 0.05) at 20 Hz this settled to 10 % in ≈ 4 s with < 1 mm steady error (0 and 0.5 kg
-    /// tip loads, 3 random targets); kp = 1 already rang at ≈ 2 mm and kp = 2 diverged. The
-    /// lightly damped first mode, not the kinematics, limits the gain.
-    pub kp: f64,
-    /// Integral gain (1/s²) on `∫e dt` (default 0: the accumulated τ already integrates).
-    pub ki: f64,
-    /// Derivative gain (dimensionless) on `ė` (default 0). In the accumulated form `kd` acts
-    /// as a direct (proportional) path from `e` to `τ` with loop gain ≈ `kd` at every
-    /// frequency, so it excites the arm's resonance: keep it ≲ 0.05 on a lightly damped arm.
-    pub kd: f64,
-    /// `"position"` (default) or `"pose"`.
-    pub task: Task,
-    /// Weight of the orientation rows relative to the position rows (m/rad): an orientation
-    /// error of 1 rad counts like a position error of this many metres (default 0.3, half the
-    /// paper arm's length; much smaller values make the orientation rows look singular to the
-    /// damped least squares and slow the orientation down).
-    pub orientation_weight: f64,
-    /// `(k_θ1, k_θ2, k_d)` per segment (N·m/rad, N·m/rad, N/m); default
-    /// `[EI/L, EI/L, EA/L] ≈ [55.6, 55.6, 6.67e4]` for the paper segment.
-    pub stiffness: Stiffness,
-    /// Largest damping λ of the damped least squares (units of J; default 0.02).
-    pub damping: f64,
-    /// Smallest singular value of the (weighted) Jacobian below which damping starts
-    /// (default 0.05).
-    pub singular_threshold: f64,
-    /// Bound on each component of `∫e dt` (m·s for position, rad·s for orientation;
-    /// default 0.05).
-    pub integral_limit: f64,
-    /// Largest change of a chamber pressure per second (Pa/s; default 5e5, the full 2.5 bar in
-    /// half a second).
-    pub max_pressure_rate_pa_s: f64,
-    /// `"puj"` (default) or `"pcc"` (the baseline).
-    pub model: ControlModel,
-}
-
-impl Default for ControllerConfig {
-    fn default() -> Self {
-        Self {
-            rate_hz: 20.0,
-            kp: 0.8,
-            ki: 0.0,
-            kd: 0.0,
-            task: Task::Position,
-            orientation_weight: 0.3,
-            stiffness: Stiffness::All([
-                PAPER_BENDING_STIFFNESS,
-                PAPER_BENDING_STIFFNESS,
-                PAPER_AXIAL_STIFFNESS,
-            ]),
-            damping: 0.02,
-            singular_threshold: 0.05,
-            integral_limit: 0.05,
-            max_pressure_rate_pa_s: 5.0e5,
-            model: ControlModel::Puj,
-        }
-    }
-}
-
-fn key_check(key: &str, v: f64, ok: bool, bound: &str) -> Result<()> {
-    if v.is_finite() && ok {
-        Ok(())
-    } else {
-        Err(Error::Config(format!("{key} = {v} must be {bound}")))
-    }
-}
-
-impl ControllerConfig {
-    /// Checks every value; errors name the key (`controller.kp`, …). `segments` is the arm's.
-    pub fn validate(&self, segments: usize) -> Result<()> {
-        key_check(
-            "controller.rate_hz",
-            self.rate_hz,
-            self.rate_hz > 0.0 && self.rate_hz <= 1.0e5,
-            "in (0, 1e5]",
-        )?;
-        for (key, v) in [
-            ("controller.kp", self.kp),
-            ("controller.ki", self.ki),
-            ("controller.kd", self.kd),
-        ] {
-            key_check(key, v, (0.0..=1.0e4).contains(&v), "in [0, 1e4]")?;
-        }
-        key_check(
-            "controller.orientation_weight",
-            self.orientation_weight,
-            self.orientation_weight > 0.0 && self.orientation_weight <= 1.0e3,
-            "in (0, 1e3]",
-        )?;
-        let check_triple = |key: String, t: &[f64; 3]| -> Result<()> {
-            for (k, v) in t.iter().enumerate() {
-                key_check(
-                    &format!("{key}[{k}]"),
-                    *v,
-                    *v > 0.0 && *v <= 1.0e12,
-                    "a finite stiffness in (0, 1e12]",
-                )?;
-            }
-            Ok(())
-        };
-        match &self.stiffness {
-            Stiffness::All(t) => check_triple("controller.stiffness".into(), t)?,
-            Stiffness::Each(v) => {
-                if v.len() != segments {
-                    return Err(Error::Config(format!(
-                        "controller.stiffness has {} triples but arm.segments = {segments} \
-                         (give one [k_θ1, k_θ2, k_d] triple, or one per segment)",
-                        v.len()
-                    )));
-                }
-                for (i, t) in v.iter().enumerate() {
-                    check_triple(format!("controller.stiffness[{i}]"), t)?;
-                }
-            }
-        }
-        key_check(
-            "controller.damping",
-            self.damping,
-            self.damping >= 0.0,
-            "finite and ≥ 0",
-        )?;
-        key_check(
-            "controller.singular_threshold",
-            self.singular_threshold,
-            self.singular_threshold >= 0.0,
-            "finite and ≥ 0",
-        )?;
-        key_check(
-            "controller.integral_limit",
-            self.integral_limit,
-            self.integral_limit >= 0.0,
-            "finite and ≥ 0",
-        )?;
-        key_check(
-            "controller.max_pressure_rate_pa_s",
-            self.max_pressure_rate_pa_s,
-            self.max_pressure_rate_pa_s > 0.0,
-            "a finite number > 0",
-        )?;
-        Ok(())
-    }
-
-    /// The stiffness triple of every segment.
-    pub fn stiffness_per_segment(&self, segments: usize) -> Vec<[f64; 3]> {
-        match &self.stiffness {
-            Stiffness::All(t) => vec![*t; segments],
-            Stiffness::Each(v) => v.clone(),
-        }
-    }
-}
 
 /// What to reach: a tip position (m) or a tip pose, in the same world frame as the measured
 /// frames.
@@ -443,18 +199,18 @@ pub struct TaskSpaceController {
 impl TaskSpaceController {
     /// Builds the controller of `config` (`[arm]`, `[estimation]`, `[actuation]`, `[controller]`).
     pub fn from_config(config: &Config) -> Result<Self> {
-        config.validate()?;
-        let c = &config.controller;
-        c.validate(config.arm.segments)?;
-        let model = match c.model {
+        // The model's constructor checks the whole configuration, each section once
+        // (`Config::validate`, `[controller]` included); nothing below checks it again.
+        let model = match config.controller.model {
             ControlModel::Puj => Model::Puj(Arm::from_config(config)?),
             ControlModel::Pcc => Model::Pcc(PccArm::from_config(config)?),
         };
+        let c = &config.controller;
+        // `controller.damping` and `controller.singular_threshold` are finite and ≥ 0.
         let dls = DampedLeastSquares {
             damping: c.damping,
             singular_threshold: c.singular_threshold,
         };
-        dls.validate()?;
         Ok(Self {
             model,
             n: config.arm.segments,
@@ -1252,6 +1008,33 @@ mod tests {
                 Ok(())
             })
             .unwrap();
+        }
+    }
+
+    /// `from_config` checks every section of a configuration built in code (not parsed).
+    #[test]
+    fn from_config_checks_every_section() {
+        for model in [ControlModel::Puj, ControlModel::Pcc] {
+            let good = config(Task::Position, model, Parametrization::Paper);
+            type Edit = (fn(&mut Config), &'static str);
+            let edits: [Edit; 7] = [
+                (|c| c.arm.segments = 0, "arm.segments"),
+                (|c| c.estimation.epsilon_rad = 2.0, "estimation.epsilon_rad"),
+                (|c| c.material.poisson_ratio = 0.7, "material.poisson_ratio"),
+                (
+                    |c| c.actuation.max_pressure_pa = 0.0,
+                    "actuation.max_pressure_pa",
+                ),
+                (|c| c.sim.damping_ratio = -1.0, "sim.damping_ratio"),
+                (|c| c.controller.kp = -1.0, "controller.kp"),
+                (|c| c.controller.damping = f64::NAN, "controller.damping"),
+            ];
+            for (edit, key) in edits {
+                let mut c = good.clone();
+                edit(&mut c);
+                let e = TaskSpaceController::from_config(&c).unwrap_err();
+                assert!(e.to_string().contains(key), "{model:?} {key}: {e}");
+            }
         }
     }
 

@@ -9,8 +9,7 @@ use crate::error::{Error, Result};
 /// A rigid transform (rotation matrix + translation, metres). The type of every frame in `puj`.
 pub type Pose = nalgebra::IsometryMatrix3<f64>;
 
-/// Default tolerance on `max |RᵀR − I|` and `|det R − 1|` for measured rotations.
-pub const DEFAULT_ORTHONORMALITY_TOLERANCE: f64 = 1e-6;
+pub use crate::config::estimation::DEFAULT_ORTHONORMALITY_TOLERANCE;
 
 /// Below this angle (rad) the exp/log/Jacobian maps switch to Taylor series.
 const SMALL_ANGLE: f64 = 1e-4;

@@ -11,330 +11,69 @@
 //! epsilon_rad = 0.05
 //! ```
 //!
-//! `[material]`, `[actuation]` and `[sim]` describe the physical arm for the simulator; every
-//! section but `[arm]` has defaults (the paper's arm, DESIGN.md §5).
+//! Each section is a leaf module that owns its type, its defaults and the checks of its keys
+//! ([`Section`]) and imports nothing from here or from the algorithms; [`Config`] only lists
+//! the sections (`docs/architecture.md`, "Configuration"). Every section but `[arm]` has
+//! defaults (the paper's arm). A new section is a new leaf file plus two lines here: its
+//! `pub mod` and its entry in the `sections!` list.
 
 use std::path::Path;
 
-use serde::{Deserialize, Deserializer, Serialize};
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::so3::DEFAULT_ORTHONORMALITY_TOLERANCE;
 
-/// How the rotation of a PUJ segment is parametrized by `(θ1, θ2)`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Parametrization {
-    /// The paper's eq. (2): `Ry(θ1)·Rx(θ2)`.
-    #[default]
-    Paper,
-    /// `exp([θ2, θ1, 0]^)`: a rotation about an axis in the segment's base xy plane.
-    TorsionFree,
-}
+pub mod actuation;
+pub mod arm;
+pub mod controller;
+pub mod estimation;
+pub mod material;
+pub mod section;
+pub mod sim;
 
-impl Parametrization {
-    /// Parses `"paper"` or `"torsion_free"`.
-    pub fn parse(name: &str) -> Result<Self> {
-        match name {
-            "paper" => Ok(Self::Paper),
-            "torsion_free" => Ok(Self::TorsionFree),
-            _ => Err(Error::UnknownName {
-                argument: "parametrization",
-                value: name.to_owned(),
-                expected: "\"paper\", \"torsion_free\"",
-            }),
+pub use actuation::ActuationConfig;
+pub use arm::{ArmConfig, MAX_SEGMENTS, Parametrization, SegmentLengths};
+pub use controller::{ControlModel, ControllerConfig, Stiffness, Task};
+pub use estimation::{EstimationConfig, EstimationMethod};
+pub use material::{CrossSection, MaterialConfig};
+pub use section::Section;
+pub use sim::SimConfig;
+
+/// Declares [`Config`]: the required `[arm]` and the optional sections, in validation order,
+/// each field named after its TOML table and typed by its leaf's [`Section`].
+macro_rules! sections {
+    ($($name:ident: $ty:ty),* $(,)?) => {
+        /// The whole configuration. Only `[arm]` is required.
+        #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields)]
+        pub struct Config {
+            /// `[arm]`: see [`ArmConfig`].
+            pub arm: ArmConfig,
+            $(
+                #[doc = concat!("`[", stringify!($name), "]`: see its leaf module [`", stringify!($name), "`].")]
+                #[serde(default)]
+                pub $name: $ty,
+            )*
         }
-    }
 
-    /// The name used in config files and from Python.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Paper => "paper",
-            Self::TorsionFree => "torsion_free",
-        }
-    }
-}
-
-/// How frames are turned into a configuration (DESIGN.md §4.3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum EstimationMethod {
-    /// Angles that reproduce the measured tip axis exactly, lengths by least squares.
-    #[default]
-    Robust,
-    /// The paper's eq. (3) (ZYX Euler angles, α dropped; gates on angle magnitudes).
-    Paper,
-}
-
-impl EstimationMethod {
-    /// Parses `"robust"` or `"paper"`.
-    pub fn parse(name: &str) -> Result<Self> {
-        match name {
-            "robust" => Ok(Self::Robust),
-            "paper" => Ok(Self::Paper),
-            _ => Err(Error::UnknownName {
-                argument: "method",
-                value: name.to_owned(),
-                expected: "\"robust\", \"paper\"",
-            }),
-        }
-    }
-
-    /// The name used in config files and from Python.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Robust => "robust",
-            Self::Paper => "paper",
-        }
-    }
-}
-
-/// Segment lengths: one value for all segments, or one per segment (m).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-#[serde(untagged)]
-pub enum SegmentLengths {
-    All(f64),
-    Each(Vec<f64>),
-}
-
-impl<'de> Deserialize<'de> for SegmentLengths {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
-        struct V;
-        impl<'de> serde::de::Visitor<'de> for V {
-            type Value = SegmentLengths;
-            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                f.write_str("a length in metres or an array with one length per segment")
-            }
-            fn visit_f64<E: serde::de::Error>(self, v: f64) -> std::result::Result<Self::Value, E> {
-                Ok(SegmentLengths::All(v))
-            }
-            fn visit_i64<E: serde::de::Error>(self, v: i64) -> std::result::Result<Self::Value, E> {
-                Ok(SegmentLengths::All(v as f64))
-            }
-            fn visit_u64<E: serde::de::Error>(self, v: u64) -> std::result::Result<Self::Value, E> {
-                Ok(SegmentLengths::All(v as f64))
-            }
-            fn visit_seq<A: serde::de::SeqAccess<'de>>(
-                self,
-                mut seq: A,
-            ) -> std::result::Result<Self::Value, A::Error> {
-                let mut out = Vec::new();
-                while let Some(v) = seq.next_element::<f64>()? {
-                    out.push(v);
-                }
-                Ok(SegmentLengths::Each(out))
+        impl Config {
+            /// Checks every value against its bounds, each section once; errors name the key.
+            pub fn validate(&self) -> Result<()> {
+                self.arm.validate()?;
+                let n = self.arm.segments;
+                $( Section::validate(&self.$name, n)?; )*
+                Ok(())
             }
         }
-        d.deserialize_any(V)
-    }
+    };
 }
 
-fn default_length() -> SegmentLengths {
-    SegmentLengths::All(0.15)
-}
-
-/// `[arm]`: the kinematic structure.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ArmConfig {
-    /// Number of segments, 1..=64.
-    pub segments: usize,
-    /// Rest length of each segment (m).
-    #[serde(default = "default_length")]
-    pub segment_length_m: SegmentLengths,
-    /// Rotation parametrization of the PUJ model.
-    #[serde(default)]
-    pub parametrization: Parametrization,
-}
-
-impl Default for ArmConfig {
-    fn default() -> Self {
-        Self {
-            segments: 4,
-            segment_length_m: default_length(),
-            parametrization: Parametrization::Paper,
-        }
-    }
-}
-
-/// `[estimation]`: frame → configuration.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct EstimationConfig {
-    /// Default estimator.
-    pub method: EstimationMethod,
-    /// Bends smaller than this (rad) are treated as straight: `d1 = d2`.
-    pub epsilon_rad: f64,
-    /// Accepted deviation of measured rotations from orthonormality.
-    pub orthonormality_tolerance: f64,
-}
-
-impl Default for EstimationConfig {
-    fn default() -> Self {
-        Self {
-            method: EstimationMethod::Robust,
-            epsilon_rad: 0.05,
-            orthonormality_tolerance: DEFAULT_ORTHONORMALITY_TOLERANCE,
-        }
-    }
-}
-
-/// Shape of the cross-section.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CrossSection {
-    Square,
-    Circle,
-}
-
-/// `[material]`: the rod's cross-section and material.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct MaterialConfig {
-    pub cross_section: CrossSection,
-    /// Side of a square section (m).
-    pub width_m: Option<f64>,
-    /// Radius of a circular section (m).
-    pub radius_m: Option<f64>,
-    pub density_kg_m3: f64,
-    pub youngs_modulus_pa: f64,
-    pub poisson_ratio: f64,
-    /// Overrides `G = E / (2(1 + ν))` when given (Pa).
-    pub shear_modulus_pa: Option<f64>,
-    /// Shear stiffness is `shear_coefficient · G · A`; default 5/6 (square), 9/10 (circle).
-    pub shear_coefficient: Option<f64>,
-}
-
-impl Default for MaterialConfig {
-    fn default() -> Self {
-        Self {
-            cross_section: CrossSection::Square,
-            width_m: Some(0.10),
-            radius_m: None,
-            density_kg_m3: 1000.0,
-            youngs_modulus_pa: 1.0e6,
-            poisson_ratio: 0.5,
-            shear_modulus_pa: None,
-            shear_coefficient: None,
-        }
-    }
-}
-
-/// `[actuation]`: chamber geometry (DESIGN.md §4.7) and pressure limits.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ActuationConfig {
-    /// Chamber spacing `a1` (m): `l_x = a1 / 2`.
-    pub a1_m: f64,
-    /// Chamber spacing `a2` (m): `l_y = (a2 − a1) / 2`.
-    pub a2_m: f64,
-    /// Effective area `s` on which a chamber's pressure acts (m²).
-    pub chamber_area_m2: f64,
-    /// Chamber centroids `(x, y)` in the segment frame (m), order p1..p4; overrides a1/a2.
-    pub chamber_centroids_m: Option<[[f64; 2]; 4]>,
-    /// Highest gauge pressure a valve may command (Pa).
-    pub max_pressure_pa: f64,
-    /// Lowest gauge pressure the simulator accepts (Pa); the controller commands ≥ 0.
-    pub min_pressure_pa: f64,
-}
-
-impl Default for ActuationConfig {
-    fn default() -> Self {
-        Self {
-            a1_m: 0.05,
-            a2_m: 0.10,
-            chamber_area_m2: 5.0e-3,
-            chamber_centroids_m: None,
-            max_pressure_pa: 2.5e5,
-            min_pressure_pa: -1.0e5,
-        }
-    }
-}
-
-impl ActuationConfig {
-    /// `(l_x, l_y)` = `(a1 / 2, (a2 − a1) / 2)` (m).
-    pub fn lever_arms(&self) -> (f64, f64) {
-        (self.a1_m / 2.0, (self.a2_m - self.a1_m) / 2.0)
-    }
-
-    /// Chamber centroids `(x, y)` (m), order p1..p4: the override, or DESIGN.md §4.7's layout.
-    pub fn centroids(&self) -> [[f64; 2]; 4] {
-        if let Some(c) = self.chamber_centroids_m {
-            return c;
-        }
-        let (lx, ly) = self.lever_arms();
-        [[-ly, lx], [ly, lx], [-ly, -lx], [ly, -lx]]
-    }
-}
-
-/// `[sim]`: discretisation and environment of the Cosserat-rod simulator.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SimConfig {
-    /// Rod elements per segment (dynamics) and integration steps per segment (statics).
-    pub elements_per_segment: usize,
-    /// Fraction of critical damping of the first bending mode (0 allowed).
-    pub damping_ratio: f64,
-    /// Gravity in the base frame (m/s²); the paper's arm hangs, so +z.
-    pub gravity_m_s2: [f64; 3],
-    /// RK4 steps per rod element in the static (shooting) solve, 1..=64.
-    pub static_steps_per_element: usize,
-    /// Convergence tolerance of the static solve on the scaled boundary residual (dimensionless:
-    /// tip forces in units of `EI/L²`, tip moments in units of `EI/L`, `L` the arm length).
-    pub static_tolerance: f64,
-    /// Newton iteration cap of one static solve (continuation stages each get this many).
-    pub static_max_iterations: usize,
-}
-
-impl Default for SimConfig {
-    fn default() -> Self {
-        Self {
-            elements_per_segment: 10,
-            damping_ratio: 0.05,
-            gravity_m_s2: [0.0, 0.0, 9.81],
-            static_steps_per_element: 2,
-            static_tolerance: 1e-9,
-            static_max_iterations: 50,
-        }
-    }
-}
-
-/// The whole configuration. Only `[arm]` is required.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Config {
-    pub arm: ArmConfig,
-    #[serde(default)]
-    pub estimation: EstimationConfig,
-    #[serde(default)]
-    pub material: MaterialConfig,
-    #[serde(default)]
-    pub actuation: ActuationConfig,
-    #[serde(default)]
-    pub sim: SimConfig,
-    /// `[controller]`: the task-space controller (see [`crate::control`]).
-    #[serde(default)]
-    pub controller: crate::control::ControllerConfig,
-}
-
-fn positive(key: &str, v: f64) -> Result<()> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(Error::Config(format!(
-            "{key} = {v} must be a finite number > 0"
-        )))
-    }
-}
-
-fn within(key: &str, v: f64, min: f64, max: f64) -> Result<()> {
-    if v.is_finite() && v >= min && v <= max {
-        Ok(())
-    } else {
-        Err(Error::Config(format!(
-            "{key} = {v} must lie in [{min}, {max}]"
-        )))
-    }
+sections! {
+    estimation: EstimationConfig,
+    material: MaterialConfig,
+    actuation: ActuationConfig,
+    sim: SimConfig,
+    controller: ControllerConfig,
 }
 
 fn merge_tables(base: &mut toml::Table, over: toml::Table) {
@@ -350,9 +89,6 @@ fn merge_tables(base: &mut toml::Table, over: toml::Table) {
 
 /// The text of `configs/paper_arm.toml`.
 pub const PAPER_ARM_TOML: &str = include_str!("../../../../configs/paper_arm.toml");
-
-/// Most segments an arm may have.
-pub const MAX_SEGMENTS: usize = 64;
 
 impl Config {
     /// Parses and validates TOML text.
@@ -413,132 +149,7 @@ impl Config {
 
     /// Rest length of every segment (m), one per segment.
     pub fn segment_lengths(&self) -> Vec<f64> {
-        match &self.arm.segment_length_m {
-            SegmentLengths::All(l) => vec![*l; self.arm.segments],
-            SegmentLengths::Each(v) => v.clone(),
-        }
-    }
-
-    /// Checks every value against its bounds; errors name the key.
-    pub fn validate(&self) -> Result<()> {
-        let n = self.arm.segments;
-        if n == 0 || n > MAX_SEGMENTS {
-            return Err(Error::Config(format!(
-                "arm.segments = {n} must lie in [1, {MAX_SEGMENTS}]"
-            )));
-        }
-        match &self.arm.segment_length_m {
-            SegmentLengths::All(l) => positive("arm.segment_length_m", *l)?,
-            SegmentLengths::Each(v) => {
-                if v.len() != n {
-                    return Err(Error::Config(format!(
-                        "arm.segment_length_m has {} entries but arm.segments = {n}",
-                        v.len()
-                    )));
-                }
-                for (i, l) in v.iter().enumerate() {
-                    positive(&format!("arm.segment_length_m[{i}]"), *l)?;
-                }
-            }
-        }
-        within(
-            "estimation.epsilon_rad",
-            self.estimation.epsilon_rad,
-            0.0,
-            1.0,
-        )?;
-        within(
-            "estimation.orthonormality_tolerance",
-            self.estimation.orthonormality_tolerance,
-            1e-15,
-            0.5,
-        )?;
-        let m = &self.material;
-        match m.cross_section {
-            CrossSection::Square => match m.width_m {
-                Some(w) => positive("material.width_m", w)?,
-                None => {
-                    return Err(Error::Config(
-                        "material.width_m is required for cross_section = \"square\"".into(),
-                    ));
-                }
-            },
-            CrossSection::Circle => match m.radius_m {
-                Some(r) => positive("material.radius_m", r)?,
-                None => {
-                    return Err(Error::Config(
-                        "material.radius_m is required for cross_section = \"circle\"".into(),
-                    ));
-                }
-            },
-        }
-        positive("material.density_kg_m3", m.density_kg_m3)?;
-        positive("material.youngs_modulus_pa", m.youngs_modulus_pa)?;
-        within("material.poisson_ratio", m.poisson_ratio, -0.999, 0.5)?;
-        if let Some(g) = m.shear_modulus_pa {
-            positive("material.shear_modulus_pa", g)?;
-        }
-        if let Some(k) = m.shear_coefficient {
-            positive("material.shear_coefficient", k)?;
-        }
-        let a = &self.actuation;
-        positive("actuation.a1_m", a.a1_m)?;
-        positive("actuation.a2_m", a.a2_m)?;
-        if a.a2_m <= a.a1_m && a.chamber_centroids_m.is_none() {
-            return Err(Error::Config(format!(
-                "actuation.a2_m = {} must exceed actuation.a1_m = {}",
-                a.a2_m, a.a1_m
-            )));
-        }
-        positive("actuation.chamber_area_m2", a.chamber_area_m2)?;
-        if let Some(c) = a.chamber_centroids_m {
-            for (i, xy) in c.iter().enumerate() {
-                for (j, v) in xy.iter().enumerate() {
-                    if !v.is_finite() {
-                        return Err(Error::Config(format!(
-                            "actuation.chamber_centroids_m[{i}][{j}] = {v} must be finite"
-                        )));
-                    }
-                }
-            }
-        }
-        positive("actuation.max_pressure_pa", a.max_pressure_pa)?;
-        within(
-            "actuation.min_pressure_pa",
-            a.min_pressure_pa,
-            -1.0e5,
-            a.max_pressure_pa,
-        )?;
-        let s = &self.sim;
-        if s.elements_per_segment == 0 || s.elements_per_segment > 1000 {
-            return Err(Error::Config(format!(
-                "sim.elements_per_segment = {} must lie in [1, 1000]",
-                s.elements_per_segment
-            )));
-        }
-        within("sim.damping_ratio", s.damping_ratio, 0.0, 10.0)?;
-        if s.static_steps_per_element == 0 || s.static_steps_per_element > 64 {
-            return Err(Error::Config(format!(
-                "sim.static_steps_per_element = {} must lie in [1, 64]",
-                s.static_steps_per_element
-            )));
-        }
-        within("sim.static_tolerance", s.static_tolerance, 1e-15, 1e-2)?;
-        if s.static_max_iterations == 0 || s.static_max_iterations > 10_000 {
-            return Err(Error::Config(format!(
-                "sim.static_max_iterations = {} must lie in [1, 10000]",
-                s.static_max_iterations
-            )));
-        }
-        for (i, g) in s.gravity_m_s2.iter().enumerate() {
-            if !g.is_finite() {
-                return Err(Error::Config(format!(
-                    "sim.gravity_m_s2[{i}] = {g} must be finite"
-                )));
-            }
-        }
-        self.controller.validate(n)?;
-        Ok(())
+        self.arm.segment_lengths()
     }
 }
 
