@@ -1,8 +1,11 @@
-//! The task-space controller of paper eq. (5) (DESIGN.md §4.6) and its `[controller]` config.
+//! The task-space controller of paper eq. (5) (`docs/math.md`, "Controller"). Its
+//! `[controller]` section is [`crate::config::controller`] (re-exported here); its state and
+//! buffers are in `state.rs`, and the kinematic model behind it (PUJ or the PCC baseline) in
+//! `model.rs`, where everything that differs between the two lives.
 //!
 //! One tick, with measured frames `{S0..Sn}`, a target and the measured period `dt` (s):
 //!
-//! 1. `q̂` from the frames ([`Arm::estimate_with`], or the PCC fit for the baseline);
+//! 1. `q̂` from the frames ([`Arm::estimate_with`](crate::kinematics::Arm::estimate_with), or the PCC fit for the baseline);
 //! 2. the task error in the base frame `{S0}`: `e = [p_ref − p_tip; log(R_ref R_tipᵀ)]`
 //!    (m, rad), its derivative `ė = (e − e_prev)/dt` and integral `∫e dt` (with anti-windup);
 //! 3. `Δq = J†(kp e + kd ė + ki ∫e + ẋ_ref)·dt` with a weighted, damped least-squares `J†`
@@ -24,20 +27,25 @@
 //! The step is pure: [`TaskSpaceController::step`] reads the previous [`ControllerState`] and
 //! writes the next one into a preallocated state; [`TaskSpaceController::update`] does the same
 //! in place and leaves the state untouched on error (so the last command is held). Nothing on
-//! the tick path allocates (checked by `tests/controller_alloc.rs`). A non-finite value anywhere
+//! the tick path allocates (checked by `crates/puj-core/tests/no_allocation.rs`). A non-finite value anywhere
 //! (frames, target, dt, estimate, Jacobian, Δq, τ, pressures) returns an error instead of
 //! becoming a command.
 
 use nalgebra::{Matrix6xX, Vector3, Vector6};
 
+mod model;
+mod state;
+
 use crate::actuation::Actuation;
 use crate::config::Config;
 use crate::error::{Error, Result, check_finite, check_len};
 use crate::estimation::Estimator;
-use crate::kinematics::{Arm, ArmData};
-use crate::pcc::PccArm;
+use crate::kinematics::ArmData;
 use crate::pinv::DampedLeastSquares;
 use crate::so3::{self, Pose};
+use model::{ControlKinematics, Model};
+
+pub use state::{ControllerState, Scratch, StepInfo};
 
 pub use crate::config::controller::{
     ControlModel, ControllerConfig, PAPER_AXIAL_STIFFNESS, PAPER_BENDING_STIFFNESS, Stiffness, Task,
@@ -54,139 +62,13 @@ pub enum Target {
     Pose(Pose),
 }
 
-/// The controller's memory between ticks. Create with [`TaskSpaceController::state`].
-#[derive(Debug, Clone, PartialEq)]
-pub struct ControllerState {
-    /// `∫e dt` in the base frame (m·s, rad·s); rows `[x, y, z, rx, ry, rz]`.
-    pub integral: Vector6<f64>,
-    /// The error of the previous tick (m, rad), base frame; inactive rows are zero.
-    pub previous_error: Vector6<f64>,
-    /// Rows of `previous_error` that were part of the task (all false before the first tick).
-    pub previous_active: [bool; 6],
-    /// Accumulated generalized forces per segment `(τ_y, τ_x, F_z)` (N·m, N·m, N), always those
-    /// of [`ControllerState::pressures`].
-    pub torques: Vec<[f64; 3]>,
-    /// The last commanded chamber pressures per segment `[p1..p4]` (Pa).
-    pub pressures: Vec<[f64; 4]>,
-    /// Whether the last command hit the pressure limits or the slew-rate limit.
-    pub saturated: bool,
-    /// Completed ticks since the last reset.
-    pub ticks: u64,
-}
-
-impl ControllerState {
-    /// The state at rest for `n` segments: zero pressures, zero τ, empty memory.
-    pub fn zeros(n: usize) -> Self {
-        Self {
-            integral: Vector6::zeros(),
-            previous_error: Vector6::zeros(),
-            previous_active: [false; 6],
-            torques: vec![[0.0; 3]; n],
-            pressures: vec![[0.0; 4]; n],
-            saturated: false,
-            ticks: 0,
-        }
-    }
-
-    /// Back to rest without reallocating.
-    pub fn reset(&mut self) {
-        self.integral = Vector6::zeros();
-        self.previous_error = Vector6::zeros();
-        self.previous_active = [false; 6];
-        self.torques.iter_mut().for_each(|t| *t = [0.0; 3]);
-        self.pressures.iter_mut().for_each(|p| *p = [0.0; 4]);
-        self.saturated = false;
-        self.ticks = 0;
-    }
-
-    /// Back to rest, then holding `pressures` (n × `[p1..p4]`, Pa) as the last command with
-    /// the torques they produce, so that a loop can take over an arm that is already
-    /// inflated. Pressures must lie within the actuation limits and keep `p1 + p4 = p2 + p3`.
-    pub fn start_from(&mut self, actuation: &Actuation, pressures: &[[f64; 4]]) -> Result<()> {
-        check_len("pressures", pressures.len(), self.pressures.len())?;
-        let (lo, hi) = actuation.limits();
-        for (i, p) in pressures.iter().enumerate() {
-            for (k, v) in p.iter().enumerate() {
-                if !(v.is_finite() && *v >= lo && *v <= hi) {
-                    return Err(Error::OutOfRange {
-                        argument: "pressures",
-                        index: format!("[{i}, {k}]"),
-                        value: *v,
-                        min: lo,
-                        max: hi,
-                    });
-                }
-            }
-            let r = Actuation::constraint_residual(*p);
-            if r.abs() > 1e-9 * hi.max(1.0) {
-                return Err(Error::Incompatible(format!(
-                    "pressures[{i}] break p1 + p4 = p2 + p3 by {r:.3e} Pa"
-                )));
-            }
-        }
-        self.reset();
-        for (i, p) in pressures.iter().enumerate() {
-            self.pressures[i] = *p;
-            self.torques[i] = actuation.torque(*p);
-        }
-        Ok(())
-    }
-
-    fn is_finite(&self) -> bool {
-        // Branch-free (exponent bits all ones ⇔ NaN or ±∞): this runs twice per tick.
-        const EXP: u64 = 0x7FF0_0000_0000_0000;
-        let bad = |acc: u64, v: &f64| acc | u64::from(v.to_bits() & EXP == EXP);
-        let mut acc = self.integral.as_slice().iter().fold(0, bad);
-        acc = self.previous_error.as_slice().iter().fold(acc, bad);
-        acc = self.torques.as_flattened().iter().fold(acc, bad);
-        acc = self.pressures.as_flattened().iter().fold(acc, bad);
-        acc == 0
-    }
-}
-
-/// Preallocated buffers of one controller (Pinocchio's `Data`): one per control loop.
-#[derive(Debug, Clone)]
-pub struct Scratch {
-    /// Model frames and Jacobian (6×4n for PUJ, 6×3n for PCC).
-    pub data: ArmData,
-    /// The weighted Jacobian handed to the solver.
-    weighted: Matrix6xX<f64>,
-    /// `q̂` (4n) or `c` (3n).
-    pub q: Vec<f64>,
-    /// `Δq` (same length as `q`).
-    pub dq: Vec<f64>,
-    /// The candidate next state of [`TaskSpaceController::update`].
-    candidate: ControllerState,
-    /// `τ + K Δq` per segment from the first solve (reused when nothing is frozen).
-    wanted: Vec<[f64; 3]>,
-}
-
-/// Diagnostics of one tick.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct StepInfo {
-    /// `|p_ref − p_tip|` (m).
-    pub position_error_m: f64,
-    /// Angle of `R_ref R_tipᵀ` (rad); 0 for a position target.
-    pub orientation_error_rad: f64,
-    /// Damping λ the least-squares solve used.
-    pub damping: f64,
-    /// Whether a pressure limit was active (before the slew limit).
-    pub pressure_limited: bool,
-    /// Whether the slew-rate limit was active.
-    pub rate_limited: bool,
-}
-
-#[derive(Debug, Clone, PartialEq)]
-enum Model {
-    Puj(Arm),
-    Pcc(PccArm),
-}
-
 /// The immutable controller model: kinematics, estimator, gains, stiffness and actuation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TaskSpaceController {
     model: Model,
     n: usize,
+    /// Length of the model's configuration vector (4n or 3n).
+    dof: usize,
     estimator: Estimator,
     actuation: Actuation,
     stiffness: Vec<[f64; 3]>,
@@ -201,10 +83,7 @@ impl TaskSpaceController {
     pub fn from_config(config: &Config) -> Result<Self> {
         // The model's constructor checks the whole configuration, each section once
         // (`Config::validate`, `[controller]` included); nothing below checks it again.
-        let model = match config.controller.model {
-            ControlModel::Puj => Model::Puj(Arm::from_config(config)?),
-            ControlModel::Pcc => Model::Pcc(PccArm::from_config(config)?),
-        };
+        let model = Model::from_config(config)?;
         let c = &config.controller;
         // `controller.damping` and `controller.singular_threshold` are finite and ≥ 0.
         let dls = DampedLeastSquares {
@@ -212,6 +91,7 @@ impl TaskSpaceController {
             singular_threshold: c.singular_threshold,
         };
         Ok(Self {
+            dof: model.dof(),
             model,
             n: config.arm.segments,
             estimator: Estimator::from(&config.estimation),
@@ -245,10 +125,7 @@ impl TaskSpaceController {
 
     /// Configuration-space size of the model: 4n (PUJ) or 3n (PCC).
     pub fn model_dof(&self) -> usize {
-        match &self.model {
-            Model::Puj(_) => 4 * self.n,
-            Model::Pcc(_) => 3 * self.n,
-        }
+        self.dof
     }
 
     /// A state at rest.
@@ -287,38 +164,18 @@ impl TaskSpaceController {
         check_len("scratch.frames", s.data.frames.len(), self.n + 1)
     }
 
-    /// Model columns of segment i: (bending joints, elongation joints).
+    /// `τ + K Δq` of segment i, with the model's `(Δθ1, Δθ2, Δ(d1 + d2))`.
     #[inline]
-    fn columns(&self, i: usize) -> ([usize; 2], [usize; 2]) {
-        match &self.model {
-            Model::Puj(_) => ([4 * i + 1, 4 * i + 2], [4 * i, 4 * i + 3]),
-            // (φ, ψ) bend; `l` twice is harmless (zeroing is idempotent).
-            Model::Pcc(_) => ([3 * i, 3 * i + 1], [3 * i + 2, 3 * i + 2]),
-        }
-    }
-
-    /// `τ + K Δq` of segment i (PUJ: `(Δθ1, Δθ2, Δd1 + Δd2)`; PCC: the linearised bend vector
-    /// and the arc length).
-    #[inline]
-    fn wanted_torque(&self, i: usize, state: &ControllerState, q: &[f64], dq: &[f64]) -> [f64; 3] {
+    fn wanted_torque<M: ControlKinematics>(
+        &self,
+        model: &M,
+        i: usize,
+        state: &ControllerState,
+        q: &[f64],
+        dq: &[f64],
+    ) -> [f64; 3] {
         let [k1, k2, kd] = self.stiffness[i];
-        let (dt1, dt2, dl) = match &self.model {
-            Model::Puj(_) => {
-                let d = &dq[4 * i..4 * i + 4];
-                (d[1], d[2], d[0] + d[3])
-            }
-            Model::Pcc(_) => {
-                let (phi, psi) = (q[3 * i], q[3 * i + 1]);
-                let d = &dq[3 * i..3 * i + 3];
-                let (s, co) = phi.sin_cos();
-                // (θ1, θ2) = ψ (cos φ, −sin φ), linearised; d1 + d2 ↔ arc length.
-                (
-                    co * d[1] - psi * s * d[0],
-                    -s * d[1] - psi * co * d[0],
-                    d[2],
-                )
-            }
-        };
+        let [dt1, dt2, dl] = model.actuation_rates(i, q, dq);
         let t = state.torques[i];
         [t[0] + k1 * dt1, t[1] + k2 * dt2, t[2] + kd * dl]
     }
@@ -396,6 +253,30 @@ impl TaskSpaceController {
         target_velocity: Option<&Vector6<f64>>,
         dt: f64,
     ) -> Result<StepInfo> {
+        match &self.model {
+            Model::Puj(m) => {
+                self.step_with(m, state, next, scratch, frames, target, target_velocity, dt)
+            }
+            Model::Pcc(m) => {
+                self.step_with(m, state, next, scratch, frames, target, target_velocity, dt)
+            }
+        }
+    }
+
+    /// [`TaskSpaceController::step`] on one model (monomorphized per model).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn step_with<M: ControlKinematics>(
+        &self,
+        model: &M,
+        state: &ControllerState,
+        next: &mut ControllerState,
+        scratch: &mut Scratch,
+        frames: &[Pose],
+        target: &Target,
+        target_velocity: Option<&Vector6<f64>>,
+        dt: f64,
+    ) -> Result<StepInfo> {
         // ---- inputs -------------------------------------------------------------------
         if !(dt.is_finite() && dt > 0.0 && dt <= MAX_DT_S) {
             return Err(Error::OutOfRange {
@@ -427,22 +308,7 @@ impl TaskSpaceController {
         }
 
         // ---- frame → q, Jacobian --------------------------------------------------------
-        match &self.model {
-            Model::Puj(arm) => {
-                arm.estimate_with(frames, &self.estimator, &mut scratch.q, None)?;
-                check_finite("q (estimated from frames)", &scratch.q)?;
-                arm.jacobian(&scratch.q, &mut scratch.data)?;
-            }
-            Model::Pcc(pcc) => {
-                pcc.estimate_into(frames, tol, &mut scratch.q)?;
-                check_finite("c (PCC fit of frames)", &scratch.q)?;
-                pcc.jacobian_into(
-                    &scratch.q,
-                    &mut scratch.data.frames,
-                    &mut scratch.data.jacobian,
-                )?;
-            }
-        }
+        model.estimate_and_jacobian(frames, &self.estimator, &mut scratch.q, &mut scratch.data)?;
 
         // ---- task error in the base frame ----------------------------------------------
         let base = &frames[0];
@@ -524,10 +390,10 @@ impl TaskSpaceController {
         // take over the task instead of the correction being lost in the clamp.
         let mut frozen_any = false;
         for i in 0..self.n {
-            let wanted = self.wanted_torque(i, state, &scratch.q, &scratch.dq);
+            let wanted = self.wanted_torque(model, i, state, &scratch.q, &scratch.dq);
             scratch.wanted[i] = wanted;
             let (bend, axial) = self.pushes_into_limit(i, state, wanted);
-            let (bend_cols, axial_cols) = self.columns(i);
+            let (bend_cols, axial_cols) = model.columns(i);
             for (frozen, cols) in [(bend, bend_cols), (axial, axial_cols)] {
                 if frozen {
                     frozen_any = true;
@@ -552,7 +418,7 @@ impl TaskSpaceController {
         // Every field of `next` is written below, so nothing is copied from `state`.
         for i in 0..self.n {
             let wanted = if frozen_any {
-                self.wanted_torque(i, state, &scratch.q, &scratch.dq)
+                self.wanted_torque(model, i, state, &scratch.q, &scratch.dq)
             } else {
                 scratch.wanted[i]
             };
@@ -616,6 +482,7 @@ impl TaskSpaceController {
 mod tests {
     use super::*;
     use crate::config::Parametrization;
+    use crate::kinematics::Arm;
     use crate::testing::runner;
     use proptest::prelude::*;
 

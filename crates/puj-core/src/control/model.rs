@@ -1,0 +1,119 @@
+//! The kinematic model behind the controller: what one tick needs of it ([`ControlKinematics`]),
+//! implemented by the PUJ [`Arm`] and by the PCC baseline [`PccArm`]. Everything that differs
+//! between the two lives here; the step is generic over it and dispatched once per tick.
+
+use crate::config::{Config, ControlModel};
+use crate::error::{Result, check_finite};
+use crate::estimation::Estimator;
+use crate::kinematics::{Arm, ArmData};
+use crate::pcc::PccArm;
+use crate::so3::Pose;
+
+/// What the controller step needs of a kinematic model with configuration vector `q`.
+pub(super) trait ControlKinematics {
+    /// `q` from the measured frames `{S0..Sn}` (rejecting non-finite estimates), then the 6×dof
+    /// tip Jacobian at `q` into `data.jacobian` (and the model frames into `data.frames`).
+    fn estimate_and_jacobian(
+        &self,
+        frames: &[Pose],
+        estimator: &Estimator,
+        q: &mut [f64],
+        data: &mut ArmData,
+    ) -> Result<()>;
+
+    /// Columns of segment i in `q`: (bending joints, elongation joints).
+    fn columns(&self, i: usize) -> ([usize; 2], [usize; 2]);
+
+    /// The changes `(Δθ1, Δθ2, Δ(d1 + d2))` of segment i that the stiffness acts on, for the
+    /// step `dq` taken at `q`.
+    fn actuation_rates(&self, i: usize, q: &[f64], dq: &[f64]) -> [f64; 3];
+}
+
+impl ControlKinematics for Arm {
+    #[inline]
+    fn estimate_and_jacobian(
+        &self,
+        frames: &[Pose],
+        estimator: &Estimator,
+        q: &mut [f64],
+        data: &mut ArmData,
+    ) -> Result<()> {
+        self.estimate_with(frames, estimator, q, None)?;
+        check_finite("q (estimated from frames)", q)?;
+        self.jacobian(q, data)
+    }
+
+    #[inline]
+    fn columns(&self, i: usize) -> ([usize; 2], [usize; 2]) {
+        ([4 * i + 1, 4 * i + 2], [4 * i, 4 * i + 3])
+    }
+
+    #[inline]
+    fn actuation_rates(&self, i: usize, _q: &[f64], dq: &[f64]) -> [f64; 3] {
+        let d = &dq[4 * i..4 * i + 4];
+        [d[1], d[2], d[0] + d[3]]
+    }
+}
+
+/// The PCC baseline: `c = (φ, ψ, l)` per segment, the PCC Jacobian, and the PCC rates mapped to
+/// `(θ1, θ2, d1 + d2)` rates by linearising the torsion-free bend vector
+/// `(θ1, θ2) = ψ (cos φ, −sin φ)`, with the arc length `l` standing in for `d1 + d2`; the same
+/// stiffness and actuation as PUJ are then used.
+impl ControlKinematics for PccArm {
+    #[inline]
+    fn estimate_and_jacobian(
+        &self,
+        frames: &[Pose],
+        estimator: &Estimator,
+        q: &mut [f64],
+        data: &mut ArmData,
+    ) -> Result<()> {
+        self.estimate_into(frames, estimator.orthonormality_tolerance, q)?;
+        check_finite("c (PCC fit of frames)", q)?;
+        self.jacobian_into(q, &mut data.frames, &mut data.jacobian)
+    }
+
+    #[inline]
+    fn columns(&self, i: usize) -> ([usize; 2], [usize; 2]) {
+        // (φ, ψ) bend; `l` twice is harmless (zeroing is idempotent).
+        ([3 * i, 3 * i + 1], [3 * i + 2, 3 * i + 2])
+    }
+
+    #[inline]
+    fn actuation_rates(&self, i: usize, q: &[f64], dq: &[f64]) -> [f64; 3] {
+        let (phi, psi) = (q[3 * i], q[3 * i + 1]);
+        let d = &dq[3 * i..3 * i + 3];
+        let (s, co) = phi.sin_cos();
+        // (θ1, θ2) = ψ (cos φ, −sin φ), linearised; d1 + d2 ↔ arc length.
+        [
+            co * d[1] - psi * s * d[0],
+            -s * d[1] - psi * co * d[0],
+            d[2],
+        ]
+    }
+}
+
+/// The model of one controller, chosen by `controller.model`.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum Model {
+    Puj(Arm),
+    Pcc(PccArm),
+}
+
+impl Model {
+    /// The model of `config`; validates the whole configuration (each section once).
+    pub(super) fn from_config(config: &Config) -> Result<Self> {
+        Ok(match config.controller.model {
+            ControlModel::Puj => Self::Puj(Arm::from_config(config)?),
+            ControlModel::Pcc => Self::Pcc(PccArm::from_config(config)?),
+        })
+    }
+
+    /// Length of the model's configuration vector.
+    pub(super) fn dof(&self) -> usize {
+        match self {
+            Self::Puj(m) => m.dof(),
+            Self::Pcc(m) => m.dof(),
+        }
+    }
+}

@@ -1,0 +1,133 @@
+//! The controller's memory between ticks ([`ControllerState`]), its preallocated buffers
+//! ([`Scratch`]) and the diagnostics of one tick ([`StepInfo`]).
+
+use nalgebra::{Matrix6xX, Vector6};
+
+use crate::actuation::Actuation;
+use crate::error::{Error, Result, check_len};
+use crate::kinematics::ArmData;
+
+#[cfg(doc)]
+use super::TaskSpaceController;
+
+/// The controller's memory between ticks. Create with [`TaskSpaceController::state`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControllerState {
+    /// `∫e dt` in the base frame (m·s, rad·s); rows `[x, y, z, rx, ry, rz]`.
+    pub integral: Vector6<f64>,
+    /// The error of the previous tick (m, rad), base frame; inactive rows are zero.
+    pub previous_error: Vector6<f64>,
+    /// Rows of `previous_error` that were part of the task (all false before the first tick).
+    pub previous_active: [bool; 6],
+    /// Accumulated generalized forces per segment `(τ_y, τ_x, F_z)` (N·m, N·m, N), always those
+    /// of [`ControllerState::pressures`].
+    pub torques: Vec<[f64; 3]>,
+    /// The last commanded chamber pressures per segment `[p1..p4]` (Pa).
+    pub pressures: Vec<[f64; 4]>,
+    /// Whether the last command hit the pressure limits or the slew-rate limit.
+    pub saturated: bool,
+    /// Completed ticks since the last reset.
+    pub ticks: u64,
+}
+
+impl ControllerState {
+    /// The state at rest for `n` segments: zero pressures, zero τ, empty memory.
+    pub fn zeros(n: usize) -> Self {
+        Self {
+            integral: Vector6::zeros(),
+            previous_error: Vector6::zeros(),
+            previous_active: [false; 6],
+            torques: vec![[0.0; 3]; n],
+            pressures: vec![[0.0; 4]; n],
+            saturated: false,
+            ticks: 0,
+        }
+    }
+
+    /// Back to rest without reallocating.
+    pub fn reset(&mut self) {
+        self.integral = Vector6::zeros();
+        self.previous_error = Vector6::zeros();
+        self.previous_active = [false; 6];
+        self.torques.iter_mut().for_each(|t| *t = [0.0; 3]);
+        self.pressures.iter_mut().for_each(|p| *p = [0.0; 4]);
+        self.saturated = false;
+        self.ticks = 0;
+    }
+
+    /// Back to rest, then holding `pressures` (n × `[p1..p4]`, Pa) as the last command with
+    /// the torques they produce, so that a loop can take over an arm that is already
+    /// inflated. Pressures must lie within the actuation limits and keep `p1 + p4 = p2 + p3`.
+    pub fn start_from(&mut self, actuation: &Actuation, pressures: &[[f64; 4]]) -> Result<()> {
+        check_len("pressures", pressures.len(), self.pressures.len())?;
+        let (lo, hi) = actuation.limits();
+        for (i, p) in pressures.iter().enumerate() {
+            for (k, v) in p.iter().enumerate() {
+                if !(v.is_finite() && *v >= lo && *v <= hi) {
+                    return Err(Error::OutOfRange {
+                        argument: "pressures",
+                        index: format!("[{i}, {k}]"),
+                        value: *v,
+                        min: lo,
+                        max: hi,
+                    });
+                }
+            }
+            let r = Actuation::constraint_residual(*p);
+            if r.abs() > 1e-9 * hi.max(1.0) {
+                return Err(Error::Incompatible(format!(
+                    "pressures[{i}] break p1 + p4 = p2 + p3 by {r:.3e} Pa"
+                )));
+            }
+        }
+        self.reset();
+        for (i, p) in pressures.iter().enumerate() {
+            self.pressures[i] = *p;
+            self.torques[i] = actuation.torque(*p);
+        }
+        Ok(())
+    }
+
+    pub(super) fn is_finite(&self) -> bool {
+        // Branch-free (exponent bits all ones ⇔ NaN or ±∞): this runs twice per tick.
+        const EXP: u64 = 0x7FF0_0000_0000_0000;
+        let bad = |acc: u64, v: &f64| acc | u64::from(v.to_bits() & EXP == EXP);
+        let mut acc = self.integral.as_slice().iter().fold(0, bad);
+        acc = self.previous_error.as_slice().iter().fold(acc, bad);
+        acc = self.torques.as_flattened().iter().fold(acc, bad);
+        acc = self.pressures.as_flattened().iter().fold(acc, bad);
+        acc == 0
+    }
+}
+
+/// Preallocated buffers of one controller (Pinocchio's `Data`): one per control loop.
+#[derive(Debug, Clone)]
+pub struct Scratch {
+    /// Model frames and Jacobian (6×4n for PUJ, 6×3n for PCC).
+    pub data: ArmData,
+    /// The weighted Jacobian handed to the solver.
+    pub(super) weighted: Matrix6xX<f64>,
+    /// `q̂` (4n) or `c` (3n).
+    pub q: Vec<f64>,
+    /// `Δq` (same length as `q`).
+    pub dq: Vec<f64>,
+    /// The candidate next state of [`TaskSpaceController::update`].
+    pub(super) candidate: ControllerState,
+    /// `τ + K Δq` per segment from the first solve (reused when nothing is frozen).
+    pub(super) wanted: Vec<[f64; 3]>,
+}
+
+/// Diagnostics of one tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepInfo {
+    /// `|p_ref − p_tip|` (m).
+    pub position_error_m: f64,
+    /// Angle of `R_ref R_tipᵀ` (rad); 0 for a position target.
+    pub orientation_error_rad: f64,
+    /// Damping λ the least-squares solve used.
+    pub damping: f64,
+    /// Whether a pressure limit was active (before the slew limit).
+    pub pressure_limited: bool,
+    /// Whether the slew-rate limit was active.
+    pub rate_limited: bool,
+}
