@@ -7,7 +7,8 @@
 //!   analytic / finite-difference Jacobians of an immutable [`Arm`] with scratch [`ArmData`];
 //! * [`estimation`]: measured frames → configuration, with diagnostics;
 //! * [`pcc`]: the PCC arc, its fit, its PUJ equivalent and a PCC arm;
-//! * [`pinv`]: SVD and damped least-squares pseudo-inverses;
+//! * [`pinv`]: the general pseudo-inverses (SVD Moore–Penrose, constant damping; allocating);
+//! * [`dls`]: the fixed-size damped least-squares solve of the control tick (no allocation);
 //! * [`actuation`]: the torque ⇄ chamber-pressure mapping (paper eqs. 6–7);
 //! * [`control`]: the task-space controller (eq. 5) and its `[controller]` config;
 //! * [`config`]: the one TOML schema.
@@ -27,6 +28,7 @@
 pub mod actuation;
 pub mod config;
 pub mod control;
+pub mod dls;
 pub mod error;
 pub mod estimation;
 pub mod kinematics;
@@ -35,11 +37,11 @@ pub mod pinv;
 pub mod so3;
 
 pub use config::{Config, EstimationMethod, Parametrization};
+pub use dls::DampedLeastSquares;
 pub use error::{Error, Result};
 pub use estimation::{Estimator, SegmentDiagnostics};
 pub use kinematics::{Arm, ArmData, segment_transform};
 pub use pcc::PccArm;
-pub use pinv::DampedLeastSquares;
 pub use so3::Pose;
 
 /// Shared helpers of the unit tests.

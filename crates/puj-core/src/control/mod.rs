@@ -38,10 +38,10 @@ mod state;
 
 use crate::actuation::Actuation;
 use crate::config::Config;
+use crate::dls::DampedLeastSquares;
 use crate::error::{Error, Result, check_finite, check_len};
 use crate::estimation::Estimator;
 use crate::kinematics::ArmData;
-use crate::pinv::DampedLeastSquares;
 use crate::so3::{self, Pose};
 use model::{ControlKinematics, Model};
 
