@@ -1,5 +1,5 @@
-//! Criterion latency bench of the whole controller tick (DESIGN.md §7, goal ≤ 400 ns on one
-//! core): frame → q, Jacobian, weighted damped least squares, PID, K, the eq. (6)–(7) mapping,
+//! Criterion latency bench of the whole controller tick (`docs/architecture.md`,
+//! "Performance": goal ≤ 400 ns on one core): frame → q, Jacobian, weighted damped least squares, PID, K, the eq. (6)–(7) mapping,
 //! limits. The pure step is timed from a fixed state, so every iteration does the same work.
 //!
 //! ```text

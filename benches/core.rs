@@ -1,4 +1,4 @@
-//! Criterion latency benches of the single-configuration hot paths (DESIGN.md §7) on the paper's
+//! Criterion latency benches of the single-configuration hot paths (`docs/architecture.md`, "Performance") on the paper's
 //! 4-segment, 16-DoF arm in a fixed, bent, seeded configuration.
 //!
 //! Targets (one core): FK ≤ 60 ns, FK + Jacobian ≤ 120 ns, damped pseudo-inverse ≤ 150 ns,

@@ -129,7 +129,8 @@ def bent_configuration(rng: np.random.Generator, segments: int) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------------
-# The control tick in numpy (paper eq. 5 with puj's conventions, DESIGN.md §4.6–4.7).
+# The control tick in numpy (paper eq. 5 with puj's conventions: docs/math.md,
+# "Controller" and "Actuation").
 # --------------------------------------------------------------------------------------------
 
 
@@ -164,8 +165,8 @@ def tick_config() -> puj.Config:
 
 
 class TickModel:
-    """The constants of :data:`TICK` in the form the numpy ticks use (DESIGN.md §4.7 layout:
-    ``l_x = a1/2``, ``l_y = (a2 − a1)/2``; commands in ``[0, max_pressure_pa]``)."""
+    """The constants of :data:`TICK` in the form the numpy ticks use (docs/conventions.md,
+    "Chambers": ``l_x = a1/2``, ``l_y = (a2 − a1)/2``; commands in ``[0, max_pressure_pa]``)."""
 
     def __init__(self) -> None:
         t = TICK

@@ -1,4 +1,5 @@
-"""Side-by-side benchmark of the puj Cosserat-rod simulator against PyElastica (DESIGN.md §7).
+"""Side-by-side benchmark of the puj Cosserat-rod simulator against PyElastica
+(docs/architecture.md, "Performance").
 
 The same rod in both: a cantilever under gravity, 50 elements, L = 0.2 m, radius 1 cm,
 E = 1 MPa, ν = 0.5 (G = E/3), shear factor 27/28 (PyElastica 1.0's), ρ = 1100 kg/m³, clamped

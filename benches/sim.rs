@@ -1,4 +1,4 @@
-//! Criterion benches of the Cosserat-rod simulator (DESIGN.md §7): one dynamic substep of the
+//! Criterion benches of the Cosserat-rod simulator (`docs/architecture.md`, "Performance"): one dynamic substep of the
 //! paper arm and of the 50-element peer rod, and static solves of the loaded paper arm, cold
 //! (no warm start) and warm (warm-started from a neighbouring solve, as in a control loop).
 //!

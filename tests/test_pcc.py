@@ -7,7 +7,8 @@ import puj
 
 from conftest import rot_y, rot_z, vee
 
-# The four out-of-plane segments of DESIGN.md §4.2: (φ, ψ, length).
+# The four out-of-plane segments of docs/math.md ("Lemma 2.1 and the twist it leaves"):
+# (φ, ψ, length).
 OUT_OF_PLANE = [(0.4, 0.9, 0.15), (-1.3, 0.7, 0.14), (2.2, 1.1, 0.16), (0.9, 0.5, 0.15)]
 
 
@@ -73,7 +74,7 @@ def test_paper_lemma_matches_position_and_tip_axis_but_not_twist(rng):
         t_puj = puj.segment_transform(q, "paper")
         np.testing.assert_allclose(t_puj[:3, 3], t_pcc[:3, 3], atol=1e-14)
         np.testing.assert_allclose(t_puj[:3, 2], t_pcc[:3, 2], atol=1e-14)
-    # The twist left about the tip axis (DESIGN.md §4.2).
+    # The twist left about the tip axis (docs/math.md, "Lemma 2.1 and the twist it leaves").
     assert twist_deg(0.3, 0.5) == pytest.approx(2.0, abs=0.05)
     assert twist_deg(1.2, 1.0) == pytest.approx(14.5, abs=0.05)
     assert twist_deg(np.pi / 4, np.pi / 2) == pytest.approx(45.0, abs=1e-9)
@@ -108,7 +109,7 @@ def out_of_plane_tip_errors():
 def test_out_of_plane_pcc_arm_torsion_free_exact_paper_off():
     e = out_of_plane_tip_errors()
     assert e["torsion_free"] < 1e-12
-    # DESIGN.md §4.2: the paper parametrization is 27 mm off at the tip (reported in README).
+    # docs/math.md, "Lemma 2.1": the paper parametrization is 27 mm off at the tip (in README).
     assert e["paper"] == pytest.approx(0.027, abs=0.0015)
 
 

@@ -1,4 +1,4 @@
-"""The Cosserat-rod simulator of the arm (DESIGN.md §5), implemented in Rust.
+"""The Cosserat-rod simulator of the arm (docs/math.md, "The simulator"), implemented in Rust.
 
 ``SoftArmSim(config)`` (a :class:`puj.Config` or a TOML path):
 
@@ -11,9 +11,10 @@
   ``centerline()``, ``time``.
 
 Units are SI; pressures are gauge pressures of shape (n, 4) in Pa in the chamber order of
-DESIGN.md §4.7, within ``[actuation.min_pressure_pa, actuation.max_pressure_pa]``. Loads are dead
-loads in the base frame; gravity defaults to the config's ``(0, 0, 9.81)`` (the arm hangs). Bad
-input raises ``ValueError`` naming the argument, the index and the bound.
+docs/conventions.md ("Chambers"), within ``[actuation.min_pressure_pa,
+actuation.max_pressure_pa]``. Loads are dead loads in the base frame; gravity defaults to the
+config's ``(0, 0, 9.81)`` (the arm hangs). Bad input raises ``ValueError`` naming the
+argument, the index and the bound.
 """
 
 from ._core import SoftArmSim, StaticState

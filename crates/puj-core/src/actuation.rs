@@ -1,5 +1,5 @@
-//! Torque ⇄ chamber-pressure mapping of a four-chamber pneumatic segment (paper eqs. 6–7, as
-//! corrected in DESIGN.md §4.7).
+//! Torque ⇄ chamber-pressure mapping of a four-chamber pneumatic segment (paper eqs. 6–7, in the
+//! one-sided form of `docs/math.md`, "Actuation").
 //!
 //! Per segment the controller works with the generalized forces `τ = (τ_y, τ_x, F_z)` (N·m, N·m,
 //! N) that drive `(θ1, θ2, d1 + d2)`. Eq. (7) relates them to the pressure *components*
@@ -24,7 +24,7 @@
 //! `p_y = ((p1 + p3) − (p2 + p4)) / 2`, `p_x = ((p1 + p2) − (p3 + p4)) / 2`,
 //! `p_z = (Σp − 2|p_y| − 2|p_x|) / 4`.
 //!
-//! With the chamber layout of DESIGN.md §4.7 (p1 at `(−l_y, +l_x)`, p2 at `(+l_y, +l_x)`, p3 at
+//! With the chamber layout of `docs/conventions.md` ("Chambers") (p1 at `(−l_y, +l_x)`, p2 at `(+l_y, +l_x)`, p3 at
 //! `(−l_y, −l_x)`, p4 at `(+l_y, −l_x)`), the moments of the chamber forces `p_k·s` about the
 //! segment axis are exactly `τ_y` and `τ_x` of eq. (7). Note that eq. (7)'s `F_z = 4 s p_z`
 //! counts only the common-mode pressure: the bending pressures add a further axial force

@@ -1,4 +1,4 @@
-//! Frame → configuration (DESIGN.md §4.3): the paper's eq. (3) and the robust default, with
+//! Frame → configuration (`docs/math.md`, "Frames to q"): the paper's eq. (3) and the robust default, with
 //! per-segment diagnostics of how far a measurement is from the model's assumptions.
 
 use nalgebra::{Matrix3, Vector3};

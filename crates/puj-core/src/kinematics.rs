@@ -229,7 +229,7 @@ impl Arm {
         Ok(())
     }
 
-    /// Analytic tip Jacobian (DESIGN.md §4.5) into `data.jacobian`; also fills `data.frames`.
+    /// Analytic tip Jacobian (`docs/math.md`, "Jacobians") into `data.jacobian`; also fills `data.frames`.
     /// Columns follow `q`; rows are `[v; ω]` in the base frame. No allocation.
     pub fn jacobian(&self, q: &[f64], data: &mut ArmData) -> Result<()> {
         self.forward_into(q, &mut data.frames)?;

@@ -1,4 +1,4 @@
-//! Piecewise constant curvature (Webster & Jones 2010), the comparison model (DESIGN.md §4.4).
+//! Piecewise constant curvature (Webster & Jones 2010), the comparison model (`docs/math.md`, "PCC").
 //!
 //! A segment is `(φ, ψ, l)`: bending-plane angle φ (rad), bend angle ψ ≥ 0 (rad) and arc length
 //! `l` (m). `R = Rz(φ)·Ry(ψ)·Rz(−φ)` and `p = (l/ψ)·((1−cos ψ)cos φ, (1−cos ψ)sin φ, sin ψ)`.

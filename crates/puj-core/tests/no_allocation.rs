@@ -1,4 +1,4 @@
-//! The per-tick paths allocate nothing (DESIGN.md §7): a counting global allocator around the
+//! The per-tick paths allocate nothing (`docs/architecture.md`, "Model and scratch"): a counting global allocator around the
 //! single-configuration kinematics (FK, frame → q, Jacobians, damped pseudo-inverse) and around
 //! [`TaskSpaceController::update`] for both models and both tasks, in steady state and while the
 //! pressure and slew limits are active. Counting is per thread, so the tests may run in parallel.

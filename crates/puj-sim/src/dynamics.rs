@@ -630,7 +630,7 @@ mod tests {
     }
 }
 
-/// Long-run stability at the automatic substep (DESIGN.md §5, `sim.damping_ratio` 0 and
+/// Long-run stability at the automatic substep (`docs/math.md`, "The simulator"; `sim.damping_ratio` 0 and
 /// 0.05): the paper arm under gravity with a 0.5 kg tip mass, released from a perturbed static
 /// bend, then driven through pressure ramps (a control loop's 1 kBd updates, 0.25 s ramps
 /// between bend sets incl. single chambers at max and the minimum, 0.5 s holds). Returns the

@@ -1,4 +1,4 @@
-//! A Cosserat-rod simulator of a multi-segment pneumatic soft arm (DESIGN.md §5): the ground
+//! A Cosserat-rod simulator of a multi-segment pneumatic soft arm (`docs/math.md`, "The simulator"): the ground
 //! truth of the model study and the plant of closed-loop tests.
 //!
 //! * [`rod`]: the immutable model ([`RodModel`], [`Section`]) and the material and actuation
@@ -11,7 +11,7 @@
 //!
 //! Frames: the base `{S0}` is the identity, the undeformed arm runs along +z, gravity defaults
 //! to `(0, 0, 9.81)` m/s² (the arm hangs). Loads are dead loads in the base frame. Pressures are
-//! `(n, 4)` gauge pressures (Pa) in the chamber order of DESIGN.md §4.7.
+//! `(n, 4)` gauge pressures (Pa) in the chamber order of `docs/conventions.md` ("Chambers").
 //!
 //! ```
 //! use puj_core::Config;

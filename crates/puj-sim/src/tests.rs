@@ -1,4 +1,4 @@
-//! Validation of the simulator against analytic solutions (DESIGN.md §5). Every expected value
+//! Validation of the simulator against analytic solutions (`docs/math.md`, "The simulator"). Every expected value
 //! is computed here from closed-form formulas, never from the simulator's own output.
 
 use std::f64::consts::PI;

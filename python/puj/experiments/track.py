@@ -32,7 +32,8 @@ def star_components(count: int, outer: float, inner: float) -> F64:
     u = 0.5 - 0.5 * np.cos(np.pi * (s - edge))  # smooth start and stop on every edge
     x = vx[edge] + u * (vx[edge + 1] - vx[edge])
     y = vy[edge] + u * (vy[edge + 1] - vy[edge])
-    # A tip displacement along +x needs p_y > 0; along +y needs p_x < 0 (DESIGN.md §4.7).
+    # A tip displacement along +x needs p_y > 0; along +y needs p_x < 0 (docs/conventions.md,
+    # "Chambers").
     return np.stack([x, -y], axis=1)
 
 
