@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::section::Section;
 use crate::error::{Error, Result};
 
 /// `[safety]`: what the supervisor lets through to the valves, and when it holds or vents.
@@ -38,8 +39,23 @@ impl Default for SafetyConfig {
 }
 
 impl SafetyConfig {
-    /// Checks every value; `actuation_max_pa` is `actuation.max_pressure_pa`.
-    pub fn validate(&self, actuation_max_pa: f64) -> Result<()> {
+    /// Checks the keys that depend on another section: `actuation_max_pa` is
+    /// `actuation.max_pressure_pa`.
+    pub fn validate_against(&self, actuation_max_pa: f64) -> Result<()> {
+        if let Some(p) = self.max_pressure_pa {
+            if !(p.is_finite() && p > 0.0 && p <= actuation_max_pa) {
+                return Err(Error::Config(format!(
+                    "safety.max_pressure_pa = {p} must be in (0, actuation.max_pressure_pa = \
+                     {actuation_max_pa}]"
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Section for SafetyConfig {
+    fn validate(&self, _segments: usize) -> Result<()> {
         let bad = |key: &str, v: f64, bound: &str| {
             Err(Error::Config(format!("safety.{key} = {v} must be {bound}")))
         };
@@ -54,15 +70,6 @@ impl SafetyConfig {
             return Err(Error::Config(
                 "safety.max_overrun_streak = 0 must be ≥ 1".to_owned(),
             ));
-        }
-        if let Some(p) = self.max_pressure_pa {
-            if !(p.is_finite() && p > 0.0 && p <= actuation_max_pa) {
-                return bad(
-                    "max_pressure_pa",
-                    p,
-                    &format!("in (0, actuation.max_pressure_pa = {actuation_max_pa}]"),
-                );
-            }
         }
         if let Some(r) = self.max_pressure_rate_pa_s {
             if !(r.is_finite() && r > 0.0) {
@@ -79,18 +86,19 @@ mod tests {
 
     #[test]
     fn defaults_are_valid_and_bounds_are_named() {
-        SafetyConfig::default().validate(2.5e5).unwrap();
+        SafetyConfig::default().validate(4).unwrap();
+        SafetyConfig::default().validate_against(2.5e5).unwrap();
         let c = SafetyConfig {
             max_pressure_pa: Some(3.0e5),
             ..SafetyConfig::default()
         };
-        let e = c.validate(2.5e5).unwrap_err().to_string();
+        let e = c.validate_against(2.5e5).unwrap_err().to_string();
         assert!(e.contains("safety.max_pressure_pa = 300000"), "{e}");
         let c = SafetyConfig {
             stale_after_periods: 0.5,
             ..SafetyConfig::default()
         };
-        let e = c.validate(2.5e5).unwrap_err().to_string();
+        let e = c.validate(4).unwrap_err().to_string();
         assert!(e.contains("safety.stale_after_periods = 0.5"), "{e}");
     }
 }
