@@ -15,6 +15,9 @@ pub enum Error {
     /// A device did not answer within its timeout (s).
     #[error("{device}: no answer within {timeout_s} s")]
     Timeout { device: String, timeout_s: f64 },
+    /// Writing or reading a recording failed; `path` names the file.
+    #[error("recording {path}: {message}")]
+    Recording { path: String, message: String },
     /// A Python source or sink raised (the bindings put the exception's text here).
     #[error("{role} raised: {message}")]
     Callback { role: &'static str, message: String },

@@ -7,7 +7,9 @@
 //! * [`measurement`]: [`Measurement`], what a motion-capture source reports per frame;
 //! * [`device`]: the [`Source`], [`Sink`] and [`Clock`] traits, a dummy of each, and
 //!   [`Shared`] (one device behind several roles, e.g. the simulated rig);
-//! * [`clock`]: the process-wide monotonic time base and the wall and manual clocks.
+//! * [`clock`]: the process-wide monotonic time base and the wall and manual clocks;
+//! * [`record`]: the MCAP recording of a run ([`record::Recorder`]) and its reader
+//!   ([`record::Recording`]).
 //!
 //! Times are seconds (f64) on one monotonic time base per run: [`clock::monotonic_s`] for real
 //! devices, simulated time for the simulated rig, recorded time on replay. Pressures are
@@ -17,6 +19,7 @@ pub mod clock;
 pub mod device;
 pub mod error;
 pub mod measurement;
+pub mod record;
 
 pub use clock::{Clock, ManualClock, WallClock};
 pub use device::{NullSink, ScriptedSource, Shared, Sink, Source};

@@ -1,0 +1,503 @@
+//! Tests of the recorder and reader: bit-exact round trips, the layout description against the
+//! bytes, files cut at every byte offset, and the flush interval on a real file.
+
+use super::*;
+use proptest::prelude::*;
+use proptest::test_runner::RngSeed;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+const CONFIG: &str = "# a config\n[arm]\nn = 4 # µ → ü\n";
+
+/// Every value of a record as bit patterns, in a traversal of its own (not the encoder's):
+/// equal flattenings mean equal records, NaN payloads and signed zeros included.
+fn flatten(r: &TickRecord) -> Vec<u64> {
+    let mut v = vec![r.tick, r.now_s.to_bits(), r.dt_s.to_bits(), r.lateness_s.to_bits()];
+    let m = &r.measurement;
+    v.push(m.stamp_s.to_bits());
+    match m.device_stamp_s {
+        Some(s) => v.extend([1, s.to_bits()]),
+        None => v.push(0),
+    }
+    v.push(m.seq);
+    let pose = |v: &mut Vec<u64>, p: &Pose| {
+        v.extend(p.rotation.matrix().iter().map(|x| x.to_bits()));
+        v.extend(p.translation.vector.iter().map(|x| x.to_bits()));
+    };
+    v.push(m.frames.len() as u64);
+    m.frames.iter().for_each(|p| pose(&mut v, p));
+    v.extend(m.valid.iter().map(|b| *b as u64));
+    v.push(r.fresh as u64);
+    pose(&mut v, &r.target);
+    v.push(r.target_is_pose as u64);
+    match r.target_velocity {
+        Some(t) => {
+            v.push(1);
+            v.extend(t.iter().map(|x| x.to_bits()))
+        }
+        None => v.push(0),
+    }
+    v.push(r.controller_ran as u64);
+    v.push(r.command.len() as u64);
+    for c in r.command_raw.iter().chain(&r.command) {
+        v.extend(c.iter().map(|x| x.to_bits()));
+    }
+    v.push(r.safety_state as u64);
+    let s = &r.step;
+    v.extend([
+        s.position_error_m.to_bits(),
+        s.orientation_error_rad.to_bits(),
+        s.damping.to_bits(),
+        s.pressure_limited as u64,
+        s.rate_limited as u64,
+    ]);
+    v.extend(r.timings_ns.iter().map(|t| *t as u64));
+    match &r.truth {
+        Some(t) => {
+            v.push(t.len() as u64 + 1);
+            t.iter().for_each(|p| pose(&mut v, p));
+        }
+        None => v.push(0),
+    }
+    v
+}
+
+fn temp_path(name: &str) -> std::path::PathBuf {
+    static COUNT: AtomicUsize = AtomicUsize::new(0);
+    let k = COUNT.fetch_add(1, Ordering::Relaxed);
+    std::env::temp_dir().join(format!("puj-record-{}-{k}-{name}", std::process::id()))
+}
+
+fn bits() -> impl Strategy<Value = f64> {
+    any::<u64>().prop_map(f64::from_bits)
+}
+
+fn pose() -> impl Strategy<Value = Pose> {
+    proptest::collection::vec(bits(), 12).prop_map(|m| {
+        Pose::from_parts(
+            Translation3::from(Vector3::new(m[9], m[10], m[11])),
+            Rotation3::from_matrix_unchecked(Matrix3::from_column_slice(&m[..9])),
+        )
+    })
+}
+
+fn tick_record(n: usize, truth: bool) -> impl Strategy<Value = TickRecord> {
+    let measurement = (
+        bits(),
+        proptest::option::of(bits()),
+        any::<u64>(),
+        proptest::collection::vec(pose(), n + 1),
+        proptest::collection::vec(any::<bool>(), n + 1),
+    )
+        .prop_map(|(stamp_s, device_stamp_s, seq, frames, valid)| Measurement {
+            stamp_s,
+            device_stamp_s,
+            seq,
+            frames,
+            valid,
+        });
+    let command = || proptest::collection::vec(proptest::array::uniform4(bits()), n);
+    let step = (bits(), bits(), bits(), any::<bool>(), any::<bool>()).prop_map(|s| StepInfo {
+        position_error_m: s.0,
+        orientation_error_rad: s.1,
+        damping: s.2,
+        pressure_limited: s.3,
+        rate_limited: s.4,
+    });
+    let truth_strategy = if truth {
+        proptest::option::of(proptest::collection::vec(pose(), n + 1)).boxed()
+    } else {
+        Just(None).boxed()
+    };
+    (
+        (any::<u64>(), bits(), bits(), bits(), any::<bool>(), measurement),
+        (
+            pose(),
+            any::<bool>(),
+            proptest::option::of(proptest::array::uniform6(bits())),
+            any::<bool>(),
+            command(),
+            command(),
+        ),
+        (0u8..4, step, proptest::array::uniform6(any::<u32>()), truth_strategy),
+    )
+        .prop_map(|(a, b, c)| TickRecord {
+            tick: a.0,
+            now_s: a.1,
+            dt_s: a.2,
+            lateness_s: a.3,
+            fresh: a.4,
+            measurement: a.5,
+            target: b.0,
+            target_is_pose: b.1,
+            target_velocity: b.2,
+            controller_ran: b.3,
+            command_raw: b.4,
+            command: b.5,
+            safety_state: c.0,
+            step: c.1,
+            timings_ns: c.2,
+            truth: c.3,
+        })
+}
+
+fn case() -> impl Strategy<Value = (usize, bool, Vec<TickRecord>, Vec<EventRecord>)> {
+    (1usize..=5, any::<bool>()).prop_flat_map(|(n, truth)| {
+        let event = (any::<u64>(), bits(), any::<u8>(), any::<u8>(), ".{0,40}").prop_map(
+            |(tick, now_s, from, to, cause)| EventRecord {
+                tick,
+                now_s,
+                from,
+                to,
+                cause,
+            },
+        );
+        (
+            Just(n),
+            Just(truth),
+            proptest::collection::vec(tick_record(n, truth), 0..12),
+            proptest::collection::vec(event, 0..4),
+        )
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: 64,
+        rng_seed: RngSeed::Fixed(8),
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    })]
+
+    /// Random records (floats from random bits: NaN payloads, ±0, ±inf, subnormals) and
+    /// events come back bit for bit, in order, with explicit flushes between some of them.
+    #[test]
+    fn random_records_round_trip_bit_exact((n, truth, ticks, events) in case()) {
+        let options = RecorderOptions { truth, ..RecorderOptions::default() };
+        let mut rec = Recorder::new(Vec::new(), n, CONFIG, options).unwrap();
+        for (i, t) in ticks.iter().enumerate() {
+            rec.record_tick(t).unwrap();
+            if let Some(e) = events.get(i) {
+                rec.record_event(e).unwrap();
+            }
+            if i % 5 == 4 {
+                rec.flush().unwrap();
+            }
+        }
+        for e in events.iter().skip(ticks.len()) {
+            rec.record_event(e).unwrap();
+        }
+        let bytes = rec.finish().unwrap();
+        let back = Recording::from_bytes(&bytes).unwrap();
+        prop_assert!(back.complete, "{:?}", back.stop_reason);
+        prop_assert_eq!(back.n_segments, n);
+        prop_assert_eq!(back.has_truth(), truth);
+        prop_assert_eq!(&back.config_text, CONFIG);
+        prop_assert_eq!(back.len(), ticks.len());
+        let mut out = TickRecord::new(n, truth);
+        for (i, t) in ticks.iter().enumerate() {
+            back.tick_into(i, &mut out);
+            prop_assert_eq!(flatten(&out), flatten(t), "tick {}", i);
+        }
+        prop_assert_eq!(back.events.len(), events.len());
+        for (a, b) in back.events.iter().zip(&events) {
+            prop_assert_eq!((a.tick, a.now_s.to_bits(), a.from, a.to, &a.cause),
+                            (b.tick, b.now_s.to_bits(), b.from, b.to, &b.cause));
+        }
+    }
+}
+
+/// The layout description (the schema's JSON) locates every value: reading each field at its
+/// stated offset, dtype and shape gives the record's values.
+#[test]
+fn layout_json_locates_every_value() {
+    for (n, truth) in [(1, false), (4, true), (3, false)] {
+        let layout = TickLayout::new(n, truth);
+        let json: serde_json::Value = serde_json::from_str(&layout.to_json()).unwrap();
+        assert_eq!(json["size"].as_u64().unwrap() as usize, layout.size);
+        assert_eq!(layout.size % 8, 0);
+        let mut rec = Recorder::new(Vec::new(), n, CONFIG, RecorderOptions {
+            truth,
+            ..Default::default()
+        })
+        .unwrap();
+        let mut ticks = Vec::new();
+        for i in 0..40 {
+            let t = synthetic_tick(n, truth, 99, i);
+            rec.record_tick(&t).unwrap();
+            ticks.push(t);
+        }
+        let back = Recording::from_bytes(&rec.finish().unwrap()).unwrap();
+        let mut covered = vec![false; layout.size];
+        for (i, t) in ticks.iter().enumerate() {
+            let raw = back.raw_tick(i);
+            let field = |name: &str| -> Vec<u64> {
+                let f = json["fields"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .find(|f| f["name"] == name)
+                    .unwrap_or_else(|| panic!("no field {name}"));
+                let count: u64 = f["shape"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap()).product();
+                let size = match f["dtype"].as_str().unwrap() {
+                    "<f8" | "<u8" => 8,
+                    "<u4" => 4,
+                    "u1" => 1,
+                    d => panic!("dtype {d}"),
+                };
+                let off = f["offset"].as_u64().unwrap() as usize;
+                (0..count as usize)
+                    .map(|k| {
+                        let b = &raw[off + k * size..off + (k + 1) * size];
+                        let mut w = [0u8; 8];
+                        w[..size].copy_from_slice(b);
+                        u64::from_le_bytes(w)
+                    })
+                    .collect()
+            };
+            let pose_rows = |p: &Pose| -> Vec<u64> {
+                let r = p.rotation.matrix();
+                let t = p.translation.vector;
+                (0..3)
+                    .flat_map(|i| [r[(i, 0)], r[(i, 1)], r[(i, 2)], t[i]])
+                    .map(f64::to_bits)
+                    .collect()
+            };
+            let m = &t.measurement;
+            assert_eq!(field("version"), [LAYOUT_VERSION as u64]);
+            assert_eq!(field("n_segments"), [n as u64]);
+            assert_eq!(field("tick"), [t.tick]);
+            assert_eq!(field("now_s"), [t.now_s.to_bits()]);
+            assert_eq!(field("dt_s"), [t.dt_s.to_bits()]);
+            assert_eq!(field("lateness_s"), [t.lateness_s.to_bits()]);
+            assert_eq!(field("stamp_s"), [m.stamp_s.to_bits()]);
+            assert_eq!(field("has_device_stamp"), [m.device_stamp_s.is_some() as u64]);
+            if let Some(s) = m.device_stamp_s {
+                assert_eq!(field("device_stamp_s"), [s.to_bits()]);
+            }
+            assert_eq!(field("seq"), [m.seq]);
+            assert_eq!(field("frames"), m.frames.iter().flat_map(pose_rows).collect::<Vec<_>>());
+            assert_eq!(field("valid"), m.valid.iter().map(|v| *v as u64).collect::<Vec<_>>());
+            assert_eq!(field("target"), pose_rows(&t.target));
+            assert_eq!(field("has_target_velocity"), [t.target_velocity.is_some() as u64]);
+            if let Some(v) = t.target_velocity {
+                assert_eq!(field("target_velocity"), v.map(f64::to_bits));
+            }
+            let cmd = |c: &[[f64; 4]]| c.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(field("command_raw"), cmd(&t.command_raw));
+            assert_eq!(field("command"), cmd(&t.command));
+            assert_eq!(field("position_error_m"), [t.step.position_error_m.to_bits()]);
+            assert_eq!(field("orientation_error_rad"), [t.step.orientation_error_rad.to_bits()]);
+            assert_eq!(field("damping"), [t.step.damping.to_bits()]);
+            assert_eq!(field("pressure_limited"), [t.step.pressure_limited as u64]);
+            assert_eq!(field("rate_limited"), [t.step.rate_limited as u64]);
+            assert_eq!(field("timings_ns"), t.timings_ns.map(u64::from));
+            assert_eq!(field("safety_state"), [t.safety_state as u64]);
+            assert_eq!(field("fresh"), [t.fresh as u64]);
+            assert_eq!(field("target_is_pose"), [t.target_is_pose as u64]);
+            assert_eq!(field("controller_ran"), [t.controller_ran as u64]);
+            assert_eq!(field("has_truth"), [t.truth.is_some() as u64]);
+            if let Some(tr) = &t.truth {
+                assert_eq!(field("truth"), tr.iter().flat_map(pose_rows).collect::<Vec<_>>());
+            }
+            assert_eq!(flatten(&back.tick(i)), flatten(t));
+        }
+        // The fields tile the message without overlap up to the padding.
+        for f in &layout.fields {
+            let item = if f.dtype == "u1" { 1 } else if f.dtype == "<u4" { 4 } else { 8 };
+            let len = item * f.shape.iter().product::<usize>();
+            for c in &mut covered[f.offset..f.offset + len] {
+                assert!(!*c, "{} overlaps", f.name);
+                *c = true;
+            }
+        }
+        let used = covered.iter().rposition(|c| *c).unwrap() + 1;
+        assert!(covered[..used].iter().all(|c| *c));
+        assert!(layout.size - used < 8);
+    }
+}
+
+/// The MCAP records of a file, parsed by hand from the spec (magic, then `opcode u8, length
+/// u64, body`): for each chunk its end offset and the number of tick and event messages in it.
+fn chunks_by_hand(bytes: &[u8]) -> (usize, Vec<(usize, usize, usize)>) {
+    let u64_at = |b: &[u8], at: usize| u64::from_le_bytes(b[at..at + 8].try_into().unwrap());
+    let u16_at = |b: &[u8], at: usize| u16::from_le_bytes(b[at..at + 2].try_into().unwrap());
+    let u32_at = |b: &[u8], at: usize| u32::from_le_bytes(b[at..at + 4].try_into().unwrap());
+    assert_eq!(&bytes[..8], b"\x89MCAP0\r\n");
+    let mut pos = 8;
+    let mut metadata_end = 0;
+    let mut chunks = Vec::new();
+    let mut topics: BTreeMap<u16, String> = BTreeMap::new();
+    while pos + 9 <= bytes.len() {
+        let (op, len) = (bytes[pos], u64_at(bytes, pos + 1) as usize);
+        let body = &bytes[pos + 9..pos + 9 + len];
+        let end = pos + 9 + len;
+        match op {
+            0x0C => metadata_end = end,
+            0x06 => {
+                // Chunk: start, end, uncompressed size, crc u32, compression string, records
+                // length u64, records.
+                let clen = u32_at(body, 28) as usize;
+                assert_eq!(clen, 0, "uncompressed chunks");
+                let mut p = 32 + 8;
+                let (mut ticks, mut events) = (0, 0);
+                while p < body.len() {
+                    let (iop, ilen) = (body[p], u64_at(body, p + 1) as usize);
+                    let ib = &body[p + 9..p + 9 + ilen];
+                    if iop == 0x04 {
+                        let tlen = u32_at(ib, 4) as usize;
+                        let topic = std::str::from_utf8(&ib[8..8 + tlen]).unwrap();
+                        topics.insert(u16_at(ib, 0), topic.to_owned());
+                    }
+                    if iop == 0x05 {
+                        match topics[&u16_at(ib, 0)].as_str() {
+                            TICK_TOPIC => ticks += 1,
+                            EVENT_TOPIC => events += 1,
+                            t => panic!("topic {t}"),
+                        }
+                    }
+                    p += 9 + ilen;
+                }
+                chunks.push((end, ticks, events));
+            }
+            0x0F => break, // data end
+            _ => {}
+        }
+        pos = end;
+    }
+    (metadata_end, chunks)
+}
+
+/// A file cut at every byte offset reads back exactly the ticks and events of the chunks that
+/// end before the cut (never a part of a chunk), never panics, and is reported incomplete;
+/// before the header and the configuration it is an error naming the problem.
+#[test]
+fn cut_files_read_back_the_complete_chunks() {
+    let n = 1;
+    let mut rec = Recorder::new(Vec::new(), n, CONFIG, RecorderOptions::default()).unwrap();
+    let mut ticks = Vec::new();
+    for i in 0..14u64 {
+        let t = synthetic_tick(n, false, 5, i);
+        rec.record_tick(&t).unwrap();
+        if i % 7 == 3 {
+            rec.record_event(&synthetic_event(&t)).unwrap();
+        }
+        if i % 4 == 3 {
+            rec.flush().unwrap();
+        }
+        ticks.push(t);
+    }
+    let bytes = rec.finish().unwrap();
+    let (metadata_end, chunks) = chunks_by_hand(&bytes);
+    assert!(chunks.len() >= 4, "{chunks:?}");
+    assert_eq!(chunks.iter().map(|c| c.1).sum::<usize>(), ticks.len());
+    // Every offset before the header's end: an error, no panic.
+    for off in 0..metadata_end {
+        let e = Recording::from_bytes(&bytes[..off]).unwrap_err();
+        assert!(matches!(e, Error::Recording { .. }), "{e}");
+    }
+    // The last part: from the start of the third-last chunk to the end of the file.
+    let from = chunks[chunks.len() - 3].0;
+    for off in from..=bytes.len() {
+        let back = Recording::from_bytes(&bytes[..off]).unwrap();
+        let done: Vec<_> = chunks.iter().filter(|c| c.0 <= off).collect();
+        let want_ticks: usize = done.iter().map(|c| c.1).sum();
+        let want_events: usize = done.iter().map(|c| c.2).sum();
+        assert_eq!(back.len(), want_ticks, "cut at {off} of {}", bytes.len());
+        assert_eq!(back.events.len(), want_events, "cut at {off}");
+        for (i, t) in ticks.iter().take(want_ticks).enumerate() {
+            assert_eq!(flatten(&back.tick(i)), flatten(t));
+        }
+        assert_eq!(back.complete, off == bytes.len(), "cut at {off}");
+        assert_eq!(back.config_text, CONFIG);
+    }
+}
+
+/// A copy of the file taken while the recorder is still open holds every tick recorded at
+/// least one flush interval before the last record call began.
+#[test]
+fn flush_interval_bounds_what_a_kill_loses() {
+    let path = temp_path("flush.mcap");
+    let options = RecorderOptions::default();
+    let interval = Duration::from_secs_f64(options.flush_interval_s);
+    let mut rec = Recorder::create(&path, 2, CONFIG, options).unwrap();
+    let start = Instant::now();
+    let mut done_at = Vec::new();
+    let mut last_begin = start;
+    let mut i = 0;
+    while start.elapsed() < Duration::from_millis(250) {
+        last_begin = Instant::now();
+        rec.record_tick(&synthetic_tick(2, false, 1, i)).unwrap();
+        done_at.push(Instant::now());
+        i += 1;
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    let copy = std::fs::read(&path).unwrap();
+    let back = Recording::from_bytes(&copy).unwrap();
+    assert!(!back.complete);
+    let must = done_at
+        .iter()
+        .filter(|t| **t + interval <= last_begin)
+        .count();
+    assert!(must > 0);
+    assert!(back.len() >= must, "{} ticks in the copy, {must} due", back.len());
+    assert!(back.len() <= done_at.len());
+    for k in 0..back.len() {
+        assert_eq!(flatten(&back.tick(k)), flatten(&synthetic_tick(2, false, 1, k as u64)));
+    }
+    rec.finish().unwrap();
+    let back = Recording::open(&path).unwrap();
+    assert!(back.complete);
+    assert_eq!(back.len(), done_at.len());
+    std::fs::remove_file(&path).unwrap();
+}
+
+/// Records of the wrong shape are refused with the argument and sizes named.
+#[test]
+fn wrong_shapes_are_refused() {
+    let mut rec = Recorder::new(Vec::new(), 3, CONFIG, RecorderOptions::default()).unwrap();
+    let mut t = TickRecord::new(3, false);
+    rec.record_tick(&t).unwrap();
+    t.command.pop();
+    let e = rec.record_tick(&t).unwrap_err().to_string();
+    assert!(e.contains("command") && e.contains("expected 3") && e.contains('2'), "{e}");
+    let mut t = TickRecord::new(3, false);
+    t.measurement.valid.push(true);
+    let e = rec.record_tick(&t).unwrap_err().to_string();
+    assert!(e.contains("measurement.valid") && e.contains("expected 4"), "{e}");
+    let t = TickRecord::new(3, true);
+    let e = rec.record_tick(&t).unwrap_err().to_string();
+    assert!(e.contains("truth"), "{e}");
+    let e = Recorder::new(Vec::new(), 3, CONFIG, RecorderOptions {
+        flush_interval_s: 0.5,
+        ..Default::default()
+    })
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(e.contains("flush_interval_s") && e.contains("0.5"), "{e}");
+    let e = Recording::from_bytes(b"not an mcap file").unwrap_err().to_string();
+    assert!(e.contains("not a puj recording"), "{e}");
+    let e = Recording::open(temp_path("missing.mcap")).unwrap_err().to_string();
+    assert!(e.contains("missing.mcap"), "{e}");
+}
+
+/// A reused record decodes without allocating: its buffers keep their addresses.
+#[test]
+fn tick_into_reuses_the_buffers() {
+    let mut rec = Recorder::new(Vec::new(), 4, CONFIG, RecorderOptions {
+        truth: true,
+        ..Default::default()
+    })
+    .unwrap();
+    for i in 0..10 {
+        rec.record_tick(&synthetic_tick(4, true, 3, i)).unwrap();
+    }
+    let back = Recording::from_bytes(&rec.finish().unwrap()).unwrap();
+    let mut out = TickRecord::new(4, true);
+    let ptrs = (out.measurement.frames.as_ptr(), out.command.as_ptr());
+    for i in 0..back.len() {
+        back.tick_into(i, &mut out);
+        assert_eq!((out.measurement.frames.as_ptr(), out.command.as_ptr()), ptrs);
+    }
+    assert_eq!(back.ticks().count(), 10);
+}
