@@ -1,6 +1,7 @@
 """Type stubs of the compiled extension ``puj._core`` (checked by ``mypy.stubtest``)."""
 
 import os
+from collections.abc import Callable
 from typing import Literal, final, overload
 
 import numpy as np
@@ -249,3 +250,15 @@ class SoftArmSim:
     def clear_warm_start(self) -> None: ...
 
 # ---- end SoftArmSim ------------------------------------------------------------------------------
+
+def _write_test_recording(
+    path: str | os.PathLike[str],
+    n_ticks: int,
+    seed: int,
+    *,
+    n_segments: int = 4,
+    truth: bool = True,
+    period_s: float = 0.0,
+    config_text: str = "",
+    progress: Callable[[int], object] | None = None,
+) -> None: ...

@@ -212,15 +212,40 @@ impl TickLayout {
         add("n_segments", "<u4", vec![], "n");
         add("tick", "<u8", vec![], "index since the run started");
         add("now_s", "<f8", vec![], "s, tick start on the run's clock");
-        add("dt_s", "<f8", vec![], "s, measured period handed to the controller");
-        add("lateness_s", "<f8", vec![], "s, now_s minus the tick's deadline");
+        add(
+            "dt_s",
+            "<f8",
+            vec![],
+            "s, measured period handed to the controller",
+        );
+        add(
+            "lateness_s",
+            "<f8",
+            vec![],
+            "s, now_s minus the tick's deadline",
+        );
         add("stamp_s", "<f8", vec![], "s, local monotonic receive time");
-        add("device_stamp_s", "<f8", vec![], "s, device clock; NaN when absent");
+        add(
+            "device_stamp_s",
+            "<f8",
+            vec![],
+            "s, device clock; NaN when absent",
+        );
         add("seq", "<u8", vec![], "measurement sequence number");
         add("frames", "<f8", vec![n + 1, 3, 4], pose);
         add("target", "<f8", vec![3, 4], pose);
-        add("target_velocity", "<f8", vec![6], "[v; w] m/s, rad/s; NaN when absent");
-        add("command_raw", "<f8", vec![n, 4], "Pa, before the safety limits");
+        add(
+            "target_velocity",
+            "<f8",
+            vec![6],
+            "[v; w] m/s, rad/s; NaN when absent",
+        );
+        add(
+            "command_raw",
+            "<f8",
+            vec![n, 4],
+            "Pa, before the safety limits",
+        );
         add("command", "<f8", vec![n, 4], "Pa, written to the sink");
         add("position_error_m", "<f8", vec![], "m");
         add("orientation_error_rad", "<f8", vec![], "rad");
@@ -228,8 +253,18 @@ impl TickLayout {
         if truth {
             add("truth", "<f8", vec![n + 1, 3, 4], pose);
         }
-        add("timings_ns", "<u4", vec![6], "ns: read, check, update, limit, write, record");
-        add("safety_state", "u1", vec![], "0 run, 1 hold, 2 vented, 3 fault");
+        add(
+            "timings_ns",
+            "<u4",
+            vec![6],
+            "ns: read, check, update, limit, write, record",
+        );
+        add(
+            "safety_state",
+            "u1",
+            vec![],
+            "0 run, 1 hold, 2 vented, 3 fault",
+        );
         add("fresh", "u1", vec![], flag);
         add("target_is_pose", "u1", vec![], flag);
         add("has_target_velocity", "u1", vec![], flag);
@@ -518,10 +553,7 @@ fn decode_tick(layout: &TickLayout, buf: &[u8], out: &mut TickRecord) {
     if layout.truth && has_truth {
         let t = out.truth.get_or_insert_with(Vec::new);
         t.resize(n + 1, Pose::identity());
-        let mut r = Get {
-            buf,
-            pos: truth_at,
-        };
+        let mut r = Get { buf, pos: truth_at };
         for p in t.iter_mut() {
             *p = r.pose();
         }
@@ -716,7 +748,10 @@ impl<W: Write> Recorder<W> {
             ("n_segments".to_owned(), n_segments.to_string()),
             ("truth".to_owned(), options.truth.to_string()),
             ("tick_layout".to_owned(), layout_json.clone()),
-            ("puj_version".to_owned(), env!("CARGO_PKG_VERSION").to_owned()),
+            (
+                "puj_version".to_owned(),
+                env!("CARGO_PKG_VERSION").to_owned(),
+            ),
             ("tick_topic".to_owned(), TICK_TOPIC.to_owned()),
             ("event_topic".to_owned(), EVENT_TOPIC.to_owned()),
         ]);
@@ -736,13 +771,22 @@ impl<W: Write> Recorder<W> {
             .add_schema(TICK_SCHEMA, SCHEMA_ENCODING, layout_json.as_bytes())
             .map_err(e)?;
         let event_schema = writer
-            .add_schema(EVENT_SCHEMA, SCHEMA_ENCODING, event_layout_json().as_bytes())
+            .add_schema(
+                EVENT_SCHEMA,
+                SCHEMA_ENCODING,
+                event_layout_json().as_bytes(),
+            )
             .map_err(e)?;
         let tick_channel = writer
             .add_channel(tick_schema, TICK_TOPIC, MESSAGE_ENCODING, &BTreeMap::new())
             .map_err(e)?;
         let event_channel = writer
-            .add_channel(event_schema, EVENT_TOPIC, MESSAGE_ENCODING, &BTreeMap::new())
+            .add_channel(
+                event_schema,
+                EVENT_TOPIC,
+                MESSAGE_ENCODING,
+                &BTreeMap::new(),
+            )
             .map_err(e)?;
         // Schemas and channels go out with the first chunk, so the file is readable from here.
         writer.flush().map_err(e)?;
@@ -821,9 +865,7 @@ impl<W: Write> Recorder<W> {
 
     /// Closes the open chunk, writes it and flushes the file to the OS.
     pub fn flush(&mut self) -> Result<()> {
-        self.writer
-            .flush()
-            .map_err(|e| mcap_error(&self.path, e))?;
+        self.writer.flush().map_err(|e| mcap_error(&self.path, e))?;
         self.last_flush = Instant::now();
         self.unflushed = false;
         Ok(())

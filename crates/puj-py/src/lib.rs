@@ -9,6 +9,7 @@ mod control;
 mod convert;
 mod linalg;
 mod pcc;
+mod record;
 mod sim;
 
 #[pymodule]
@@ -28,5 +29,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(pcc::pcc_to_puj, m)?)?;
     m.add_function(wrap_pyfunction!(linalg::pinv, m)?)?;
     sim::register(m)?;
+    record::register(m)?;
     Ok(())
 }

@@ -11,7 +11,12 @@ const CONFIG: &str = "# a config\n[arm]\nn = 4 # µ → ü\n";
 /// Every value of a record as bit patterns, in a traversal of its own (not the encoder's):
 /// equal flattenings mean equal records, NaN payloads and signed zeros included.
 fn flatten(r: &TickRecord) -> Vec<u64> {
-    let mut v = vec![r.tick, r.now_s.to_bits(), r.dt_s.to_bits(), r.lateness_s.to_bits()];
+    let mut v = vec![
+        r.tick,
+        r.now_s.to_bits(),
+        r.dt_s.to_bits(),
+        r.lateness_s.to_bits(),
+    ];
     let m = &r.measurement;
     v.push(m.stamp_s.to_bits());
     match m.device_stamp_s {
@@ -88,13 +93,15 @@ fn tick_record(n: usize, truth: bool) -> impl Strategy<Value = TickRecord> {
         proptest::collection::vec(pose(), n + 1),
         proptest::collection::vec(any::<bool>(), n + 1),
     )
-        .prop_map(|(stamp_s, device_stamp_s, seq, frames, valid)| Measurement {
-            stamp_s,
-            device_stamp_s,
-            seq,
-            frames,
-            valid,
-        });
+        .prop_map(
+            |(stamp_s, device_stamp_s, seq, frames, valid)| Measurement {
+                stamp_s,
+                device_stamp_s,
+                seq,
+                frames,
+                valid,
+            },
+        );
     let command = || proptest::collection::vec(proptest::array::uniform4(bits()), n);
     let step = (bits(), bits(), bits(), any::<bool>(), any::<bool>()).prop_map(|s| StepInfo {
         position_error_m: s.0,
@@ -109,7 +116,14 @@ fn tick_record(n: usize, truth: bool) -> impl Strategy<Value = TickRecord> {
         Just(None).boxed()
     };
     (
-        (any::<u64>(), bits(), bits(), bits(), any::<bool>(), measurement),
+        (
+            any::<u64>(),
+            bits(),
+            bits(),
+            bits(),
+            any::<bool>(),
+            measurement,
+        ),
         (
             pose(),
             any::<bool>(),
@@ -118,7 +132,12 @@ fn tick_record(n: usize, truth: bool) -> impl Strategy<Value = TickRecord> {
             command(),
             command(),
         ),
-        (0u8..4, step, proptest::array::uniform6(any::<u32>()), truth_strategy),
+        (
+            0u8..4,
+            step,
+            proptest::array::uniform6(any::<u32>()),
+            truth_strategy,
+        ),
     )
         .prop_map(|(a, b, c)| TickRecord {
             tick: a.0,
@@ -215,10 +234,15 @@ fn layout_json_locates_every_value() {
         let json: serde_json::Value = serde_json::from_str(&layout.to_json()).unwrap();
         assert_eq!(json["size"].as_u64().unwrap() as usize, layout.size);
         assert_eq!(layout.size % 8, 0);
-        let mut rec = Recorder::new(Vec::new(), n, CONFIG, RecorderOptions {
-            truth,
-            ..Default::default()
-        })
+        let mut rec = Recorder::new(
+            Vec::new(),
+            n,
+            CONFIG,
+            RecorderOptions {
+                truth,
+                ..Default::default()
+            },
+        )
         .unwrap();
         let mut ticks = Vec::new();
         for i in 0..40 {
@@ -237,7 +261,12 @@ fn layout_json_locates_every_value() {
                     .iter()
                     .find(|f| f["name"] == name)
                     .unwrap_or_else(|| panic!("no field {name}"));
-                let count: u64 = f["shape"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap()).product();
+                let count: u64 = f["shape"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|d| d.as_u64().unwrap())
+                    .product();
                 let size = match f["dtype"].as_str().unwrap() {
                     "<f8" | "<u8" => 8,
                     "<u4" => 4,
@@ -270,23 +299,41 @@ fn layout_json_locates_every_value() {
             assert_eq!(field("dt_s"), [t.dt_s.to_bits()]);
             assert_eq!(field("lateness_s"), [t.lateness_s.to_bits()]);
             assert_eq!(field("stamp_s"), [m.stamp_s.to_bits()]);
-            assert_eq!(field("has_device_stamp"), [m.device_stamp_s.is_some() as u64]);
+            assert_eq!(
+                field("has_device_stamp"),
+                [m.device_stamp_s.is_some() as u64]
+            );
             if let Some(s) = m.device_stamp_s {
                 assert_eq!(field("device_stamp_s"), [s.to_bits()]);
             }
             assert_eq!(field("seq"), [m.seq]);
-            assert_eq!(field("frames"), m.frames.iter().flat_map(pose_rows).collect::<Vec<_>>());
-            assert_eq!(field("valid"), m.valid.iter().map(|v| *v as u64).collect::<Vec<_>>());
+            assert_eq!(
+                field("frames"),
+                m.frames.iter().flat_map(pose_rows).collect::<Vec<_>>()
+            );
+            assert_eq!(
+                field("valid"),
+                m.valid.iter().map(|v| *v as u64).collect::<Vec<_>>()
+            );
             assert_eq!(field("target"), pose_rows(&t.target));
-            assert_eq!(field("has_target_velocity"), [t.target_velocity.is_some() as u64]);
+            assert_eq!(
+                field("has_target_velocity"),
+                [t.target_velocity.is_some() as u64]
+            );
             if let Some(v) = t.target_velocity {
                 assert_eq!(field("target_velocity"), v.map(f64::to_bits));
             }
             let cmd = |c: &[[f64; 4]]| c.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(field("command_raw"), cmd(&t.command_raw));
             assert_eq!(field("command"), cmd(&t.command));
-            assert_eq!(field("position_error_m"), [t.step.position_error_m.to_bits()]);
-            assert_eq!(field("orientation_error_rad"), [t.step.orientation_error_rad.to_bits()]);
+            assert_eq!(
+                field("position_error_m"),
+                [t.step.position_error_m.to_bits()]
+            );
+            assert_eq!(
+                field("orientation_error_rad"),
+                [t.step.orientation_error_rad.to_bits()]
+            );
             assert_eq!(field("damping"), [t.step.damping.to_bits()]);
             assert_eq!(field("pressure_limited"), [t.step.pressure_limited as u64]);
             assert_eq!(field("rate_limited"), [t.step.rate_limited as u64]);
@@ -297,13 +344,22 @@ fn layout_json_locates_every_value() {
             assert_eq!(field("controller_ran"), [t.controller_ran as u64]);
             assert_eq!(field("has_truth"), [t.truth.is_some() as u64]);
             if let Some(tr) = &t.truth {
-                assert_eq!(field("truth"), tr.iter().flat_map(pose_rows).collect::<Vec<_>>());
+                assert_eq!(
+                    field("truth"),
+                    tr.iter().flat_map(pose_rows).collect::<Vec<_>>()
+                );
             }
             assert_eq!(flatten(&back.tick(i)), flatten(t));
         }
         // The fields tile the message without overlap up to the padding.
         for f in &layout.fields {
-            let item = if f.dtype == "u1" { 1 } else if f.dtype == "<u4" { 4 } else { 8 };
+            let item = if f.dtype == "u1" {
+                1
+            } else if f.dtype == "<u4" {
+                4
+            } else {
+                8
+            };
             let len = item * f.shape.iter().product::<usize>();
             for c in &mut covered[f.offset..f.offset + len] {
                 assert!(!*c, "{} overlaps", f.name);
@@ -439,10 +495,17 @@ fn flush_interval_bounds_what_a_kill_loses() {
         .filter(|t| **t + interval <= last_begin)
         .count();
     assert!(must > 0);
-    assert!(back.len() >= must, "{} ticks in the copy, {must} due", back.len());
+    assert!(
+        back.len() >= must,
+        "{} ticks in the copy, {must} due",
+        back.len()
+    );
     assert!(back.len() <= done_at.len());
     for k in 0..back.len() {
-        assert_eq!(flatten(&back.tick(k)), flatten(&synthetic_tick(2, false, 1, k as u64)));
+        assert_eq!(
+            flatten(&back.tick(k)),
+            flatten(&synthetic_tick(2, false, 1, k as u64))
+        );
     }
     rec.finish().unwrap();
     let back = Recording::open(&path).unwrap();
@@ -459,35 +522,55 @@ fn wrong_shapes_are_refused() {
     rec.record_tick(&t).unwrap();
     t.command.pop();
     let e = rec.record_tick(&t).unwrap_err().to_string();
-    assert!(e.contains("command") && e.contains("expected 3") && e.contains('2'), "{e}");
+    assert!(
+        e.contains("command") && e.contains("expected 3") && e.contains('2'),
+        "{e}"
+    );
     let mut t = TickRecord::new(3, false);
     t.measurement.valid.push(true);
     let e = rec.record_tick(&t).unwrap_err().to_string();
-    assert!(e.contains("measurement.valid") && e.contains("expected 4"), "{e}");
+    assert!(
+        e.contains("measurement.valid") && e.contains("expected 4"),
+        "{e}"
+    );
     let t = TickRecord::new(3, true);
     let e = rec.record_tick(&t).unwrap_err().to_string();
     assert!(e.contains("truth"), "{e}");
-    let e = Recorder::new(Vec::new(), 3, CONFIG, RecorderOptions {
-        flush_interval_s: 0.5,
-        ..Default::default()
-    })
+    let e = Recorder::new(
+        Vec::new(),
+        3,
+        CONFIG,
+        RecorderOptions {
+            flush_interval_s: 0.5,
+            ..Default::default()
+        },
+    )
     .err()
     .unwrap()
     .to_string();
     assert!(e.contains("flush_interval_s") && e.contains("0.5"), "{e}");
-    let e = Recording::from_bytes(b"not an mcap file").unwrap_err().to_string();
+    let e = Recording::from_bytes(b"not an mcap file")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("not a puj recording"), "{e}");
-    let e = Recording::open(temp_path("missing.mcap")).unwrap_err().to_string();
+    let e = Recording::open(temp_path("missing.mcap"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("missing.mcap"), "{e}");
 }
 
 /// A reused record decodes without allocating: its buffers keep their addresses.
 #[test]
 fn tick_into_reuses_the_buffers() {
-    let mut rec = Recorder::new(Vec::new(), 4, CONFIG, RecorderOptions {
-        truth: true,
-        ..Default::default()
-    })
+    let mut rec = Recorder::new(
+        Vec::new(),
+        4,
+        CONFIG,
+        RecorderOptions {
+            truth: true,
+            ..Default::default()
+        },
+    )
     .unwrap();
     for i in 0..10 {
         rec.record_tick(&synthetic_tick(4, true, 3, i)).unwrap();
@@ -497,7 +580,62 @@ fn tick_into_reuses_the_buffers() {
     let ptrs = (out.measurement.frames.as_ptr(), out.command.as_ptr());
     for i in 0..back.len() {
         back.tick_into(i, &mut out);
-        assert_eq!((out.measurement.frames.as_ptr(), out.command.as_ptr()), ptrs);
+        assert_eq!(
+            (out.measurement.frames.as_ptr(), out.command.as_ptr()),
+            ptrs
+        );
     }
     assert_eq!(back.ticks().count(), 10);
+}
+
+/// The layout is the table of `docs/recording.md`.
+#[test]
+fn layout_matches_the_documented_table() {
+    for n in 1..7 {
+        for truth in [false, true] {
+            let l = TickLayout::new(n, truth);
+            let f = n + 1;
+            let t = if truth { 96 * f } else { 0 };
+            let b = 96 * f + 64 * n + t;
+            let off = |name: &str| l.fields.iter().find(|x| x.name == name).map(|x| x.offset);
+            let expected = [
+                ("version", 0),
+                ("n_segments", 4),
+                ("tick", 8),
+                ("now_s", 16),
+                ("dt_s", 24),
+                ("lateness_s", 32),
+                ("stamp_s", 40),
+                ("device_stamp_s", 48),
+                ("seq", 56),
+                ("frames", 64),
+                ("target", 64 + 96 * f),
+                ("target_velocity", 160 + 96 * f),
+                ("command_raw", 208 + 96 * f),
+                ("command", 208 + 96 * f + 32 * n),
+                ("position_error_m", 208 + 96 * f + 64 * n),
+                ("orientation_error_rad", 216 + 96 * f + 64 * n),
+                ("damping", 224 + 96 * f + 64 * n),
+                ("timings_ns", 232 + b),
+                ("safety_state", 256 + b),
+                ("fresh", 257 + b),
+                ("target_is_pose", 258 + b),
+                ("has_target_velocity", 259 + b),
+                ("controller_ran", 260 + b),
+                ("has_device_stamp", 261 + b),
+                ("pressure_limited", 262 + b),
+                ("rate_limited", 263 + b),
+                ("has_truth", 264 + b),
+                ("valid", 265 + b),
+            ];
+            for (name, o) in expected {
+                assert_eq!(off(name), Some(o), "{name}, n = {n}, truth = {truth}");
+            }
+            assert_eq!(off("truth"), truth.then_some(232 + 96 * f + 64 * n));
+            assert_eq!(l.fields.len(), expected.len() + truth as usize);
+            assert_eq!(l.size, (265 + b + f).div_ceil(8) * 8);
+        }
+    }
+    assert_eq!(TickLayout::new(4, false).size, 1008);
+    assert_eq!(TickLayout::new(4, true).size, 1488);
 }

@@ -1,0 +1,68 @@
+//! Criterion bench of recording one control tick (n = 4, with true frames: the simulated rig's
+//! record, about 1.5 KB) beside a same-run baseline, a `memcpy` of the same number of bytes.
+//! Ticks are flushed every 50 records, as at 1 kHz with the default 50 ms flush interval, so the
+//! per-tick time includes its share of closing and writing chunks.
+//!
+//! ```text
+//! cargo bench -p puj-io --bench record -- --warm-up-time 1 --measurement-time 3
+//! ```
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use puj_io::record::{Recorder, RecorderOptions, synthetic_tick};
+
+const N: usize = 4;
+const FLUSH_EVERY: u64 = 50;
+
+fn options() -> RecorderOptions {
+    RecorderOptions {
+        truth: true,
+        ..RecorderOptions::default()
+    }
+}
+
+fn record(c: &mut Criterion) {
+    let mut tick = synthetic_tick(N, true, 1, 0);
+    if tick.truth.is_none() {
+        tick.truth = Some(tick.measurement.frames.clone());
+    }
+    let size = puj_io::record::TickLayout::new(N, true).size;
+
+    let src = vec![0x5Au8; size];
+    let mut dst = vec![0u8; size];
+    c.bench_function("record/memcpy_baseline", |b| {
+        b.iter(|| {
+            dst.copy_from_slice(black_box(&src));
+            black_box(&mut dst);
+        })
+    });
+
+    let mut rec = Recorder::new(std::io::sink(), N, "", options()).unwrap();
+    let mut i = 0u64;
+    c.bench_function("record/tick_to_sink", |b| {
+        b.iter(|| {
+            tick.tick = i;
+            rec.record_tick(black_box(&tick)).unwrap();
+            i += 1;
+            if i % FLUSH_EVERY == 0 {
+                rec.flush().unwrap();
+            }
+        })
+    });
+
+    let mut rec = Recorder::create("/dev/null", N, "", options()).unwrap();
+    c.bench_function("record/tick_to_file_dev_null", |b| {
+        b.iter(|| {
+            tick.tick = i;
+            rec.record_tick(black_box(&tick)).unwrap();
+            i += 1;
+            if i % FLUSH_EVERY == 0 {
+                rec.flush().unwrap();
+            }
+        })
+    });
+}
+
+criterion_group!(benches, record);
+criterion_main!(benches);

@@ -1,0 +1,207 @@
+"""The recording format from Python: files written by the Rust recorder, read by the pure-Python
+reader ``puj.recording`` (the ``mcap`` package's non-seeking reader and numpy), checked value for
+value (bit for bit) against the synthetic generator re-implemented here from its documentation;
+files cut anywhere and a writer killed with SIGKILL."""
+
+import math
+import signal
+import struct
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from puj import _core
+from puj.recording import read
+
+MASK = (1 << 64) - 1
+CONFIG = "# config text\n[arm]\nn = 4 # µ → ü\n"
+
+
+class SplitMix64:
+    """Steele, Lea & Flood's SplitMix64."""
+
+    def __init__(self, state: int):
+        self.state = state & MASK
+
+    def __call__(self) -> int:
+        self.state = (self.state + 0x9E3779B97F4A7C15) & MASK
+        z = self.state
+        z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & MASK
+        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & MASK
+        return z ^ (z >> 31)
+
+
+def synthetic(n: int, truth: bool, seed: int, i: int) -> dict:
+    """Tick ``i`` of the synthetic recording as documented in ``puj_io::record::synthetic_tick``:
+    floats as their 64-bit patterns, flags as bools."""
+    g = SplitMix64(seed ^ ((i * 0xD1B54A32D192ED03) & MASK))
+    e: dict = {"tick": i}
+
+    def floats(k):
+        return [g() for _ in range(k)]
+
+    def flag():
+        return bool(g() & 1)
+
+    e["now_s"], e["dt_s"], e["lateness_s"], e["stamp_s"] = floats(4)
+    e["has_device_stamp"] = flag()
+    if e["has_device_stamp"]:
+        e["device_stamp_s"] = g()
+    e["seq"] = g()
+    e["frames"] = floats((n + 1) * 12)
+    e["valid"] = [flag() for _ in range(n + 1)]
+    e["fresh"] = flag()
+    e["target"] = floats(12)
+    e["target_is_pose"] = flag()
+    e["has_target_velocity"] = flag()
+    if e["has_target_velocity"]:
+        e["target_velocity"] = floats(6)
+    e["controller_ran"] = flag()
+    e["command_raw"] = floats(n * 4)
+    e["command"] = floats(n * 4)
+    e["safety_state"] = g() % 4
+    e["position_error_m"], e["orientation_error_rad"], e["damping"] = floats(3)
+    e["pressure_limited"] = flag()
+    e["rate_limited"] = flag()
+    e["timings_ns"] = [g() & 0xFFFFFFFF for _ in range(6)]
+    e["has_truth"] = truth and flag()
+    if e["has_truth"]:
+        e["truth"] = floats((n + 1) * 12)
+    return e
+
+
+def bits(a) -> list[int]:
+    return [int(x) for x in np.ascontiguousarray(a, dtype=np.float64).view(np.uint64).ravel()]
+
+
+def pose_rows(a) -> list[int]:
+    """Bit patterns of rows 0..2 of ``(..., 4, 4)`` matrices; the last rows must be [0, 0, 0, 1]."""
+    a = np.asarray(a)
+    np.testing.assert_array_equal(a[..., 3, :], np.broadcast_to([0.0, 0.0, 0.0, 1.0], a[..., 3, :].shape))
+    return bits(a[..., :3, :])
+
+
+def check_tick(rec, k: int, e: dict) -> None:
+    t = {name: a[k] for name, a in rec.ticks.items()}
+    assert int(t["tick"]) == e["tick"]
+    for name in ("now_s", "dt_s", "lateness_s", "stamp_s", "position_error_m", "damping"):
+        assert bits(t[name]) == [e[name]], name
+    assert bits(t["orientation_error_rad"]) == [e["orientation_error_rad"]]
+    assert int(t["seq"]) == e["seq"]
+    for name in ("has_device_stamp", "fresh", "target_is_pose", "has_target_velocity"):
+        assert bool(t[name]) is e[name], name
+    for name in ("controller_ran", "pressure_limited", "rate_limited", "has_truth"):
+        assert bool(t[name]) is e[name], name
+    if e["has_device_stamp"]:
+        assert bits(t["device_stamp_s"]) == [e["device_stamp_s"]]
+    else:
+        assert np.isnan(t["device_stamp_s"])
+    assert pose_rows(t["frames"]) == e["frames"]
+    assert t["frames"].shape == (rec.n_segments + 1, 4, 4)
+    assert t["valid"].tolist() == e["valid"]
+    assert pose_rows(t["target"]) == e["target"]
+    if e["has_target_velocity"]:
+        assert bits(t["target_velocity"]) == e["target_velocity"]
+    assert t["command"].shape == (rec.n_segments, 4)
+    assert bits(t["command_raw"]) == e["command_raw"]
+    assert bits(t["command"]) == e["command"]
+    assert int(t["safety_state"]) == e["safety_state"]
+    assert t["timings_ns"].tolist() == e["timings_ns"]
+    if e["has_truth"]:
+        assert pose_rows(t["truth"]) == e["truth"]
+
+
+def check_events(rec, n_ticks: int, seed: int, truth: bool) -> None:
+    want = [i for i in range(n_ticks) if i % 7 == 3]
+    assert [ev.tick for ev in rec.events] == want[: len(rec.events)]
+    for ev in rec.events:
+        i = ev.tick
+        assert (ev.from_state, ev.to_state) == (i % 4, (i + 1) % 4)
+        assert ev.cause == f"synthetic event {i} → {(i + 1) % 4}"
+        now_bits = synthetic(rec.n_segments, truth, seed, i)["now_s"]
+        if math.isnan(ev.now_s):
+            assert math.isnan(struct.unpack("<d", struct.pack("<Q", now_bits))[0])
+        else:
+            assert struct.unpack("<Q", struct.pack("<d", ev.now_s))[0] == now_bits
+
+
+@pytest.mark.parametrize(("n", "truth", "n_ticks"), [(4, True, 150), (1, False, 40), (3, True, 0)])
+def test_rust_written_file_reads_back_bit_exact(tmp_path, n, truth, n_ticks):
+    path = tmp_path / "synthetic.mcap"
+    seed = 0x5EED + n
+    _core._write_test_recording(
+        path, n_ticks, seed, n_segments=n, truth=truth, config_text=CONFIG
+    )
+    rec = read(path)
+    assert rec.complete and rec.stop_reason is None
+    assert (rec.n_segments, rec.version, rec.config_text) == (n, 1, CONFIG)
+    assert len(rec) == n_ticks
+    assert rec.ticks["frames"].shape == (n_ticks, n + 1, 4, 4)
+    assert ("truth" in rec.ticks) is truth
+    for k in range(n_ticks):
+        check_tick(rec, k, synthetic(n, truth, seed, k))
+    check_events(rec, n_ticks, seed, truth)
+    assert len(rec.events) == len([i for i in range(n_ticks) if i % 7 == 3])
+
+
+def test_cut_files_read_back_a_prefix(tmp_path):
+    path = tmp_path / "full.mcap"
+    n, seed, n_ticks = 2, 3, 60
+    _core._write_test_recording(path, n_ticks, seed, n_segments=n, truth=False, period_s=0.002)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    counts = []
+    for off in range(1000, len(data), 101):
+        cut.write_bytes(data[:off])
+        rec = read(cut)
+        assert not rec.complete and rec.stop_reason
+        counts.append(len(rec))
+        for k in range(len(rec)):
+            check_tick(rec, k, synthetic(n, False, seed, k))
+        check_events(rec, n_ticks, seed, False)
+    assert counts == sorted(counts)
+    assert counts[-1] == n_ticks  # the summary after the last chunk is not needed
+    cut.write_bytes(data[:20])
+    with pytest.raises(ValueError, match="not a puj recording"):
+        read(cut)
+
+
+WRITER = """
+import sys
+from puj import _core
+_core._write_test_recording(sys.argv[1], 10**7, 11, n_segments=2, truth=False, period_s=0.001,
+                            progress=lambda i: print(i, flush=True))
+"""
+
+
+def test_sigkilled_writer_leaves_a_file_read_back_to_its_last_flush(tmp_path):
+    """Ticks are paced by >= 1 ms sleeps and flushed every 50 ms of wall time, so at most
+    50 + 1 ticks recorded before the last one seen can be missing after SIGKILL."""
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True
+    )
+    last = -1
+    deadline = time.monotonic() + 60
+    try:
+        assert proc.stdout is not None
+        while last < 300 and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            last = int(line)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+        proc.stdout.close()  # type: ignore[union-attr]
+    assert proc.returncode == -signal.SIGKILL
+    assert last >= 300, "the writer did not get going"
+    rec = read(path)
+    assert not rec.complete
+    assert len(rec) >= last + 1 - 51, (len(rec), last)
+    for k in range(len(rec)):
+        check_tick(rec, k, synthetic(2, False, 11, k))
+    check_events(rec, len(rec), 11, False)
