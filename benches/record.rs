@@ -38,6 +38,89 @@ fn record(c: &mut Criterion) {
         })
     });
 
+    c.bench_function("record/instant_now", |b| b.iter(|| black_box(std::time::Instant::now())));
+
+    {
+    let mut w = mcap::WriteOptions::new()
+        .compression(None)
+        .disable_seeking(true)
+        .chunk_size(None)
+        .create(mcap::write::NoSeek::new(std::io::sink()))
+        .unwrap();
+    let schema = w.add_schema("s", "x", b"").unwrap();
+    let channel = w.add_channel(schema, "/t", "x", &Default::default()).unwrap();
+    let mut k = 0u64;
+    c.bench_function("record/mcap_write_only", |b| {
+        b.iter(|| {
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: k as u32,
+                log_time: k,
+                publish_time: k,
+            };
+            w.write_to_known_channel(&header, black_box(&src)).unwrap();
+            k += 1;
+            if k % FLUSH_EVERY == 0 {
+                w.flush().unwrap();
+            }
+        })
+    });
+
+    }
+    {
+    let mut w = mcap::WriteOptions::new()
+        .compression(None)
+        .disable_seeking(true)
+        .chunk_size(None).calculate_chunk_crcs(false).calculate_data_section_crc(false)
+        .create(mcap::write::NoSeek::new(std::io::sink()))
+        .unwrap();
+    let schema = w.add_schema("s", "x", b"").unwrap();
+    let channel = w.add_channel(schema, "/t", "x", &Default::default()).unwrap();
+    let mut k = 0u64;
+    c.bench_function("record/mcap_write_no_crc", |b| {
+        b.iter(|| {
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: k as u32,
+                log_time: k,
+                publish_time: k,
+            };
+            w.write_to_known_channel(&header, black_box(&src)).unwrap();
+            k += 1;
+            if k % FLUSH_EVERY == 0 {
+                w.flush().unwrap();
+            }
+        })
+    });
+
+    }
+    {
+    let mut w = mcap::WriteOptions::new()
+        .compression(None)
+        .disable_seeking(true)
+        .chunk_size(None).calculate_chunk_crcs(false).calculate_data_section_crc(false).emit_message_indexes(false)
+        .create(mcap::write::NoSeek::new(std::io::sink()))
+        .unwrap();
+    let schema = w.add_schema("s", "x", b"").unwrap();
+    let channel = w.add_channel(schema, "/t", "x", &Default::default()).unwrap();
+    let mut k = 0u64;
+    c.bench_function("record/mcap_write_no_crc_no_index", |b| {
+        b.iter(|| {
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: k as u32,
+                log_time: k,
+                publish_time: k,
+            };
+            w.write_to_known_channel(&header, black_box(&src)).unwrap();
+            k += 1;
+            if k % FLUSH_EVERY == 0 {
+                w.flush().unwrap();
+            }
+        })
+    });
+
+    }
     let mut rec = Recorder::new(std::io::sink(), N, "", options()).unwrap();
     let mut i = 0u64;
     c.bench_function("record/tick_to_sink", |b| {

@@ -80,7 +80,9 @@ def bits(a) -> list[int]:
 def pose_rows(a) -> list[int]:
     """Bit patterns of rows 0..2 of ``(..., 4, 4)`` matrices; the last rows must be [0, 0, 0, 1]."""
     a = np.asarray(a)
-    np.testing.assert_array_equal(a[..., 3, :], np.broadcast_to([0.0, 0.0, 0.0, 1.0], a[..., 3, :].shape))
+    np.testing.assert_array_equal(
+        a[..., 3, :], np.broadcast_to([0.0, 0.0, 0.0, 1.0], a[..., 3, :].shape)
+    )
     return bits(a[..., :3, :])
 
 
@@ -132,9 +134,7 @@ def check_events(rec, n_ticks: int, seed: int, truth: bool) -> None:
 def test_rust_written_file_reads_back_bit_exact(tmp_path, n, truth, n_ticks):
     path = tmp_path / "synthetic.mcap"
     seed = 0x5EED + n
-    _core._write_test_recording(
-        path, n_ticks, seed, n_segments=n, truth=truth, config_text=CONFIG
-    )
+    _core._write_test_recording(path, n_ticks, seed, n_segments=n, truth=truth, config_text=CONFIG)
     rec = read(path)
     assert rec.complete and rec.stop_reason is None
     assert (rec.n_segments, rec.version, rec.config_text) == (n, 1, CONFIG)
@@ -154,15 +154,21 @@ def test_cut_files_read_back_a_prefix(tmp_path):
     data = path.read_bytes()
     cut = tmp_path / "cut.mcap"
     counts = []
-    for off in range(1000, len(data), 101):
+    for off in range(0, len(data), 263):
         cut.write_bytes(data[:off])
-        rec = read(cut)
+        try:
+            rec = read(cut)
+        except ValueError as e:
+            # Only a file cut inside its first records (header, configuration) is refused.
+            assert not counts, (off, e)
+            continue
         assert not rec.complete and rec.stop_reason
         counts.append(len(rec))
         for k in range(len(rec)):
             check_tick(rec, k, synthetic(n, False, seed, k))
         check_events(rec, n_ticks, seed, False)
     assert counts == sorted(counts)
+    assert len(set(counts)) > 3  # several chunks
     assert counts[-1] == n_ticks  # the summary after the last chunk is not needed
     cut.write_bytes(data[:20])
     with pytest.raises(ValueError, match="not a puj recording"):

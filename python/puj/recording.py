@@ -177,7 +177,8 @@ def read(path: str | os.PathLike[str]) -> Recording:
     dtype = _tick_dtype(layout)
     raw = np.frombuffer(b"".join(payloads), dtype=dtype)
     if raw.size and (
-        np.any(raw["version"] != LAYOUT_VERSION) or np.any(raw["n_segments"] != layout["n_segments"])
+        np.any(raw["version"] != LAYOUT_VERSION)
+        or np.any(raw["n_segments"] != layout["n_segments"])
     ):
         raise ValueError(f"{path}: a tick's version or n differs from the header")
     ticks: dict[str, NDArray[Any]] = {}
