@@ -1,16 +1,21 @@
 //! Criterion bench of recording one control tick (n = 4, with true frames: the simulated rig's
 //! record, about 1.5 KB) beside a same-run baseline, a `memcpy` of the same number of bytes.
-//! Ticks are flushed every 50 records, as at 1 kHz with the default 50 ms flush interval, so the
-//! per-tick time includes its share of closing and writing chunks.
+//! `tick_loop_side_*` time the loop's side of `Recorder::record_tick` (encode + hand-over to the
+//! writer thread), with the writer thread draining between batches of 50 ticks (untimed), as
+//! between the ticks of a real loop; `mcap_write_*` time the writer thread's per-message work
+//! (the `mcap` crate's chunk writer, with and without CRCs and message indexes).
 //!
 //! ```text
 //! cargo bench -p puj-io --bench record -- --warm-up-time 1 --measurement-time 3
 //! ```
 
 use std::hint::black_box;
+use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use puj_io::record::{Recorder, RecorderOptions, synthetic_tick};
+use std::io::Write;
+
+use puj_io::record::{Recorder, RecorderOptions, TickRecord, synthetic_tick};
 
 const N: usize = 4;
 const FLUSH_EVERY: u64 = 50;
@@ -38,113 +43,132 @@ fn record(c: &mut Criterion) {
         })
     });
 
-    c.bench_function("record/instant_now", |b| b.iter(|| black_box(std::time::Instant::now())));
-
-    {
-    let mut w = mcap::WriteOptions::new()
-        .compression(None)
-        .disable_seeking(true)
-        .chunk_size(None)
-        .create(mcap::write::NoSeek::new(std::io::sink()))
-        .unwrap();
-    let schema = w.add_schema("s", "x", b"").unwrap();
-    let channel = w.add_channel(schema, "/t", "x", &Default::default()).unwrap();
-    let mut k = 0u64;
-    c.bench_function("record/mcap_write_only", |b| {
-        b.iter(|| {
-            let header = mcap::records::MessageHeader {
-                channel_id: channel,
-                sequence: k as u32,
-                log_time: k,
-                publish_time: k,
-            };
-            w.write_to_known_channel(&header, black_box(&src)).unwrap();
-            k += 1;
-            if k % FLUSH_EVERY == 0 {
-                w.flush().unwrap();
-            }
-        })
+    c.bench_function("record/instant_now", |b| {
+        b.iter(|| black_box(std::time::Instant::now()))
     });
 
+    {
+        let mut w = mcap::WriteOptions::new()
+            .compression(None)
+            .disable_seeking(true)
+            .chunk_size(None)
+            .create(mcap::write::NoSeek::new(std::io::sink()))
+            .unwrap();
+        let schema = w.add_schema("s", "x", b"").unwrap();
+        let channel = w
+            .add_channel(schema, "/t", "x", &Default::default())
+            .unwrap();
+        let mut k = 0u64;
+        c.bench_function("record/mcap_write_only", |b| {
+            b.iter(|| {
+                let header = mcap::records::MessageHeader {
+                    channel_id: channel,
+                    sequence: k as u32,
+                    log_time: k,
+                    publish_time: k,
+                };
+                w.write_to_known_channel(&header, black_box(&src)).unwrap();
+                k += 1;
+                if k % FLUSH_EVERY == 0 {
+                    w.flush().unwrap();
+                }
+            })
+        });
     }
     {
-    let mut w = mcap::WriteOptions::new()
-        .compression(None)
-        .disable_seeking(true)
-        .chunk_size(None).calculate_chunk_crcs(false).calculate_data_section_crc(false)
-        .create(mcap::write::NoSeek::new(std::io::sink()))
-        .unwrap();
-    let schema = w.add_schema("s", "x", b"").unwrap();
-    let channel = w.add_channel(schema, "/t", "x", &Default::default()).unwrap();
-    let mut k = 0u64;
-    c.bench_function("record/mcap_write_no_crc", |b| {
-        b.iter(|| {
-            let header = mcap::records::MessageHeader {
-                channel_id: channel,
-                sequence: k as u32,
-                log_time: k,
-                publish_time: k,
-            };
-            w.write_to_known_channel(&header, black_box(&src)).unwrap();
-            k += 1;
-            if k % FLUSH_EVERY == 0 {
-                w.flush().unwrap();
-            }
-        })
-    });
-
+        let mut w = mcap::WriteOptions::new()
+            .compression(None)
+            .disable_seeking(true)
+            .chunk_size(None)
+            .calculate_chunk_crcs(false)
+            .calculate_data_section_crc(false)
+            .create(mcap::write::NoSeek::new(std::io::sink()))
+            .unwrap();
+        let schema = w.add_schema("s", "x", b"").unwrap();
+        let channel = w
+            .add_channel(schema, "/t", "x", &Default::default())
+            .unwrap();
+        let mut k = 0u64;
+        c.bench_function("record/mcap_write_no_crc", |b| {
+            b.iter(|| {
+                let header = mcap::records::MessageHeader {
+                    channel_id: channel,
+                    sequence: k as u32,
+                    log_time: k,
+                    publish_time: k,
+                };
+                w.write_to_known_channel(&header, black_box(&src)).unwrap();
+                k += 1;
+                if k % FLUSH_EVERY == 0 {
+                    w.flush().unwrap();
+                }
+            })
+        });
     }
     {
-    let mut w = mcap::WriteOptions::new()
-        .compression(None)
-        .disable_seeking(true)
-        .chunk_size(None).calculate_chunk_crcs(false).calculate_data_section_crc(false).emit_message_indexes(false)
-        .create(mcap::write::NoSeek::new(std::io::sink()))
-        .unwrap();
-    let schema = w.add_schema("s", "x", b"").unwrap();
-    let channel = w.add_channel(schema, "/t", "x", &Default::default()).unwrap();
-    let mut k = 0u64;
-    c.bench_function("record/mcap_write_no_crc_no_index", |b| {
-        b.iter(|| {
-            let header = mcap::records::MessageHeader {
-                channel_id: channel,
-                sequence: k as u32,
-                log_time: k,
-                publish_time: k,
-            };
-            w.write_to_known_channel(&header, black_box(&src)).unwrap();
-            k += 1;
-            if k % FLUSH_EVERY == 0 {
-                w.flush().unwrap();
-            }
-        })
-    });
-
+        let mut w = mcap::WriteOptions::new()
+            .compression(None)
+            .disable_seeking(true)
+            .chunk_size(None)
+            .calculate_chunk_crcs(false)
+            .calculate_data_section_crc(false)
+            .emit_message_indexes(false)
+            .create(mcap::write::NoSeek::new(std::io::sink()))
+            .unwrap();
+        let schema = w.add_schema("s", "x", b"").unwrap();
+        let channel = w
+            .add_channel(schema, "/t", "x", &Default::default())
+            .unwrap();
+        let mut k = 0u64;
+        c.bench_function("record/mcap_write_no_crc_no_index", |b| {
+            b.iter(|| {
+                let header = mcap::records::MessageHeader {
+                    channel_id: channel,
+                    sequence: k as u32,
+                    log_time: k,
+                    publish_time: k,
+                };
+                w.write_to_known_channel(&header, black_box(&src)).unwrap();
+                k += 1;
+                if k % FLUSH_EVERY == 0 {
+                    w.flush().unwrap();
+                }
+            })
+        });
     }
-    let mut rec = Recorder::new(std::io::sink(), N, "", options()).unwrap();
-    let mut i = 0u64;
-    c.bench_function("record/tick_to_sink", |b| {
-        b.iter(|| {
-            tick.tick = i;
-            rec.record_tick(black_box(&tick)).unwrap();
-            i += 1;
-            if i % FLUSH_EVERY == 0 {
+    // The loop's side: record_tick only. The writer thread drains between batches of 50 ticks
+    // (untimed), as it does between the ticks of a real loop.
+    let sink = Recorder::new(std::io::sink(), N, "", options()).unwrap();
+    loop_side(c, "record/tick_loop_side_sink", sink, &mut tick);
+    let file = Recorder::create("/dev/null", N, "", options()).unwrap();
+    loop_side(c, "record/tick_loop_side_dev_null", file, &mut tick);
+}
+
+fn loop_side<W: Write + Send + 'static>(
+    c: &mut Criterion,
+    label: &str,
+    mut rec: Recorder<W>,
+    tick: &mut TickRecord,
+) {
+    c.bench_function(label, |b| {
+        b.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            let mut left = iters;
+            while left > 0 {
+                let k = left.min(FLUSH_EVERY);
+                let start = Instant::now();
+                for _ in 0..k {
+                    tick.tick += 1;
+                    rec.record_tick(black_box(&*tick)).unwrap();
+                }
+                total += start.elapsed();
+                left -= k;
                 rec.flush().unwrap();
             }
+            total
         })
     });
-
-    let mut rec = Recorder::create("/dev/null", N, "", options()).unwrap();
-    c.bench_function("record/tick_to_file_dev_null", |b| {
-        b.iter(|| {
-            tick.tick = i;
-            rec.record_tick(black_box(&tick)).unwrap();
-            i += 1;
-            if i % FLUSH_EVERY == 0 {
-                rec.flush().unwrap();
-            }
-        })
-    });
+    rec.finish().unwrap();
 }
 
 criterion_group!(benches, record);

@@ -13,16 +13,18 @@
 //!   the file describes itself;
 //! * channel [`EVENT_TOPIC`]: one [`EventRecord`] per safety-state transition or notable event.
 //!
-//! Chunks are uncompressed and are closed and written at least every
-//! [`RecorderOptions::flush_interval_s`] of wall time (checked on every record, and by
-//! [`Recorder::flush_if_due`] for loops that idle); a chunk is written to the file in one piece,
-//! so a file cut anywhere reads back every chunk before the cut ([`Recording::open`]).
+//! A writer thread owns the MCAP writer; the loop hands records over without allocating or
+//! making system calls. Chunks are uncompressed; the writer thread closes one and writes it,
+//! in one piece, at least every [`RecorderOptions::flush_interval_s`] of wall time, so a file cut
+//! anywhere (a killed writer) reads back every chunk before the cut ([`Recording::open`]).
 
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::Duration;
 
 use mcap::records::{MessageHeader, Metadata, Record};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
@@ -629,8 +631,9 @@ fn log_time_ns(now_s: f64) -> u64 {
 /// Options of a [`Recorder`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecorderOptions {
-    /// Longest wall time between chunk flushes (s). A `kill -9` of the writer loses the ticks of
-    /// at most this interval plus one tick period. Default 0.05.
+    /// Longest wall time from a record to its chunk being in the file (s): the writer thread
+    /// wakes every half interval, writes what arrived as one chunk and flushes the file, so a
+    /// `kill -9` loses at most about this much. In `(0, 0.1]`; default 0.05.
     pub flush_interval_s: f64,
     /// Whether ticks carry true frames (the simulated rig). Default false.
     pub truth: bool,
@@ -645,24 +648,49 @@ impl Default for RecorderOptions {
     }
 }
 
+/// Bytes before a record in the hand-over buffer: kind u8 (0 tick, 1 event), length u32,
+/// log time u64.
+const ENTRY_HEADER: usize = 13;
+const KIND_TICK: u8 = 0;
+const KIND_EVENT: u8 = 1;
+/// Initial capacity of each hand-over buffer (bytes): half a flush interval of ticks at
+/// several kHz, so the buffers do not grow in normal runs.
+const HANDOVER_CAPACITY: usize = 1 << 18;
+/// Most bytes waiting for the writer thread before records are refused (a stalled disk).
+const MAX_HANDOVER: usize = 64 << 20;
+
+/// What the loop and the writer thread share.
+struct Shared {
+    /// Records handed over by the loop, framed as `ENTRY_HEADER` + message.
+    front: Mutex<Vec<u8>>,
+    /// Set by the writer thread when a write failed; the message is in `error`.
+    failed: AtomicBool,
+    error: Mutex<Option<String>>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+enum Command {
+    Flush(mpsc::Sender<()>),
+    Finish,
+}
+
 /// Writes a run's recording: see the [module documentation](self).
 ///
-/// After [`Recorder::create`] a tick costs an encode into a reused buffer and a copy into the
-/// open chunk (no allocation, apart from the amortized growth of the chunk's message index);
-/// every `flush_interval_s` of wall time the chunk is written to the file and the file flushed
-/// to the OS. Dropping the recorder writes the summary and footer (errors then are ignored;
-/// call [`Recorder::finish`] to see them).
-pub struct Recorder<W: Write = BufWriter<File>> {
-    writer: mcap::Writer<NoSeek<W>>,
+/// The loop's side of a tick is an encode into a reused buffer and one copy into a hand-over
+/// buffer under an uncontended lock (no allocation, no system call). A writer thread owns the
+/// MCAP writer: every half flush interval it swaps the hand-over buffer for its own, writes the
+/// records as one chunk and flushes the file to the OS. Dropping the recorder finishes the file
+/// (summary and footer; errors then are ignored — call [`Recorder::finish`] to see them).
+pub struct Recorder<W: Write + Send + 'static = BufWriter<File>> {
     layout: TickLayout,
-    tick_channel: u16,
-    event_channel: u16,
     buf: Vec<u8>,
     event_buf: Vec<u8>,
-    sequence: u32,
-    flush_interval: Duration,
-    last_flush: Instant,
-    unflushed: bool,
+    shared: Arc<Shared>,
+    commands: Option<mpsc::Sender<Command>>,
+    thread: Option<std::thread::JoinHandle<std::result::Result<W, String>>>,
     path: String,
 }
 
@@ -695,7 +723,7 @@ impl Recorder<BufWriter<File>> {
     }
 }
 
-impl<W: Write> Recorder<W> {
+impl<W: Write + Send + 'static> Recorder<W> {
     /// A recorder writing to `writer` (a file, a pipe, a buffer).
     pub fn new(
         writer: W,
@@ -790,17 +818,32 @@ impl<W: Write> Recorder<W> {
             .map_err(e)?;
         // Schemas and channels go out with the first chunk, so the file is readable from here.
         writer.flush().map_err(e)?;
-        Ok(Self {
+        let shared = Arc::new(Shared {
+            front: Mutex::new(Vec::with_capacity(HANDOVER_CAPACITY)),
+            failed: AtomicBool::new(false),
+            error: Mutex::new(None),
+        });
+        let (tx, rx) = mpsc::channel();
+        let worker = Worker {
             writer,
-            buf: vec![0; layout.size],
+            channels: [tick_channel, event_channel],
+            shared: shared.clone(),
+            wake: Duration::from_secs_f64(interval / 2.0),
+        };
+        let thread = std::thread::Builder::new()
+            .name("puj-recorder".into())
+            .spawn(move || worker.run(rx))
+            .map_err(|err| mcap_error(&path, err))?;
+        let mut buf = vec![0; ENTRY_HEADER + layout.size];
+        buf[0] = KIND_TICK;
+        buf[1..5].copy_from_slice(&(layout.size as u32).to_le_bytes());
+        Ok(Self {
+            buf,
             layout,
-            tick_channel,
-            event_channel,
             event_buf: Vec::with_capacity(256),
-            sequence: 0,
-            flush_interval: Duration::from_secs_f64(interval),
-            last_flush: Instant::now(),
-            unflushed: false,
+            shared,
+            commands: Some(tx),
+            thread: Some(thread),
             path,
         })
     }
@@ -810,76 +853,191 @@ impl<W: Write> Recorder<W> {
         &self.layout
     }
 
-    /// Appends one tick; flushes when the flush interval has passed. Shapes are checked
-    /// (n + 1 frames and flags, n commands; truth only when the recorder has it).
-    pub fn record_tick(&mut self, rec: &TickRecord) -> Result<()> {
-        check_shape(&self.layout, rec).map_err(|e| match e {
-            Error::Recording { message, .. } => Error::Recording {
-                path: self.path.clone(),
-                message,
-            },
-            e => e,
-        })?;
-        encode_tick(&self.layout, rec, &mut self.buf);
-        let header = MessageHeader {
-            channel_id: self.tick_channel,
-            sequence: self.sequence,
-            log_time: log_time_ns(rec.now_s),
-            publish_time: log_time_ns(rec.now_s),
-        };
-        self.sequence = self.sequence.wrapping_add(1);
-        self.writer
-            .write_to_known_channel(&header, &self.buf)
-            .map_err(|e| mcap_error(&self.path, e))?;
-        self.unflushed = true;
-        self.flush_if_due().map(|_| ())
-    }
-
-    /// Appends one event (not on the per-tick path: the cause text is copied).
-    pub fn record_event(&mut self, ev: &EventRecord) -> Result<()> {
-        encode_event(ev, &mut self.event_buf);
-        let header = MessageHeader {
-            channel_id: self.event_channel,
-            sequence: self.sequence,
-            log_time: log_time_ns(ev.now_s),
-            publish_time: log_time_ns(ev.now_s),
-        };
-        self.sequence = self.sequence.wrapping_add(1);
-        self.writer
-            .write_to_known_channel(&header, &self.event_buf)
-            .map_err(|e| mcap_error(&self.path, e))?;
-        self.unflushed = true;
-        self.flush_if_due().map(|_| ())
-    }
-
-    /// Flushes if records are waiting and the flush interval has passed since the last flush;
-    /// returns whether it flushed. A loop that idles (waits, holds) calls this so that the
-    /// interval holds without new ticks.
-    pub fn flush_if_due(&mut self) -> Result<bool> {
-        if self.unflushed && self.last_flush.elapsed() >= self.flush_interval {
-            self.flush()?;
-            return Ok(true);
+    fn check_failed(&self) -> Result<()> {
+        if self.shared.failed.load(Ordering::Acquire) {
+            let message = lock(&self.shared.error)
+                .clone()
+                .unwrap_or_else(|| "the writer thread stopped".into());
+            return Err(mcap_error(&self.path, message));
         }
-        Ok(false)
-    }
-
-    /// Closes the open chunk, writes it and flushes the file to the OS.
-    pub fn flush(&mut self) -> Result<()> {
-        self.writer.flush().map_err(|e| mcap_error(&self.path, e))?;
-        self.last_flush = Instant::now();
-        self.unflushed = false;
         Ok(())
     }
 
-    /// Writes the last chunk, the summary and the footer, flushes and returns the writer.
-    pub fn finish(self) -> Result<W> {
-        let Self {
-            mut writer, path, ..
-        } = self;
-        writer.finish().map_err(|e| mcap_error(&path, e))?;
-        let mut inner = writer.into_inner().into_inner();
-        inner.flush().map_err(|e| mcap_error(&path, e))?;
+    fn hand_over(&self, entry: &[u8]) -> Result<()> {
+        let mut front = lock(&self.shared.front);
+        if front.len() + entry.len() > MAX_HANDOVER {
+            return Err(mcap_error(
+                &self.path,
+                format!(
+                    "the writer thread falls behind: {} bytes wait to be written (limit {MAX_HANDOVER})",
+                    front.len()
+                ),
+            ));
+        }
+        front.extend_from_slice(entry);
+        Ok(())
+    }
+
+    /// Hands one tick to the writer thread. Shapes are checked (n + 1 frames and flags, n
+    /// commands; truth only when the recorder has it); an error of the writer thread is
+    /// reported here.
+    pub fn record_tick(&mut self, rec: &TickRecord) -> Result<()> {
+        self.check_failed()?;
+        check_shape(&self.layout, rec).map_err(|e| match e {
+            Error::Recording { message, .. } => mcap_error(&self.path, message),
+            e => e,
+        })?;
+        self.buf[5..ENTRY_HEADER].copy_from_slice(&log_time_ns(rec.now_s).to_le_bytes());
+        encode_tick(&self.layout, rec, &mut self.buf[ENTRY_HEADER..]);
+        self.hand_over(&self.buf)
+    }
+
+    /// Hands one event to the writer thread (not for the per-tick path: it copies the text).
+    pub fn record_event(&mut self, ev: &EventRecord) -> Result<()> {
+        self.check_failed()?;
+        let mut entry = std::mem::take(&mut self.event_buf);
+        encode_event(ev, &mut entry);
+        let len = (entry.len() as u32).to_le_bytes();
+        let mut head = [0u8; ENTRY_HEADER];
+        head[0] = KIND_EVENT;
+        head[1..5].copy_from_slice(&len);
+        head[5..].copy_from_slice(&log_time_ns(ev.now_s).to_le_bytes());
+        entry.splice(0..0, head);
+        let r = self.hand_over(&entry);
+        self.event_buf = entry;
+        r
+    }
+
+    /// Writes everything recorded so far as a chunk and flushes the file; blocks until done.
+    pub fn flush(&mut self) -> Result<()> {
+        self.check_failed()?;
+        let (ack, done) = mpsc::channel();
+        let sent = self
+            .commands
+            .as_ref()
+            .is_some_and(|c| c.send(Command::Flush(ack)).is_ok());
+        if !sent || done.recv().is_err() {
+            self.check_failed()?;
+            return Err(mcap_error(&self.path, "the writer thread stopped"));
+        }
+        self.check_failed()
+    }
+
+    /// Writes the last records, the summary and the footer, flushes and returns the writer.
+    pub fn finish(mut self) -> Result<W> {
+        if let Some(c) = self.commands.take() {
+            let _ = c.send(Command::Finish);
+        }
+        let thread = self
+            .thread
+            .take()
+            .expect("the thread is joined only here or on drop");
+        match thread.join() {
+            Ok(r) => r.map_err(|m| mcap_error(&self.path, m)),
+            Err(_) => Err(mcap_error(&self.path, "the writer thread panicked")),
+        }
+    }
+}
+
+impl<W: Write + Send + 'static> Drop for Recorder<W> {
+    fn drop(&mut self) {
+        if let Some(c) = self.commands.take() {
+            let _ = c.send(Command::Finish);
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// An error with its sources: `outer: inner: …`.
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut source = e.source();
+    while let Some(inner) = source {
+        s.push_str(": ");
+        s.push_str(&inner.to_string());
+        source = inner.source();
+    }
+    s
+}
+
+/// Records a failure of the writer thread for the loop to report.
+fn fail(shared: &Shared, message: String) -> String {
+    *lock(&shared.error) = Some(message.clone());
+    shared.failed.store(true, Ordering::Release);
+    message
+}
+
+/// The writer thread: owns the MCAP writer.
+struct Worker<W: Write> {
+    writer: mcap::Writer<NoSeek<W>>,
+    channels: [u16; 2],
+    shared: Arc<Shared>,
+    wake: Duration,
+}
+
+impl<W: Write> Worker<W> {
+    fn run(mut self, commands: mpsc::Receiver<Command>) -> std::result::Result<W, String> {
+        if let Err(m) = self.serve(&commands) {
+            return Err(fail(&self.shared, m));
+        }
+        let shared = self.shared.clone();
+        let mut inner = self.writer.into_inner().into_inner();
+        inner.flush().map_err(|e| fail(&shared, e.to_string()))?;
         Ok(inner)
+    }
+
+    fn serve(&mut self, commands: &mpsc::Receiver<Command>) -> std::result::Result<(), String> {
+        let mut back = Vec::with_capacity(HANDOVER_CAPACITY);
+        let mut sequence = 0u32;
+        loop {
+            let command = commands.recv_timeout(self.wake);
+            std::mem::swap(&mut *lock(&self.shared.front), &mut back);
+            let wrote = !back.is_empty();
+            self.write_entries(&back, &mut sequence)?;
+            back.clear();
+            match command {
+                Err(mpsc::RecvTimeoutError::Timeout) => {
+                    if wrote {
+                        self.writer.flush().map_err(|e| chain(&e))?;
+                    }
+                }
+                Ok(Command::Flush(ack)) => {
+                    self.writer.flush().map_err(|e| chain(&e))?;
+                    let _ = ack.send(());
+                }
+                Ok(Command::Finish) | Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    self.writer.finish().map_err(|e| chain(&e))?;
+                    return Ok(());
+                }
+            }
+        }
+    }
+
+    fn write_entries(
+        &mut self,
+        mut entries: &[u8],
+        sequence: &mut u32,
+    ) -> std::result::Result<(), String> {
+        while entries.len() >= ENTRY_HEADER {
+            let kind = entries[0];
+            let len = u32::from_le_bytes(entries[1..5].try_into().expect("4 bytes")) as usize;
+            let log_time = u64::from_le_bytes(entries[5..13].try_into().expect("8 bytes"));
+            let data = &entries[ENTRY_HEADER..ENTRY_HEADER + len];
+            let header = MessageHeader {
+                channel_id: self.channels[(kind == KIND_EVENT) as usize],
+                sequence: *sequence,
+                log_time,
+                publish_time: log_time,
+            };
+            *sequence = sequence.wrapping_add(1);
+            self.writer
+                .write_to_known_channel(&header, data)
+                .map_err(|e| chain(&e))?;
+            entries = &entries[ENTRY_HEADER + len..];
+        }
+        Ok(())
     }
 }
 
@@ -1246,7 +1404,7 @@ pub fn synthetic_event(tick: &TickRecord) -> EventRecord {
 /// Writes `n_ticks` ticks of the synthetic recording ([`synthetic_tick`], and
 /// [`synthetic_event`] after ticks with `i % 7 == 3`) to `recorder`, sleeping `period_s`
 /// after each tick and calling `progress(i)` after tick `i` is recorded.
-pub fn write_synthetic<W: Write>(
+pub fn write_synthetic<W: Write + Send + 'static>(
     recorder: &mut Recorder<W>,
     n_ticks: u64,
     seed: u64,

@@ -4,7 +4,8 @@
 use super::*;
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::AtomicUsize;
+use std::time::Instant;
 
 const CONFIG: &str = "# a config\n[arm]\nn = 4 # µ → ü\n";
 
@@ -469,30 +470,27 @@ fn cut_files_read_back_the_complete_chunks() {
 }
 
 /// A copy of the file taken while the recorder is still open holds every tick recorded at
-/// least one flush interval before the last record call began.
+/// least 100 ms (twice the default flush interval) before the copy began.
 #[test]
 fn flush_interval_bounds_what_a_kill_loses() {
     let path = temp_path("flush.mcap");
-    let options = RecorderOptions::default();
-    let interval = Duration::from_secs_f64(options.flush_interval_s);
-    let mut rec = Recorder::create(&path, 2, CONFIG, options).unwrap();
+    let mut rec = Recorder::create(&path, 2, CONFIG, RecorderOptions::default()).unwrap();
     let start = Instant::now();
     let mut done_at = Vec::new();
-    let mut last_begin = start;
     let mut i = 0;
-    while start.elapsed() < Duration::from_millis(250) {
-        last_begin = Instant::now();
+    while start.elapsed() < Duration::from_millis(350) {
         rec.record_tick(&synthetic_tick(2, false, 1, i)).unwrap();
         done_at.push(Instant::now());
         i += 1;
         std::thread::sleep(Duration::from_micros(500));
     }
+    let copy_begin = Instant::now();
     let copy = std::fs::read(&path).unwrap();
     let back = Recording::from_bytes(&copy).unwrap();
     assert!(!back.complete);
     let must = done_at
         .iter()
-        .filter(|t| **t + interval <= last_begin)
+        .filter(|t| **t + Duration::from_millis(100) <= copy_begin)
         .count();
     assert!(must > 0);
     assert!(
@@ -512,6 +510,53 @@ fn flush_interval_bounds_what_a_kill_loses() {
     assert!(back.complete);
     assert_eq!(back.len(), done_at.len());
     std::fs::remove_file(&path).unwrap();
+}
+
+/// Dropping a recorder finishes the file.
+#[test]
+fn drop_finishes_the_file() {
+    let path = temp_path("drop.mcap");
+    {
+        let mut rec = Recorder::create(&path, 1, CONFIG, RecorderOptions::default()).unwrap();
+        for i in 0..5 {
+            rec.record_tick(&synthetic_tick(1, false, 2, i)).unwrap();
+        }
+    }
+    let back = Recording::open(&path).unwrap();
+    assert!(back.complete && back.len() == 5);
+    std::fs::remove_file(&path).unwrap();
+}
+
+/// A failing writer is reported on the next record, not swallowed.
+#[test]
+fn write_errors_are_reported() {
+    struct Failing(usize);
+    impl Write for Failing {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            if self.0 < b.len() {
+                return Err(std::io::Error::other("disk full"));
+            }
+            self.0 -= b.len();
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    let mut rec = Recorder::new(Failing(20_000), 1, CONFIG, RecorderOptions::default()).unwrap();
+    let mut err = None;
+    for i in 0..200 {
+        let r = rec
+            .record_tick(&synthetic_tick(1, false, 2, i))
+            .and_then(|_| rec.flush());
+        if let Err(e) = r {
+            err = Some(e.to_string());
+            break;
+        }
+    }
+    let e = err.expect("the write error comes back");
+    assert!(e.contains("disk full") && e.contains("<writer>"), "{e}");
+    assert!(rec.finish().is_err());
 }
 
 /// Records of the wrong shape are refused with the argument and sizes named.
