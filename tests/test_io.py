@@ -131,3 +131,71 @@ def test_puj_run_sim_converges_and_prints_the_summary():
     assert out.returncode == 0, out.stderr
     line = next(x for x in out.stdout.splitlines() if x.startswith("final error (simulated"))
     assert float(line.split(":")[1].split()[0]) < 2.0, out.stdout
+
+
+def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "puj.cli", *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def test_record_then_replay_is_bit_exact_and_plots(tmp_path):
+    rec = tmp_path / "r.mcap"
+    out = _cli("run", "--sim", "--target", "0.1,0,0.55", "--duration", "8", "--record", str(rec))
+    assert out.returncode == 0, out.stderr
+    assert "final error (simulated arm)" in out.stdout
+    from puj.recording import read
+
+    r = read(rec)  # the independent reader (the `mcap` package)
+    assert r.complete and len(r) == 160
+    assert np.all(np.diff(r.ticks["now_s"]) > 0)
+    assert np.all(r.ticks["command"] >= 0) and np.all(r.ticks["command"] <= 2.5e5)
+    assert puj.Config.from_toml(r.config_text) == CFG
+    out = _cli("replay", str(rec), "--check")
+    assert out.returncode == 0 and "reproduced exactly" in out.stdout, out.stdout + out.stderr
+    out = _cli("plot", str(rec), "--out", str(tmp_path / "plots"))
+    assert out.returncode == 0, out.stderr
+    for name in ("tip.png", "pressures.png", "safety.png"):
+        assert (tmp_path / "plots" / name).stat().st_size > 10_000
+
+
+def test_a_recording_carries_the_config_and_start_of_its_own_run(tmp_path):
+    rec = tmp_path / "r.mcap"
+    other = CFG.merged("[controller]\nkp = 0.6\n")
+    start = np.tile([2.0e4, 0.0, 2.0e4, 0.0], (4, 1))
+    rig = SimulatedRig(other, noise_m=0.3e-3, seed=5, start_pressures=start)
+    Runner(other, rig, rig, record=rec).run(np.array([0.03, 0.01, 0.6]), 2.0)
+    from puj.recording import read
+
+    assert "kp = 0.6" in read(rec).config_text
+    # Replayed under its own gains and from its own start pressures: exact.
+    assert _cli("replay", str(rec), "--check").returncode == 0
+
+
+def test_kill_9_mid_run_leaves_a_file_readable_up_to_the_last_flush(tmp_path):
+    import signal
+    import time
+
+    rec = tmp_path / "killed.mcap"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "puj.cli", "run", "--sim", "--target", "0.05,0,0.6"]
+        + ["--duration", "3000", "--record", str(rec)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and (not rec.exists() or rec.stat().st_size < 200_000):
+            time.sleep(0.05)
+        assert rec.exists() and rec.stat().st_size >= 200_000, "the run did not record"
+    finally:
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=10)
+    from puj.recording import read
+
+    r = read(rec)
+    assert not r.complete, "killed: no footer"
+    assert len(r) > 100
+    assert np.array_equal(r.ticks["tick"], np.arange(len(r)))
+    out = _cli("replay", str(rec), "--check")
+    assert out.returncode == 0 and "cut" in out.stdout, out.stdout + out.stderr

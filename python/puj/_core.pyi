@@ -25,6 +25,7 @@ __all__ = [
     "pcc_to_puj",
     "pcc_transform",
     "pinv",
+    "replay_recording",
     "segment_transform",
 ]
 
@@ -356,6 +357,8 @@ class RunReport:
     @property
     def trace(self) -> dict[str, Any]: ...
 
+def replay_recording(path: str | os.PathLike[str]) -> dict[str, Any]: ...
+
 @final
 class Runner:
     """read → check → update → limit → write → record, with the safety supervisor."""
@@ -378,3 +381,15 @@ class Runner:
         progress: Callable[[int, int], object] | None = None,
         progress_every: int = 10,
     ) -> RunReport: ...
+
+def _write_test_recording(
+    path: str | os.PathLike[str],
+    n_ticks: int,
+    seed: int,
+    *,
+    n_segments: int = 4,
+    truth: bool = True,
+    period_s: float = 0.0,
+    config_text: str = "",
+    progress: Callable[[int], object] | None = None,
+) -> None: ...

@@ -5,6 +5,8 @@ puj experiment NAME --out DIR [--quick]    one of the paper's studies (see --hel
 puj calibrate [--out FILE]                 fit the stiffness K on the (simulated) arm
 puj run --sim (--target X,Y,Z | --trajectory F.csv) [--duration S] [--record F.mcap]
                                            the closed loop (simulated arm, or the drivers)
+puj replay F.mcap [--check]                re-run a recording; --check: exit 1 unless exact
+puj plot F.mcap --out DIR                  tip vs target, pressures, safety states (PNG)
 """
 
 from __future__ import annotations
@@ -73,6 +75,20 @@ def _run(args: argparse.Namespace) -> int:
     return runs.exit_code(report)
 
 
+def _replay(args: argparse.Namespace) -> int:
+    from . import runs
+
+    return runs.replay(args.recording, args.check)
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from . import runs
+
+    for p in runs.plot(args.recording, args.out):
+        print(f"wrote {p}")
+    return 0
+
+
 CONFIG_HELP = "configuration TOML (default: the shipped paper arm)"
 
 
@@ -113,6 +129,16 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--duration", type=float, default=None, help="seconds (default 8)")
     r.add_argument("--record", type=Path, default=None, help="record every tick to this MCAP")
     r.set_defaults(func=_run)
+
+    rp = sub.add_parser("replay", help="re-run the controller on a recording (bit-exact check)")
+    rp.add_argument("recording", type=Path)
+    rp.add_argument("--check", action="store_true", help="exit 1 unless every command matches")
+    rp.set_defaults(func=_replay)
+
+    pl = sub.add_parser("plot", help="plot a recording: tip vs target, pressures, safety")
+    pl.add_argument("recording", type=Path)
+    pl.add_argument("--out", type=Path, required=True, help="output directory")
+    pl.set_defaults(func=_plot)
     return p
 
 

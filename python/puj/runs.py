@@ -133,3 +133,80 @@ def exit_code(report: RunReport) -> int:
 
 def config_from(path: os.PathLike[str] | str | None) -> Config:
     return Config.paper_arm() if path is None else Config.load(path)
+
+
+def replay(path: Path, check: bool) -> int:
+    """``puj replay``: re-runs the recorded controller and reports whether every command
+    reproduces bit for bit; with ``check``, exit 1 unless it does."""
+    from ._core import replay_recording
+
+    r = replay_recording(path)
+    cut = "" if r["complete"] else " (the file was cut: read up to its last complete chunk)"
+    print(f"{path}: {r['recorded']} ticks recorded{cut}, {r['replayed']} replayed")
+    if r["exact"]:
+        print("every command reproduced exactly")
+        return 0
+    print(f"{r['mismatches']} ticks differ; first: tick {r['first_mismatch']}")
+    return 1 if check else 0
+
+
+def plot(path: Path, out: Path) -> list[Path]:
+    """``puj plot``: tip vs target, pressures and safety states over time, as PNGs in ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .recording import read
+
+    rec = read(path)
+    t = rec.ticks
+    time = t["now_s"] - t["now_s"][0]
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+
+    tip = t["frames"][:, -1, :3, 3]
+    target = t["target"][:, :3, 3]
+    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    for k, name in enumerate("xyz"):
+        axes[k].plot(time, target[:, k] * 1e3, "k--", lw=1, label="target")
+        axes[k].plot(time, tip[:, k] * 1e3, lw=1.2, label="tip (measured)")
+        if "truth" in t and t["has_truth"].any():
+            axes[k].plot(time, t["truth"][:, -1, k, 3] * 1e3, lw=0.8, label="tip (true)")
+        axes[k].set_ylabel(f"{name} (mm)")
+    axes[0].legend(loc="best", fontsize=8)
+    err = np.linalg.norm(tip - target, axis=1)
+    axes[3].semilogy(time, np.maximum(err, 1e-6) * 1e3)
+    axes[3].set_ylabel("|error| (mm)")
+    axes[3].set_xlabel("time (s)")
+    fig.tight_layout()
+    written.append(out / "tip.png")
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+
+    n = rec.n_segments
+    fig, axes = plt.subplots(n, 1, figsize=(8, 2 * n + 1), sharex=True, squeeze=False)
+    for i in range(n):
+        ax = axes[i, 0]
+        for c in range(4):
+            ax.plot(time, t["command"][:, i, c] / 1e3, lw=1, label=f"p{c + 1}")
+        ax.set_ylabel(f"seg {i + 1} (kPa)")
+    axes[0, 0].legend(loc="best", fontsize=8, ncol=4)
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.tight_layout()
+    written.append(out / "pressures.png")
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(8, 2.5))
+    ax.step(time, t["safety_state"], where="post")
+    ax.set_yticks(range(4), STATES)
+    for e in rec.events:
+        ax.annotate(e.cause, (e.now_s - t["now_s"][0], e.to_state), fontsize=7, rotation=10)
+    ax.set_xlabel("time (s)")
+    ax.set_title("safety state")
+    fig.tight_layout()
+    written.append(out / "safety.png")
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+    return written

@@ -18,6 +18,9 @@ pub enum Error {
     /// Bad input to the loop (a trajectory file, a recording, an option); `message` says where.
     #[error("{argument}: {message}")]
     Input { argument: String, message: String },
+    /// Writing or reading a recording failed; `path` names the file.
+    #[error("recording {path}: {message}")]
+    Recording { path: String, message: String },
     /// A Python source or sink raised (the bindings put the exception's text here).
     #[error("{role} raised: {message}")]
     Callback { role: &'static str, message: String },

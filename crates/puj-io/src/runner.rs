@@ -18,72 +18,12 @@ use puj_core::{Config, Pose};
 use crate::clock::Clock;
 use crate::device::{Sink, Source};
 use crate::error::{Error, Result};
-use crate::measurement::Measurement;
+pub use crate::record::TickRecord;
 use crate::reference::Reference;
 use crate::safety::{Event, Limits, SafetyState, Supervisor, Verdict};
 
 /// Names of the timed stages, in order.
 pub const STAGES: [&str; 6] = ["read", "check", "update", "limit", "write", "record"];
-
-/// One control tick, everything replay needs (see `docs/recording.md`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct TickRecord {
-    /// Index since the run started.
-    pub tick: u64,
-    /// Tick start on the run's clock (s).
-    pub now_s: f64,
-    /// Measured period handed to the controller (s).
-    pub dt_s: f64,
-    /// `now_s` minus the tick's deadline (s).
-    pub lateness_s: f64,
-    /// Whether `read` delivered a new measurement this tick.
-    pub fresh: bool,
-    /// The measurement the tick used.
-    pub measurement: Measurement,
-    /// Target pose (identity rotation for a position target).
-    pub target: Pose,
-    /// Whether the target is a pose (else a position).
-    pub target_is_pose: bool,
-    /// Target velocity `[v; ω]` (m/s, rad/s), if the reference gives one.
-    pub target_velocity: Option<[f64; 6]>,
-    /// Whether the controller ran this tick.
-    pub controller_ran: bool,
-    /// The controller's output before the safety limits (n × 4 Pa; NaN where it did not run).
-    pub command_raw: Vec<[f64; 4]>,
-    /// What was written to the sink (n × 4 Pa; zeros when vented).
-    pub command: Vec<[f64; 4]>,
-    /// The supervisor's state after the tick.
-    pub safety_state: SafetyState,
-    /// The controller's diagnostics (defaults where it did not run).
-    pub step: StepInfo,
-    /// Wall time of the stages of [`STAGES`] (ns); `record` is that of the previous tick.
-    pub timings_ns: [u32; 6],
-    /// True frames where the source knows them (simulation).
-    pub truth: Option<Vec<Pose>>,
-}
-
-impl TickRecord {
-    fn new(n: usize) -> Self {
-        Self {
-            tick: 0,
-            now_s: 0.0,
-            dt_s: 0.0,
-            lateness_s: 0.0,
-            fresh: false,
-            measurement: Measurement::empty(n + 1),
-            target: Pose::identity(),
-            target_is_pose: false,
-            target_velocity: None,
-            controller_ran: false,
-            command_raw: vec![[f64::NAN; 4]; n],
-            command: vec![[0.0; 4]; n],
-            safety_state: SafetyState::Run,
-            step: StepInfo::default(),
-            timings_ns: [0; 6],
-            truth: None,
-        }
-    }
-}
 
 /// Receives every tick and every event of a run (the recorder, a progress display).
 pub trait Observer {
@@ -309,7 +249,7 @@ impl Runner {
         let t0 = clock.now();
         let limits = Limits::from_config(&self.config, period);
         let mut supervisor = Supervisor::new(limits, &self.state.pressures, t0);
-        let mut rec = TickRecord::new(n);
+        let mut rec = TickRecord::new(n, false);
         let mut events_seen = 0;
         let mut report = RunReport {
             ticks: 0,
@@ -483,7 +423,7 @@ impl Runner {
             rec.target_is_pose = is_pose;
             rec.target_velocity =
                 velocity.map(|v: Vector6<f64>| [v[0], v[1], v[2], v[3], v[4], v[5]]);
-            rec.safety_state = supervisor.state();
+            rec.safety_state = supervisor.state() as u8;
             rec.timings_ns = [
                 ns(t_read),
                 ns(t_check),
@@ -526,7 +466,7 @@ impl Runner {
                 let p = rec.target.translation.vector;
                 tr.target_m.push([p.x, p.y, p.z]);
                 tr.pressures_pa.push(rec.command.clone());
-                tr.state.push(rec.safety_state);
+                tr.state.push(supervisor.state());
             }
             if let Some(t) = &rec.truth {
                 report.final_true_error_m =

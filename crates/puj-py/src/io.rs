@@ -17,6 +17,7 @@ use puj_core::control::Target;
 use puj_core::so3::DEFAULT_ORTHONORMALITY_TOLERANCE;
 use puj_core::{Config, Pose};
 use puj_io::clock::WallClock;
+use puj_io::record::{Recorder, RecorderOptions, Recording};
 use puj_io::reference::Trajectory;
 use puj_io::runner::{Devices, Observer, RunOptions, RunReport, Runner, STAGES, TickRecord};
 use puj_io::{Clock, Event, Measurement, Reference, Shared, Sink, Source};
@@ -677,12 +678,23 @@ impl PyRunner {
             (None, Device::Rig(r)) => Box::new(r),
             (None, Device::Py(_)) => Box::new(WallClock::default()),
         };
-        let mut recorder: Option<puj_io::replay::TickLog> = match &self.record {
+        let is_rig = matches!(device(self.source.bind(py)), Device::Rig(_));
+        let mut recorder = match &self.record {
             Some(path) => {
-                return Err(PyValueError::new_err(format!(
-                    "record = {}: recording is not available in this build",
-                    path.display()
-                )));
+                let runner = self.runner.lock().unwrap_or_else(|e| e.into_inner());
+                let options = RecorderOptions {
+                    truth: is_rig,
+                    start_pressures: Some(runner.state().pressures.clone()),
+                    ..RecorderOptions::default()
+                };
+                let r = Recorder::create(
+                    path,
+                    runner.controller().n_segments(),
+                    &runner.config().to_toml(),
+                    options,
+                )
+                .map_err(io_err)?;
+                Some(r)
             }
             None => None,
         };
@@ -726,7 +738,9 @@ impl PyRunner {
             }));
             (r, clock.interrupt.take())
         });
-        drop(recorder);
+        if let Some(r) = recorder.take() {
+            r.finish().map_err(io_err)?;
+        }
         let report = match result {
             Ok(r) => r.map_err(io_err)?,
             Err(_) => {
@@ -833,7 +847,36 @@ impl PyRunReport {
     }
 }
 
+/// Re-runs the controller of the recording at `path` (its config, its start pressures) on its
+/// recorded ticks and compares every command bit for bit. Returns `{"recorded", "replayed",
+/// "mismatches", "first_mismatch", "exact", "complete"}`.
+#[pyfunction]
+pub fn replay_recording(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
+    let (check, complete) = py
+        .detach(|| -> puj_io::Result<_> {
+            let rec = Recording::open(&path)?;
+            let config = Config::from_toml(&rec.config_text)?;
+            let mut runner = Runner::new(&config)?;
+            if let Some(p) = &rec.start_pressures {
+                runner.start_from(p)?;
+            }
+            let ticks: Vec<_> = rec.ticks().collect();
+            let (check, _) = puj_io::replay::check(&mut runner, ticks)?;
+            Ok((check, rec.complete))
+        })
+        .map_err(io_err)?;
+    let d = PyDict::new(py);
+    d.set_item("recorded", check.recorded)?;
+    d.set_item("replayed", check.replayed)?;
+    d.set_item("mismatches", check.mismatches)?;
+    d.set_item("first_mismatch", check.first_mismatch.clone())?;
+    d.set_item("exact", check.exact())?;
+    d.set_item("complete", complete)?;
+    Ok(d.unbind())
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(replay_recording, m)?)?;
     m.add_class::<PyMeasurement>()?;
     m.add_class::<PySimulatedRig>()?;
     m.add_class::<PyTrajectory>()?;

@@ -10,6 +10,7 @@ mod convert;
 mod io;
 mod linalg;
 mod pcc;
+mod record;
 mod sim;
 
 #[pymodule]
@@ -30,5 +31,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(linalg::pinv, m)?)?;
     sim::register(m)?;
     io::register(m)?;
+    record::register(m)?;
     Ok(())
 }

@@ -82,8 +82,7 @@ sections! {
 impl Config {
     /// The checks that relate keys of different sections.
     fn validate_across(&self) -> Result<()> {
-        self.safety
-            .validate_against(self.actuation.max_pressure_pa)
+        self.safety.validate_against(self.actuation.max_pressure_pa)
     }
 }
 
