@@ -115,10 +115,10 @@ def test_demo_is_the_main_job(tmp_path):
 
 
 def test_calibration_recovers_the_rod_stiffness(tmp_path):
-    from puj import calibration
+    from puj.experiments import calibrate
 
     out = tmp_path / "k.toml"
-    result = calibration.run(out, quick=True)
+    result = calibrate.run(out, quick=True)
     k = result["stiffness"]
     cfg = puj.Config.paper_arm()
     e, w, length = 1e6, 0.10, 0.15

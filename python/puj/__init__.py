@@ -12,6 +12,7 @@ from ._core import (
     PccArm,
     TaskSpaceController,
     __version__,
+    chambers_from_components,
     pinv,
     segment_transform,
 )
@@ -23,6 +24,7 @@ __all__ = [
     "PccArm",
     "TaskSpaceController",
     "__version__",
+    "chambers_from_components",
     "pcc",
     "pinv",
     "sim",

@@ -15,6 +15,7 @@ __all__ = [
     "StaticState",
     "TaskSpaceController",
     "__version__",
+    "chambers_from_components",
     "pcc_from_transform",
     "pcc_to_puj",
     "pcc_transform",
@@ -50,6 +51,10 @@ class Config:
     def segment_lengths(self) -> list[float]: ...
     @property
     def parametrization(self) -> str: ...
+    @property
+    def max_pressure_pa(self) -> float: ...
+    @property
+    def gravity_m_s2(self) -> tuple[float, float, float]: ...
 
 @final
 class Arm:
@@ -129,6 +134,7 @@ def pinv(
     rtol: float | None = None,
     singular_threshold: float | None = None,
 ) -> _F64: ...
+def chambers_from_components(p_y: float, p_x: float, p_z: float = 0.0) -> _F64: ...
 
 # ---- TaskSpaceController (crates/puj-py/src/control.rs) -------------------------------------
 

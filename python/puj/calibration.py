@@ -3,22 +3,20 @@ PUJ configuration from the measured frames, and fit the diagonal stiffness ``K``
 ``(θ1, θ2, d1 + d2)`` to ``(τ_y, τ_x, F_z)`` per segment by least squares.
 
 It talks to the arm only through a command sink, a measurement source and a clock, so the same
-code calibrates the simulated arm (here) and a real one.
+code calibrates the simulated arm (``puj.experiments.calibrate``) and a real one.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import puj
 
-from .experiments._closed_loop import chambers
-from .experiments._common import F64, progress
 from .loop import Clock, CommandSink, MeasurementSource
+from .util import F64, progress
 
 
 @dataclass(frozen=True)
@@ -33,7 +31,8 @@ class Excitation:
         out = [np.zeros((n, 4))]
         for lv in self.levels:
             for py, px, pz in ((lv, 0, 0), (-lv, 0, 0), (0, lv, 0), (0, -lv, 0), (0, 0, lv)):
-                out.append(np.tile(chambers(py * p_max, px * p_max, pz * p_max), (n, 1)))
+                p = puj.chambers_from_components(py * p_max, px * p_max, pz * p_max)
+                out.append(np.tile(p, (n, 1)))
         return out
 
 
@@ -117,19 +116,3 @@ def to_toml(k: F64) -> str:
         "# N·m/rad, N·m/rad, N/m, fitted by least squares.\n"
         f"[controller]\nstiffness = [\n{rows},\n]\n"
     )
-
-
-def run(out: Path, quick: bool = False, config: Path | None = None) -> dict[str, Any]:
-    """Calibrates the simulated arm and writes the fragment to ``out`` (a .toml file)."""
-    from .experiments._closed_loop import Plant
-
-    cfg = puj.Config.load(config) if config else puj.Config.paper_arm()
-    exc = Excitation(settle_s=4.0, average_s=0.5) if quick else Excitation()
-    plant = Plant().arm(cfg, 0.0)
-    result = calibrate(cfg, plant, plant, plant, exc)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(to_toml(result["stiffness"]))
-    # The fragment must load: this validates it like a configuration file.
-    cfg.merged(out.read_text())
-    return result

@@ -37,9 +37,9 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from . import calibration
+    from .experiments import calibrate
 
-    result = calibration.run(Path(args.out), quick=args.quick, config=args.config)
+    result = calibrate.run(Path(args.out), quick=args.quick, config=args.config)
     np.set_printoptions(precision=4, suppress=True)
     print("\nfitted stiffness per segment (k_θ1 N·m/rad, k_θ2 N·m/rad, k_d N/m):")
     print(result["stiffness"])

@@ -81,6 +81,19 @@ impl PyConfig {
         self.inner.arm.parametrization.name()
     }
 
+    /// `actuation.max_pressure_pa`: the highest gauge pressure a valve may command (Pa).
+    #[getter]
+    fn max_pressure_pa(&self) -> f64 {
+        self.inner.actuation.max_pressure_pa
+    }
+
+    /// `sim.gravity_m_s2`: gravity in the base frame (m/s²).
+    #[getter]
+    fn gravity_m_s2(&self) -> (f64, f64, f64) {
+        let [x, y, z] = self.inner.sim.gravity_m_s2;
+        (x, y, z)
+    }
+
     fn __repr__(&self) -> String {
         format!(
             "Config(segments={}, parametrization={:?})",

@@ -3,6 +3,7 @@
 
 use pyo3::prelude::*;
 
+mod actuation;
 mod arm;
 mod config;
 mod control;
@@ -27,6 +28,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(pcc::pcc_from_transform, m)?)?;
     m.add_function(wrap_pyfunction!(pcc::pcc_to_puj, m)?)?;
     m.add_function(wrap_pyfunction!(linalg::pinv, m)?)?;
+    m.add_function(wrap_pyfunction!(actuation::chambers_from_components, m)?)?;
     sim::register(m)?;
     Ok(())
 }

@@ -57,9 +57,9 @@ def controller(config: puj.Config, model: str) -> puj.TaskSpaceController:
 
 
 def chambers(py: float, px: float, pz: float = 0.0) -> F64:
-    """Chamber pressures [p1..p4] (Pa) of bending components (DESIGN.md §4.7, one-sided)."""
-    a, b, c, d = max(py, 0.0), max(-py, 0.0), max(px, 0.0), max(-px, 0.0)
-    return np.array([a + c + pz, b + c + pz, a + d + pz, b + d + pz])
+    """Chamber pressures [p1..p4] (Pa) of pressure components, by the one-sided eq. (6)
+    (``puj.chambers_from_components``; ``docs/math.md``, "Actuation")."""
+    return puj.chambers_from_components(py, px, pz)
 
 
 def run_plant(

@@ -4,33 +4,16 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-T = TypeVar("T")
-F64 = NDArray[np.float64]
-
-
-def progress(items: Iterable[T], total: int, label: str) -> Iterator[T]:
-    """Yields ``items`` while drawing a one-line progress bar on stderr."""
-    from tqdm import tqdm
-
-    yield from tqdm(
-        items,
-        total=total,
-        desc=label,
-        unit="step",
-        leave=True,
-        file=sys.stderr,
-        dynamic_ncols=True,
-        mininterval=0.2,
-    )
+# Re-exported for the experiments: the package's array type and progress bar.
+from puj.util import F64 as F64
+from puj.util import progress as progress
 
 
 def prepare(out: Path) -> Path:

@@ -72,7 +72,7 @@ class Settings:
 
 
 def step_pressures(case: str, n: int, p_max: float) -> F64:
-    """Chamber pressures (n, 4) in Pa, order p1..p4 (DESIGN.md §4.7), for a dynamic case."""
+    """Chamber pressures (n, 4) in Pa, order p1..p4 (docs/conventions.md), for a dynamic case."""
     p = np.zeros((n, 4))
     if case in ("planar", "gravity_load"):
         # First column (p1, p3): every segment bends toward +x, in the plane y = 0.
@@ -137,8 +137,7 @@ def simulate_dynamic(config: puj.Config, case: str, s: Settings) -> tuple[F64, F
 
     sim = SoftArmSim(config)
     n = config.segments
-    toml = config.to_toml()
-    p_max = _max_pressure(toml)
+    p_max = config.max_pressure_pa
     loaded = case != "planar"
     gravity = None if loaded else (0.0, 0.0, 0.0)
     mass = TIP_MASS_KG if loaded else 0.0
@@ -146,7 +145,7 @@ def simulate_dynamic(config: puj.Config, case: str, s: Settings) -> tuple[F64, F
     if not rest.converged:
         raise RuntimeError(f"{case}: rest state did not converge (residual {rest.residual:.2e})")
     sim.reset(rest)
-    sim.set_loads(tip_mass=mass, gravity=gravity if gravity is not None else _gravity(toml))
+    sim.set_loads(tip_mass=mass, gravity=gravity if gravity is not None else config.gravity_m_s2)
     sim.set_pressures(step_pressures(case, n, p_max))
     count = int(round(s.duration_s / s.sample_period_s)) + 1
     times = np.empty(count)
@@ -165,7 +164,7 @@ def simulate_ramp(config: puj.Config, s: Settings) -> tuple[F64, F64]:
 
     sim = SoftArmSim(config)
     n = config.segments
-    p_max = _max_pressure(config.to_toml())
+    p_max = config.max_pressure_pa
     levels = np.linspace(0.0, p_max, s.ramp_levels)
     frames = np.empty((len(levels), n + 1, 4, 4))
     for k in progress(range(len(levels)), len(levels), "      ramp_x0"):
@@ -177,19 +176,6 @@ def simulate_ramp(config: puj.Config, s: Settings) -> tuple[F64, F64]:
             )
         frames[k] = state.frames
     return levels, frames
-
-
-def _max_pressure(toml: str) -> float:
-    import tomllib
-
-    return float(tomllib.loads(toml)["actuation"]["max_pressure_pa"])
-
-
-def _gravity(toml: str) -> tuple[float, float, float]:
-    import tomllib
-
-    g = tomllib.loads(toml)["sim"]["gravity_m_s2"]
-    return (float(g[0]), float(g[1]), float(g[2]))
 
 
 def assumption_diagnostics(
