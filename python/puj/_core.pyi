@@ -10,10 +10,12 @@ __all__ = [
     "Arm",
     "Config",
     "ConvergenceError",
+    "ModbusServer",
     "PccArm",
     "SoftArmSim",
     "StaticState",
     "TaskSpaceController",
+    "Valves",
     "__version__",
     "pcc_from_transform",
     "pcc_to_puj",
@@ -249,3 +251,33 @@ class SoftArmSim:
     def clear_warm_start(self) -> None: ...
 
 # ---- end SoftArmSim ------------------------------------------------------------------------------
+
+# ---- Valves (crates/puj-py/src/valves.rs) --------------------------------------------------------
+
+@final
+class Valves:
+    """The valves of a configuration's ``[valves]`` section."""
+
+    @staticmethod
+    def open(config: Config) -> Valves: ...
+    @property
+    def backend(self) -> Literal["modbus_tcp", "serial", "none"]: ...
+    def write(self, pressures: ArrayLike) -> None: ...
+    def vent(self) -> None: ...
+    def close(self) -> None: ...
+    def actual(self) -> _F64 | None: ...
+
+@final
+class ModbusServer:
+    """A Modbus TCP server on 127.0.0.1 in a background thread."""
+
+    def __new__(cls, port: int = 0, holding: int = 16, input: int = 16) -> ModbusServer: ...
+    @property
+    def port(self) -> int: ...
+    @property
+    def writes(self) -> int: ...
+    def holding(self) -> list[int]: ...
+    def set_input(self, start: int, values: list[int]) -> None: ...
+    def stop(self) -> None: ...
+
+# ---- end Valves ----------------------------------------------------------------------------------

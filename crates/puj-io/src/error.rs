@@ -12,6 +12,9 @@ pub enum Error {
     /// A device (source or sink) failed; `device` names it (`"modbus 127.0.0.1:502"`, …).
     #[error("{device}: {message}")]
     Device { device: String, message: String },
+    /// The connection to a device is gone (refused, reset, closed); `device` names it.
+    #[error("{device}: connection lost: {message}")]
+    Disconnected { device: String, message: String },
     /// A device did not answer within its timeout (s).
     #[error("{device}: no answer within {timeout_s} s")]
     Timeout { device: String, timeout_s: f64 },

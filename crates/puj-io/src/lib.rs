@@ -17,6 +17,7 @@ pub mod clock;
 pub mod device;
 pub mod error;
 pub mod measurement;
+pub mod valves;
 
 pub use clock::{Clock, ManualClock, WallClock};
 pub use device::{NullSink, ScriptedSource, Shared, Sink, Source};

@@ -10,6 +10,7 @@ mod convert;
 mod linalg;
 mod pcc;
 mod sim;
+mod valves;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -28,5 +29,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(pcc::pcc_to_puj, m)?)?;
     m.add_function(wrap_pyfunction!(linalg::pinv, m)?)?;
     sim::register(m)?;
+    valves::register(m)?;
     Ok(())
 }

@@ -21,6 +21,8 @@ use serde::{Deserialize, Deserializer, Serialize};
 use crate::error::{Error, Result};
 use crate::so3::DEFAULT_ORTHONORMALITY_TOLERANCE;
 
+pub mod valves;
+
 /// How the rotation of a PUJ segment is parametrized by `(θ1, θ2)`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -315,6 +317,9 @@ pub struct Config {
     /// `[controller]`: the task-space controller (see [`crate::control`]).
     #[serde(default)]
     pub controller: crate::control::ControllerConfig,
+    /// `[valves]`: the valve driver (see [`valves`]).
+    #[serde(default)]
+    pub valves: valves::ValvesConfig,
 }
 
 fn positive(key: &str, v: f64) -> Result<()> {
@@ -538,6 +543,7 @@ impl Config {
             }
         }
         self.controller.validate(n)?;
+        self.valves.validate(n, self.controller.rate_hz)?;
         Ok(())
     }
 }

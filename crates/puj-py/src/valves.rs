@@ -1,0 +1,185 @@
+//! `puj._core.Valves` (the valve sink of `[valves]`) and `puj._core.ModbusServer` (the loopback
+//! Modbus TCP server of the emulated arm). Conversion only; every request runs without the GIL.
+
+use std::sync::Mutex;
+
+use numpy::{PyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyConnectionError, PyRuntimeError, PyTimeoutError};
+use pyo3::prelude::*;
+
+use puj_io::Sink;
+use puj_io::valves::modbus_server::ModbusServer;
+
+use crate::config::PyConfig;
+use crate::convert::{array, new_array, shape_error, to_vec};
+
+/// Converts an I/O error: lost connection → `ConnectionError`, no answer → `TimeoutError`,
+/// other device failures → `RuntimeError`, bad input → the core's mapping (`ValueError`).
+pub fn io_err(e: puj_io::Error) -> PyErr {
+    let msg = e.to_string();
+    match e {
+        puj_io::Error::Core(c) => crate::convert::err(c),
+        puj_io::Error::Disconnected { .. } => PyConnectionError::new_err(msg),
+        puj_io::Error::Timeout { .. } => PyTimeoutError::new_err(msg),
+        _ => PyRuntimeError::new_err(msg),
+    }
+}
+
+struct Inner {
+    sink: Box<dyn Sink + Send>,
+}
+
+/// The valves of a configuration; see `puj.drivers.valves`.
+#[pyclass(name = "Valves", module = "puj._core", frozen)]
+pub struct PyValves {
+    inner: Mutex<Inner>,
+    segments: usize,
+    backend: &'static str,
+}
+
+impl PyValves {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+#[pymethods]
+impl PyValves {
+    /// Connects to the valves `config.valves` describes (a no-op sink for backend "none").
+    #[staticmethod]
+    fn open(py: Python<'_>, config: &PyConfig) -> PyResult<Self> {
+        let c = config.inner.clone();
+        let sink = py.detach(|| puj_io::valves::open(&c)).map_err(io_err)?;
+        Ok(Self {
+            inner: Mutex::new(Inner { sink }),
+            segments: c.arm.segments,
+            backend: c.valves.backend.name(),
+        })
+    }
+
+    /// `"modbus_tcp"`, `"serial"` or `"none"`.
+    #[getter]
+    fn backend(&self) -> &'static str {
+        self.backend
+    }
+
+    /// Commands `(n, 4)` chamber pressures (Pa): clamped, scaled and sent in one request.
+    fn write(&self, py: Python<'_>, pressures: &Bound<'_, PyAny>) -> PyResult<()> {
+        let a = array(pressures, "pressures")?;
+        let n = self.segments;
+        if a.shape() != [n, 4] {
+            return Err(shape_error("pressures", &format!("({n}, 4)"), a.shape()));
+        }
+        let v = to_vec(&a)?;
+        let p: Vec<[f64; 4]> = v
+            .chunks_exact(4)
+            .map(|r| [r[0], r[1], r[2], r[3]])
+            .collect();
+        py.detach(|| self.lock().sink.write(&p)).map_err(io_err)
+    }
+
+    /// Vents every chamber (reconnects once if needed).
+    fn vent(&self, py: Python<'_>) -> PyResult<()> {
+        py.detach(|| self.lock().sink.vent()).map_err(io_err)
+    }
+
+    /// Vents, then releases the device (a slot terminal's slots are deactivated); later calls
+    /// go to a no-op sink.
+    fn close(&self, py: Python<'_>) -> PyResult<()> {
+        py.detach(|| {
+            let mut g = self.lock();
+            let r = g.sink.vent();
+            g.sink = Box::new(puj_io::NullSink::default());
+            r
+        })
+        .map_err(io_err)
+    }
+
+    /// The actual pressures read back at the last write, `(n, 4)` Pa, or None.
+    fn actual<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArrayDyn<f64>>>> {
+        let g = self.lock();
+        let Some(a) = g.sink.actual() else {
+            return Ok(None);
+        };
+        let flat: Vec<f64> = a.iter().flatten().copied().collect();
+        new_array(py, &[a.len(), 4], |o| o.copy_from_slice(&flat)).map(Some)
+    }
+}
+
+/// A Modbus TCP server on 127.0.0.1 in a background thread.
+#[pyclass(name = "ModbusServer", module = "puj._core", frozen)]
+pub struct PyModbusServer {
+    inner: Mutex<Option<ModbusServer>>,
+}
+
+impl PyModbusServer {
+    fn with<R>(&self, f: impl FnOnce(&ModbusServer) -> PyResult<R>) -> PyResult<R> {
+        let g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        match g.as_ref() {
+            Some(s) => f(s),
+            None => Err(PyRuntimeError::new_err("the Modbus server was stopped")),
+        }
+    }
+}
+
+#[pymethods]
+impl PyModbusServer {
+    /// Listens on 127.0.0.1:`port` (0: a free port) with `holding` holding and `input` input
+    /// registers.
+    #[new]
+    #[pyo3(signature = (port=0, holding=16, input=16))]
+    fn new(port: u16, holding: usize, input: usize) -> PyResult<Self> {
+        for (name, v) in [("holding", holding), ("input", input)] {
+            if v > 65_536 {
+                return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                    "{name} = {v} must be ≤ 65536"
+                )));
+            }
+        }
+        Ok(Self {
+            inner: Mutex::new(Some(
+                ModbusServer::start(port, holding, input).map_err(io_err)?,
+            )),
+        })
+    }
+
+    /// The port it listens on.
+    #[getter]
+    fn port(&self) -> PyResult<u16> {
+        self.with(|s| Ok(s.local_addr().port()))
+    }
+
+    /// The holding registers (what clients wrote).
+    fn holding(&self) -> PyResult<Vec<u16>> {
+        self.with(|s| Ok(s.holding()))
+    }
+
+    /// Write requests served so far.
+    #[getter]
+    fn writes(&self) -> PyResult<u64> {
+        self.with(|s| Ok(s.writes()))
+    }
+
+    /// Sets input registers from `start` on.
+    fn set_input(&self, start: usize, values: Vec<u16>) -> PyResult<()> {
+        self.with(|s| {
+            s.set_input(start, &values)
+                .map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))
+        })
+    }
+
+    /// Stops the server and closes its connections (idempotent).
+    fn stop(&self, py: Python<'_>) {
+        let s = self.inner.lock().unwrap_or_else(|e| e.into_inner()).take();
+        if let Some(s) = s {
+            py.detach(|| s.stop());
+        }
+    }
+}
+
+/// Adds the classes of this module to `puj._core`.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyValves>()?;
+    m.add_class::<PyModbusServer>()?;
+    Ok(())
+}
