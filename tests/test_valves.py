@@ -31,7 +31,9 @@ import pytest
 import puj
 from puj.drivers import valves
 
-pymodbus = pytest.importorskip("pymodbus")
+from conftest import require
+
+require("pymodbus")
 from pymodbus.client import ModbusTcpClient  # noqa: E402
 
 SERVER = """
@@ -274,7 +276,7 @@ class Board:
 def pty_pair(tmp_path: Path) -> Iterator[tuple[str, int]]:
     socat = shutil.which("socat")
     if socat is None:
-        if os.environ.get("CI"):
+        if os.environ.get("CI", "").lower() == "true":
             pytest.fail("socat is missing (.ci/run installs it)")
         pytest.skip("socat is not installed")
     host, board = tmp_path / "host", tmp_path / "board"

@@ -3,6 +3,7 @@
 puj demo                                   the main job: star tracking on the simulated arm
 puj experiment NAME --out DIR [--quick]    one of the paper's studies (see --help)
 puj calibrate [--out FILE]                 fit the stiffness K on the (simulated) arm
+puj valves set|vent|sweep [--config F]     bring-up of the valves of [valves] (see --help)
 """
 
 from __future__ import annotations
@@ -77,6 +78,10 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--quick", action="store_true", help="shorter settling (for tests)")
     c.add_argument("--config", type=Path, default=None, help=CONFIG_HELP)
     c.set_defaults(func=_calibrate)
+
+    from . import valves_cli
+
+    valves_cli.add_parser(sub, CONFIG_HELP)
     return p
 
 

@@ -35,6 +35,7 @@ pub struct PyValves {
     inner: Mutex<Inner>,
     segments: usize,
     backend: &'static str,
+    limit_pa: f64,
 }
 
 impl PyValves {
@@ -54,6 +55,10 @@ impl PyValves {
             inner: Mutex::new(Inner { sink }),
             segments: c.arm.segments,
             backend: c.valves.backend.name(),
+            limit_pa: c
+                .valves
+                .limit_pa(c.actuation.max_pressure_pa)
+                .min(c.actuation.max_pressure_pa),
         })
     }
 
@@ -61,6 +66,19 @@ impl PyValves {
     #[getter]
     fn backend(&self) -> &'static str {
         self.backend
+    }
+
+    /// Segments (rows of a command).
+    #[getter]
+    fn segments(&self) -> usize {
+        self.segments
+    }
+
+    /// Commands are clamped to `[0, limit_pa]` (Pa): the smaller of `valves.max_pressure_pa`
+    /// and `actuation.max_pressure_pa`.
+    #[getter]
+    fn limit_pa(&self) -> f64 {
+        self.limit_pa
     }
 
     /// Commands `(n, 4)` chamber pressures (Pa): clamped, scaled and sent in one request.

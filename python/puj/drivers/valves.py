@@ -38,6 +38,16 @@ class Valves:
         """``"modbus_tcp"``, ``"serial"`` or ``"none"``."""
         return self._inner.backend
 
+    @property
+    def segments(self) -> int:
+        """Rows of a command."""
+        return self._inner.segments
+
+    @property
+    def limit_pa(self) -> float:
+        """Commands are clamped to ``[0, limit_pa]`` (Pa)."""
+        return self._inner.limit_pa
+
     def write(self, pressures: ArrayLike) -> None:
         """Commands ``(n, 4)`` chamber pressures (Pa)."""
         self._inner.write(pressures)

@@ -410,8 +410,8 @@ pub struct ValvesConfig {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub channels: Option<Vec<[u16; 4]>>,
     pub scaling: ValveScaling,
-    /// Commands are clamped to `[0, max_pressure_pa]` (Pa) before scaling; default
-    /// `actuation.max_pressure_pa`.
+    /// Commands are clamped to `[0, max_pressure_pa]` (Pa) before scaling (never above
+    /// `actuation.max_pressure_pa`); default `actuation.max_pressure_pa`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_pressure_pa: Option<f64>,
     /// Per Modbus request / per serial acknowledgement (s).

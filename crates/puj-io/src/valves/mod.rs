@@ -59,7 +59,9 @@ impl ChannelMap {
             rows,
             channels,
             scaling: v.scaling.clone(),
-            limit_pa: v.limit_pa(config.actuation.max_pressure_pa),
+            limit_pa: v
+                .limit_pa(config.actuation.max_pressure_pa)
+                .min(config.actuation.max_pressure_pa),
         })
     }
 
