@@ -122,11 +122,10 @@ impl ModbusServer {
         })));
         let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
         let service = registers.clone();
-        let thread =
-            std::thread::Builder::new()
-                .name(format!("modbus-server-{}", addr.port()))
-                .spawn(move || {
-                    runtime.block_on(async move {
+        let thread = std::thread::Builder::new()
+            .name(format!("modbus-server-{}", addr.port()))
+            .spawn(move || {
+                runtime.block_on(async move {
                         let Ok(listener) = tokio::net::TcpListener::from_std(listener) else {
                             return;
                         };
@@ -142,8 +141,8 @@ impl ModbusServer {
                             })
                             .await;
                     });
-                })
-                .map_err(fail)?;
+            })
+            .map_err(fail)?;
         Ok(Self {
             addr,
             registers,
