@@ -14,6 +14,7 @@ from __future__ import annotations
 import binascii
 import os
 import shutil
+import signal
 import socket
 import struct
 import subprocess
@@ -361,3 +362,74 @@ def test_serial_board_with_other_channel_count_rejects(pty_pair) -> None:
     finally:
         board.stop.set()
         board.thread.join(timeout=5)
+
+
+# ---- bring-up commands ------------------------------------------------------------------------
+
+
+def test_cli_set_is_clamped_and_ctrl_c_vents(tmp_path: Path) -> None:
+    server = valves.ModbusServer(0, holding=16, input=16)
+    try:
+        cfg = tmp_path / "arm.toml"
+        cfg.write_text(modbus_config(server.port, "[valves.scaling]\ndevice_max = 6000").to_toml())
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "puj.cli", "valves", "set", "9e5", "--chamber", "2", "3"]
+            + ["--hold", "60", "--config", str(cfg)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            deadline = time.monotonic() + 30.0
+            while server.writes < 3 and time.monotonic() < deadline:
+                time.sleep(0.02)
+            held = server.holding()
+            # Segment 2, chamber 3 is channel 6; 9 bar clamped to actuation.max_pressure_pa.
+            assert held[6] == 2500, held
+            assert sum(held) == 2500
+            proc.send_signal(signal.SIGINT)
+            out, err = proc.communicate(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        assert proc.returncode == 130, (out, err)
+        assert "clamped to 250000 Pa" in out
+        assert "vented" in out
+        assert server.holding() == [0] * 16
+    finally:
+        server.stop()
+
+
+def test_cli_sweep_ramps_one_chamber_and_vents(tmp_path: Path) -> None:
+    server = valves.ModbusServer(0, holding=16, input=16)
+    try:
+        cfg = tmp_path / "arm.toml"
+        cfg.write_text(modbus_config(server.port).to_toml())
+        from puj.cli import main
+
+        seen: list[list[int]] = []
+        stop = threading.Event()
+
+        def watch() -> None:
+            while not stop.is_set():
+                seen.append(server.holding())
+                time.sleep(0.005)
+
+        t = threading.Thread(target=watch)
+        t.start()
+        try:
+            rc = main(
+                ["valves", "sweep", "--to", "1e5", "--period", "0.5", "--chamber", "1", "1"]
+                + ["--rate", "40", "--config", str(cfg)]
+            )
+        finally:
+            stop.set()
+            t.join()
+        assert rc == 0
+        ch3 = [h[3] for h in seen]  # segment 1 chamber 1 is channel 3 in this map
+        assert max(ch3) > 800 and max(ch3) <= 1000
+        assert all(sum(h) == h[3] for h in seen), "only the swept chamber moves"
+        assert server.holding() == [0] * 16
+    finally:
+        server.stop()
