@@ -66,6 +66,25 @@ def measure(port: int, read_back: bool, writes: int) -> tuple[float, float]:
     return float(np.median(t) / 1e3), float(np.percentile(t, 99) / 1e3)
 
 
+def measure_pymodbus_client(port: int, writes: int) -> tuple[float, float]:
+    """The same FC16 of 16 registers from pymodbus's synchronous client (the baseline)."""
+    from pymodbus.client import ModbusTcpClient
+
+    client = ModbusTcpClient("127.0.0.1", port=port)
+    assert client.connect()
+    rng = np.random.default_rng(0)
+    regs = rng.integers(0, 2000, size=(64, 16)).tolist()
+    for k in range(200):
+        client.write_registers(0, regs[k % 64])
+    t = np.empty(writes)
+    for k in range(writes):
+        t0 = time.perf_counter_ns()
+        client.write_registers(0, regs[k % 64])
+        t[k] = time.perf_counter_ns() - t0
+    client.close()
+    return float(np.median(t) / 1e3), float(np.percentile(t, 99) / 1e3)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--writes", type=int, default=3000)
@@ -75,13 +94,15 @@ def main() -> None:
     proc = subprocess.Popen([sys.executable, "-c", PYMODBUS_SERVER, str(port)])
     try:
         wait(port)
-        print("| server | request(s) per write | median (µs) | p99 (µs) |")
-        print("|---|---|---:|---:|")
-        for name, p in [("puj ModbusServer", own.port), ("pymodbus 3 server", port)]:
+        print("| client | server | request(s) per write | median (µs) | p99 (µs) |")
+        print("|---|---|---|---:|---:|")
+        for name, p in [("puj ModbusServer", own.port), ("pymodbus server", port)]:
             for rb in (False, True):
                 med, p99 = measure(p, rb, a.writes)
                 what = "FC16 + FC4" if rb else "FC16"
-                print(f"| {name} | {what} | {med:.0f} | {p99:.0f} |")
+                print(f"| puj Valves.write | {name} | {what} | {med:.0f} | {p99:.0f} |")
+            med, p99 = measure_pymodbus_client(p, a.writes)
+            print(f"| pymodbus client | {name} | FC16 | {med:.0f} | {p99:.0f} |")
     finally:
         own.stop()
         proc.kill()
