@@ -223,6 +223,7 @@ class Board:
         self.errors: list[str] = []
         self.mute = False  # stop acking (a hung board)
         self.corrupt_ack = False
+        self.wrong_seq = False  # ack another frame's number
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self.run, daemon=True)
         self.thread.start()
@@ -268,7 +269,7 @@ class Board:
             if self.mute:
                 continue
             status = 0x04 if n != self.channels else 0
-            ack = b"\x81" + struct.pack("<HB", seq, status)
+            ack = b"\x81" + struct.pack("<HB", (seq + 7 * self.wrong_seq) % 65536, status)
             c = crc16(ack) ^ (0x0001 if self.corrupt_ack else 0)
             os.write(self.fd, SYNC + ack + struct.pack("<H", c))
 
@@ -345,6 +346,10 @@ def test_serial_frames_carry_crc_sequence_and_scaled_values(pty_pair) -> None:
         with pytest.raises(RuntimeError, match="bad CRC"):
             v.write(np.zeros((4, 4)))
         board.corrupt_ack = False
+        board.wrong_seq = True
+        with pytest.raises(RuntimeError, match=r"acknowledgement for frame \d+ while waiting"):
+            v.write(np.zeros((4, 4)))
+        board.wrong_seq = False
         v.write(np.zeros((4, 4)))
         v.close()
     finally:
@@ -433,3 +438,14 @@ def test_cli_sweep_ramps_one_chamber_and_vents(tmp_path: Path) -> None:
         assert server.holding() == [0] * 16
     finally:
         server.stop()
+
+
+def test_silent_terminal_times_out_naming_it() -> None:
+    # A listener that completes the TCP handshake (backlog) but never answers a request.
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(4)
+        port = s.getsockname()[1]
+        v = valves.open(modbus_config(port).merged("[valves]\ntimeout_s = 0.2"))
+        with pytest.raises(TimeoutError, match=f"modbus 127.0.0.1:{port}: no answer within 0.2 s"):
+            v.write(np.zeros((4, 4)))
