@@ -12,6 +12,7 @@ __all__ = [
     "Config",
     "ConvergenceError",
     "Measurement",
+    "ModbusServer",
     "PccArm",
     "RunReport",
     "Runner",
@@ -20,6 +21,7 @@ __all__ = [
     "StaticState",
     "TaskSpaceController",
     "Trajectory",
+    "Valves",
     "__version__",
     "chambers_from_components",
     "pcc_from_transform",
@@ -399,3 +401,36 @@ def _write_test_recording(
     config_text: str = "",
     progress: Callable[[int], object] | None = None,
 ) -> None: ...
+# ---- Valves (crates/puj-py/src/valves.rs) --------------------------------------------------------
+
+@final
+class Valves:
+    """The valves of a configuration's ``[valves]`` section."""
+
+    @staticmethod
+    def open(config: Config) -> Valves: ...
+    @property
+    def backend(self) -> Literal["modbus_tcp", "serial", "none"]: ...
+    @property
+    def segments(self) -> int: ...
+    @property
+    def limit_pa(self) -> float: ...
+    def write(self, pressures: ArrayLike) -> None: ...
+    def vent(self) -> None: ...
+    def close(self) -> None: ...
+    def actual(self) -> _F64 | None: ...
+
+@final
+class ModbusServer:
+    """A Modbus TCP server on 127.0.0.1 in a background thread."""
+
+    def __new__(cls, port: int = 0, holding: int = 16, input: int = 16) -> ModbusServer: ...
+    @property
+    def port(self) -> int: ...
+    @property
+    def writes(self) -> int: ...
+    def holding(self) -> list[int]: ...
+    def set_input(self, start: int, values: list[int]) -> None: ...
+    def stop(self) -> None: ...
+
+# ---- end Valves ----------------------------------------------------------------------------------

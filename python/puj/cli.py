@@ -7,6 +7,7 @@ puj run --sim (--target X,Y,Z | --trajectory F.csv) [--duration S] [--record F.m
                                            the closed loop (simulated arm, or the drivers)
 puj replay F.mcap [--check]                re-run a recording; --check: exit 1 unless exact
 puj plot F.mcap --out DIR                  tip vs target, pressures, safety states (PNG)
+puj valves set|vent|sweep [--config F]     bring-up of the valves of [valves] (see --help)
 """
 
 from __future__ import annotations
@@ -139,6 +140,9 @@ def parser() -> argparse.ArgumentParser:
     pl.add_argument("recording", type=Path)
     pl.add_argument("--out", type=Path, required=True, help="output directory")
     pl.set_defaults(func=_plot)
+    from . import valves_cli
+
+    valves_cli.add_parser(sub, CONFIG_HELP)
     return p
 
 

@@ -25,6 +25,7 @@ pub mod replay;
 pub mod rig;
 pub mod runner;
 pub mod safety;
+pub mod valves;
 
 pub use clock::{Clock, ManualClock, WallClock};
 pub use device::{NullSink, ScriptedSource, Shared, Sink, Source};

@@ -13,6 +13,7 @@ mod linalg;
 mod pcc;
 mod record;
 mod sim;
+mod valves;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -34,5 +35,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     sim::register(m)?;
     io::register(m)?;
     record::register(m)?;
+    valves::register(m)?;
     Ok(())
 }

@@ -31,6 +31,7 @@ pub mod material;
 pub mod safety;
 pub mod section;
 pub mod sim;
+pub mod valves;
 
 pub use actuation::ActuationConfig;
 pub use arm::{ArmConfig, MAX_SEGMENTS, Parametrization, SegmentLengths};
@@ -40,6 +41,7 @@ pub use material::{CrossSection, MaterialConfig};
 pub use safety::SafetyConfig;
 pub use section::Section;
 pub use sim::SimConfig;
+pub use valves::ValvesConfig;
 
 /// Declares [`Config`]: the required `[arm]` and the optional sections, in validation order,
 /// each field named after its TOML table and typed by its leaf's [`Section`].
@@ -77,6 +79,7 @@ sections! {
     sim: SimConfig,
     controller: ControllerConfig,
     safety: SafetyConfig,
+    valves: ValvesConfig,
 }
 
 impl Config {
