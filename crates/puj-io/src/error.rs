@@ -15,6 +15,14 @@ pub enum Error {
     /// A device did not answer within its timeout (s).
     #[error("{device}: no answer within {timeout_s} s")]
     Timeout { device: String, timeout_s: f64 },
+    /// A NatNet packet that could not be decoded (offset and expectation inside).
+    #[cfg(feature = "natnet")]
+    #[error(transparent)]
+    NatNetDecode(#[from] crate::natnet::DecodeError),
+    /// A NatNet message that could not be encoded.
+    #[cfg(feature = "natnet")]
+    #[error(transparent)]
+    NatNetEncode(#[from] crate::natnet::EncodeError),
     /// A Python source or sink raised (the bindings put the exception's text here).
     #[error("{role} raised: {message}")]
     Callback { role: &'static str, message: String },

@@ -17,6 +17,8 @@ pub mod clock;
 pub mod device;
 pub mod error;
 pub mod measurement;
+#[cfg(feature = "natnet")]
+pub mod natnet;
 
 pub use clock::{Clock, ManualClock, WallClock};
 pub use device::{NullSink, ScriptedSource, Shared, Sink, Source};

@@ -14,6 +14,8 @@
 //! `[material]`, `[actuation]` and `[sim]` describe the physical arm for the simulator; every
 //! section but `[arm]` has defaults (the paper's arm, DESIGN.md §5).
 
+pub mod mocap;
+
 use std::path::Path;
 
 use serde::{Deserialize, Deserializer, Serialize};
@@ -315,6 +317,8 @@ pub struct Config {
     /// `[controller]`: the task-space controller (see [`crate::control`]).
     #[serde(default)]
     pub controller: crate::control::ControllerConfig,
+    #[serde(default)]
+    pub mocap: mocap::MocapConfig,
 }
 
 fn positive(key: &str, v: f64) -> Result<()> {

@@ -1,0 +1,380 @@
+//! The NatNet client: the command-port handshake, then frames received in a background
+//! thread, newest kept, stamped on arrival with [`crate::clock::monotonic_s`].
+//!
+//! Handshake: CONNECT → SERVERINFO (the server's NatNet version selects the decoder) →
+//! REQUEST_MODELDEF → MODELDEF (body names). Data: multicast (the data socket is bound to the
+//! data port on 0.0.0.0 and joins the group on the configured local interface address) or
+//! unicast (the data socket sends KEEPALIVE to the server's command port, and the server
+//! answers to the address the keep-alives come from).
+
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use super::decode::{DecodeError, decode, decode_frame_into, message_id};
+use super::encode::encode;
+use super::message::*;
+use crate::clock::monotonic_s;
+use crate::error::{Error, Result};
+
+/// Where and how to connect.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NatNetClientConfig {
+    /// The server's address.
+    pub server: Ipv4Addr,
+    /// The local interface address (multicast is joined on it; sockets bind to it).
+    pub local: Ipv4Addr,
+    /// The server's command port.
+    pub command_port: u16,
+    /// The data port (multicast only; unicast data comes to the client's own socket).
+    pub data_port: u16,
+    /// Multicast (`true`) or unicast.
+    pub multicast: bool,
+    /// The multicast group.
+    pub multicast_group: Ipv4Addr,
+    /// How long each handshake step waits for its answer (s).
+    pub handshake_timeout_s: f64,
+    /// Unicast keep-alive period (s).
+    pub keepalive_s: f64,
+}
+
+impl Default for NatNetClientConfig {
+    fn default() -> Self {
+        Self {
+            server: Ipv4Addr::LOCALHOST,
+            local: Ipv4Addr::LOCALHOST,
+            command_port: super::COMMAND_PORT,
+            data_port: super::DATA_PORT,
+            multicast: true,
+            multicast_group: Ipv4Addr::from(super::MULTICAST_GROUP),
+            handshake_timeout_s: 2.0,
+            keepalive_s: 1.0,
+        }
+    }
+}
+
+/// A frame as it arrived: the decoded frame and its local monotonic receive time.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ReceivedFrame {
+    pub frame: FrameOfData,
+    /// [`monotonic_s`] when the packet was received (s).
+    pub received_s: f64,
+}
+
+/// What the receiver thread shares with the client.
+#[derive(Debug, Default)]
+struct Slot {
+    newest: ReceivedFrame,
+    fresh: bool,
+    frames: u64,
+    bad_packets: u64,
+    last_error: Option<DecodeError>,
+    fatal: Option<String>,
+}
+
+/// A connected NatNet client. Dropping it stops its receiver thread.
+#[derive(Debug)]
+pub struct NatNetClient {
+    name: String,
+    server_info: ServerInfo,
+    version: Version,
+    model_defs: ModelDefs,
+    slot: Arc<Mutex<Slot>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+    command: UdpSocket,
+    server_command: SocketAddr,
+}
+
+fn io_error(device: &str, what: &str, e: std::io::Error) -> Error {
+    Error::device(device, format!("{what}: {e}"))
+}
+
+/// The CONNECT a puj client sends (it speaks up to NatNet 4.2).
+fn connect_message() -> Message {
+    Message::Connect(SenderInfo {
+        name: "puj".into(),
+        app_version: [0, 1, 0, 0],
+        natnet_version: Version::V4_2,
+    })
+}
+
+/// Sends `request` to `to` and waits up to `timeout_s` for a packet with id `want`.
+fn ask(
+    sock: &UdpSocket,
+    to: SocketAddr,
+    request: &Message,
+    want: u16,
+    timeout_s: f64,
+    device: &str,
+) -> Result<Vec<u8>> {
+    let bytes = encode(request, Version::V4_2)?;
+    sock.send_to(&bytes, to)
+        .map_err(|e| io_error(device, "sending to the command port", e))?;
+    let deadline = monotonic_s() + timeout_s;
+    let mut buf = vec![0u8; 65536];
+    loop {
+        let left = deadline - monotonic_s();
+        if left <= 0.0 {
+            return Err(Error::Timeout {
+                device: device.to_owned(),
+                timeout_s,
+            });
+        }
+        sock.set_read_timeout(Some(Duration::from_secs_f64(left.max(1e-3))))
+            .map_err(|e| io_error(device, "setting a timeout", e))?;
+        match sock.recv_from(&mut buf) {
+            Ok((n, _)) if message_id(&buf[..n]) == Some(want) => return Ok(buf[..n].to_vec()),
+            Ok(_) => {}
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(e) => return Err(io_error(device, "receiving on the command port", e)),
+        }
+    }
+}
+
+fn data_socket(cfg: &NatNetClientConfig, device: &str) -> Result<UdpSocket> {
+    use socket2::{Domain, Protocol, Socket, Type};
+    let s = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP))
+        .map_err(|e| io_error(device, "creating the data socket", e))?;
+    if cfg.multicast {
+        s.set_reuse_address(true)
+            .map_err(|e| io_error(device, "SO_REUSEADDR", e))?;
+        // Bound to the port on any address, not to the unicast address: on Linux a socket
+        // bound to the interface's unicast address never sees the group's datagrams.
+        let any = SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, cfg.data_port);
+        s.bind(&any.into())
+            .map_err(|e| io_error(device, &format!("binding the data socket to {any}"), e))?;
+        s.join_multicast_v4(&cfg.multicast_group, &cfg.local)
+            .map_err(|e| {
+                io_error(
+                    device,
+                    &format!(
+                        "joining {} on interface {}",
+                        cfg.multicast_group, cfg.local
+                    ),
+                    e,
+                )
+            })?;
+    } else {
+        let local = SocketAddrV4::new(cfg.local, 0);
+        s.bind(&local.into())
+            .map_err(|e| io_error(device, &format!("binding the data socket to {local}"), e))?;
+    }
+    s.set_read_timeout(Some(Duration::from_millis(20)))
+        .map_err(|e| io_error(device, "setting a timeout", e))?;
+    Ok(s.into())
+}
+
+impl NatNetClient {
+    /// Connects: handshake on the command port, model definitions, then the data socket and
+    /// its receiver thread. Fails with a typed error naming the server on timeout, an
+    /// unsupported version, or an undecodable answer.
+    pub fn connect(cfg: &NatNetClientConfig) -> Result<Self> {
+        let name = format!("natnet {}:{}", cfg.server, cfg.command_port);
+        let server_command = SocketAddr::V4(SocketAddrV4::new(cfg.server, cfg.command_port));
+        let command = UdpSocket::bind(SocketAddrV4::new(cfg.local, 0))
+            .map_err(|e| io_error(&name, "binding the command socket", e))?;
+        let t = cfg.handshake_timeout_s;
+        let info = ask(
+            &command,
+            server_command,
+            &connect_message(),
+            id::SERVERINFO,
+            t,
+            &name,
+        )?;
+        let server_info = match decode(&info, Version::V3_0)? {
+            Message::ServerInfo(s) => s,
+            other => {
+                return Err(Error::device(
+                    &name,
+                    format!("expected SERVERINFO, got {other:?}"),
+                ));
+            }
+        };
+        let version = server_info.sender.natnet_version;
+        if !version.is_supported() {
+            return Err(DecodeError::UnsupportedVersion { version }.into());
+        }
+        let defs = ask(
+            &command,
+            server_command,
+            &Message::RequestModelDef,
+            id::MODELDEF,
+            t,
+            &name,
+        )?;
+        let model_defs = match decode(&defs, version)? {
+            Message::ModelDefs(m) => m,
+            other => {
+                return Err(Error::device(
+                    &name,
+                    format!("expected MODELDEF, got {other:?}"),
+                ));
+            }
+        };
+        let data = data_socket(cfg, &name)?;
+        let slot = Arc::new(Mutex::new(Slot::default()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let keepalive = (!cfg.multicast).then_some((server_command, cfg.keepalive_s));
+        if let Some((to, _)) = keepalive {
+            let ka = encode(&Message::KeepAlive, version)?;
+            data.send_to(&ka, to)
+                .map_err(|e| io_error(&name, "sending KEEPALIVE", e))?;
+        }
+        let thread = {
+            let (slot, stop) = (Arc::clone(&slot), Arc::clone(&stop));
+            std::thread::Builder::new()
+                .name("puj-natnet".into())
+                .spawn(move || receive(data, version, keepalive, slot, stop))
+                .map_err(|e| io_error(&name, "starting the receiver thread", e))?
+        };
+        Ok(Self {
+            name,
+            server_info,
+            version,
+            model_defs,
+            slot,
+            stop,
+            thread: Some(thread),
+            command,
+            server_command,
+        })
+    }
+
+    /// The device name used in errors (`"natnet 10.0.0.2:1510"`).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The server's SERVERINFO.
+    pub fn server_info(&self) -> &ServerInfo {
+        &self.server_info
+    }
+
+    /// The NatNet version the frames are decoded with.
+    pub fn version(&self) -> Version {
+        self.version
+    }
+
+    /// The model definitions received at connect (or by the last [`Self::refresh_model_defs`]).
+    pub fn model_defs(&self) -> &ModelDefs {
+        &self.model_defs
+    }
+
+    /// Requests the model definitions again (after a frame with `models_changed`). Blocks up
+    /// to `timeout_s`.
+    pub fn refresh_model_defs(&mut self, timeout_s: f64) -> Result<&ModelDefs> {
+        let defs = ask(
+            &self.command,
+            self.server_command,
+            &Message::RequestModelDef,
+            id::MODELDEF,
+            timeout_s,
+            &self.name,
+        )?;
+        if let Message::ModelDefs(m) = decode(&defs, self.version)? {
+            self.model_defs = m;
+        }
+        Ok(&self.model_defs)
+    }
+
+    /// Moves the newest frame received since the previous call into `out` (swapping buffers,
+    /// no allocation) and returns `true`; `false` when nothing new arrived. Never blocks for
+    /// longer than the receiver holds its lock (a swap). Fails if the receiver thread died.
+    pub fn latest(&mut self, out: &mut ReceivedFrame) -> Result<bool> {
+        let mut s = self.slot.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(f) = &s.fatal {
+            return Err(Error::device(&self.name, f.clone()));
+        }
+        if !s.fresh {
+            return Ok(false);
+        }
+        std::mem::swap(out, &mut s.newest);
+        s.fresh = false;
+        Ok(true)
+    }
+
+    /// Frames received, packets that failed to decode, and the last decode error.
+    pub fn stats(&self) -> (u64, u64, Option<DecodeError>) {
+        let s = self.slot.lock().unwrap_or_else(|e| e.into_inner());
+        (s.frames, s.bad_packets, s.last_error.clone())
+    }
+}
+
+impl Drop for NatNetClient {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The receiver thread: decode each FRAMEOFDATA into a spare buffer, swap it into the slot.
+fn receive(
+    sock: UdpSocket,
+    version: Version,
+    keepalive: Option<(SocketAddr, f64)>,
+    slot: Arc<Mutex<Slot>>,
+    stop: Arc<AtomicBool>,
+) {
+    let mut buf = vec![0u8; 65536];
+    let mut spare = ReceivedFrame::default();
+    let ka = encode(&Message::KeepAlive, version).unwrap_or_default();
+    let mut next_keepalive = monotonic_s() + keepalive.map_or(f64::INFINITY, |k| k.1);
+    while !stop.load(Ordering::Relaxed) {
+        if let Some((to, period)) = keepalive {
+            let now = monotonic_s();
+            if now >= next_keepalive {
+                let _ = sock.send_to(&ka, to);
+                next_keepalive = now + period;
+            }
+        }
+        let n = match sock.recv_from(&mut buf) {
+            Ok((n, _)) => n,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                ) =>
+            {
+                continue;
+            }
+            // A unicast reply to a closed port comes back as ECONNREFUSED: not fatal.
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => continue,
+            Err(e) => {
+                let mut s = slot.lock().unwrap_or_else(|e| e.into_inner());
+                s.fatal = Some(format!("receiving frames: {e}"));
+                return;
+            }
+        };
+        let received_s = monotonic_s();
+        let packet = &buf[..n];
+        if message_id(packet) != Some(id::FRAMEOFDATA) {
+            continue;
+        }
+        let result = decode_frame_into(packet, version, &mut spare.frame);
+        let mut s = slot.lock().unwrap_or_else(|e| e.into_inner());
+        match result {
+            Ok(()) => {
+                spare.received_s = received_s;
+                std::mem::swap(&mut spare, &mut s.newest);
+                s.fresh = true;
+                s.frames += 1;
+            }
+            Err(e) => {
+                s.bad_packets += 1;
+                s.last_error = Some(e);
+            }
+        }
+    }
+}

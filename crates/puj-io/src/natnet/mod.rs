@@ -1,0 +1,24 @@
+//! NatNet, the streaming protocol of OptiTrack Motive: a decoder and encoder for NatNet 3.0
+//! through 4.2, the client (command-port handshake, unicast and multicast data) and
+//! [`NatNetSource`], which maps rigid bodies to the arm's segment-end frames.
+//!
+//! The protocol, its versions and the choices made here are described in `docs/natnet.md`.
+
+pub mod client;
+pub mod decode;
+pub mod encode;
+pub mod message;
+pub mod source;
+
+pub use client::{NatNetClient, NatNetClientConfig, ReceivedFrame};
+pub use decode::{DecodeError, decode, decode_frame_into, message_id};
+pub use encode::{EncodeError, encode, encode_into};
+pub use message::*;
+pub use source::{NatNetSource, SourceBody};
+
+/// Default command port of a NatNet server.
+pub const COMMAND_PORT: u16 = 1510;
+/// Default data port.
+pub const DATA_PORT: u16 = 1511;
+/// Default multicast group.
+pub const MULTICAST_GROUP: [u8; 4] = [239, 255, 42, 99];
