@@ -206,9 +206,12 @@ impl<'a> Cursor<'a> {
 
     /// From 4.1: the i32 byte size after a count; narrows the end to the section and returns
     /// the outer end to restore with [`Cursor::leave`].
-    fn enter(&mut self, sized: bool, expected: &'static str) -> Result<usize> {
+    fn enter(&mut self, sized: bool, expected: &'static str) -> Result<Option<usize>> {
         let outer = self.end;
-        if sized {
+        if !sized {
+            return Ok(None);
+        }
+        {
             let offset = self.pos;
             let size = self.i32(expected)?;
             let left = self.left();
@@ -222,13 +225,15 @@ impl<'a> Cursor<'a> {
             }
             self.end = self.pos + size as usize;
         }
-        Ok(outer)
+        Ok(Some(outer))
     }
 
     /// Skips what is left of the section (fields of a newer version) and restores the end.
-    fn leave(&mut self, outer: usize) {
-        self.pos = self.pos.max(self.end);
-        self.end = outer;
+    fn leave(&mut self, outer: Option<usize>) {
+        if let Some(outer) = outer {
+            self.pos = self.pos.max(self.end);
+            self.end = outer;
+        }
     }
 
     fn finish(&self, expected: &'static str) -> Result<()> {
