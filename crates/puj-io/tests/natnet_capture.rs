@@ -60,9 +60,16 @@ fn frame_162734_known_values() {
     assert_eq!(b.id, 2);
     // The README's values are printed to 7 or 8 significant digits.
     let near = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-7);
-    assert!(near(&b.position, &[0.1744466, 1.4471314, -0.7343040]), "{:?}", b.position);
     assert!(
-        near(&b.rotation, &[-0.05459423, 0.5099482, 0.04370357, -0.8573577]),
+        near(&b.position, &[0.1744466, 1.4471314, -0.734_304]),
+        "{:?}",
+        b.position
+    );
+    assert!(
+        near(
+            &b.rotation,
+            &[-0.05459423, 0.5099482, 0.04370357, -0.8573577]
+        ),
         "{:?}",
         b.rotation
     );
@@ -118,7 +125,10 @@ fn server_info_and_model_definitions() {
     assert_eq!(s.sender.app_version, [2, 1, 0, 0]);
     assert_eq!(s.sender.natnet_version, Version::V3_0);
     let c = s.connection.unwrap();
-    assert_eq!((c.data_port, c.multicast, c.multicast_group), (1511, true, [239, 255, 42, 99]));
+    assert_eq!(
+        (c.data_port, c.multicast, c.multicast_group),
+        (1511, true, [239, 255, 42, 99])
+    );
     assert_eq!(c.clock_frequency_hz, 3_312_787);
 
     let Message::ModelDefs(m) = decode(&read("modeldef_packet_v3.bin"), Version::V3_0).unwrap()
@@ -243,7 +253,11 @@ fn sample_client_output_is_an_answer_key_for_frames_162734_to_162984() {
             .iter()
             .find(|f| f.frame_number == k.id)
             .unwrap_or_else(|| panic!("frame {} not in the capture", k.id));
-        assert!((f.timestamp_s - k.timestamp).abs() <= 0.005 + 1e-9, "frame {}", k.id);
+        assert!(
+            (f.timestamp_s - k.timestamp).abs() <= 0.005 + 1e-9,
+            "frame {}",
+            k.id
+        );
         assert_eq!(f.unlabeled_markers.len(), k.other_markers, "frame {}", k.id);
         assert_eq!(f.labeled_markers.len(), k.labeled, "frame {}", k.id);
         let (id, valid, v) = k.body.expect("one rigid body per frame");

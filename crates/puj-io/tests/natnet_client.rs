@@ -73,12 +73,18 @@ impl TestServer {
     fn start(multicast: bool, for_s: f64) -> Self {
         let v = Version::V4_1;
         let cmd = UdpSocket::bind("127.0.0.1:0").unwrap();
-        cmd.set_read_timeout(Some(Duration::from_millis(2))).unwrap();
+        cmd.set_read_timeout(Some(Duration::from_millis(2)))
+            .unwrap();
         let command_port = cmd.local_addr().unwrap().port();
-        let data_port = UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let data_port = UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
         let data = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::DGRAM, None).unwrap();
         data.set_multicast_if_v4(&Ipv4Addr::LOCALHOST).unwrap();
-        data.bind(&SocketAddr::from((Ipv4Addr::LOCALHOST, 0)).into()).unwrap();
+        data.bind(&SocketAddr::from((Ipv4Addr::LOCALHOST, 0)).into())
+            .unwrap();
         let data: UdpSocket = data.into();
         let stop = Arc::new(AtomicBool::new(false));
         let stop2 = Arc::clone(&stop);
@@ -197,7 +203,11 @@ fn multicast_on_loopback() {
 
 #[test]
 fn no_server_is_a_timeout_naming_it() {
-    let port = UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
     let e = NatNetClient::connect(&NatNetClientConfig {
         command_port: port,
         multicast: false,
@@ -205,7 +215,10 @@ fn no_server_is_a_timeout_naming_it() {
         ..NatNetClientConfig::default()
     })
     .unwrap_err();
-    assert!(e.to_string().contains(&format!("natnet 127.0.0.1:{port}")), "{e}");
+    assert!(
+        e.to_string().contains(&format!("natnet 127.0.0.1:{port}")),
+        "{e}"
+    );
 }
 
 #[test]
@@ -229,13 +242,21 @@ fn source_from_config_over_unicast() {
             assert!(m.valid[0]);
             assert_eq!(m.device_stamp_s, Some(m.seq as f64 / 120.0));
             let x = m.frames[0].translation.vector.x;
-            assert!((x - m.seq as f64 * 1e-3).abs() < 1e-6, "{x} for frame {}", m.seq);
+            assert!(
+                (x - m.seq as f64 * 1e-3).abs() < 1e-6,
+                "{x} for frame {}",
+                m.seq
+            );
             if m.valid[1] {
                 saw_valid = true;
                 assert!((m.frames[1].translation.vector.z - 0.3).abs() < 1e-7);
             } else {
                 saw_invalid = true;
-                assert_eq!(m.frames[1], Pose::identity(), "an untracked body is not a pose");
+                assert_eq!(
+                    m.frames[1],
+                    Pose::identity(),
+                    "an untracked body is not a pose"
+                );
             }
         }
     }
@@ -330,9 +351,15 @@ fn source_maps_offsets_and_registration_and_never_repeats_a_pose() {
     assert!(!src.read(&mut m).unwrap());
     std::thread::sleep(Duration::from_millis(80));
     let e = src.read(&mut m).unwrap_err();
-    assert!(matches!(e, Error::Timeout { ref device, timeout_s } if device == "script" && timeout_s == 0.05), "{e}");
+    assert!(
+        matches!(e, Error::Timeout { ref device, timeout_s } if device == "script" && timeout_s == 0.05),
+        "{e}"
+    );
     // A wrong-sized measurement is an error naming both sizes.
     let e = src.read(&mut Measurement::empty(3)).unwrap_err();
-    assert!(e.to_string().contains("3 frames") && e.to_string().contains("has 2"), "{e}");
+    assert!(
+        e.to_string().contains("3 frames") && e.to_string().contains("has 2"),
+        "{e}"
+    );
     let _ = TransformConfig::default();
 }

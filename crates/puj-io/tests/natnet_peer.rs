@@ -118,10 +118,16 @@ fn synthetic_server_frames_decode() {
         assert_eq!(f.frame_number, 77, "{v}");
         assert_eq!(f.rigid_bodies.len(), 3);
         assert!(f.rigid_bodies[0].tracking_valid() && f.rigid_bodies[2].tracking_valid());
-        assert!(!f.rigid_bodies[1].tracking_valid(), "{v}: the dropout is untracked");
+        assert!(
+            !f.rigid_bodies[1].tracking_valid(),
+            "{v}: the dropout is untracked"
+        );
         assert_eq!(f.rigid_bodies[0].position, [0.1, 0.2, 0.3]);
         assert_eq!(f.rigid_bodies[0].rotation, [0.0, 0.0, 0.6, 0.8]);
-        assert_eq!((f.rigid_bodies[2].id, f.rigid_bodies[2].mean_error), (5, 3e-4));
+        assert_eq!(
+            (f.rigid_bodies[2].id, f.rigid_bodies[2].mean_error),
+            (5, 3e-4)
+        );
         assert_eq!(f.marker_sets[0].name, "arm");
         assert_eq!(f.marker_sets[0].markers[1], [4.0, 5.0, 6.0]);
         assert_eq!(f.unlabeled_markers, [[7.0, 8.0, 9.0]]);
@@ -138,12 +144,18 @@ fn synthetic_server_frames_decode() {
             assert_eq!(f.assets[0].rigid_bodies, [ours_rb(&a.rigid_bodies[0])]);
             let want: Vec<_> = a.markers.iter().map(ours_marker).collect();
             assert_eq!(f.assets[0].markers, want);
-            assert_eq!((f.precision_s, f.precision_fraction), (1_700_000_000, 1 << 31));
+            assert_eq!(
+                (f.precision_s, f.precision_fraction),
+                (1_700_000_000, 1 << 31)
+            );
         } else {
             assert!(f.assets.is_empty());
         }
         assert_eq!(f.force_plates[0].id, 4);
-        assert_eq!(f.force_plates[0].channels, plan.force_plates[0].channels, "{v}");
+        assert_eq!(
+            f.force_plates[0].channels, plan.force_plates[0].channels,
+            "{v}"
+        );
         assert_eq!(f.devices[0].channels, plan.devices[0].channels);
         assert_eq!((f.timecode, f.timecode_subframe), (0x0102_0304, 5));
         assert_eq!(f.timestamp_s, 12.5);
@@ -151,7 +163,11 @@ fn synthetic_server_frames_decode() {
         assert!(f.models_changed(), "{v}: params bit 1");
 
         // And back: our encoding of the decoded frame is the peer's datagram.
-        assert_eq!(ours::encode(&Message::FrameOfData(f), v).unwrap(), bytes, "{v}");
+        assert_eq!(
+            ours::encode(&Message::FrameOfData(f), v).unwrap(),
+            bytes,
+            "{v}"
+        );
     }
 }
 
@@ -241,7 +257,9 @@ fn peer_model_definitions_decode() {
                 width: 0.5,
                 length: 0.6,
                 origin: [1.0, 2.0, 3.0],
-                calibration_matrix: std::array::from_fn(|i| std::array::from_fn(|j| (i * 12 + j) as f32)),
+                calibration_matrix: std::array::from_fn(|i| {
+                    std::array::from_fn(|j| (i * 12 + j) as f32)
+                }),
                 corners: [[0.0; 3], [1.0; 3], [2.0; 3], [3.0; 3]],
                 plate_type: 2,
                 channel_data_type: 1,
@@ -314,10 +332,17 @@ fn peer_model_definitions_decode() {
         let Some(DataDescription::ForcePlate(fp)) = m.descriptions.get(3) else {
             panic!()
         };
-        assert_eq!((fp.serial.as_str(), fp.calibration[13], fp.corners[3]), ("FP-1", 13.0, [3.0; 3]));
+        assert_eq!(
+            (fp.serial.as_str(), fp.calibration[13], fp.corners[3]),
+            ("FP-1", 13.0, [3.0; 3])
+        );
         assert_eq!(fp.channel_names, ["Fx", "Fy"]);
         // Our encoder writes the same bytes.
-        assert_eq!(ours::encode(&Message::ModelDefs(m), v).unwrap(), bytes, "{v}");
+        assert_eq!(
+            ours::encode(&Message::ModelDefs(m), v).unwrap(),
+            bytes,
+            "{v}"
+        );
     }
 }
 

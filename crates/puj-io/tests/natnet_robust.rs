@@ -69,12 +69,22 @@ impl B {
 /// extension, to be skipped), precision stamps.
 fn frame_4_1_by_hand() -> Vec<u8> {
     let mut rb = B::default();
-    rb.i32(21).f32s(&[1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0, 5e-4]).u16(0);
+    rb.i32(21)
+        .f32s(&[1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0, 5e-4])
+        .u16(0);
     let mut asset = B::default();
     asset.i32(60).i32(1).raw(&rb.0).i32(1);
-    asset.i32(61).f32s(&[4.0, 5.0, 6.0, 0.02]).u16(1).f32s(&[1e-3]);
+    asset
+        .i32(61)
+        .f32s(&[4.0, 5.0, 6.0, 0.02])
+        .u16(1)
+        .f32s(&[1e-3]);
     let mut marker = B::default();
-    marker.i32(0x0001_0002).f32s(&[7.0, 8.0, 9.0, 0.015]).u16(4).f32s(&[2e-4]);
+    marker
+        .i32(0x0001_0002)
+        .f32s(&[7.0, 8.0, 9.0, 0.015])
+        .u16(4)
+        .f32s(&[2e-4]);
     marker.raw(&[0xAA; 6]);
     let mut b = B::default();
     b.i32(500);
@@ -105,11 +115,24 @@ fn hand_built_4_1_frame() {
     assert_eq!(f.assets[0].id, 60);
     assert_eq!(f.assets[0].rigid_bodies[0].id, 21);
     assert_eq!(f.assets[0].markers[0].position, [4.0, 5.0, 6.0]);
-    assert_eq!(f.labeled_markers.len(), 1, "the 6 extension bytes are skipped");
+    assert_eq!(
+        f.labeled_markers.len(),
+        1,
+        "the 6 extension bytes are skipped"
+    );
     assert_eq!(f.labeled_markers[0].residual, 2e-4);
-    assert_eq!((f.timecode, f.timecode_subframe, f.timestamp_s), (11, 12, 3.25));
-    assert_eq!((f.camera_mid_exposure, f.camera_data_received, f.transmit), (100, 200, 300));
-    assert_eq!((f.precision_s, f.precision_fraction), (1_700_000_001, 1 << 30));
+    assert_eq!(
+        (f.timecode, f.timecode_subframe, f.timestamp_s),
+        (11, 12, 3.25)
+    );
+    assert_eq!(
+        (f.camera_mid_exposure, f.camera_data_received, f.transmit),
+        (100, 200, 300)
+    );
+    assert_eq!(
+        (f.precision_s, f.precision_fraction),
+        (1_700_000_001, 1 << 30)
+    );
     assert!(f.models_changed());
     // The same bytes are not a 4.0 frame (no sizes, no assets, no precision stamps).
     assert!(natnet::decode(&p, Version::V4_0).is_err());
@@ -130,7 +153,16 @@ fn section_size_lies_are_errors_naming_the_offset() {
     // Too small: the rigid body does not fit the declared 10 bytes.
     p[at..at + 4].copy_from_slice(&10i32.to_le_bytes());
     let e = natnet::decode(&p, Version::V4_1).unwrap_err();
-    assert!(matches!(e, DecodeError::BadCount { expected: "rigid body", .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            DecodeError::BadCount {
+                expected: "rigid body",
+                ..
+            }
+        ),
+        "{e}"
+    );
     assert!(e.to_string().contains(&format!("byte {}", at - 4)), "{e}");
 }
 
@@ -142,7 +174,10 @@ fn hand_built_4_2_model_definitions() {
     let mut rb = B::default();
     rb.cstr("tip").i32(5).i32(-1).f32s(&[0.0, 0.0, 0.02]);
     rb.f32s(&[0.0, 0.0, 0.70710677, 0.70710677]); // rotation offset
-    rb.i32(2).f32s(&[0.01, 0.0, 0.0, 0.0, 0.01, 0.0]).i32(0).i32(3);
+    rb.i32(2)
+        .f32s(&[0.01, 0.0, 0.0, 0.0, 0.01, 0.0])
+        .i32(0)
+        .i32(3);
     rb.cstr("tip_1").cstr("tip_2");
     let mut ms = B::default();
     ms.cstr("tip").i32(2).cstr("tip_1").cstr("tip_2");
@@ -163,7 +198,10 @@ fn hand_built_4_2_model_definitions() {
     assert_eq!(r.rotation_offset, [0.0, 0.0, 0.70710677, 0.70710677]);
     assert_eq!(r.markers.len(), 2);
     assert_eq!(r.markers[1].offset, [0.0, 0.01, 0.0]);
-    assert_eq!((r.markers[1].active_label, r.markers[1].name.as_str()), (3, "tip_2"));
+    assert_eq!(
+        (r.markers[1].active_label, r.markers[1].name.as_str()),
+        (3, "tip_2")
+    );
     assert_eq!(
         m.descriptions[1],
         DataDescription::Other {
@@ -171,7 +209,9 @@ fn hand_built_4_2_model_definitions() {
             bytes: vec![1, 2, 3, 4, 5]
         }
     );
-    assert!(matches!(&m.descriptions[2], DataDescription::MarkerSet { name, markers } if name == "tip" && markers.len() == 2));
+    assert!(
+        matches!(&m.descriptions[2], DataDescription::MarkerSet { name, markers } if name == "tip" && markers.len() == 2)
+    );
     // Read as 4.1 (no rotation offset), the rotation's first float is taken for the marker
     // count: the version from the handshake matters.
     let Message::ModelDefs(m41) = natnet::decode(&p, Version::V4_1).unwrap() else {
@@ -179,7 +219,10 @@ fn hand_built_4_2_model_definitions() {
     };
     assert_ne!(m41, m);
     // Our encoder writes the same bytes.
-    assert_eq!(natnet::encode(&Message::ModelDefs(m), Version::V4_2).unwrap(), p);
+    assert_eq!(
+        natnet::encode(&Message::ModelDefs(m), Version::V4_2).unwrap(),
+        p
+    );
 }
 
 struct XorShift(u64);
@@ -287,7 +330,11 @@ fn a_million_seeded_mutations_never_panic() {
         natnet::encode(&Message::FrameOfData(Box::new(f)), Version::V4_1).unwrap(),
         Version::V4_1,
     ));
-    let n: usize = if cfg!(debug_assertions) { 100_000 } else { 1_000_000 };
+    let n: usize = if cfg!(debug_assertions) {
+        100_000
+    } else {
+        1_000_000
+    };
     let mut rng = XorShift(0x9E37_79B9_7F4A_7C15);
     let mut frame = FrameOfData::default();
     let mut packet = Vec::new();
@@ -312,7 +359,11 @@ fn a_million_seeded_mutations_never_panic() {
         match r {
             Ok(()) => ok += 1,
             Err(e) => {
-                assert!(error_offset(&e) <= packet.len(), "{e} for a {}-byte packet", packet.len());
+                assert!(
+                    error_offset(&e) <= packet.len(),
+                    "{e} for a {}-byte packet",
+                    packet.len()
+                );
                 err += 1;
             }
         }
@@ -328,27 +379,41 @@ fn f32s<const N: usize>() -> impl Strategy<Value = [f32; N]> {
 }
 
 fn rigid_body() -> impl Strategy<Value = natnet::RigidBody> {
-    (any::<i32>(), f32s::<3>(), f32s::<4>(), 0f32..1.0, any::<u16>()).prop_map(
-        |(id, position, rotation, mean_error, params)| natnet::RigidBody {
-            id,
-            position,
-            rotation,
-            mean_error,
-            params,
-        },
+    (
+        any::<i32>(),
+        f32s::<3>(),
+        f32s::<4>(),
+        0f32..1.0,
+        any::<u16>(),
     )
+        .prop_map(
+            |(id, position, rotation, mean_error, params)| natnet::RigidBody {
+                id,
+                position,
+                rotation,
+                mean_error,
+                params,
+            },
+        )
 }
 
 fn marker() -> impl Strategy<Value = natnet::LabeledMarker> {
-    (any::<i32>(), f32s::<3>(), 0f32..1.0, any::<u16>(), 0f32..1.0).prop_map(
-        |(id, position, size, params, residual)| natnet::LabeledMarker {
-            id,
-            position,
-            size,
-            params,
-            residual,
-        },
+    (
+        any::<i32>(),
+        f32s::<3>(),
+        0f32..1.0,
+        any::<u16>(),
+        0f32..1.0,
     )
+        .prop_map(
+            |(id, position, size, params, residual)| natnet::LabeledMarker {
+                id,
+                position,
+                size,
+                params,
+                residual,
+            },
+        )
 }
 
 fn analog() -> impl Strategy<Value = natnet::Analog> {
@@ -365,7 +430,10 @@ fn frame(v: Version) -> impl Strategy<Value = FrameOfData> {
         (
             any::<i32>(),
             prop::collection::vec(
-                ("[a-zA-Z0-9_]{0,8}", prop::collection::vec(f32s::<3>(), 0..4))
+                (
+                    "[a-zA-Z0-9_]{0,8}",
+                    prop::collection::vec(f32s::<3>(), 0..4),
+                )
                     .prop_map(|(name, markers)| natnet::MarkerSet { name, markers }),
                 0..3,
             ),
@@ -398,26 +466,28 @@ fn frame(v: Version) -> impl Strategy<Value = FrameOfData> {
             -1e6f64..1e6,
         ),
     )
-        .prop_map(move |((n, ms, um, rb, sk, assets), (lm, fp, dev, s, ts))| FrameOfData {
-            frame_number: n,
-            marker_sets: ms,
-            unlabeled_markers: um,
-            rigid_bodies: rb,
-            skeletons: sk,
-            assets,
-            labeled_markers: lm,
-            force_plates: fp,
-            devices: dev,
-            timecode: s.0,
-            timecode_subframe: s.1,
-            timestamp_s: ts,
-            camera_mid_exposure: s.2,
-            camera_data_received: s.3,
-            transmit: s.4,
-            precision_s: if v41 { s.5 } else { 0 },
-            precision_fraction: if v41 { s.6 } else { 0 },
-            params: s.7,
-        })
+        .prop_map(
+            move |((n, ms, um, rb, sk, assets), (lm, fp, dev, s, ts))| FrameOfData {
+                frame_number: n,
+                marker_sets: ms,
+                unlabeled_markers: um,
+                rigid_bodies: rb,
+                skeletons: sk,
+                assets,
+                labeled_markers: lm,
+                force_plates: fp,
+                devices: dev,
+                timecode: s.0,
+                timecode_subframe: s.1,
+                timestamp_s: ts,
+                camera_mid_exposure: s.2,
+                camera_data_received: s.3,
+                transmit: s.4,
+                precision_s: if v41 { s.5 } else { 0 },
+                precision_fraction: if v41 { s.6 } else { 0 },
+                params: s.7,
+            },
+        )
 }
 
 fn rb_description(v: Version) -> impl Strategy<Value = natnet::RigidBodyDescription> {
@@ -445,7 +515,11 @@ fn rb_description(v: Version) -> impl Strategy<Value = natnet::RigidBodyDescript
                     .map(|(offset, active_label, name)| natnet::RigidBodyMarker {
                         offset,
                         active_label,
-                        name: if v.has_marker_names() { name } else { String::new() },
+                        name: if v.has_marker_names() {
+                            name
+                        } else {
+                            String::new()
+                        },
                     })
                     .collect(),
             }
@@ -458,43 +532,66 @@ fn description(v: Version) -> impl Strategy<Value = DataDescription> {
             .prop_map(|(kind, bytes)| DataDescription::Other { kind, bytes })
             .boxed()
     } else {
-        rb_description(v).prop_map(DataDescription::RigidBody).boxed()
+        rb_description(v)
+            .prop_map(DataDescription::RigidBody)
+            .boxed()
     };
     prop_oneof![
         ("[a-z]{0,6}", prop::collection::vec("[a-z]{0,6}", 0..3))
             .prop_map(|(name, markers)| DataDescription::MarkerSet { name, markers }),
         rb_description(v).prop_map(DataDescription::RigidBody),
-        ("[a-z]{0,6}", any::<i32>(), prop::collection::vec(rb_description(v), 0..3)).prop_map(
-            |(name, id, rigid_bodies)| DataDescription::Skeleton {
+        (
+            "[a-z]{0,6}",
+            any::<i32>(),
+            prop::collection::vec(rb_description(v), 0..3)
+        )
+            .prop_map(|(name, id, rigid_bodies)| DataDescription::Skeleton {
                 name,
                 id,
                 rigid_bodies
-            }
-        ),
-        (any::<i32>(), "[A-Z0-9]{0,6}", f32s::<3>(), any::<(i32, i32)>(), prop::collection::vec("[a-z]{1,4}", 0..3)).prop_map(
-            |(id, serial, o, (t, c), channel_names)| DataDescription::ForcePlate(natnet::ForcePlateDescription {
-                id,
-                serial,
-                width: o[0],
-                length: o[1],
-                origin: o,
-                calibration: (0..144).map(|i| i as f32 * o[2]).collect(),
-                corners: [o, [o[1]; 3], [o[2]; 3], [0.0; 3]],
-                plate_type: t,
-                channel_data_type: c,
-                channel_names,
-            })
-        ),
-        (any::<i32>(), "[a-z]{0,6}", "[A-Z0-9]{0,6}", any::<(i32, i32)>(), prop::collection::vec("[a-z]{1,4}", 0..3)).prop_map(
-            |(id, name, serial, (t, c), channel_names)| DataDescription::Device(natnet::DeviceDescription {
-                id,
-                name,
-                serial,
-                device_type: t,
-                channel_data_type: c,
-                channel_names,
-            })
-        ),
+            }),
+        (
+            any::<i32>(),
+            "[A-Z0-9]{0,6}",
+            f32s::<3>(),
+            any::<(i32, i32)>(),
+            prop::collection::vec("[a-z]{1,4}", 0..3)
+        )
+            .prop_map(
+                |(id, serial, o, (t, c), channel_names)| DataDescription::ForcePlate(
+                    natnet::ForcePlateDescription {
+                        id,
+                        serial,
+                        width: o[0],
+                        length: o[1],
+                        origin: o,
+                        calibration: (0..144).map(|i| i as f32 * o[2]).collect(),
+                        corners: [o, [o[1]; 3], [o[2]; 3], [0.0; 3]],
+                        plate_type: t,
+                        channel_data_type: c,
+                        channel_names,
+                    }
+                )
+            ),
+        (
+            any::<i32>(),
+            "[a-z]{0,6}",
+            "[A-Z0-9]{0,6}",
+            any::<(i32, i32)>(),
+            prop::collection::vec("[a-z]{1,4}", 0..3)
+        )
+            .prop_map(
+                |(id, name, serial, (t, c), channel_names)| DataDescription::Device(
+                    natnet::DeviceDescription {
+                        id,
+                        name,
+                        serial,
+                        device_type: t,
+                        channel_data_type: c,
+                        channel_names,
+                    }
+                )
+            ),
         ("[a-z]{0,6}", f32s::<3>(), f32s::<4>()).prop_map(|(name, position, orientation)| {
             DataDescription::Camera(natnet::CameraDescription {
                 name,

@@ -154,10 +154,7 @@ fn data_socket(cfg: &NatNetClientConfig, device: &str) -> Result<UdpSocket> {
             .map_err(|e| {
                 io_error(
                     device,
-                    &format!(
-                        "joining {} on interface {}",
-                        cfg.multicast_group, cfg.local
-                    ),
+                    &format!("joining {} on interface {}", cfg.multicast_group, cfg.local),
                     e,
                 )
             })?;

@@ -44,7 +44,9 @@ pub enum DecodeError {
         left: usize,
     },
     /// A NUL-terminated string without its NUL before the end of its bytes.
-    #[error("NatNet packet byte {offset}: expected {expected} (NUL-terminated), no NUL before byte {end}")]
+    #[error(
+        "NatNet packet byte {offset}: expected {expected} (NUL-terminated), no NUL before byte {end}"
+    )]
     Unterminated {
         offset: usize,
         expected: &'static str,
@@ -56,14 +58,18 @@ pub enum DecodeError {
     )]
     Length { declared: usize, actual: usize },
     /// Bytes left over after the message ended.
-    #[error("NatNet packet byte {offset}: expected the end of the {expected}, {extra} bytes remain")]
+    #[error(
+        "NatNet packet byte {offset}: expected the end of the {expected}, {extra} bytes remain"
+    )]
     Trailing {
         offset: usize,
         expected: &'static str,
         extra: usize,
     },
     /// A model-definition entry of an unknown type, before 4.1 (no size to skip it by).
-    #[error("NatNet packet byte {offset}: model definition type {kind} is unknown to NatNet {version}")]
+    #[error(
+        "NatNet packet byte {offset}: model definition type {kind} is unknown to NatNet {version}"
+    )]
     UnknownDescription {
         offset: usize,
         kind: i32,
@@ -110,12 +116,15 @@ impl<'a> Cursor<'a> {
                 left,
             });
         }
-        let s = self.buf.get(self.pos..self.pos + n).ok_or(DecodeError::Truncated {
-            offset: self.pos,
-            expected,
-            need: n,
-            left: 0,
-        })?;
+        let s = self
+            .buf
+            .get(self.pos..self.pos + n)
+            .ok_or(DecodeError::Truncated {
+                offset: self.pos,
+                expected,
+                need: n,
+                left: 0,
+            })?;
         self.pos += n;
         Ok(s)
     }
@@ -353,7 +362,10 @@ pub fn decode_frame_into(packet: &[u8], version: Version, out: &mut FrameOfData)
 }
 
 fn text(payload: &[u8]) -> String {
-    let end = payload.iter().position(|&b| b == 0).unwrap_or(payload.len());
+    let end = payload
+        .iter()
+        .position(|&b| b == 0)
+        .unwrap_or(payload.len());
     String::from_utf8_lossy(&payload[..end]).into_owned()
 }
 
@@ -466,11 +478,25 @@ fn frame(c: &mut Cursor, version: Version, f: &mut FrameOfData) -> Result<()> {
         }
         Ok(())
     })?;
-    section(c, sized, "unlabeled marker", 12, &mut f.unlabeled_markers, |c, m| {
-        *m = c.vec3("unlabeled marker position")?;
-        Ok(())
-    })?;
-    section(c, sized, "rigid body", RIGID_BODY_BYTES, &mut f.rigid_bodies, rigid_body)?;
+    section(
+        c,
+        sized,
+        "unlabeled marker",
+        12,
+        &mut f.unlabeled_markers,
+        |c, m| {
+            *m = c.vec3("unlabeled marker position")?;
+            Ok(())
+        },
+    )?;
+    section(
+        c,
+        sized,
+        "rigid body",
+        RIGID_BODY_BYTES,
+        &mut f.rigid_bodies,
+        rigid_body,
+    )?;
     section(c, sized, "skeleton", 8, &mut f.skeletons, |c, s| {
         s.id = c.i32("skeleton id")?;
         let n = c.count("skeleton rigid body", RIGID_BODY_BYTES)?;

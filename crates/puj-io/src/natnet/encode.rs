@@ -1,5 +1,5 @@
 //! The NatNet encoder (server side, and client commands): [`Message`] → bytes of one packet
-//! for a chosen version. Used by the emulated arm and the tests; [`super::decode`] reads back
+//! for a chosen version. Used by the emulated arm and the tests; [`super::decode()`] reads back
 //! exactly what this writes (`decode(encode(m, v), v) == m` for messages valid at `v`).
 
 use super::message::*;
@@ -18,7 +18,10 @@ pub enum EncodeError {
     NameTooLong { bytes: usize },
     /// A field the version cannot carry (assets or raw descriptions before 4.1, …).
     #[error("NatNet {version} cannot carry {what}")]
-    NotInVersion { version: Version, what: &'static str },
+    NotInVersion {
+        version: Version,
+        what: &'static str,
+    },
     /// A force-plate calibration matrix that is not 12 × 12.
     #[error("NatNet force plate calibration has {len} values, expected 144")]
     Calibration { len: usize },
