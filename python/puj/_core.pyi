@@ -1,7 +1,7 @@
 """Type stubs of the compiled extension ``puj._core`` (checked by ``mypy.stubtest``)."""
 
 import os
-from typing import Literal, final, overload
+from typing import Any, Literal, final, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -15,6 +15,7 @@ __all__ = [
     "StaticState",
     "TaskSpaceController",
     "__version__",
+    "natnet_decode",
     "pcc_from_transform",
     "pcc_to_puj",
     "pcc_transform",
@@ -249,3 +250,9 @@ class SoftArmSim:
     def clear_warm_start(self) -> None: ...
 
 # ---- end SoftArmSim ------------------------------------------------------------------------------
+
+# ---- NatNet (puj.drivers.natnet) -----------------------------------------------------------------
+
+def natnet_decode(packet: bytes, version: tuple[int, int] = (3, 0)) -> dict[str, Any]: ...
+
+# ---- end NatNet ----------------------------------------------------------------------------------

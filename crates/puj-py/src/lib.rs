@@ -8,6 +8,7 @@ mod config;
 mod control;
 mod convert;
 mod linalg;
+mod natnet;
 mod pcc;
 mod sim;
 
@@ -28,5 +29,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(pcc::pcc_to_puj, m)?)?;
     m.add_function(wrap_pyfunction!(linalg::pinv, m)?)?;
     sim::register(m)?;
+    natnet::register(m)?;
     Ok(())
 }

@@ -1,0 +1,278 @@
+//! `puj.drivers.natnet.decode`: the Rust NatNet decoder from Python (messages as dicts).
+
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict, PyList};
+
+use puj_io::natnet::{
+    self, Analog, DataDescription, FrameOfData, LabeledMarker, Message, RigidBody,
+    RigidBodyDescription, SenderInfo, Version,
+};
+
+type D<'py> = Bound<'py, PyDict>;
+
+fn rigid_body<'py>(py: Python<'py>, b: &RigidBody) -> PyResult<D<'py>> {
+    let d = PyDict::new(py);
+    d.set_item("id", b.id)?;
+    d.set_item("position", b.position)?;
+    d.set_item("rotation", b.rotation)?;
+    d.set_item("mean_error", b.mean_error)?;
+    d.set_item("params", b.params)?;
+    d.set_item("tracking_valid", b.tracking_valid())?;
+    Ok(d)
+}
+
+fn marker<'py>(py: Python<'py>, m: &LabeledMarker) -> PyResult<D<'py>> {
+    let d = PyDict::new(py);
+    d.set_item("id", m.id)?;
+    d.set_item("position", m.position)?;
+    d.set_item("size", m.size)?;
+    d.set_item("params", m.params)?;
+    d.set_item("residual", m.residual)?;
+    d.set_item("occluded", m.params & 1 != 0)?;
+    Ok(d)
+}
+
+fn list<'py, T>(
+    py: Python<'py>,
+    items: &[T],
+    f: impl Fn(Python<'py>, &T) -> PyResult<D<'py>>,
+) -> PyResult<Bound<'py, PyList>> {
+    let l = PyList::empty(py);
+    for it in items {
+        l.append(f(py, it)?)?;
+    }
+    Ok(l)
+}
+
+fn analog<'py>(py: Python<'py>, a: &Analog) -> PyResult<D<'py>> {
+    let d = PyDict::new(py);
+    d.set_item("id", a.id)?;
+    d.set_item("channels", a.channels.clone())?;
+    Ok(d)
+}
+
+fn frame<'py>(py: Python<'py>, f: &FrameOfData, d: &D<'py>) -> PyResult<()> {
+    d.set_item("frame_number", f.frame_number)?;
+    let sets = PyList::empty(py);
+    for s in &f.marker_sets {
+        let e = PyDict::new(py);
+        e.set_item("name", &s.name)?;
+        e.set_item("markers", s.markers.clone())?;
+        sets.append(e)?;
+    }
+    d.set_item("marker_sets", sets)?;
+    d.set_item("unlabeled_markers", f.unlabeled_markers.clone())?;
+    d.set_item("rigid_bodies", list(py, &f.rigid_bodies, rigid_body)?)?;
+    let skeletons = PyList::empty(py);
+    for s in &f.skeletons {
+        let e = PyDict::new(py);
+        e.set_item("id", s.id)?;
+        e.set_item("rigid_bodies", list(py, &s.rigid_bodies, rigid_body)?)?;
+        skeletons.append(e)?;
+    }
+    d.set_item("skeletons", skeletons)?;
+    let assets = PyList::empty(py);
+    for a in &f.assets {
+        let e = PyDict::new(py);
+        e.set_item("id", a.id)?;
+        e.set_item("rigid_bodies", list(py, &a.rigid_bodies, rigid_body)?)?;
+        e.set_item("markers", list(py, &a.markers, marker)?)?;
+        assets.append(e)?;
+    }
+    d.set_item("assets", assets)?;
+    d.set_item("labeled_markers", list(py, &f.labeled_markers, marker)?)?;
+    d.set_item("force_plates", list(py, &f.force_plates, analog)?)?;
+    d.set_item("devices", list(py, &f.devices, analog)?)?;
+    d.set_item("timecode", f.timecode)?;
+    d.set_item("timecode_subframe", f.timecode_subframe)?;
+    d.set_item("timestamp_s", f.timestamp_s)?;
+    d.set_item("camera_mid_exposure", f.camera_mid_exposure)?;
+    d.set_item("camera_data_received", f.camera_data_received)?;
+    d.set_item("transmit", f.transmit)?;
+    d.set_item("precision_s", f.precision_s)?;
+    d.set_item("precision_fraction", f.precision_fraction)?;
+    d.set_item("params", f.params)?;
+    d.set_item("models_changed", f.models_changed())?;
+    Ok(())
+}
+
+fn sender(s: &SenderInfo, d: &D<'_>) -> PyResult<()> {
+    d.set_item("name", &s.name)?;
+    d.set_item("app_version", s.app_version)?;
+    d.set_item("natnet_version", s.natnet_version.to_bytes())?;
+    Ok(())
+}
+
+fn rb_description<'py>(py: Python<'py>, b: &RigidBodyDescription) -> PyResult<D<'py>> {
+    let d = PyDict::new(py);
+    d.set_item("type", "rigid_body")?;
+    d.set_item("name", &b.name)?;
+    d.set_item("id", b.id)?;
+    d.set_item("parent_id", b.parent_id)?;
+    d.set_item("offset", b.offset)?;
+    d.set_item("rotation_offset", b.rotation_offset)?;
+    let markers = PyList::empty(py);
+    for m in &b.markers {
+        let e = PyDict::new(py);
+        e.set_item("offset", m.offset)?;
+        e.set_item("active_label", m.active_label)?;
+        e.set_item("name", &m.name)?;
+        markers.append(e)?;
+    }
+    d.set_item("markers", markers)?;
+    Ok(d)
+}
+
+fn description<'py>(py: Python<'py>, x: &DataDescription) -> PyResult<D<'py>> {
+    let d = PyDict::new(py);
+    match x {
+        DataDescription::MarkerSet { name, markers } => {
+            d.set_item("type", "marker_set")?;
+            d.set_item("name", name)?;
+            d.set_item("markers", markers.clone())?;
+        }
+        DataDescription::RigidBody(b) => return rb_description(py, b),
+        DataDescription::Skeleton {
+            name,
+            id,
+            rigid_bodies,
+        } => {
+            d.set_item("type", "skeleton")?;
+            d.set_item("name", name)?;
+            d.set_item("id", id)?;
+            d.set_item("rigid_bodies", list(py, rigid_bodies, rb_description)?)?;
+        }
+        DataDescription::ForcePlate(p) => {
+            d.set_item("type", "force_plate")?;
+            d.set_item("id", p.id)?;
+            d.set_item("serial", &p.serial)?;
+            d.set_item("width", p.width)?;
+            d.set_item("length", p.length)?;
+            d.set_item("origin", p.origin)?;
+            d.set_item("calibration", p.calibration.clone())?;
+            d.set_item("corners", p.corners)?;
+            d.set_item("plate_type", p.plate_type)?;
+            d.set_item("channel_data_type", p.channel_data_type)?;
+            d.set_item("channel_names", p.channel_names.clone())?;
+        }
+        DataDescription::Device(v) => {
+            d.set_item("type", "device")?;
+            d.set_item("id", v.id)?;
+            d.set_item("name", &v.name)?;
+            d.set_item("serial", &v.serial)?;
+            d.set_item("device_type", v.device_type)?;
+            d.set_item("channel_data_type", v.channel_data_type)?;
+            d.set_item("channel_names", v.channel_names.clone())?;
+        }
+        DataDescription::Camera(c) => {
+            d.set_item("type", "camera")?;
+            d.set_item("name", &c.name)?;
+            d.set_item("position", c.position)?;
+            d.set_item("orientation", c.orientation)?;
+        }
+        DataDescription::Other { kind, bytes } => {
+            d.set_item("type", "other")?;
+            d.set_item("kind", kind)?;
+            d.set_item("bytes", PyBytes::new(py, bytes))?;
+        }
+    }
+    Ok(d)
+}
+
+fn message<'py>(py: Python<'py>, m: &Message) -> PyResult<D<'py>> {
+    let d = PyDict::new(py);
+    let kind = match m {
+        Message::Connect(s) => {
+            sender(s, &d)?;
+            "connect"
+        }
+        Message::Discovery(s) => {
+            sender(s, &d)?;
+            "discovery"
+        }
+        Message::ServerInfo(s) => {
+            sender(&s.sender, &d)?;
+            match &s.connection {
+                Some(c) => {
+                    d.set_item("clock_frequency_hz", c.clock_frequency_hz)?;
+                    d.set_item("data_port", c.data_port)?;
+                    d.set_item("multicast", c.multicast)?;
+                    d.set_item(
+                        "multicast_group",
+                        std::net::Ipv4Addr::from(c.multicast_group).to_string(),
+                    )?;
+                }
+                None => d.set_item("clock_frequency_hz", py.None())?,
+            }
+            "server_info"
+        }
+        Message::Request(s) => {
+            d.set_item("text", s)?;
+            "request"
+        }
+        Message::MessageString(s) => {
+            d.set_item("text", s)?;
+            "message_string"
+        }
+        Message::Response(b) => {
+            d.set_item("payload", PyBytes::new(py, b))?;
+            "response"
+        }
+        Message::RequestModelDef => "request_modeldef",
+        Message::RequestFrameOfData => "request_frame_of_data",
+        Message::Disconnect => "disconnect",
+        Message::KeepAlive => "keep_alive",
+        Message::UnrecognizedRequest => "unrecognized_request",
+        Message::EchoRequest(t) => {
+            d.set_item("request", t)?;
+            "echo_request"
+        }
+        Message::EchoResponse { request, server } => {
+            d.set_item("request", request)?;
+            d.set_item("server", server)?;
+            "echo_response"
+        }
+        Message::ModelDefs(m) => {
+            d.set_item("descriptions", list(py, &m.descriptions, description)?)?;
+            "model_defs"
+        }
+        Message::FrameOfData(f) => {
+            frame(py, f, &d)?;
+            "frame_of_data"
+        }
+        Message::Unknown { id, payload } => {
+            d.set_item("id", id)?;
+            d.set_item("payload", PyBytes::new(py, payload))?;
+            "unknown"
+        }
+    };
+    d.set_item("kind", kind)?;
+    Ok(d)
+}
+
+/// Decodes one NatNet packet (header included) sent at NatNet `version` `(major, minor)`.
+/// Returns a dict with `"kind"`; a bad packet raises `ValueError` naming the byte offset.
+#[pyfunction]
+#[pyo3(signature = (packet, version = (3, 0)))]
+fn natnet_decode<'py>(
+    py: Python<'py>,
+    packet: &[u8],
+    version: (i64, i64),
+) -> PyResult<Bound<'py, PyDict>> {
+    let (major, minor) = version;
+    let byte = |v: i64, what: &str| {
+        u8::try_from(v)
+            .map_err(|_| PyValueError::new_err(format!("version {what} = {v} must lie in [0, 255]")))
+    };
+    let v = Version::new(byte(major, "major")?, byte(minor, "minor")?);
+    let m = py
+        .detach(|| natnet::decode(packet, v))
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    message(py, &m)
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(natnet_decode, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,1 @@
+"""Hardware drivers: thin facades over the Rust drivers of ``puj-io``."""
