@@ -262,8 +262,9 @@ fn natnet_decode<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let (major, minor) = version;
     let byte = |v: i64, what: &str| {
-        u8::try_from(v)
-            .map_err(|_| PyValueError::new_err(format!("version {what} = {v} must lie in [0, 255]")))
+        u8::try_from(v).map_err(|_| {
+            PyValueError::new_err(format!("version {what} = {v} must lie in [0, 255]"))
+        })
     };
     let v = Version::new(byte(major, "major")?, byte(minor, "minor")?);
     let m = py
