@@ -4,8 +4,9 @@ import struct
 
 import pytest
 
-from conftest import SHARED
 from puj.drivers import natnet
+
+from conftest import SHARED
 
 DATA = SHARED / "data" / "natnet-3.0"
 
@@ -47,7 +48,9 @@ def test_bad_packets_raise_value_error_naming_the_offset():
         natnet.decode(p[:-1])
     cut = p[:100]
     cut = cut[:2] + struct.pack("<H", len(cut) - 4) + cut[4:]
-    with pytest.raises(ValueError, match=r"byte \d+: expected"):
+    with pytest.raises(
+        ValueError, match=r"byte 76: rigid body count 1 .* needs more than the 20 bytes left"
+    ):
         natnet.decode(cut)
     with pytest.raises(ValueError, match="version major = 300"):
         natnet.decode(p, (300, 0))

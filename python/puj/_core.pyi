@@ -253,6 +253,6 @@ class SoftArmSim:
 
 # ---- NatNet (puj.drivers.natnet) -----------------------------------------------------------------
 
-def natnet_decode(packet: bytes, version: tuple[int, int] = (3, 0)) -> dict[str, Any]: ...
+def natnet_decode(packet: bytes, version: tuple[int, int] = ...) -> dict[str, Any]: ...
 
 # ---- end NatNet ----------------------------------------------------------------------------------

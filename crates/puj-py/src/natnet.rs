@@ -99,8 +99,9 @@ fn frame<'py>(py: Python<'py>, f: &FrameOfData, d: &D<'py>) -> PyResult<()> {
 
 fn sender(s: &SenderInfo, d: &D<'_>) -> PyResult<()> {
     d.set_item("name", &s.name)?;
-    d.set_item("app_version", s.app_version)?;
-    d.set_item("natnet_version", s.natnet_version.to_bytes())?;
+    let t = |a: [u8; 4]| (a[0], a[1], a[2], a[3]);
+    d.set_item("app_version", t(s.app_version))?;
+    d.set_item("natnet_version", t(s.natnet_version.to_bytes()))?;
     Ok(())
 }
 
