@@ -24,6 +24,7 @@ __all__ = [
     "Valves",
     "__version__",
     "chambers_from_components",
+    "natnet_decode",
     "pcc_from_transform",
     "pcc_to_puj",
     "pcc_transform",
@@ -434,3 +435,8 @@ class ModbusServer:
     def stop(self) -> None: ...
 
 # ---- end Valves ----------------------------------------------------------------------------------
+# ---- NatNet (puj.drivers.natnet) -----------------------------------------------------------------
+
+def natnet_decode(packet: bytes, version: tuple[int, int] = ...) -> dict[str, Any]: ...
+
+# ---- end NatNet ----------------------------------------------------------------------------------

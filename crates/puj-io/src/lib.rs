@@ -19,6 +19,8 @@ pub mod clock;
 pub mod device;
 pub mod error;
 pub mod measurement;
+#[cfg(feature = "natnet")]
+pub mod natnet;
 pub mod record;
 pub mod reference;
 pub mod replay;

@@ -10,6 +10,7 @@ mod control;
 mod convert;
 mod io;
 mod linalg;
+mod natnet;
 mod pcc;
 mod record;
 mod sim;
@@ -36,5 +37,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     io::register(m)?;
     record::register(m)?;
     valves::register(m)?;
+    natnet::register(m)?;
     Ok(())
 }

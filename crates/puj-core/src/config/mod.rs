@@ -28,6 +28,7 @@ pub mod arm;
 pub mod controller;
 pub mod estimation;
 pub mod material;
+pub mod mocap;
 pub mod safety;
 pub mod section;
 pub mod sim;
@@ -38,6 +39,7 @@ pub use arm::{ArmConfig, MAX_SEGMENTS, Parametrization, SegmentLengths};
 pub use controller::{ControlModel, ControllerConfig, Stiffness, Task};
 pub use estimation::{EstimationConfig, EstimationMethod};
 pub use material::{CrossSection, MaterialConfig};
+pub use mocap::MocapConfig;
 pub use safety::SafetyConfig;
 pub use section::Section;
 pub use sim::SimConfig;
@@ -79,6 +81,7 @@ sections! {
     sim: SimConfig,
     controller: ControllerConfig,
     safety: SafetyConfig,
+    mocap: MocapConfig,
     valves: ValvesConfig,
 }
 
