@@ -8,6 +8,10 @@ sits at the last joint with identity placement, so its placement is puj's tip fr
 ``LOCAL_WORLD_ALIGNED`` frame Jacobian (rows ``[v; ω]`` in base axes, v of the tip origin) is
 puj's analytic Jacobian.
 
+With ``twist=True`` every segment ends in an RZ joint: ``PZ, RY, RX, PZ, RZ`` is
+``Trans(z, d1) · Ry(θ1) · Rx(θ2) · Trans(z, d2) · Rz(γ)``, puj's twist-aware segment
+``(d1, θ1, θ2, d2, γ)`` (the z translation and the z rotation commute).
+
 Used by ``benches/peers.py`` and ``tests/test_pinocchio.py``; importing needs ``pinocchio``
 (PyPI ``pin``).
 """
@@ -20,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 JOINTS_PER_SEGMENT = ("PZ", "RY", "RX", "PZ")
+JOINTS_PER_TWISTED_SEGMENT = ("PZ", "RY", "RX", "PZ", "RZ")
 
 
 @dataclass
@@ -29,6 +34,7 @@ class PujChain:
     model: pin.Model
     data: pin.Data
     tip: int
+    joints_per_segment: int = 4
 
     @property
     def nq(self) -> int:
@@ -42,12 +48,13 @@ class PujChain:
     def joint_frames(self, q: np.ndarray) -> np.ndarray:
         """``T_0^0 … T_0^n`` as (n+1, 4, 4): the base and the frame after every segment's d2."""
         pin.forwardKinematics(self.model, self.data, q)
-        n = self.model.nq // 4
+        k = self.joints_per_segment
+        n = self.model.nq // k
         out = np.empty((n + 1, 4, 4))
         out[0] = np.eye(4)
         for i in range(n):
-            # Joint ids start at 1 (0 is the universe); the 4th joint of segment i is 4i + 4.
-            out[i + 1] = self.data.oMi[4 * i + 4].homogeneous
+            # Joint ids start at 1 (0 is the universe); the last joint of segment i is k(i + 1).
+            out[i + 1] = self.data.oMi[k * i + k].homogeneous
         return out
 
     def frame_jacobian(self, q: np.ndarray) -> np.ndarray:
@@ -57,8 +64,9 @@ class PujChain:
         )
 
 
-def build_chain(segments: int = 4) -> PujChain:
-    """The PZ-RY-RX-PZ chain of ``segments`` PUJ segments (``"paper"`` parametrization)."""
+def build_chain(segments: int = 4, twist: bool = False) -> PujChain:
+    """The PZ-RY-RX-PZ chain of ``segments`` PUJ segments (``"paper"`` parametrization), or
+    PZ-RY-RX-PZ-RZ with ``twist``."""
     if segments < 1:
         raise ValueError(f"segments = {segments} must be ≥ 1")
     model = pin.Model()
@@ -66,12 +74,14 @@ def build_chain(segments: int = 4) -> PujChain:
         "PZ": pin.JointModelPZ,
         "RY": pin.JointModelRY,
         "RX": pin.JointModelRX,
+        "RZ": pin.JointModelRZ,
     }
+    kinds = JOINTS_PER_TWISTED_SEGMENT if twist else JOINTS_PER_SEGMENT
     parent = 0
     identity = pin.SE3.Identity()
     # Generous limits: puj has none, and Pinocchio's FK ignores them anyway.
     for i in range(segments):
-        for k, kind in enumerate(JOINTS_PER_SEGMENT):
+        for k, kind in enumerate(kinds):
             parent = model.addJoint(
                 parent,
                 makers[kind](),
@@ -83,4 +93,4 @@ def build_chain(segments: int = 4) -> PujChain:
                 np.array([10.0]),
             )
     tip = model.addFrame(pin.Frame("tip", parent, identity, pin.FrameType.OP_FRAME))
-    return PujChain(model=model, data=model.createData(), tip=tip)
+    return PujChain(model=model, data=model.createData(), tip=tip, joints_per_segment=len(kinds))

@@ -62,3 +62,24 @@ def test_batch_jacobian_matches_pinocchio(rng):
     js = arm.jacobian(qs)
     for q, j in zip(qs, js, strict=True):
         np.testing.assert_allclose(j, chain.frame_jacobian(q), rtol=0, atol=TOL)
+
+
+def random_twisted_q(rng: np.random.Generator, segments: int) -> np.ndarray:
+    q = []
+    for _ in range(segments):
+        q += [*random_q(rng, 1), rng.uniform(-3.0, 3.0)]
+    return np.array(q)
+
+
+@pytest.mark.parametrize("segments", [1, 4])
+def test_twist_model_matches_pinocchio_pz_ry_rx_pz_rz(rng, segments):
+    arm = puj.Arm(segments=segments, parametrization="paper", twist=True)
+    chain = build_chain(segments, twist=True)
+    assert arm.dof == chain.nq == 5 * segments
+    for _ in range(60):
+        q = random_twisted_q(rng, segments)
+        np.testing.assert_allclose(arm.forward(q), chain.joint_frames(q), rtol=0, atol=TOL)
+        np.testing.assert_allclose(arm.jacobian(q), chain.frame_jacobian(q), rtol=0, atol=TOL)
+    qs = np.array([random_twisted_q(rng, segments) for _ in range(20)])
+    for q, j in zip(qs, arm.jacobian(qs), strict=True):
+        np.testing.assert_allclose(j, chain.frame_jacobian(q), rtol=0, atol=TOL)

@@ -53,7 +53,9 @@ class Config:
 
 @final
 class Arm:
-    """PUJ arm: n segments, each ``(d1, θ1, θ2, d2)`` in (m, rad, rad, m)."""
+    """PUJ arm: n segments, each ``(d1, θ1, θ2, d2)`` in (m, rad, rad, m); with
+    ``twist=True`` each ``(d1, θ1, θ2, d2, γ)`` (γ: unactuated twist about the tip axis, rad)
+    and every ``4n`` below is ``5n``."""
 
     def __new__(
         cls,
@@ -61,11 +63,14 @@ class Arm:
         *,
         segments: int | None = None,
         parametrization: str | None = None,
+        twist: bool = False,
     ) -> Arm: ...
     @property
     def n_segments(self) -> int: ...
     @property
     def dof(self) -> int: ...
+    @property
+    def twist(self) -> bool: ...
     @property
     def parametrization(self) -> str: ...
     @property
@@ -82,6 +87,7 @@ class Arm:
         method: str | None = None,
         *,
         epsilon_rad: float | None = None,
+        position_noise_m: float | None = None,
         return_diagnostics: Literal[False] = False,
     ) -> _F64: ...
     @overload
@@ -91,6 +97,7 @@ class Arm:
         method: str | None = None,
         *,
         epsilon_rad: float | None = None,
+        position_noise_m: float | None = None,
         return_diagnostics: Literal[True],
     ) -> tuple[_F64, dict[str, _F64]]: ...
     def jacobian(self, q: ArrayLike, method: str = "analytic", *, step: float = 1e-6) -> _F64:
@@ -137,10 +144,12 @@ class TaskSpaceController:
     """The task-space controller of paper eq. (5) (PUJ, or the PCC baseline), with its state.
 
     One ``update`` per control tick: measured frames in, chamber pressures (n, 4) in Pa out.
+    With ``twist=True`` the PUJ model carries the twist γ per segment: frames are fitted with
+    it and the solve uses the actuated columns of the Jacobian at that twisted configuration.
     """
 
     def __new__(
-        cls, config: Config | str | os.PathLike[str] | None = None
+        cls, config: Config | str | os.PathLike[str] | None = None, *, twist: bool = False
     ) -> TaskSpaceController: ...
     def reset(self, pressures: ArrayLike | None = None) -> None:
         """Back to rest, or to holding ``pressures`` (n, 4) in Pa with their torques."""

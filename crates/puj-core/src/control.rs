@@ -403,6 +403,8 @@ pub struct Scratch {
     candidate: ControllerState,
     /// `τ + K Δq` per segment from the first solve (reused when nothing is frozen).
     wanted: Vec<[f64; 3]>,
+    /// The measured twist-aware configuration (5n) when the PUJ model carries the twist.
+    twisted: Vec<f64>,
 }
 
 /// Diagnostics of one tick.
@@ -513,7 +515,21 @@ impl TaskSpaceController {
             dq: vec![0.0; dof],
             candidate: self.state(),
             wanted: vec![[0.0; 3]; self.n],
+            twisted: match &self.model {
+                Model::Puj(arm) if arm.has_twist() => vec![0.0; arm.dof()],
+                _ => Vec::new(),
+            },
         }
+    }
+
+    /// This controller on the twist-aware PUJ model (`twist = true`): frames → `(d1, θ1, θ2,
+    /// d2, γ)` per segment, and the solve uses the actuated columns of the Jacobian at that
+    /// measured, twisted configuration. No effect on the PCC baseline.
+    pub fn with_twist(mut self, twist: bool) -> Self {
+        if let Model::Puj(arm) = self.model {
+            self.model = Model::Puj(arm.with_twist(twist));
+        }
+        self
     }
 
     fn check_state(&self, argument: &'static str, s: &ControllerState) -> Result<()> {
@@ -672,6 +688,19 @@ impl TaskSpaceController {
 
         // ---- frame → q, Jacobian --------------------------------------------------------
         match &self.model {
+            Model::Puj(arm) if arm.has_twist() => {
+                check_len("scratch.twisted", scratch.twisted.len(), arm.dof())?;
+                arm.estimate_with(frames, &self.estimator, &mut scratch.twisted, None)?;
+                check_finite("q (estimated from frames)", &scratch.twisted)?;
+                arm.jacobian_actuated(&scratch.twisted, &mut scratch.data)?;
+                for (q, t) in scratch
+                    .q
+                    .chunks_exact_mut(4)
+                    .zip(scratch.twisted.chunks_exact(5))
+                {
+                    q.copy_from_slice(&t[..4]);
+                }
+            }
             Model::Puj(arm) => {
                 arm.estimate_with(frames, &self.estimator, &mut scratch.q, None)?;
                 check_finite("q (estimated from frames)", &scratch.q)?;

@@ -1,5 +1,6 @@
-//! Frame → configuration (DESIGN.md §4.3): the paper's eq. (3) and the robust default, with
-//! per-segment diagnostics of how far a measurement is from the model's assumptions.
+//! Frame → configuration (DESIGN.md §4.3): the gate-free regularized default, the gated
+//! "robust" estimator and the paper's eq. (3), with per-segment diagnostics of how far a
+//! measurement is from the model's assumptions.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -52,6 +53,38 @@ fn lengths_least_squares(l: &Vector3<f64>, z: &Vector3<f64>, cos_epsilon: f64) -
     ((b1 - c * b2) / det, (b2 - c * b1) / det)
 }
 
+/// `(d1, d2)` without a gate: the maximum a-posteriori split of `l = d1·e_z + d2·z + n` with
+/// position noise `n ~ N(0, σ²I)` and the prior `(d1 − d2)/2 ~ N(0, (|l|/2)²)`.
+///
+/// In `u = (d1 + d2)/2`, `v = (d1 − d2)/2` the model is `l = u·(e_z + z) + v·(e_z − z)`, two
+/// orthogonal directions, so `u = (e_z + z)·l / |e_z + z|²` (the gate's equal split) and
+/// `v = (e_z − z)·l / (|e_z − z|² + (2σ/|l|)²)`: the least-squares `v` shrunk by
+/// `ψ²/(ψ² + (2σ/|l|)²)` (`|e_z − z| ≈ ψ`, the bend). With `σ = 0` this is exact least squares
+/// for every bend (and `v = 0` on an exactly straight segment); with `σ > 0` it is smooth in the
+/// frames, and the position it gives up is at most `|v|·σ/|l| ≤ σ/2`.
+#[inline]
+fn lengths_regularized(l: &Vector3<f64>, z: &Vector3<f64>, noise: f64) -> (f64, f64) {
+    let c = z.z;
+    let u = (l.z + z.dot(l)) / (2.0 + 2.0 * c);
+    // |e_z − z|² written so that small bends keep their digits.
+    let (ex, ey, ez) = (z.x, z.y, 1.0 - c);
+    let dd = ex * ex + ey * ey + ez * ez;
+    let num = ez * l.z - ex * l.x - ey * l.y;
+    let prior = if noise > 0.0 {
+        let r = 2.0 * noise / l.norm();
+        r * r
+    } else {
+        0.0
+    };
+    let den = dd + prior;
+    let v = if den > 0.0 && den.is_finite() {
+        num / den
+    } else {
+        0.0
+    };
+    (u + v, u - v)
+}
+
 /// The paper's eq. (3) for one segment, gates on angle magnitudes (`|θ| > ε`).
 fn paper_eq3(r: &Matrix3<f64>, l: &Vector3<f64>, epsilon: f64) -> [f64; 4] {
     // ZYX Euler angles (α, β, γ) of R = Rz(α)Ry(β)Rx(γ); α is dropped.
@@ -74,14 +107,14 @@ fn paper_eq3(r: &Matrix3<f64>, l: &Vector3<f64>, epsilon: f64) -> [f64; 4] {
 }
 
 /// Estimates one segment's `(d1, θ1, θ2, d2)` from its relative transform `T_{i−1}^i`, with
-/// the per-segment diagnostics.
+/// the per-segment diagnostics ("regularized" with exact-frame settings, `σ = 0`).
 pub fn estimate_segment(
     t: &Pose,
     parametrization: Parametrization,
     method: EstimationMethod,
     epsilon: f64,
 ) -> Result<([f64; 4], SegmentDiagnostics)> {
-    let q = segment_configuration(t, parametrization, method, epsilon, epsilon.cos())?;
+    let q = segment_configuration(t, parametrization, method, epsilon, epsilon.cos(), 0.0)?;
     let d = diagnose(
         t.rotation.matrix(),
         &t.translation.vector,
@@ -98,6 +131,7 @@ fn segment_configuration(
     method: EstimationMethod,
     epsilon: f64,
     cos_epsilon: f64,
+    position_noise_m: f64,
 ) -> Result<[f64; 4]> {
     let r = t.rotation.matrix();
     let l = &t.translation.vector;
@@ -105,9 +139,15 @@ fn segment_configuration(
         (EstimationMethod::Paper, Parametrization::Paper) => Ok(paper_eq3(r, l, epsilon)),
         (EstimationMethod::Paper, Parametrization::TorsionFree) => Err(Error::Incompatible(
             "method \"paper\" (the paper's eq. 3) is defined for parametrization \"paper\"; \
-             use method \"robust\" for \"torsion_free\""
+             use method \"regularized\" or \"robust\" for \"torsion_free\""
                 .into(),
         )),
+        (EstimationMethod::Regularized, p) => {
+            let z = r.column(2).into_owned();
+            let (t1, t2) = tip_axis_angles(&z, p);
+            let (d1, d2) = lengths_regularized(l, &z, position_noise_m);
+            Ok([d1, t1, t2, d2])
+        }
         (EstimationMethod::Robust, p) => {
             let z = r.column(2).into_owned();
             let (t1, t2) = tip_axis_angles(&z, p);
@@ -115,6 +155,13 @@ fn segment_configuration(
             Ok([d1, t1, t2, d2])
         }
     }
+}
+
+/// Rotation about the modelled tip axis from the modelled to the measured frame (rad).
+#[inline]
+fn twist_about_tip(r_model: &Matrix3<f64>, r_meas: &Matrix3<f64>) -> f64 {
+    let m = r_model.transpose() * r_meas;
+    (m[(1, 0)] - m[(0, 1)]).atan2(m[(0, 0)] + m[(1, 1)])
 }
 
 fn diagnose(
@@ -128,9 +175,8 @@ fn diagnose(
     let p_model = Vector3::new(0.0, 0.0, q[0]) + zm * q[3];
     let z_meas = r_meas.column(2).into_owned();
     // Relative rotation in the modelled tip frame; its z-rotation part is the twist.
-    let m = r_model.transpose() * r_meas;
     SegmentDiagnostics {
-        twist_rad: (m[(1, 0)] - m[(0, 1)]).atan2(m[(0, 0)] + m[(1, 1)]),
+        twist_rad: twist_about_tip(&r_model, r_meas),
         position_residual_m: (l_meas - p_model).norm(),
         axis_error_rad: zm.cross(&z_meas).norm().atan2(zm.dot(&z_meas)),
     }
@@ -140,7 +186,10 @@ fn diagnose(
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimator {
     pub method: EstimationMethod,
+    /// Straight-segment gate of "robust" and "paper" (rad).
     pub epsilon_rad: f64,
+    /// Expected position noise of a measured frame (m) for "regularized"; 0 for exact frames.
+    pub position_noise_m: f64,
     pub orthonormality_tolerance: f64,
 }
 
@@ -149,19 +198,20 @@ impl From<&EstimationConfig> for Estimator {
         Self {
             method: c.method,
             epsilon_rad: c.epsilon_rad,
+            position_noise_m: c.position_noise_m,
             orthonormality_tolerance: c.orthonormality_tolerance,
         }
     }
 }
 
 impl Arm {
-    /// Estimates `q` (length 4n) from measured frames `{S0..Sn}` given in any common world frame,
+    /// Estimates `q` (length 4n, or 5n with the twist) from measured frames `{S0..Sn}` given in any common world frame,
     /// with the arm's default settings. No allocation.
     pub fn estimate_into(&self, frames: &[Pose], q: &mut [f64]) -> Result<()> {
         self.estimate_with(frames, &Estimator::from(self.estimation()), q, None)
     }
 
-    /// Batch estimation: `frames` holds B·(n + 1) poses, `q` receives B·4n values and
+    /// Batch estimation: `frames` holds B·(n + 1) poses, `q` receives B·dof values and
     /// `diagnostics`, if given, B·n entries. Errors name the batch item.
     pub fn estimate_batch(
         &self,
@@ -193,6 +243,10 @@ impl Arm {
 
     /// Like [`Arm::estimate_into`] with explicit settings and optional per-segment diagnostics
     /// (`diagnostics` must then hold `n` entries). Frames are checked for orthonormality.
+    ///
+    /// With the twist ([`Arm::with_twist`]) each segment's `γ` is the rotation about the
+    /// modelled tip axis that the four-variable fit leaves; its `twist_rad` diagnostic (what
+    /// is left after `γ`) is then zero.
     pub fn estimate_with(
         &self,
         frames: &[Pose],
@@ -202,7 +256,7 @@ impl Arm {
     ) -> Result<()> {
         let n = self.n_segments();
         check_len("frames", frames.len(), n + 1)?;
-        check_len("q", q.len(), 4 * n)?;
+        check_len("q", q.len(), self.dof())?;
         if let Some(d) = diagnostics.as_deref() {
             check_len("diagnostics", d.len(), n)?;
         }
@@ -218,8 +272,14 @@ impl Arm {
                 estimator.method,
                 estimator.epsilon_rad,
                 cos_epsilon,
+                estimator.position_noise_m,
             )?;
-            q[4 * i..4 * i + 4].copy_from_slice(&qi);
+            let k = self.segment_dof();
+            q[k * i..k * i + 4].copy_from_slice(&qi);
+            if self.has_twist() {
+                let r_model = segment_rotation(qi[1], qi[2], self.parametrization());
+                q[k * i + 4] = twist_about_tip(&r_model, rel.rotation.matrix());
+            }
             if let Some(d) = diagnostics.as_deref_mut() {
                 d[i] = diagnose(
                     rel.rotation.matrix(),
@@ -227,6 +287,9 @@ impl Arm {
                     qi,
                     self.parametrization(),
                 );
+                if self.has_twist() {
+                    d[i].twist_rad = 0.0;
+                }
             }
         }
         Ok(())
@@ -277,5 +340,113 @@ mod tests {
         .unwrap();
         assert!((d.twist_rad - 0.1).abs() < 1e-12, "{d:?}");
         assert!(d.axis_error_rad < 1e-12);
+    }
+
+    fn regularized(t: &Pose, noise: f64) -> [f64; 4] {
+        segment_configuration(
+            t,
+            Parametrization::Paper,
+            EstimationMethod::Regularized,
+            0.05,
+            0.05f64.cos(),
+            noise,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn regularized_is_exact_on_small_bends_without_noise() {
+        // Unequal lengths at bends far below the gate: the gated estimator forces d1 = d2.
+        for &(t1, t2) in &[
+            (1e-4, 0.0),
+            (0.0, -3e-3),
+            (0.02, 0.01),
+            (-0.04, 0.03),
+            (0.7, -0.5),
+        ] {
+            for p in [Parametrization::Paper, Parametrization::TorsionFree] {
+                let q = [0.05, t1, t2, 0.09];
+                let t = segment_transform(q, p);
+                let e = segment_configuration(
+                    &t,
+                    p,
+                    EstimationMethod::Regularized,
+                    0.05,
+                    0.05f64.cos(),
+                    0.0,
+                )
+                .unwrap();
+                for k in 0..4 {
+                    assert!((e[k] - q[k]).abs() < 1e-9, "{p:?} {q:?}: {e:?}");
+                }
+            }
+        }
+        // Exactly straight: the split is not observable; the equal split is returned.
+        let e = regularized(
+            &segment_transform([0.05, 0.0, 0.0, 0.09], Parametrization::Paper),
+            0.0,
+        );
+        assert_eq!([e[0], e[3]], [0.07, 0.07]);
+    }
+
+    /// q along frames whose bend grows from 0 to 0.1 rad in steps `h`, with d1 ≠ d2.
+    fn largest_step(h: f64, method: EstimationMethod, noise: f64) -> f64 {
+        let steps = (0.1 / h).round() as usize;
+        let mut prev: Option<[f64; 4]> = None;
+        let mut largest = 0.0f64;
+        for k in 0..=steps {
+            let psi = k as f64 * h;
+            let t = segment_transform([0.05, 0.6 * psi, 0.8 * psi, 0.09], Parametrization::Paper);
+            let e = segment_configuration(
+                &t,
+                Parametrization::Paper,
+                method,
+                0.05,
+                0.05f64.cos(),
+                noise,
+            )
+            .unwrap();
+            if let Some(p) = prev {
+                for j in 0..4 {
+                    largest = largest.max((e[j] - p[j]).abs());
+                }
+            }
+            prev = Some(e);
+        }
+        largest
+    }
+
+    #[test]
+    fn regularized_is_continuous_in_the_bend() {
+        let sigma = 0.5e-3;
+        // |dv/dψ| ≤ |v|·9/(8√3·a) with a = 2σ/|l| (|l| ≥ 0.14 m here), |v| = 0.02 m.
+        let a = 2.0 * sigma / 0.14;
+        let slope = 0.02 * 9.0 / (8.0 * 3f64.sqrt() * a) + 1.0;
+        for h in [1e-3, 1e-4] {
+            let jump = largest_step(h, EstimationMethod::Regularized, sigma);
+            assert!(jump <= 1.05 * slope * h, "h = {h}: {jump} > {}", slope * h);
+            // The gate jumps by |d1 − d2|/2 = 0.02 m at ε, however fine the step.
+            let gated = largest_step(h, EstimationMethod::Robust, sigma);
+            assert!(gated >= 0.0199, "h = {h}: gated {gated}");
+        }
+    }
+
+    #[test]
+    fn regularization_costs_at_most_the_noise() {
+        // On exact frames the shrink of d1 − d2 moves the modelled tip by ≤ |v|·σ/|l|.
+        let sigma = 1e-3;
+        for k in 0..200 {
+            let psi = 1e-4 * 1.05f64.powi(k);
+            let q = [0.03, psi, -0.5 * psi, 0.11];
+            let t = segment_transform(q, Parametrization::Paper);
+            let e = regularized(&t, sigma);
+            let m = segment_transform(e, Parametrization::Paper);
+            let miss = (m.translation.vector - t.translation.vector).norm();
+            let bound = 0.04 * sigma / t.translation.vector.norm();
+            assert!(
+                miss <= bound * (1.0 + 1e-9) + 1e-15,
+                "ψ = {psi}: {miss} > {bound}"
+            );
+        }
     }
 }

@@ -4,6 +4,10 @@
 //! `q = [q¹; …; qⁿ]`, length `4n`. The segment transform is
 //! `Trans(z, d1) · R(θ1, θ2) · Trans(z, d2)` where `R` is `Ry(θ1)·Rx(θ2)` for
 //! [`Parametrization::Paper`] and `exp([θ2, θ1, 0]^)` for [`Parametrization::TorsionFree`].
+//!
+//! The twist-aware model ([`Arm::with_twist`]) adds an unactuated twist `γ` about each
+//! segment's tip axis: `qᵢ = (d1, θ1, θ2, d2, γ)`, `T = Trans(z, d1) · R(θ1, θ2) · Rz(γ) ·
+//! Trans(z, d2)`, `q` of length `5n`.
 
 use nalgebra::{Matrix3, Matrix6xX, Vector3};
 
@@ -67,6 +71,30 @@ pub fn segment_transform(qi: [f64; 4], parametrization: Parametrization) -> Pose
     so3::pose(r, p)
 }
 
+/// Transform of one twist-aware segment, `qi = (d1, θ1, θ2, d2, γ)`:
+/// `Trans(z, d1) · R(θ1, θ2) · Rz(γ) · Trans(z, d2)`.
+#[inline]
+pub fn segment_transform_twist(qi: [f64; 5], parametrization: Parametrization) -> Pose {
+    let [d1, t1, t2, d2, g] = qi;
+    let r = segment_rotation(t1, t2, parametrization) * so3::rot_z(g);
+    let p = Vector3::new(0.0, 0.0, d1) + r.column(2) * d2;
+    so3::pose(r, p)
+}
+
+/// Segment `i` of `q` with `S` values per segment (4, or 5 with the twist).
+#[inline(always)]
+fn segment_of<const S: usize>(q: &[f64], i: usize, parametrization: Parametrization) -> Pose {
+    let b = S * i;
+    if S == 5 {
+        segment_transform_twist(
+            [q[b], q[b + 1], q[b + 2], q[b + 3], q[b + 4]],
+            parametrization,
+        )
+    } else {
+        segment_transform([q[b], q[b + 1], q[b + 2], q[b + 3]], parametrization)
+    }
+}
+
 /// Preallocated results of the kinematic algorithms (Pinocchio's `Data`): reuse one per thread.
 #[derive(Debug, Clone)]
 pub struct ArmData {
@@ -82,6 +110,7 @@ pub struct Arm {
     parametrization: Parametrization,
     lengths: Vec<f64>,
     estimation: EstimationConfig,
+    twist: bool,
 }
 
 impl Arm {
@@ -92,7 +121,25 @@ impl Arm {
             parametrization: config.arm.parametrization,
             lengths: config.segment_lengths(),
             estimation: config.estimation.clone(),
+            twist: false,
         })
+    }
+
+    /// This model with (`true`) or without the unactuated twist `γ` per segment; with it a
+    /// segment is `(d1, θ1, θ2, d2, γ)` and `q`, the Jacobian's columns, have `5n` entries.
+    pub fn with_twist(mut self, twist: bool) -> Self {
+        self.twist = twist;
+        self
+    }
+
+    /// Whether the model carries a twist per segment.
+    pub fn has_twist(&self) -> bool {
+        self.twist
+    }
+
+    /// Values per segment: 4, or 5 with the twist.
+    pub fn segment_dof(&self) -> usize {
+        if self.twist { 5 } else { 4 }
     }
 
     /// An arm of `segments` segments of the paper's length (0.15 m), default estimation.
@@ -105,9 +152,9 @@ impl Arm {
         self.lengths.len()
     }
 
-    /// Degrees of freedom, `4n`.
+    /// Degrees of freedom, `4n` (`5n` with the twist).
     pub fn dof(&self) -> usize {
-        4 * self.lengths.len()
+        self.segment_dof() * self.lengths.len()
     }
 
     /// The rotation parametrization.
@@ -125,11 +172,12 @@ impl Arm {
         &self.estimation
     }
 
-    /// The straight configuration at rest length: `d1 = d2 = l/2`, angles zero.
+    /// The straight configuration at rest length: `d1 = d2 = l/2`, angles (and twist) zero.
     pub fn rest_configuration(&self) -> Vec<f64> {
+        let k = self.segment_dof();
         self.lengths
             .iter()
-            .flat_map(|l| [l / 2.0, 0.0, 0.0, l / 2.0])
+            .flat_map(|l| [l / 2.0, 0.0, 0.0, l / 2.0, 0.0].into_iter().take(k))
             .collect()
     }
 
@@ -151,12 +199,20 @@ impl Arm {
     pub fn forward_into(&self, q: &[f64], frames: &mut [Pose]) -> Result<()> {
         self.check_q(q)?;
         check_len("frames", frames.len(), self.n_segments() + 1)?;
-        frames[0] = Pose::identity();
-        for i in 0..self.n_segments() {
-            let qi = [q[4 * i], q[4 * i + 1], q[4 * i + 2], q[4 * i + 3]];
-            frames[i + 1] = frames[i] * segment_transform(qi, self.parametrization);
+        if self.twist {
+            self.forward_unchecked::<5>(q, frames);
+        } else {
+            self.forward_unchecked::<4>(q, frames);
         }
         Ok(())
+    }
+
+    #[inline(always)]
+    fn forward_unchecked<const S: usize>(&self, q: &[f64], frames: &mut [Pose]) {
+        frames[0] = Pose::identity();
+        for i in 0..self.n_segments() {
+            frames[i + 1] = frames[i] * segment_of::<S>(q, i, self.parametrization);
+        }
     }
 
     /// Forward kinematics into `data.frames`.
@@ -167,12 +223,20 @@ impl Arm {
     /// Tip pose `T_0^n`.
     pub fn tip(&self, q: &[f64]) -> Result<Pose> {
         self.check_q(q)?;
+        Ok(if self.twist {
+            self.tip_unchecked::<5>(q)
+        } else {
+            self.tip_unchecked::<4>(q)
+        })
+    }
+
+    #[inline(always)]
+    fn tip_unchecked<const S: usize>(&self, q: &[f64]) -> Pose {
         let mut t = Pose::identity();
         for i in 0..self.n_segments() {
-            let qi = [q[4 * i], q[4 * i + 1], q[4 * i + 2], q[4 * i + 3]];
-            t *= segment_transform(qi, self.parametrization);
+            t *= segment_of::<S>(q, i, self.parametrization);
         }
-        Ok(t)
+        t
     }
 
     /// Batch forward kinematics: `qs` holds B configurations (B·4n values), `frames` receives
@@ -234,17 +298,53 @@ impl Arm {
     pub fn jacobian(&self, q: &[f64], data: &mut ArmData) -> Result<()> {
         self.forward_into(q, &mut data.frames)?;
         check_len("jacobian columns", data.jacobian.ncols(), self.dof())?;
+        if self.twist {
+            self.jacobian_unchecked::<5, 5>(q, data);
+        } else {
+            self.jacobian_unchecked::<4, 4>(q, data);
+        }
+        Ok(())
+    }
+
+    /// The 6×4n Jacobian of the actuated joints `(d1, θ1, θ2, d2)` of every segment at a
+    /// twist-aware configuration `q` (5n values, [`Arm::with_twist`]) into `data.jacobian`
+    /// (4n columns); also fills `data.frames`. What a controller moves on a twisted arm; the
+    /// twist columns are left out. No allocation.
+    pub fn jacobian_actuated(&self, q: &[f64], data: &mut ArmData) -> Result<()> {
+        if !self.twist {
+            return Err(crate::error::Error::Incompatible(
+                "jacobian_actuated needs the twist-aware model (Arm::with_twist(true))".into(),
+            ));
+        }
+        self.forward_into(q, &mut data.frames)?;
+        check_len(
+            "jacobian columns",
+            data.jacobian.ncols(),
+            4 * self.n_segments(),
+        )?;
+        self.jacobian_unchecked::<5, 4>(q, data);
+        Ok(())
+    }
+
+    /// The analytic Jacobian from `q` (`S` values per segment) and its frames in
+    /// `data.frames`, `C` columns per segment (`C = 4` leaves out the twist).
+    #[inline(always)]
+    fn jacobian_unchecked<const S: usize, const C: usize>(&self, q: &[f64], data: &mut ArmData) {
         let tip = data.frames[self.n_segments()].translation.vector;
         for i in 0..self.n_segments() {
             let base = &data.frames[i];
             let ra = base.rotation.matrix();
-            let (d1, t1, t2) = (q[4 * i], q[4 * i + 1], q[4 * i + 2]);
+            let (d1, t1, t2) = (q[S * i], q[S * i + 1], q[S * i + 2]);
             let z_a = ra.column(2).into_owned();
             let joint = base.translation.vector + z_a * d1;
             let lever = tip - joint;
             let (w1, w2) = match self.parametrization {
                 // θ1 turns about y of frame i−1, θ2 about x after the θ1 turn, which is the x
-                // axis of frame i (Rx leaves it fixed).
+                // axis of frame i (Rx leaves it fixed) before the twist: Ry(θ1)·e_x.
+                Parametrization::Paper if S == 5 => {
+                    let (s1, c1) = t1.sin_cos();
+                    (ra.column(1).into_owned(), ra * Vector3::new(c1, 0.0, -s1))
+                }
                 Parametrization::Paper => (
                     ra.column(1).into_owned(),
                     data.frames[i + 1].rotation.matrix().column(0).into_owned(),
@@ -255,13 +355,17 @@ impl Arm {
                 }
             };
             let z_tip = data.frames[i + 1].rotation.matrix().column(2).into_owned();
-            let c = 4 * i;
+            let c = C * i;
             set_column(&mut data.jacobian, c, z_a, Vector3::zeros());
             set_column(&mut data.jacobian, c + 1, w1.cross(&lever), w1);
             set_column(&mut data.jacobian, c + 2, w2.cross(&lever), w2);
             set_column(&mut data.jacobian, c + 3, z_tip, Vector3::zeros());
+            if C == 5 {
+                // γ turns about the tip axis through the segment's tip.
+                let arm = tip - data.frames[i + 1].translation.vector;
+                set_column(&mut data.jacobian, c + 4, z_tip.cross(&arm), z_tip);
+            }
         }
-        Ok(())
     }
 
     /// The paper's finite-difference Jacobian: each joint moved forward by `step`, the tip
@@ -276,29 +380,43 @@ impl Arm {
         self.check_q(q)?;
         check_len("jacobian columns", data.jacobian.ncols(), self.dof())?;
         let t0 = self.tip(q)?;
+        if self.twist {
+            self.jacobian_fd_unchecked::<5>(q, step, &t0, data);
+        } else {
+            self.jacobian_fd_unchecked::<4>(q, step, &t0, data);
+        }
+        data.frames[self.n_segments()] = t0;
+        Ok(())
+    }
+
+    #[inline(always)]
+    fn jacobian_fd_unchecked<const S: usize>(
+        &self,
+        q: &[f64],
+        step: f64,
+        t0: &Pose,
+        data: &mut ArmData,
+    ) {
         let r0t = t0.rotation.matrix().transpose();
-        let mut qh = [0.0; 4];
+        let mut qh = [0.0; S];
         for i in 0..self.n_segments() {
-            for k in 0..4 {
-                qh.copy_from_slice(&q[4 * i..4 * i + 4]);
+            for k in 0..S {
+                qh.copy_from_slice(&q[S * i..S * i + S]);
                 qh[k] += step;
                 // Tip after moving one joint: prefix · moved segment · suffix.
                 let mut t = Pose::identity();
                 for j in 0..self.n_segments() {
-                    let qj = if j == i {
-                        qh
+                    t *= if j == i {
+                        segment_of::<S>(&qh, 0, self.parametrization)
                     } else {
-                        [q[4 * j], q[4 * j + 1], q[4 * j + 2], q[4 * j + 3]]
+                        segment_of::<S>(q, j, self.parametrization)
                     };
-                    t *= segment_transform(qj, self.parametrization);
                 }
                 let v = (t.translation.vector - t0.translation.vector) / step;
                 let w = so3::log(&(t.rotation.matrix() * r0t)) / step;
-                set_column(&mut data.jacobian, 4 * i + k, v, w);
+                set_column(&mut data.jacobian, S * i + k, v, w);
             }
         }
-        data.frames[self.n_segments()] = t0;
-        Ok(())
     }
 }
 
@@ -404,23 +522,43 @@ mod tests {
     }
 
     #[test]
-    fn jacobian_matches_central_differences() {
+    fn twist_turns_about_the_tip_axis() {
         for p in [Parametrization::Paper, Parametrization::TorsionFree] {
-            let arm = Arm::new(3, p).unwrap();
-            let q = [
-                0.06, 0.4, -0.3, 0.08, 0.05, -0.9, 0.2, 0.07, 0.07, 0.1, 1.1, 0.06,
-            ];
+            let plain = segment_transform([0.05, 0.4, -0.7, 0.08], p);
+            let twisted = segment_transform_twist([0.05, 0.4, -0.7, 0.08, 0.9], p);
+            assert!((twisted.translation.vector - plain.translation.vector).norm() < 1e-15);
+            let expected = plain.rotation.matrix() * so3::rot_z(0.9);
+            assert!((twisted.rotation.matrix() - expected).amax() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn jacobian_matches_central_differences() {
+        let q4 = [
+            0.06, 0.4, -0.3, 0.08, 0.05, -0.9, 0.2, 0.07, 0.07, 0.1, 1.1, 0.06,
+        ];
+        let q5 = [
+            0.06, 0.4, -0.3, 0.08, 0.3, 0.05, -0.9, 0.2, 0.07, -0.8, 0.07, 0.1, 1.1, 0.06, 1.4,
+        ];
+        for (p, twist) in [
+            (Parametrization::Paper, false),
+            (Parametrization::TorsionFree, false),
+            (Parametrization::Paper, true),
+            (Parametrization::TorsionFree, true),
+        ] {
+            let arm = Arm::new(3, p).unwrap().with_twist(twist);
+            let q: &[f64] = if twist { &q5 } else { &q4 };
             let mut data = arm.data();
-            arm.jacobian(&q, &mut data).unwrap();
+            arm.jacobian(q, &mut data).unwrap();
             let h = 1e-6;
             for k in 0..arm.dof() {
-                let (mut qp, mut qm) = (q, q);
+                let (mut qp, mut qm) = (q.to_vec(), q.to_vec());
                 qp[k] += h;
                 qm[k] -= h;
                 let (tp, tm) = (arm.tip(&qp).unwrap(), arm.tip(&qm).unwrap());
                 let v = (tp.translation.vector - tm.translation.vector) / (2.0 * h);
                 let dr = (tp.rotation.matrix() - tm.rotation.matrix()) / (2.0 * h);
-                let wh = dr * arm.tip(&q).unwrap().rotation.matrix().transpose();
+                let wh = dr * arm.tip(q).unwrap().rotation.matrix().transpose();
                 let w = Vector3::new(wh[(2, 1)], wh[(0, 2)], wh[(1, 0)]);
                 let col = data.jacobian.column(k);
                 for r in 0..3 {
@@ -433,7 +571,7 @@ mod tests {
                 }
             }
             let mut fd = arm.data();
-            arm.jacobian_finite_difference(&q, 1e-7, &mut fd).unwrap();
+            arm.jacobian_finite_difference(q, 1e-7, &mut fd).unwrap();
             let diff = (&fd.jacobian - &data.jacobian).amax();
             assert!(diff < 1e-5, "{p:?} {diff} {}", fd.jacobian);
         }

@@ -37,7 +37,7 @@ pub mod so3;
 pub use config::{Config, EstimationMethod, Parametrization};
 pub use error::{Error, Result};
 pub use estimation::{Estimator, SegmentDiagnostics};
-pub use kinematics::{Arm, ArmData, segment_transform};
+pub use kinematics::{Arm, ArmData, segment_transform, segment_transform_twist};
 pub use pcc::PccArm;
 pub use pinv::DampedLeastSquares;
 pub use so3::Pose;

@@ -52,6 +52,7 @@ fn roundtrip(p: Parametrization, method: EstimationMethod, segs: &[[f64; 4]], w:
     let est = Estimator {
         method,
         epsilon_rad: 0.05,
+        position_noise_m: 0.0,
         orthonormality_tolerance: 1e-6,
     };
     let mut q_hat = vec![0.0; q.len()];
@@ -68,6 +69,7 @@ proptest! {
     #![proptest_config(config(10_000, 0x5EED_0001))]
     #[test]
     fn estimate_inverts_forward_paper(segs in prop::collection::vec(segment(), 4), w in world()) {
+        roundtrip(Parametrization::Paper, EstimationMethod::Regularized, &segs, &w);
         roundtrip(Parametrization::Paper, EstimationMethod::Robust, &segs, &w);
         roundtrip(Parametrization::Paper, EstimationMethod::Paper, &segs, &w);
     }
@@ -77,7 +79,55 @@ proptest! {
     #![proptest_config(config(10_000, 0x5EED_0002))]
     #[test]
     fn estimate_inverts_forward_torsion_free(segs in prop::collection::vec(segment(), 4), w in world()) {
+        roundtrip(Parametrization::TorsionFree, EstimationMethod::Regularized, &segs, &w);
         roundtrip(Parametrization::TorsionFree, EstimationMethod::Robust, &segs, &w);
+    }
+}
+
+/// Frames from the twist-aware model's own forward kinematics with random twists, in a random
+/// world frame, are fitted exactly (q to 1e-9, tip to 1e-9 m).
+fn roundtrip_twist(p: Parametrization, method: EstimationMethod, segs: &[[f64; 5]], w: &Pose) {
+    let arm = Arm::new(segs.len(), p).unwrap().with_twist(true);
+    let q: Vec<f64> = segs.iter().flatten().copied().collect();
+    let mut frames = vec![Pose::identity(); segs.len() + 1];
+    arm.forward_into(&q, &mut frames).unwrap();
+    for f in frames.iter_mut() {
+        *f = w * *f;
+    }
+    let est = Estimator {
+        method,
+        epsilon_rad: 0.05,
+        position_noise_m: 0.0,
+        orthonormality_tolerance: 1e-6,
+    };
+    let mut q_hat = vec![0.0; q.len()];
+    arm.estimate_with(&frames, &est, &mut q_hat, None).unwrap();
+    for (k, (a, b)) in q.iter().zip(&q_hat).enumerate() {
+        assert!(
+            (a - b).abs() < 1e-9,
+            "{p:?} {method:?} q[{k}]: {a} vs {b}; q = {q:?}"
+        );
+    }
+    let tip = w * arm.tip(&q_hat).unwrap();
+    let miss = (tip.translation.vector - frames[segs.len()].translation.vector).norm();
+    assert!(miss < 1e-9, "{p:?} tip {miss}");
+}
+
+fn twisted_segment() -> impl Strategy<Value = [f64; 5]> {
+    (segment(), -3.0..3.0f64).prop_map(|(s, g)| [s[0], s[1], s[2], s[3], g])
+}
+
+proptest! {
+    #![proptest_config(config(5_000, 0x5EED_0011))]
+    #[test]
+    fn estimate_inverts_forward_with_twist(
+        segs in prop::collection::vec(twisted_segment(), 4),
+        w in world(),
+    ) {
+        for p in [Parametrization::Paper, Parametrization::TorsionFree] {
+            roundtrip_twist(p, EstimationMethod::Regularized, &segs, &w);
+            roundtrip_twist(p, EstimationMethod::Robust, &segs, &w);
+        }
     }
 }
 
@@ -106,6 +156,20 @@ proptest! {
     ) {
         let p = if tf { Parametrization::TorsionFree } else { Parametrization::Paper };
         let arm = Arm::new(segs.len(), p).unwrap();
+        let q: Vec<f64> = segs.iter().flatten().copied().collect();
+        let mut data = arm.data();
+        arm.jacobian(&q, &mut data).unwrap();
+        let fd = central_difference_jacobian(&arm, &q);
+        let err = (&data.jacobian - fd).amax();
+        prop_assert!(err < 1e-8, "{p:?} err {err} at {q:?}");
+    }
+
+    #[test]
+    fn twist_jacobian_matches_central_differences(
+        segs in prop::collection::vec(twisted_segment(), 1..6), tf in any::<bool>()
+    ) {
+        let p = if tf { Parametrization::TorsionFree } else { Parametrization::Paper };
+        let arm = Arm::new(segs.len(), p).unwrap().with_twist(true);
         let q: Vec<f64> = segs.iter().flatten().copied().collect();
         let mut data = arm.data();
         arm.jacobian(&q, &mut data).unwrap();

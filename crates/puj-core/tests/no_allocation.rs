@@ -88,6 +88,29 @@ fn kinematics_paths_do_not_allocate() {
             }
         });
         assert_eq!(n, 0, "{p:?}: {n} allocations");
+
+        // The twist-aware model: (d1, θ1, θ2, d2, γ) per segment.
+        let arm = Arm::new(4, p).unwrap().with_twist(true);
+        let mut data = arm.data();
+        let q5: Vec<f64> = q
+            .chunks(4)
+            .enumerate()
+            .flat_map(|(i, s)| [s[0], s[1], s[2], s[3], 0.2 * i as f64 - 0.3])
+            .collect();
+        arm.forward_into(&q5, &mut measured).unwrap();
+        let mut q_hat = [0.0; 20];
+        let n = allocations(|| {
+            for _ in 0..100 {
+                arm.forward(&q5, &mut data).unwrap();
+                let _ = std::hint::black_box(arm.tip(&q5).unwrap());
+                arm.estimate_with(&measured, &estimator, &mut q_hat, Some(&mut diagnostics))
+                    .unwrap();
+                arm.jacobian(&q5, &mut data).unwrap();
+                arm.jacobian_finite_difference(&q5, 1e-7, &mut data)
+                    .unwrap();
+            }
+        });
+        assert_eq!(n, 0, "{p:?} twist: {n} allocations");
     }
 }
 
@@ -95,12 +118,14 @@ fn kinematics_paths_do_not_allocate() {
 fn controller_tick_does_not_allocate() {
     // The counter itself works.
     assert!(allocations(|| drop(std::hint::black_box(vec![0u8; 16]))) >= 1);
-    for (task, model, rate) in [
-        (Task::Position, ControlModel::Puj, 5e5),
-        (Task::Pose, ControlModel::Puj, 5e5),
-        (Task::Pose, ControlModel::Puj, 1e3),
-        (Task::Position, ControlModel::Pcc, 5e5),
-        (Task::Pose, ControlModel::Pcc, 1e3),
+    for (task, model, rate, twist) in [
+        (Task::Position, ControlModel::Puj, 5e5, false),
+        (Task::Pose, ControlModel::Puj, 5e5, false),
+        (Task::Pose, ControlModel::Puj, 1e3, false),
+        (Task::Position, ControlModel::Pcc, 5e5, false),
+        (Task::Pose, ControlModel::Pcc, 1e3, false),
+        (Task::Position, ControlModel::Puj, 5e5, true),
+        (Task::Pose, ControlModel::Puj, 1e3, true),
     ] {
         let mut config = Config::with_segments(4, Parametrization::Paper).unwrap();
         config.controller.task = task;
@@ -108,7 +133,9 @@ fn controller_tick_does_not_allocate() {
         config.controller.ki = 0.5;
         config.controller.kd = 0.05;
         config.controller.max_pressure_rate_pa_s = rate;
-        let ctl = TaskSpaceController::from_config(&config).unwrap();
+        let ctl = TaskSpaceController::from_config(&config)
+            .unwrap()
+            .with_twist(twist);
         let arm = Arm::from_config(&config).unwrap();
         let mut state = ctl.state();
         let mut scratch = ctl.scratch();
@@ -138,7 +165,10 @@ fn controller_tick_does_not_allocate() {
                     .unwrap();
             }
         });
-        assert_eq!(n, 0, "{task:?} {model:?}: {n} allocations in 200 ticks");
+        assert_eq!(
+            n, 0,
+            "{task:?} {model:?} twist {twist}: {n} allocations in 200 ticks"
+        );
         assert!(state.ticks > 200);
         // The error path may format a message, but the state must stay as it was.
         let saved = state.clone();

@@ -15,7 +15,8 @@ use crate::convert::{
     IntoPy, array, new_array, read_poses, shape_error, to_vec, with_slice, write_pose, write_poses,
 };
 
-/// A PUJ arm model: n segments, each `(d1, θ1, θ2, d2)` in (m, rad, rad, m).
+/// A PUJ arm model: n segments, each `(d1, θ1, θ2, d2)` in (m, rad, rad, m); with
+/// `twist=True` each `(d1, θ1, θ2, d2, γ)`, γ the unactuated twist about the tip axis (rad).
 #[pyclass(name = "Arm", module = "puj._core", frozen)]
 pub struct PyArm {
     arm: Arm,
@@ -65,7 +66,12 @@ impl PyArm {
         }
     }
 
-    fn estimator(&self, method: Option<&str>, epsilon_rad: Option<f64>) -> PyResult<Estimator> {
+    fn estimator(
+        &self,
+        method: Option<&str>,
+        epsilon_rad: Option<f64>,
+        position_noise_m: Option<f64>,
+    ) -> PyResult<Estimator> {
         let mut e = Estimator::from(self.arm.estimation());
         if let Some(m) = method {
             e.method = EstimationMethod::parse(m).py()?;
@@ -78,6 +84,14 @@ impl PyArm {
             }
             e.epsilon_rad = eps;
         }
+        if let Some(s) = position_noise_m {
+            if !(s.is_finite() && (0.0..=1.0).contains(&s)) {
+                return Err(PyValueError::new_err(format!(
+                    "position_noise_m = {s} must lie in [0, 1]"
+                )));
+            }
+            e.position_noise_m = s;
+        }
         Ok(e)
     }
 }
@@ -85,14 +99,15 @@ impl PyArm {
 #[pymethods]
 impl PyArm {
     #[new]
-    #[pyo3(signature = (config=None, *, segments=None, parametrization=None))]
+    #[pyo3(signature = (config=None, *, segments=None, parametrization=None, twist=false))]
     fn new(
         config: Option<&Bound<'_, PyAny>>,
         segments: Option<usize>,
         parametrization: Option<&str>,
+        twist: bool,
     ) -> PyResult<Self> {
         let c = crate::config::resolve(config, segments, parametrization)?;
-        let arm = Arm::from_config(&c).py()?;
+        let arm = Arm::from_config(&c).py()?.with_twist(twist);
         let data = Mutex::new(arm.data());
         Ok(Self { arm, data })
     }
@@ -103,10 +118,16 @@ impl PyArm {
         self.arm.n_segments()
     }
 
-    /// Degrees of freedom, 4n.
+    /// Degrees of freedom, 4n (5n with the twist).
     #[getter]
     fn dof(&self) -> usize {
         self.arm.dof()
+    }
+
+    /// Whether each segment carries the twist γ.
+    #[getter]
+    fn twist(&self) -> bool {
+        self.arm.has_twist()
     }
 
     /// `"paper"` or `"torsion_free"`.
@@ -185,20 +206,23 @@ impl PyArm {
 
     /// Configuration from measured frames {S0..Sn} in any common world frame.
     ///
-    /// frames (n+1, 4, 4) → q (4n,); batch (B, n+1, 4, 4) → (B, 4n). `method` is `"robust"`
-    /// (default, reproduces each tip axis exactly) or `"paper"` (eq. 3). With
+    /// frames (n+1, 4, 4) → q (4n,); batch (B, n+1, 4, 4) → (B, 4n). `method` is
+    /// `"regularized"` (default: each tip axis exactly, `(d1, d2)` by least squares pulled toward
+    /// `d1 = d2` by `position_noise_m`, no gate), `"robust"` (the same with the ε gate) or
+    /// `"paper"` (eq. 3). With
     /// `return_diagnostics=True` also returns a dict of per-segment arrays `twist_rad`,
     /// `position_residual_m`, `axis_error_rad`, each (n,) or (B, n).
-    #[pyo3(signature = (frames, method=None, *, epsilon_rad=None, return_diagnostics=false))]
+    #[pyo3(signature = (frames, method=None, *, epsilon_rad=None, position_noise_m=None, return_diagnostics=false))]
     fn estimate<'py>(
         &self,
         py: Python<'py>,
         frames: &Bound<'py, PyAny>,
         method: Option<&str>,
         epsilon_rad: Option<f64>,
+        position_noise_m: Option<f64>,
         return_diagnostics: bool,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let est = self.estimator(method, epsilon_rad)?;
+        let est = self.estimator(method, epsilon_rad, position_noise_m)?;
         let fa = array(frames, "frames")?;
         let n = self.arm.n_segments();
         let dof = self.arm.dof();
@@ -346,14 +370,20 @@ impl PyArm {
 
     fn __repr__(&self) -> String {
         format!(
-            "Arm(segments={}, parametrization={:?})",
+            "Arm(segments={}, parametrization={:?}, twist={})",
             self.arm.n_segments(),
-            self.arm.parametrization().name()
+            self.arm.parametrization().name(),
+            if self.arm.has_twist() {
+                "True"
+            } else {
+                "False"
+            }
         )
     }
 }
 
-/// Transform of one segment `qi = (d1, θ1, θ2, d2)` → (4, 4).
+/// Transform of one segment `qi = (d1, θ1, θ2, d2)` or, with the twist, `(d1, θ1, θ2, d2, γ)`
+/// → (4, 4).
 #[pyfunction]
 #[pyo3(signature = (qi, parametrization="paper"))]
 pub fn segment_transform<'py>(
@@ -363,11 +393,15 @@ pub fn segment_transform<'py>(
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     let p = crate::convert::parametrization(parametrization)?;
     let a = array(qi, "qi")?;
-    if a.shape() != [4] {
-        return Err(shape_error("qi", "(4,)", a.shape()));
+    if a.shape() != [4] && a.shape() != [5] {
+        return Err(shape_error("qi", "(4,) or (5,)", a.shape()));
     }
-    let q = with_slice(&a, |s| [s[0], s[1], s[2], s[3]])?;
+    let q = with_slice(&a, |s| {
+        let mut q = [0.0; 5];
+        q[..s.len()].copy_from_slice(s);
+        q
+    })?;
     puj_core::error::check_finite("qi", &q).py()?;
-    let t = puj_core::segment_transform(q, p);
+    let t = puj_core::segment_transform_twist(q, p);
     new_array(py, &[4, 4], |o| write_pose(&t, o))
 }

@@ -110,10 +110,10 @@ impl PyTaskSpaceController {
     /// Builds the controller from `config` (a `Config`, a TOML path, or None for the defaults):
     /// `[arm]`, `[estimation]`, `[actuation]` and `[controller]`.
     #[new]
-    #[pyo3(signature = (config=None))]
-    fn new(config: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+    #[pyo3(signature = (config=None, *, twist=false))]
+    fn new(config: Option<&Bound<'_, PyAny>>, twist: bool) -> PyResult<Self> {
         let c = crate::config::resolve(config, None, None)?;
-        let ctl = TaskSpaceController::from_config(&c).py()?;
+        let ctl = TaskSpaceController::from_config(&c).py()?.with_twist(twist);
         let inner = Inner {
             state: ctl.state(),
             scratch: ctl.scratch(),

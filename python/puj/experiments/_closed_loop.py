@@ -50,10 +50,18 @@ class Plant:
         )
 
 
-def controller(config: puj.Config, model: str) -> puj.TaskSpaceController:
-    """The PUJ controller, or the same law on the PCC Jacobian (``model="baseline"``)."""
+def controller(
+    config: puj.Config, model: str, position_noise_m: float = Plant.mocap_noise_m
+) -> puj.TaskSpaceController:
+    """The PUJ controller, or the same law on the PCC Jacobian (``model="baseline"``). Its
+    estimator expects the plant's motion-capture noise (``[estimation] position_noise_m``)."""
     name = {"puj": "puj", "baseline": "pcc"}[model]
-    return puj.TaskSpaceController(config.merged(f'[controller]\nmodel = "{name}"\n'))
+    return puj.TaskSpaceController(
+        config.merged(
+            f'[controller]\nmodel = "{name}"\n'
+            f"[estimation]\nposition_noise_m = {position_noise_m!r}\n"
+        )
+    )
 
 
 def chambers(py: float, px: float, pz: float = 0.0) -> F64:

@@ -7,7 +7,8 @@
 //! parametrization = "paper"        # or "torsion_free"
 //!
 //! [estimation]
-//! method = "robust"                # or "paper" (the paper's eq. 3)
+//! method = "regularized"           # or "robust" (gated), "paper" (the paper's eq. 3)
+//! position_noise_m = 0.0
 //! epsilon_rad = 0.05
 //! ```
 //!
@@ -59,23 +60,28 @@ impl Parametrization {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum EstimationMethod {
-    /// Angles that reproduce the measured tip axis exactly, lengths by least squares.
+    /// Angles that reproduce the measured tip axis exactly, lengths by least squares
+    /// regularised toward `d1 = d2` by the expected position noise; no gate.
     #[default]
+    Regularized,
+    /// Angles as [`EstimationMethod::Regularized`], lengths by least squares, `d1 = d2` imposed
+    /// below the bend ε (a hard gate).
     Robust,
     /// The paper's eq. (3) (ZYX Euler angles, α dropped; gates on angle magnitudes).
     Paper,
 }
 
 impl EstimationMethod {
-    /// Parses `"robust"` or `"paper"`.
+    /// Parses `"regularized"`, `"robust"` or `"paper"`.
     pub fn parse(name: &str) -> Result<Self> {
         match name {
+            "regularized" => Ok(Self::Regularized),
             "robust" => Ok(Self::Robust),
             "paper" => Ok(Self::Paper),
             _ => Err(Error::UnknownName {
                 argument: "method",
                 value: name.to_owned(),
-                expected: "\"robust\", \"paper\"",
+                expected: "\"regularized\", \"robust\", \"paper\"",
             }),
         }
     }
@@ -83,6 +89,7 @@ impl EstimationMethod {
     /// The name used in config files and from Python.
     pub fn name(self) -> &'static str {
         match self {
+            Self::Regularized => "regularized",
             Self::Robust => "robust",
             Self::Paper => "paper",
         }
@@ -163,8 +170,11 @@ impl Default for ArmConfig {
 pub struct EstimationConfig {
     /// Default estimator.
     pub method: EstimationMethod,
-    /// Bends smaller than this (rad) are treated as straight: `d1 = d2`.
+    /// Bends smaller than this (rad) are treated as straight, `d1 = d2` ("robust", "paper").
     pub epsilon_rad: f64,
+    /// Expected noise of a measured segment-tip position (m, one standard deviation); the
+    /// "regularized" estimator's pull toward `d1 = d2`. 0 for exact frames.
+    pub position_noise_m: f64,
     /// Accepted deviation of measured rotations from orthonormality.
     pub orthonormality_tolerance: f64,
 }
@@ -172,8 +182,9 @@ pub struct EstimationConfig {
 impl Default for EstimationConfig {
     fn default() -> Self {
         Self {
-            method: EstimationMethod::Robust,
+            method: EstimationMethod::Regularized,
             epsilon_rad: 0.05,
+            position_noise_m: 0.0,
             orthonormality_tolerance: DEFAULT_ORTHONORMALITY_TOLERANCE,
         }
     }
@@ -444,6 +455,12 @@ impl Config {
         within(
             "estimation.epsilon_rad",
             self.estimation.epsilon_rad,
+            0.0,
+            1.0,
+        )?;
+        within(
+            "estimation.position_noise_m",
+            self.estimation.position_noise_m,
             0.0,
             1.0,
         )?;
