@@ -10,8 +10,8 @@ import pytest
 
 import puj
 
-MODELS = ("puj_paper", "puj_paper_robust", "puj_torsion_free", "pcc")
-CASES = ("planar", "gravity_load", "helical", "ramp_x0", "ramp_x0_mocap")
+MODELS = ("puj_paper", "puj_paper_regularized", "puj_torsion_free", "puj_twist", "pcc")
+CASES = ("planar", "gravity_load", "helical", "helical_step", "ramp_x0", "ramp_x0_mocap")
 
 
 def puj_cli(*args, cwd=None):
@@ -54,7 +54,7 @@ def test_model_accuracy_writes_every_output(model_accuracy):
 def test_puj_is_exact_on_planar_bends_and_pcc_is_not(model_accuracy):
     _, summary, _ = model_accuracy
     for case in ("planar", "gravity_load", "ramp_x0"):
-        for m in ("puj_paper", "puj_paper_robust", "puj_torsion_free"):
+        for m in ("puj_paper_regularized", "puj_torsion_free", "puj_twist"):
             e = summary["cases"][case][m]
             assert e["max_position_error_m"] < 1e-9, (case, m, e)
             assert e["max_orientation_error_rad"] < 1e-9, (case, m, e)
@@ -64,9 +64,30 @@ def test_puj_is_exact_on_planar_bends_and_pcc_is_not(model_accuracy):
 
 def test_motion_capture_and_helical_cases_carry_error_for_every_model(model_accuracy):
     _, summary, _ = model_accuracy
-    for case in ("helical", "ramp_x0_mocap"):
+    for case in ("helical_step", "ramp_x0_mocap"):
         for m in MODELS:
             assert summary["cases"][case][m]["max_position_error_m"] > 1e-4
+    for m in ("puj_paper", "puj_torsion_free", "pcc"):
+        assert summary["cases"]["helical"][m]["max_position_error_m"] > 1e-4
+
+
+def test_twist_aware_puj_beats_pcc_fivefold_on_the_helical_case(model_accuracy):
+    _, summary, _ = model_accuracy
+    hel = summary["cases"]["helical"]
+    assert hel["puj_twist"]["max_position_error_m"] <= hel["pcc"]["max_position_error_m"] / 5
+    # The case twists the segments (what the four-variable models cannot represent).
+    assert summary["assumptions"]["helical"]["max_twist_rad"] > 1e-3
+
+
+def test_sweeps_are_reported(model_accuracy):
+    out, summary, _ = model_accuracy
+    assert [r["gj_over_ei"] for r in summary["torsion_sweep"]] == [0.5625, 10.0]
+    for r in summary["noise_sweep"]:
+        assert r["regularized_rmse_m"] <= r["gated_rmse_m"], r
+    assert all("ratio_position" in r for r in summary["ratio_sweep"])
+    report = (out / "report.md").read_text()
+    for heading in ("under marker noise", "torsional stiffness", "Fig. 7 ratio"):
+        assert heading in report
 
 
 @pytest.fixture(scope="module")

@@ -49,7 +49,8 @@ DYNAMIC_CASES = ("planar", "gravity_load", "helical", "helical_step")
 CASES = (*DYNAMIC_CASES, "ramp_x0", "ramp_x0_mocap")
 TIP_MASS_KG = 0.5
 BAR = 1e5
-SQRT2 = float(np.sqrt(2.0))
+#: The helical pressures are eased in over this fraction of the run (0: a step).
+HELICAL_EASE_FRACTION = 0.5
 
 #: The paper's ratios of PCC's to PUJ's maximum error on the real robot (Fig. 7 text, abstract).
 PAPER_RATIOS = {
@@ -68,7 +69,7 @@ class Settings:
     seed: int = 7
     #: Marker noise levels of the estimator sweep (m) and seeds per level.
     noise_levels_m: tuple[float, ...] = (0.1e-3, 0.2e-3, 0.5e-3, 1e-3, 2e-3)
-    noise_seeds: int = 4
+    noise_seeds: int = 8
     #: GJ/EI of the torsion sweep (0.5625 is the isotropic square rod of ν = 0.5).
     torsion_ratios: tuple[float, ...] = (0.5625, 1.0, 2.0, 5.0, 10.0, 30.0)
     #: Fig. 7 sweep: tip loads (kg), Young's moduli (Pa), pivot offsets (m).
@@ -84,7 +85,7 @@ class Settings:
                 sample_period_s=0.04,
                 ramp_levels=6,
                 noise_levels_m=(0.1e-3, 2e-3),
-                noise_seeds=1,
+                noise_seeds=2,
                 torsion_ratios=(0.5625, 10.0),
                 sweep_loads_kg=(0.0, 1.0),
                 sweep_moduli_pa=(0.5e6,),
@@ -94,7 +95,8 @@ class Settings:
 
 
 def chambers(py: float, px: float) -> F64:
-    """Chamber pressures [p1..p4] of bending components, the one-sided eq. (6): p1 + p4 = p2 + p3."""
+    """Chamber pressures [p1..p4] of bending components by the one-sided eq. (6), so that
+    p1 + p4 = p2 + p3."""
     a, b, c, d = max(py, 0.0), max(-py, 0.0), max(px, 0.0), max(-px, 0.0)
     return np.array([a + c, b + c, a + d, b + d])
 
@@ -109,11 +111,14 @@ def step_pressures(case: str, n: int, p_max: float) -> F64:
         p[:, 2] = levels
     elif case == "helical":
         # The paper's helical state: every segment bends obliquely (both bending components),
-        # each in another direction (φ = 45° + 90°·i), through eq. (6), so p1 + p4 = p2 + p3.
-        spans = np.linspace(0.6, 0.3, n) * p_max
+        # each in another direction (φ = 22.5° + 45°·i, a turning bend plane), through eq. (6),
+        # so p1 + p4 = p2 + p3; |p_y| + |p_x| from 0.8 to 0.4 p_max.
+        spans = np.linspace(0.8, 0.4, n) * p_max
         for i in range(n):
-            phi = np.pi / 4 + i * np.pi / 2
-            p[i] = chambers(spans[i] * np.cos(phi) / SQRT2, spans[i] * np.sin(phi) / SQRT2)
+            phi = np.radians(22.5 + 45.0 * i)
+            c, sn = np.cos(phi), np.sin(phi)
+            k = spans[i] / (abs(c) + abs(sn))
+            p[i] = chambers(k * c, k * sn)
     elif case == "helical_step":
         # One chamber per segment, turning from segment to segment: oblique bends (φ = ±45°,
         # ±135°), each in another direction, with moments close to the planar case's.
@@ -188,7 +193,7 @@ def simulate_dynamic(config: puj.Config, case: str, s: Settings) -> tuple[F64, F
     target = step_pressures(case, n, p_max)
     # The paper's helical case is eased in over half the run (a smooth ramp, then a hold);
     # every other case is a step.
-    ease_s = 0.5 * s.duration_s if case == "helical" else 0.0
+    ease_s = HELICAL_EASE_FRACTION * s.duration_s if case == "helical" else 0.0
     sim.set_pressures(target if ease_s == 0.0 else 0.0 * target)
     count = int(round(s.duration_s / s.sample_period_s)) + 1
     times = np.empty(count)
@@ -276,9 +281,12 @@ def noise_sweep(config: puj.Config, frames: F64, s: Settings) -> list[dict[str, 
     noisy frames of the loaded planar ramp (no pivot offset), against the true tip."""
     arm = puj.Arm(config, parametrization="paper")
     truth = frames[:, -1]
+    # The exact split of the noise-free frames, against which the noisy (d1, d2) are compared.
+    q_exact = arm.estimate(frames).reshape(len(frames), -1, 4)
     rows = []
     for sigma in s.noise_levels_m:
         errs: dict[str, list[F64]] = {"paper_eq3": [], "gated": [], "regularized": []}
+        split: dict[str, list[F64]] = {k: [] for k in errs}
         for seed in range(s.noise_seeds):
             mocap = SimulatedMocap(noise_m=sigma, seed=1000 + seed)
             measured = np.stack([mocap.measure(f) for f in frames])
@@ -290,11 +298,14 @@ def noise_sweep(config: puj.Config, frames: F64, s: Settings) -> list[dict[str, 
             ):
                 q = arm.estimate(measured, method, position_noise_m=noise)
                 errs[name].append(tip_errors(truth, base @ arm.tip(q))[0])
+                d = q.reshape(q_exact.shape)[..., [0, 3]] - q_exact[..., [0, 3]]
+                split[name].append(d.ravel())
         row: dict[str, float] = {"marker_noise_m": sigma}
         for name, e in errs.items():
             a = np.concatenate(e)
             row[f"{name}_max_m"] = float(a.max())
             row[f"{name}_rmse_m"] = float(np.sqrt(np.mean(a**2)))
+            row[f"{name}_split_rmse_m"] = float(np.sqrt(np.mean(np.concatenate(split[name]) ** 2)))
         rows.append(row)
     return rows
 
@@ -333,7 +344,7 @@ def torsion_sweep(config: puj.Config, s: Settings) -> list[dict[str, float]]:
     return rows
 
 
-def ratio_sweep(config: puj.Config, s: Settings) -> list[dict[str, float]]:
+def ratio_sweep(config: puj.Config, s: Settings) -> list[dict[str, Any]]:
     """PCC's / PUJ's maximum motion-capture error on the x = 0 ramp (the Fig. 7 ratio) against
     tip load, Young's modulus and pivot offset (marker noise as in ``ramp_x0_mocap``)."""
     p_max = _max_pressure(config.to_toml())
@@ -350,8 +361,12 @@ def ratio_sweep(config: puj.Config, s: Settings) -> list[dict[str, float]]:
             frames = simulate_ramp_statics(cfg, levels, mass, label="  ratio sweep")
         except RuntimeError as err:
             rows.append(
-                {"tip_mass_kg": mass, "youngs_modulus_pa": modulus, "pivot_offset_m": offset,
-                 "error": str(err)}  # fmt: skip
+                {
+                    "tip_mass_kg": mass,
+                    "youngs_modulus_pa": modulus,
+                    "pivot_offset_m": offset,
+                    "error": str(err),
+                }
             )
             continue
         mocap = SimulatedMocap(pivot_offset_m=offset, noise_m=s.marker_noise_m, seed=s.seed)
@@ -370,7 +385,6 @@ def ratio_sweep(config: puj.Config, s: Settings) -> list[dict[str, float]]:
                 "ratio_position": float(pcc_pos / puj_pos),
                 "ratio_orientation": float(pcc_ang / max(puj_ang, 1e-300)),
                 "pcc_exact_frames_max_position_m": float(exact["pcc"][0].max()),
-                "tip_drop_m": float(frames[-1, -1, 2, 3] - frames[0, -1, 2, 3]),
             }
         )
     return rows
@@ -537,9 +551,10 @@ def _report(summary: dict[str, Any]) -> str:
     noise = markdown_table(
         [
             "marker noise (mm)",
-            "eq. (3), ε gate: max / RMSE (mm)",
-            "gated (`robust`): max / RMSE",
-            "regularized, σ = noise: max / RMSE",
+            "eq. (3), ε gate: tip max / RMSE (mm)",
+            "gated (`robust`): tip max / RMSE",
+            "regularized, σ = noise: tip max / RMSE",
+            "(d1, d2) RMSE (mm): eq. (3) / gated / regularized",
         ],
         [
             [
@@ -547,6 +562,8 @@ def _report(summary: dict[str, Any]) -> str:
                 f"{_mm(r['paper_eq3_max_m'])} / {_mm(r['paper_eq3_rmse_m'])}",
                 f"{_mm(r['gated_max_m'])} / {_mm(r['gated_rmse_m'])}",
                 f"{_mm(r['regularized_max_m'])} / {_mm(r['regularized_rmse_m'])}",
+                f"{_mm(r['paper_eq3_split_rmse_m'])} / {_mm(r['gated_split_rmse_m'])} / "
+                f"{_mm(r['regularized_split_rmse_m'])}",
             ]
             for r in summary["noise_sweep"]
         ],
@@ -571,12 +588,11 @@ def _report(summary: dict[str, Any]) -> str:
             f"{r['pivot_offset_m'] * 1e3:g}",
         ]
         if "error" in r:
-            sweep_rows.append([*head, "not converged", "", "", "", ""])
+            sweep_rows.append([*head, "not converged", "", "", ""])
             continue
         sweep_rows.append(
             [
                 *head,
-                _mm(r["tip_drop_m"]),
                 _mm(r["pcc_exact_frames_max_position_m"]),
                 f"{_mm(r['pcc_max_position_m'])} / {_mm(r['puj_max_position_m'])}",
                 f"{r['ratio_position']:.2f}",
@@ -588,7 +604,6 @@ def _report(summary: dict[str, Any]) -> str:
             "tip load (kg)",
             "E (MPa)",
             "pivot offset (mm)",
-            "tip z change over the ramp (mm)",
             "PCC error, exact frames (mm)",
             "mocap max error PCC / PUJ (mm)",
             "PCC/PUJ position",
@@ -645,7 +660,10 @@ eq. (3) always with its gate ε = 0.05 rad.
 
 The loaded planar ramp (`ramp_x0`, 500 g) seen by motion capture without pivot offset, marker
 noise σ on every marker coordinate, several seeds; error of the fitted tip against the true one.
-The regularized estimator is told `position_noise_m = σ`.
+The regularized estimator is told `position_noise_m = σ`. The last column is the error of the
+split `(d1, d2)` against the exact split of the noise-free frames (where the Jacobian's joints
+sit): the gate imposes `d1 = d2` below ε even where the loaded arm has them tens of mm apart,
+while without any pull (`σ = 0`) the split's noise grows as `σ/ψ²`.
 
 {noise}
 
@@ -687,10 +705,13 @@ Largest position ratio in the sweep: {best}.
   and shrinks with the pivot offset.
 * **Helical** (the paper's: oblique bends in every segment, p1 + p4 = p2 + p3, eased in, gravity,
   500 g): the twist about a segment's tip axis reaches
-  {np.degrees(a["helical"]["max_twist_rad"]):.1f}° ({np.degrees(a["helical"]["final_max_twist_rad"]):.1f}° at
-  the end). `puj_twist` {_mm(hel["puj_twist"]["max_position_error_m"])} mm, the torsion-free
-  PUJ {_mm(hel["puj_torsion_free"]["max_position_error_m"])} mm, PCC
-  {_mm(hel["pcc"]["max_position_error_m"])} mm at most. `helical_step` (one chamber per segment,
+  {np.degrees(a["helical"]["max_twist_rad"]):.1f}°
+  ({np.degrees(a["helical"]["final_max_twist_rad"]):.1f}° at the end). At most: `puj_twist`
+  {_mm(hel["puj_twist"]["max_position_error_m"])} mm, the torsion-free PUJ
+  {_mm(hel["puj_torsion_free"]["max_position_error_m"])} mm, PCC
+  {_mm(hel["pcc"]["max_position_error_m"])} mm. The four-variable models lose the twist, which
+  turns every later segment; what `puj_twist` leaves is the part of a twisted segment's
+  translation outside its bending plane. `helical_step` (one chamber per segment,
   stepped from rest) twists up to {np.degrees(a["helical_step"]["max_twist_rad"]):.0f}°;
   there `puj_twist` reaches {_mm(step["puj_twist"]["max_position_error_m"])} mm and PCC
   {_mm(step["pcc"]["max_position_error_m"])} mm.
