@@ -49,6 +49,10 @@ DYNAMIC_CASES = ("planar", "gravity_load", "helical", "helical_step")
 CASES = (*DYNAMIC_CASES, "ramp_x0", "ramp_x0_mocap")
 TIP_MASS_KG = 0.5
 BAR = 1e5
+#: Lateral noise of a segment's measured translation per unit marker noise with the simulated
+#: motion capture (four markers on a 50 mm circle, 0.15 m segments): the base frame's rotation
+#: noise times the segment length dominates; measured over the seeds of the noise sweep.
+LATERAL_NOISE_PER_MARKER_NOISE = 2.7
 #: The helical pressures are eased in over this fraction of the run (0: a step).
 HELICAL_EASE_FRACTION = 0.5
 
@@ -285,7 +289,12 @@ def noise_sweep(config: puj.Config, frames: F64, s: Settings) -> list[dict[str, 
     q_exact = arm.estimate(frames).reshape(len(frames), -1, 4)
     rows = []
     for sigma in s.noise_levels_m:
-        errs: dict[str, list[F64]] = {"paper_eq3": [], "gated": [], "regularized": []}
+        errs: dict[str, list[F64]] = {
+            "paper_eq3": [],
+            "gated": [],
+            "regularized": [],
+            "regularized_lateral": [],
+        }
         split: dict[str, list[F64]] = {k: [] for k in errs}
         for seed in range(s.noise_seeds):
             mocap = SimulatedMocap(noise_m=sigma, seed=1000 + seed)
@@ -295,6 +304,7 @@ def noise_sweep(config: puj.Config, frames: F64, s: Settings) -> list[dict[str, 
                 ("paper_eq3", "paper", 0.0),
                 ("gated", "robust", 0.0),
                 ("regularized", "regularized", sigma),
+                ("regularized_lateral", "regularized", LATERAL_NOISE_PER_MARKER_NOISE * sigma),
             ):
                 q = arm.estimate(measured, method, position_noise_m=noise)
                 errs[name].append(tip_errors(truth, base @ arm.tip(q))[0])
@@ -375,6 +385,7 @@ def ratio_sweep(config: puj.Config, s: Settings) -> list[dict[str, Any]]:
         exact = evaluate(models, frames)
         pcc_pos, pcc_ang = errs["pcc"][0].max(), errs["pcc"][1].max()
         puj_pos, puj_ang = errs["puj_paper"][0].max(), errs["puj_paper"][1].max()
+        twist_pos = errs["puj_twist"][0].max()
         rows.append(
             {
                 "tip_mass_kg": mass,
@@ -384,6 +395,8 @@ def ratio_sweep(config: puj.Config, s: Settings) -> list[dict[str, Any]]:
                 "puj_max_position_m": float(puj_pos),
                 "ratio_position": float(pcc_pos / puj_pos),
                 "ratio_orientation": float(pcc_ang / max(puj_ang, 1e-300)),
+                "puj_twist_max_position_m": float(twist_pos),
+                "ratio_position_puj_twist": float(pcc_pos / twist_pos),
                 "pcc_exact_frames_max_position_m": float(exact["pcc"][0].max()),
             }
         )
@@ -554,7 +567,8 @@ def _report(summary: dict[str, Any]) -> str:
             "eq. (3), ε gate: tip max / RMSE (mm)",
             "gated (`robust`): tip max / RMSE",
             "regularized, σ = noise: tip max / RMSE",
-            "(d1, d2) RMSE (mm): eq. (3) / gated / regularized",
+            "regularized, σ = 2.7 × noise: tip max / RMSE",
+            "(d1, d2) RMSE (mm): eq. (3) / gated / regularized / 2.7×",
         ],
         [
             [
@@ -562,8 +576,10 @@ def _report(summary: dict[str, Any]) -> str:
                 f"{_mm(r['paper_eq3_max_m'])} / {_mm(r['paper_eq3_rmse_m'])}",
                 f"{_mm(r['gated_max_m'])} / {_mm(r['gated_rmse_m'])}",
                 f"{_mm(r['regularized_max_m'])} / {_mm(r['regularized_rmse_m'])}",
+                f"{_mm(r['regularized_lateral_max_m'])} / {_mm(r['regularized_lateral_rmse_m'])}",
                 f"{_mm(r['paper_eq3_split_rmse_m'])} / {_mm(r['gated_split_rmse_m'])} / "
-                f"{_mm(r['regularized_split_rmse_m'])}",
+                f"{_mm(r['regularized_split_rmse_m'])} / "
+                f"{_mm(r['regularized_lateral_split_rmse_m'])}",
             ]
             for r in summary["noise_sweep"]
         ],
@@ -588,7 +604,7 @@ def _report(summary: dict[str, Any]) -> str:
             f"{r['pivot_offset_m'] * 1e3:g}",
         ]
         if "error" in r:
-            sweep_rows.append([*head, "not converged", "", "", ""])
+            sweep_rows.append([*head, "not converged", "", "", "", ""])
             continue
         sweep_rows.append(
             [
@@ -597,6 +613,7 @@ def _report(summary: dict[str, Any]) -> str:
                 f"{_mm(r['pcc_max_position_m'])} / {_mm(r['puj_max_position_m'])}",
                 f"{r['ratio_position']:.2f}",
                 f"{r['ratio_orientation']:.2f}",
+                f"{r['ratio_position_puj_twist']:.2f}",
             ]
         )
     fig7 = markdown_table(
@@ -608,6 +625,7 @@ def _report(summary: dict[str, Any]) -> str:
             "mocap max error PCC / PUJ (mm)",
             "PCC/PUJ position",
             "PCC/PUJ orientation",
+            "PCC/puj_twist position",
         ],
         sweep_rows,
     )
@@ -660,7 +678,9 @@ eq. (3) always with its gate ε = 0.05 rad.
 
 The loaded planar ramp (`ramp_x0`, 500 g) seen by motion capture without pivot offset, marker
 noise σ on every marker coordinate, several seeds; error of the fitted tip against the true one.
-The regularized estimator is told `position_noise_m = σ`. The last column is the error of the
+The regularized estimator is told `position_noise_m = σ` (the marker noise), or the lateral
+noise of a segment's measured translation, which this motion capture makes 2.7 σ (the base
+frame's rotation noise times the segment length). The last column is the error of the
 split `(d1, d2)` against the exact split of the noise-free frames (where the Jacobian's joints
 sit): the gate imposes `d1 = d2` below ε even where the loaded arm has them tens of mm apart,
 while without any pull (`σ = 0`) the split's noise grows as `σ/ψ²`.
@@ -679,7 +699,9 @@ square rod of ν = 0.5; a honeycomb is stiffer in torsion).
 
 The x = 0 ramp through motion capture ({st["mocap_marker_noise_m"] * 1e3:g} mm marker noise)
 with the tip load, Young's modulus and pivot offset varied; PUJ is the paper's eq. (3) as in
-Fig. 7. The paper: 3.7× (text) and 6.7× (abstract) in position.
+Fig. 7 (last column: the twist-aware PUJ with the default estimator). The paper: 3.7× (text)
+and 6.7× (abstract) in position. Eq. (3) fails outright where the soft arm curls past its ZYX
+range (E = 0.25 MPa with 1.5–2 kg).
 
 {fig7}
 
