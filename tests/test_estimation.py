@@ -119,3 +119,20 @@ def test_regularized_is_no_worse_than_the_gate_under_noise(planar_frames):
     for r in rows:
         # The tip error against the true tip, every sample of every seed.
         assert r["regularized_rmse_m"] <= r["gated_rmse_m"], r
+
+
+def test_twisted_controller_fits_the_twist():
+    cfg = puj.Config.paper_arm()
+    twisted = puj.Arm(cfg, twist=True)
+    q = twisted.rest_configuration()
+    q[1::5] = [0.2, -0.1, 0.15, 0.1]
+    q[4::5] = [0.3, -0.2, 0.25, 0.1]
+    frames = twisted.forward(q)
+    target = frames[-1, :3, 3] + [0.01, 0.0, 0.0]
+    out = {}
+    for twist in (False, True):
+        ctl = puj.TaskSpaceController(cfg, twist=twist)
+        out[twist] = ctl.update(frames, target=target, dt=0.05)
+        assert np.all(np.isfinite(out[twist]))
+    # Same law, other Jacobian columns: the commands differ.
+    assert np.abs(out[True] - out[False]).max() > 1.0
