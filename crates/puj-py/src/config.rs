@@ -87,6 +87,12 @@ impl PyConfig {
         self.inner.actuation.max_pressure_pa
     }
 
+    /// `material.youngs_modulus_pa`: Young's modulus of the rod (Pa).
+    #[getter]
+    fn youngs_modulus_pa(&self) -> f64 {
+        self.inner.material.youngs_modulus_pa
+    }
+
     /// `sim.gravity_m_s2`: gravity in the base frame (m/s²).
     #[getter]
     fn gravity_m_s2(&self) -> (f64, f64, f64) {

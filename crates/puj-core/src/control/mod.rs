@@ -146,7 +146,19 @@ impl TaskSpaceController {
             dq: vec![0.0; dof],
             candidate: self.state(),
             wanted: vec![[0.0; 3]; self.n],
+            twisted: vec![0.0; self.model.twisted_dof()],
         }
+    }
+
+    /// This controller on the twist-aware PUJ model (`twist = true`): frames → `(d1, θ1, θ2,
+    /// d2, γ)` per segment, and the solve uses the actuated columns of the Jacobian at that
+    /// measured, twisted configuration. No effect on the PCC baseline.
+    pub fn with_twist(mut self, twist: bool) -> Self {
+        if let Model::Puj(arm) = self.model {
+            self.model = Model::Puj(arm.with_twist(twist));
+        }
+        self.dof = self.model.dof();
+        self
     }
 
     fn check_state(&self, argument: &'static str, s: &ControllerState) -> Result<()> {
@@ -308,7 +320,13 @@ impl TaskSpaceController {
         }
 
         // ---- frame → q, Jacobian --------------------------------------------------------
-        model.estimate_and_jacobian(frames, &self.estimator, &mut scratch.q, &mut scratch.data)?;
+        model.estimate_and_jacobian(
+            frames,
+            &self.estimator,
+            &mut scratch.q,
+            &mut scratch.data,
+            &mut scratch.twisted,
+        )?;
 
         // ---- task error in the base frame ----------------------------------------------
         let base = &frames[0];

@@ -3,7 +3,7 @@
 //! between the two lives here; the step is generic over it and dispatched once per tick.
 
 use crate::config::{Config, ControlModel};
-use crate::error::{Result, check_finite};
+use crate::error::{Result, check_finite, check_len};
 use crate::estimation::Estimator;
 use crate::kinematics::{Arm, ArmData};
 use crate::pcc::PccArm;
@@ -13,12 +13,15 @@ use crate::so3::Pose;
 pub(super) trait ControlKinematics {
     /// `q` from the measured frames `{S0..Sn}` (rejecting non-finite estimates), then the 6×dof
     /// tip Jacobian at `q` into `data.jacobian` (and the model frames into `data.frames`).
+    /// `twisted` is the buffer of a model with unactuated variables (the twist-aware PUJ: its
+    /// full 5n configuration); empty otherwise.
     fn estimate_and_jacobian(
         &self,
         frames: &[Pose],
         estimator: &Estimator,
         q: &mut [f64],
         data: &mut ArmData,
+        twisted: &mut [f64],
     ) -> Result<()>;
 
     /// Columns of segment i in `q`: (bending joints, elongation joints).
@@ -29,6 +32,9 @@ pub(super) trait ControlKinematics {
     fn actuation_rates(&self, i: usize, q: &[f64], dq: &[f64]) -> [f64; 3];
 }
 
+/// The PUJ arm. With the twist (`(d1, θ1, θ2, d2, γ)` per segment) the configuration is
+/// estimated in full into `twisted` and the Jacobian's actuated columns are taken at that
+/// measured, twisted configuration; `q` is then its actuated part `(d1, θ1, θ2, d2)`.
 impl ControlKinematics for Arm {
     #[inline]
     fn estimate_and_jacobian(
@@ -37,7 +43,18 @@ impl ControlKinematics for Arm {
         estimator: &Estimator,
         q: &mut [f64],
         data: &mut ArmData,
+        twisted: &mut [f64],
     ) -> Result<()> {
+        if self.has_twist() {
+            check_len("scratch.twisted", twisted.len(), self.dof())?;
+            self.estimate_with(frames, estimator, twisted, None)?;
+            check_finite("q (estimated from frames)", twisted)?;
+            self.jacobian_actuated(twisted, data)?;
+            for (a, t) in q.chunks_exact_mut(4).zip(twisted.chunks_exact(5)) {
+                a.copy_from_slice(&t[..4]);
+            }
+            return Ok(());
+        }
         self.estimate_with(frames, estimator, q, None)?;
         check_finite("q (estimated from frames)", q)?;
         self.jacobian(q, data)
@@ -67,6 +84,7 @@ impl ControlKinematics for PccArm {
         estimator: &Estimator,
         q: &mut [f64],
         data: &mut ArmData,
+        _twisted: &mut [f64],
     ) -> Result<()> {
         self.estimate_into(frames, estimator.orthonormality_tolerance, q)?;
         check_finite("c (PCC fit of frames)", q)?;
@@ -109,11 +127,20 @@ impl Model {
         })
     }
 
-    /// Length of the model's configuration vector.
+    /// Length of the model's actuated configuration vector (4n for PUJ, with or without the
+    /// twist; 3n for PCC).
     pub(super) fn dof(&self) -> usize {
         match self {
-            Self::Puj(m) => m.dof(),
+            Self::Puj(m) => 4 * m.n_segments(),
             Self::Pcc(m) => m.dof(),
+        }
+    }
+
+    /// Length of the unactuated model's buffer (5n for the twist-aware PUJ, else 0).
+    pub(super) fn twisted_dof(&self) -> usize {
+        match self {
+            Self::Puj(m) if m.has_twist() => m.dof(),
+            _ => 0,
         }
     }
 }

@@ -115,6 +115,8 @@ pub struct Scratch {
     pub(super) candidate: ControllerState,
     /// `τ + K Δq` per segment from the first solve (reused when nothing is frozen).
     pub(super) wanted: Vec<[f64; 3]>,
+    /// The measured twist-aware configuration (5n) when the PUJ model carries the twist.
+    pub(super) twisted: Vec<f64>,
 }
 
 /// Diagnostics of one tick.
