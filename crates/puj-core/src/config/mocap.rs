@@ -236,6 +236,22 @@ impl MocapConfig {
     }
 }
 
+impl super::section::Section for MocapConfig {
+    /// The keys are checked when the section is parsed; here only what needs the arm: one
+    /// body per frame (n + 1) when bodies are given.
+    fn validate(&self, segments: usize) -> crate::error::Result<()> {
+        self.validate().map_err(crate::error::Error::Config)?;
+        if !self.bodies.is_empty() && self.bodies.len() != segments + 1 {
+            return Err(crate::error::Error::Config(format!(
+                "mocap.bodies has {} entries; the arm has {} frames (arm.segments + 1, base first)",
+                self.bodies.len(),
+                segments + 1
+            )));
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -296,21 +312,5 @@ stale_after_s = 0.05
             let e = parse(&format!("[mocap]\n{body}\n")).unwrap_err();
             assert!(e.contains(key), "{body}: {e}");
         }
-    }
-}
-
-impl super::section::Section for MocapConfig {
-    /// The keys are checked when the section is parsed; here only what needs the arm: one
-    /// body per frame (n + 1) when bodies are given.
-    fn validate(&self, segments: usize) -> crate::error::Result<()> {
-        self.validate().map_err(crate::error::Error::Config)?;
-        if !self.bodies.is_empty() && self.bodies.len() != segments + 1 {
-            return Err(crate::error::Error::Config(format!(
-                "mocap.bodies has {} entries; the arm has {} frames (arm.segments + 1, base first)",
-                self.bodies.len(),
-                segments + 1
-            )));
-        }
-        Ok(())
     }
 }

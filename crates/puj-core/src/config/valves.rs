@@ -567,6 +567,14 @@ impl ValvesConfig {
     }
 }
 
+/// `[valves]` is checked by [`crate::config::Config::validate`] after the other sections, since
+/// its vent timeout depends on `controller.rate_hz` (see [`ValvesConfig::validate`]).
+impl super::section::Section for ValvesConfig {
+    fn validate(&self, _segments: usize) -> Result<()> {
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -704,13 +712,5 @@ mod tests {
             e.contains("27 registers exceed map.register_count = 24"),
             "{e}"
         );
-    }
-}
-
-/// `[valves]` is checked by [`crate::config::Config::validate`] after the other sections, since
-/// its vent timeout depends on `controller.rate_hz` (see [`ValvesConfig::validate`]).
-impl super::section::Section for ValvesConfig {
-    fn validate(&self, _segments: usize) -> Result<()> {
-        Ok(())
     }
 }
