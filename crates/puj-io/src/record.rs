@@ -1006,24 +1006,46 @@ impl<W: Write> Worker<W> {
         let mut sequence = 0u32;
         loop {
             let command = commands.recv_timeout(self.wake);
-            std::mem::swap(&mut *lock(&self.shared.front), &mut back);
-            let wrote = !back.is_empty();
-            self.write_entries(&back, &mut sequence)?;
-            back.clear();
-            match command {
-                Err(mpsc::RecvTimeoutError::Timeout) => {
-                    if wrote {
-                        self.writer.flush().map_err(|e| chain(&e))?;
-                    }
+            match self.step(&command, &mut back, &mut sequence) {
+                Ok(false) => {}
+                Ok(true) => return Ok(()),
+                // Record the failure while `command` (a flush's acknowledgement channel) is
+                // still alive, so that the waiting loop finds the cause when it wakes.
+                Err(m) => {
+                    let m = fail(&self.shared, m);
+                    drop(command);
+                    return Err(m);
                 }
-                Ok(Command::Flush(ack)) => {
+            }
+        }
+    }
+
+    /// Writes what was handed over and serves `command`; `Ok(true)` once the file is finished.
+    fn step(
+        &mut self,
+        command: &std::result::Result<Command, mpsc::RecvTimeoutError>,
+        back: &mut Vec<u8>,
+        sequence: &mut u32,
+    ) -> std::result::Result<bool, String> {
+        std::mem::swap(&mut *lock(&self.shared.front), back);
+        let wrote = !back.is_empty();
+        self.write_entries(back, sequence)?;
+        back.clear();
+        match command {
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                if wrote {
                     self.writer.flush().map_err(|e| chain(&e))?;
-                    let _ = ack.send(());
                 }
-                Ok(Command::Finish) | Err(mpsc::RecvTimeoutError::Disconnected) => {
-                    self.writer.finish().map_err(|e| chain(&e))?;
-                    return Ok(());
-                }
+                Ok(false)
+            }
+            Ok(Command::Flush(ack)) => {
+                self.writer.flush().map_err(|e| chain(&e))?;
+                let _ = ack.send(());
+                Ok(false)
+            }
+            Ok(Command::Finish) | Err(mpsc::RecvTimeoutError::Disconnected) => {
+                self.writer.finish().map_err(|e| chain(&e))?;
+                Ok(true)
             }
         }
     }
