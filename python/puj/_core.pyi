@@ -413,6 +413,7 @@ def _write_test_recording(
     config_text: str = "",
     progress: Callable[[int], object] | None = None,
 ) -> None: ...
+
 # ---- Valves (crates/puj-py/src/valves.rs) --------------------------------------------------------
 
 @final
