@@ -23,6 +23,7 @@ __all__ = [
     "Trajectory",
     "Valves",
     "__version__",
+    "_write_test_recording",
     "chambers_from_components",
     "natnet_decode",
     "pcc_from_transform",
