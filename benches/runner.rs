@@ -16,7 +16,8 @@ use puj_core::control::{Target, TaskSpaceController};
 use puj_core::{Arm, Config, Pose};
 use puj_io::clock::ManualClock;
 use puj_io::device::{NullSink, Source};
-use puj_io::runner::{Devices, RunOptions, Runner};
+use puj_io::record::{Recorder, RecorderOptions};
+use puj_io::runner::{Devices, Observer, RunOptions, Runner};
 use puj_io::{Measurement, Result};
 
 /// A bent configuration of the paper arm (the frames every tick sees).
@@ -78,38 +79,55 @@ fn overhead(c: &mut Criterion) {
         })
     });
 
-    c.bench_function("runner_tick", |b| {
-        b.iter_custom(|iters| {
-            let mut runner = Runner::new(&config).unwrap();
-            let mut source = Repeat {
-                frames: f.clone(),
-                period,
-                seq: 0,
-            };
-            let mut sink = NullSink::default();
-            let mut clock = ManualClock::at(0.0);
-            let mut reference = target;
-            let t = Instant::now();
-            let r = runner.run(
-                Devices {
-                    source: &mut source,
-                    sink: &mut sink,
-                    clock: &mut clock,
-                },
-                &mut reference,
-                RunOptions {
-                    duration_s: iters as f64 * period,
-                    max_ticks: None,
-                    keep_trace: false,
-                },
-                None,
-                None,
-            );
-            let elapsed = t.elapsed();
-            assert_eq!(r.unwrap().ticks, iters);
-            elapsed.max(Duration::from_nanos(1))
-        })
-    });
+    for recording in [false, true] {
+        let name = if recording {
+            "runner_tick_recording"
+        } else {
+            "runner_tick"
+        };
+        c.bench_function(name, |b| {
+            b.iter_custom(|iters| {
+                let mut runner = Runner::new(&config).unwrap();
+                let mut source = Repeat {
+                    frames: f.clone(),
+                    period,
+                    seq: 0,
+                };
+                let mut sink = NullSink::default();
+                let mut clock = ManualClock::at(0.0);
+                let mut reference = target;
+                let mut recorder = recording.then(|| {
+                    Recorder::new(
+                        std::io::sink(),
+                        4,
+                        &config.to_toml(),
+                        RecorderOptions::default(),
+                    )
+                    .unwrap()
+                });
+                let observer = recorder.as_mut().map(|r| r as &mut dyn Observer);
+                let t = Instant::now();
+                let r = runner.run(
+                    Devices {
+                        source: &mut source,
+                        sink: &mut sink,
+                        clock: &mut clock,
+                    },
+                    &mut reference,
+                    RunOptions {
+                        duration_s: iters as f64 * period,
+                        max_ticks: None,
+                        keep_trace: false,
+                    },
+                    observer,
+                    None,
+                );
+                let elapsed = t.elapsed();
+                assert_eq!(r.unwrap().ticks, iters);
+                elapsed.max(Duration::from_nanos(1))
+            })
+        });
+    }
 }
 
 criterion_group!(benches, overhead);
