@@ -5,11 +5,34 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use nalgebra::Vector3;
 use puj_core::control::Target;
 use puj_core::{Arm, Config, Pose};
+use puj_io::Clock;
 use puj_io::clock::ManualClock;
 use puj_io::device::{NullSink, Shared, Sink, Source};
-use puj_io::runner::{Devices, RunOptions, Runner};
+use puj_io::runner::{Devices, RunOptions, RunReport, Runner};
 use puj_io::{Error, Measurement, Result, SafetyState};
 use puj_sim::{RigOptions, SimulatedRig};
+
+/// Runs `runner` for `duration_s` on the devices towards `target`, with a trace, no observer.
+fn run_for(
+    runner: &mut Runner,
+    source: &mut dyn Source,
+    sink: &mut dyn Sink,
+    clock: &mut dyn Clock,
+    target: &mut Target,
+    duration_s: f64,
+) -> Result<RunReport> {
+    runner.run(
+        Devices {
+            source,
+            sink,
+            clock,
+        },
+        target,
+        RunOptions::for_duration(duration_s),
+        None,
+        None,
+    )
+}
 
 fn rest_frames(config: &Config) -> Vec<Pose> {
     let arm = Arm::from_config(config).unwrap();
@@ -87,19 +110,15 @@ fn converges_on_the_simulated_rig() {
         .unwrap();
     let goal = goal.frames[4].translation.vector;
     let mut target = Target::Position(goal);
-    let report = runner
-        .run(
-            Devices {
-                source: &mut source,
-                sink: &mut sink,
-                clock: &mut clock,
-            },
-            &mut target,
-            RunOptions::for_duration(8.0),
-            None,
-            None,
-        )
-        .unwrap();
+    let report = run_for(
+        &mut runner,
+        &mut source,
+        &mut sink,
+        &mut clock,
+        &mut target,
+        8.0,
+    )
+    .unwrap();
     assert_eq!(report.ticks, 160);
     assert_eq!(report.overruns, 0);
     let e = report.final_true_error_m.unwrap();
@@ -116,19 +135,15 @@ fn a_source_that_stops_holds_then_vents_within_hold_s_plus_two_periods() {
     let mut clk = clock.clone();
     let mut runner = Runner::new(&config).unwrap();
     let mut target = Target::Position(Vector3::new(0.0, 0.0, 0.6));
-    let report = runner
-        .run(
-            Devices {
-                source: &mut source,
-                sink: &mut sink,
-                clock: &mut clk,
-            },
-            &mut target,
-            RunOptions::for_duration(3.0),
-            None,
-            None,
-        )
-        .unwrap();
+    let report = run_for(
+        &mut runner,
+        &mut source,
+        &mut sink,
+        &mut clk,
+        &mut target,
+        3.0,
+    )
+    .unwrap();
     let to: Vec<_> = report.events.iter().map(|e| e.to).collect();
     assert_eq!(to, [SafetyState::Hold, SafetyState::Fault]);
     let period = 1.0 / config.controller.rate_hz;
@@ -152,19 +167,15 @@ fn nan_frames_vent_and_latch() {
     let mut clk = clock.clone();
     let mut runner = Runner::new(&config).unwrap();
     let mut target = Target::Position(Vector3::new(0.05, 0.0, 0.58));
-    let report = runner
-        .run(
-            Devices {
-                source: &mut source,
-                sink: &mut sink,
-                clock: &mut clk,
-            },
-            &mut target,
-            RunOptions::for_duration(2.0),
-            None,
-            None,
-        )
-        .unwrap();
+    let report = run_for(
+        &mut runner,
+        &mut source,
+        &mut sink,
+        &mut clk,
+        &mut target,
+        2.0,
+    )
+    .unwrap();
     assert_eq!(report.final_state, SafetyState::Fault);
     let cause = report.fault.unwrap();
     assert!(cause.contains("not finite"), "{cause}");
@@ -187,19 +198,15 @@ fn a_failing_sink_vents_with_a_clear_cause() {
     let mut clk = clock.clone();
     let mut runner = Runner::new(&config).unwrap();
     let mut target = Target::Position(Vector3::new(0.05, 0.0, 0.58));
-    let report = runner
-        .run(
-            Devices {
-                source: &mut source,
-                sink: &mut sink,
-                clock: &mut clk,
-            },
-            &mut target,
-            RunOptions::for_duration(1.0),
-            None,
-            None,
-        )
-        .unwrap();
+    let report = run_for(
+        &mut runner,
+        &mut source,
+        &mut sink,
+        &mut clk,
+        &mut target,
+        1.0,
+    )
+    .unwrap();
     let cause = report.fault.unwrap();
     assert!(
         cause.contains("sink failed") && cause.contains("connection reset"),
@@ -223,19 +230,15 @@ fn overruns_are_skipped_and_counted_not_caught_up() {
     let mut clk = clock.clone();
     let mut runner = Runner::new(&config).unwrap();
     let mut target = Target::Position(Vector3::new(0.0, 0.0, 0.6));
-    let report = runner
-        .run(
-            Devices {
-                source: &mut source,
-                sink: &mut sink,
-                clock: &mut clk,
-            },
-            &mut target,
-            RunOptions::for_duration(2.0),
-            None,
-            None,
-        )
-        .unwrap();
+    let report = run_for(
+        &mut runner,
+        &mut source,
+        &mut sink,
+        &mut clk,
+        &mut target,
+        2.0,
+    )
+    .unwrap();
     // 40 slots; tick 0 on time, then every wait ends 1.5 periods late and skips one slot.
     assert_eq!((report.ticks, report.overruns), (20, 20));
     assert!((report.max_lateness_s - 0.5 * period).abs() < 1e-9);
@@ -251,19 +254,15 @@ fn an_overrun_streak_latches_a_fault() {
     let mut clk = clock.clone();
     let mut runner = Runner::new(&config).unwrap();
     let mut target = Target::Position(Vector3::new(0.0, 0.0, 0.6));
-    let report = runner
-        .run(
-            Devices {
-                source: &mut source,
-                sink: &mut sink,
-                clock: &mut clk,
-            },
-            &mut target,
-            RunOptions::for_duration(5.0),
-            None,
-            None,
-        )
-        .unwrap();
+    let report = run_for(
+        &mut runner,
+        &mut source,
+        &mut sink,
+        &mut clk,
+        &mut target,
+        5.0,
+    )
+    .unwrap();
     assert_eq!(report.final_state, SafetyState::Fault);
     assert_eq!(
         report.ticks,
