@@ -127,6 +127,43 @@ fn converges_on_the_simulated_rig() {
     assert_eq!(rig.lock().commanded(), &[[0.0; 4]; 4], "vented at the end");
 }
 
+/// The run of `puj run --sim --target 0.1,0,0.55 --duration 8` (the rig of `puj run --sim`:
+/// 0.2 mm marker noise, 10 ms latency, seed 0). The target needs an S-shaped arm with a
+/// chamber near its limit in three segments, so the solve must slide along the pressure limits
+/// (`docs/math.md`, "Controller" step 4); it converges to below 10 mm in 8 s and 1 mm in 12 s.
+#[test]
+fn the_run_of_the_quick_start_converges() {
+    let config = Config::paper_arm();
+    for (duration_s, bound_m) in [(8.0, 10e-3), (12.0, 1e-3)] {
+        let rig = SimulatedRig::new(
+            &config,
+            RigOptions {
+                noise_m: 0.2e-3,
+                latency_s: 0.01,
+                seed: 0,
+                ..RigOptions::default()
+            },
+        )
+        .unwrap();
+        let rig = Shared::new(rig);
+        let (mut source, mut sink, mut clock) = (rig.clone(), rig.clone(), rig.clone());
+        let mut runner = Runner::new(&config).unwrap();
+        let mut target = Target::Position(Vector3::new(0.1, 0.0, 0.55));
+        let report = run_for(
+            &mut runner,
+            &mut source,
+            &mut sink,
+            &mut clock,
+            &mut target,
+            duration_s,
+        )
+        .unwrap();
+        let e = report.final_true_error_m.unwrap();
+        assert!(e < bound_m, "after {duration_s} s: {e} m");
+        assert_eq!(report.final_state, SafetyState::Stopped);
+    }
+}
+
 #[test]
 fn a_source_that_stops_holds_then_vents_within_hold_s_plus_two_periods() {
     let config = Config::paper_arm();

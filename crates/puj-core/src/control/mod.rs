@@ -33,6 +33,7 @@
 
 use nalgebra::{Matrix6xX, Vector3, Vector6};
 
+mod limits;
 mod model;
 mod state;
 
@@ -43,6 +44,7 @@ use crate::error::{Error, Result, check_finite, check_len};
 use crate::estimation::Estimator;
 use crate::kinematics::ArmData;
 use crate::so3::{self, Pose};
+use limits::{Face, MAX_COLUMNS};
 use model::{ControlKinematics, Model};
 
 pub use state::{ControllerState, Scratch, StepInfo};
@@ -145,7 +147,8 @@ impl TaskSpaceController {
             q: vec![0.0; dof],
             dq: vec![0.0; dof],
             candidate: self.state(),
-            wanted: vec![[0.0; 3]; self.n],
+            limits: (0..self.n).map(|i| self.model.segment_limits(i)).collect(),
+            unit: vec![0.0; dof],
             twisted: vec![0.0; self.model.twisted_dof()],
         }
     }
@@ -172,7 +175,8 @@ impl TaskSpaceController {
         check_len("scratch.dq", s.dq.len(), dof)?;
         check_len("scratch.jacobian columns", s.data.jacobian.ncols(), dof)?;
         check_len("scratch.weighted columns", s.weighted.ncols(), dof)?;
-        check_len("scratch.wanted", s.wanted.len(), self.n)?;
+        check_len("scratch.limits", s.limits.len(), self.n)?;
+        check_len("scratch.unit", s.unit.len(), dof)?;
         check_len("scratch.frames", s.data.frames.len(), self.n + 1)
     }
 
@@ -192,30 +196,31 @@ impl TaskSpaceController {
         [t[0] + k1 * dt1, t[1] + k2 * dt2, t[2] + kd * dl]
     }
 
-    /// Whether the requested change of segment i pushes its bending span or its common-mode
-    /// pressure further into a limit: `(bending, elongation)`.
+    /// `∂(normal · Δc)/∂Δq_j` of segment i over its columns: how each column moves the
+    /// segment's components across `face` (Pa per unit of `q`).
     #[inline]
-    fn pushes_into_limit(
+    fn face_gradient<M: ControlKinematics>(
         &self,
+        model: &M,
         i: usize,
-        state: &ControllerState,
-        wanted: [f64; 3],
-    ) -> (bool, bool) {
-        let a = &self.actuation;
-        let want = a.components_from_torque(wanted);
-        if !want.iter().all(|v| v.is_finite()) {
-            return (false, false);
+        face: Face,
+        q: &[f64],
+        unit: &mut [f64],
+    ) -> [f64; MAX_COLUMNS] {
+        let (start, len) = model.segment_columns(i);
+        let [k1, k2, kd] = self.stiffness[i];
+        let n = face.normal();
+        let mut g = [0.0; MAX_COLUMNS];
+        for (c, gc) in g.iter_mut().enumerate().take(len) {
+            unit[start + c] = 1.0;
+            let r = model.actuation_rates(i, q, unit);
+            unit[start + c] = 0.0;
+            let dc = self
+                .actuation
+                .components_from_torque([k1 * r[0], k2 * r[1], kd * r[2]]);
+            *gc = n[0] * dc[0] + n[1] * dc[1] + n[2] * dc[2];
         }
-        let (clamped, saturated) = a.clamp(want);
-        if !saturated {
-            return (false, false);
-        }
-        let now = a.components_from_torque(state.torques[i]);
-        let bend = (clamped[0] != want[0] || clamped[1] != want[1])
-            && want[0].abs() + want[1].abs() > now[0].abs() + now[1].abs();
-        let excess = want[2] - clamped[2];
-        let axial = excess != 0.0 && (want[2] - now[2]) * excess > 0.0;
-        (bend, axial)
+        g
     }
 
     /// One tick in place: on success `state` holds the new state and `state.pressures` the
@@ -402,29 +407,52 @@ impl TaskSpaceController {
             .solve(&scratch.weighted, &active, &uw, &mut scratch.dq)?;
         check_finite("Δq", &scratch.dq)?;
 
-        // ---- saturation-aware second pass -----------------------------------------------
-        // Joints whose actuation axis would be pushed further into a pressure limit are
-        // removed from the Jacobian and the solve is repeated, so that the remaining joints
-        // take over the task instead of the correction being lost in the clamp.
-        let mut frozen_any = false;
-        for i in 0..self.n {
-            let wanted = self.wanted_torque(model, i, state, &scratch.q, &scratch.dq);
-            scratch.wanted[i] = wanted;
-            let (bend, axial) = self.pushes_into_limit(i, state, wanted);
-            let (bend_cols, axial_cols) = model.columns(i);
-            for (frozen, cols) in [(bend, bend_cols), (axial, axial_cols)] {
-                if frozen {
-                    frozen_any = true;
-                    for j in cols {
-                        scratch.weighted.column_mut(j).fill(0.0);
+        // ---- pressure limits inside the solve (limits.rs) -------------------------------
+        // A segment the step would carry across a face of its admissible polytope is sent
+        // exactly onto the face, and the solve is repeated over the directions tangent to it,
+        // so the other joints take over; each pass adds at least one face, at most two per
+        // segment.
+        let bounds = self.actuation.limits();
+        for l in &mut scratch.limits {
+            l.clear();
+        }
+        for _pass in 0..2 * self.n {
+            let mut added = false;
+            for i in 0..self.n {
+                let wanted = self.wanted_torque(model, i, state, &scratch.q, &scratch.dq);
+                let want = self.actuation.components_from_torque(wanted);
+                if !want.iter().all(|v| v.is_finite()) {
+                    continue; // reported below as a non-finite τ
+                }
+                for face in limits::crossed(want, bounds).into_iter().flatten() {
+                    if scratch.limits[i].has(face) {
+                        continue;
                     }
+                    let now = self.actuation.components_from_torque(state.torques[i]);
+                    let g = self.face_gradient(model, i, face, &scratch.q, &mut scratch.unit);
+                    let len = scratch.limits[i].len;
+                    added |= scratch.limits[i].add(face, &g[..len], -face.excess(now, bounds));
                 }
             }
-        }
-        if frozen_any {
+            if !added {
+                break;
+            }
+            scratch.weighted.copy_from(&scratch.data.jacobian);
+            let mut rhs = uw;
+            if orientation {
+                for r in 3..6 {
+                    scratch.weighted.row_mut(r).scale_mut(w);
+                }
+            }
+            for l in scratch.limits.iter().filter(|l| l.is_active()) {
+                l.apply(&mut scratch.weighted, &mut rhs);
+            }
             lambda = self
                 .dls
-                .solve(&scratch.weighted, &active, &uw, &mut scratch.dq)?;
+                .solve(&scratch.weighted, &active, &rhs, &mut scratch.dq)?;
+            for l in scratch.limits.iter().filter(|l| l.is_active()) {
+                l.expand(&mut scratch.dq);
+            }
             check_finite("Δq", &scratch.dq)?;
         }
 
@@ -435,11 +463,7 @@ impl TaskSpaceController {
         let mut rate_limited = false;
         // Every field of `next` is written below, so nothing is copied from `state`.
         for i in 0..self.n {
-            let wanted = if frozen_any {
-                self.wanted_torque(model, i, state, &scratch.q, &scratch.dq)
-            } else {
-                scratch.wanted[i]
-            };
+            let wanted = self.wanted_torque(model, i, state, &scratch.q, &scratch.dq);
             if !wanted.iter().all(|v| v.is_finite()) {
                 return Err(Error::NonFinite {
                     argument: "τ",
@@ -452,7 +476,7 @@ impl TaskSpaceController {
                 });
             }
             let (mut p, limited) = self.actuation.pressures(wanted);
-            pressure_limited |= limited;
+            pressure_limited |= limited || scratch.limits[i].is_active();
             // Slew limit: scale the whole change of this segment, which keeps p1 + p4 = p2 + p3
             // and the bounds (a convex combination of two admissible commands).
             let last = state.pressures[i];

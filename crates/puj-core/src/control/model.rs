@@ -9,6 +9,8 @@ use crate::kinematics::{Arm, ArmData};
 use crate::pcc::PccArm;
 use crate::so3::Pose;
 
+use super::limits::{MAX_COLUMNS, SegmentLimits};
+
 /// What the controller step needs of a kinematic model with configuration vector `q`.
 pub(super) trait ControlKinematics {
     /// `q` from the measured frames `{S0..Sn}` (rejecting non-finite estimates), then the 6×dof
@@ -24,11 +26,16 @@ pub(super) trait ControlKinematics {
         twisted: &mut [f64],
     ) -> Result<()>;
 
-    /// Columns of segment i in `q`: (bending joints, elongation joints).
-    fn columns(&self, i: usize) -> ([usize; 2], [usize; 2]);
+    /// Columns of segment i in `q`: `(first, count)`, count at most [`MAX_COLUMNS`].
+    fn segment_columns(&self, i: usize) -> (usize, usize);
+
+    /// A unit direction of segment i's columns that no actuation moves, if the model has one.
+    fn idle_direction(&self, _i: usize) -> Option<[f64; MAX_COLUMNS]> {
+        None
+    }
 
     /// The changes `(Δθ1, Δθ2, Δ(d1 + d2))` of segment i that the stiffness acts on, for the
-    /// step `dq` taken at `q`.
+    /// step `dq` taken at `q` (linear in `dq`).
     fn actuation_rates(&self, i: usize, q: &[f64], dq: &[f64]) -> [f64; 3];
 }
 
@@ -61,8 +68,14 @@ impl ControlKinematics for Arm {
     }
 
     #[inline]
-    fn columns(&self, i: usize) -> ([usize; 2], [usize; 2]) {
-        ([4 * i + 1, 4 * i + 2], [4 * i, 4 * i + 3])
+    fn segment_columns(&self, i: usize) -> (usize, usize) {
+        (4 * i, 4)
+    }
+
+    /// `d1 − d2`: the stiffness acts on `d1 + d2` only.
+    fn idle_direction(&self, _i: usize) -> Option<[f64; MAX_COLUMNS]> {
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        Some([h, 0.0, 0.0, -h])
     }
 
     #[inline]
@@ -92,9 +105,8 @@ impl ControlKinematics for PccArm {
     }
 
     #[inline]
-    fn columns(&self, i: usize) -> ([usize; 2], [usize; 2]) {
-        // (φ, ψ) bend; `l` twice is harmless (zeroing is idempotent).
-        ([3 * i, 3 * i + 1], [3 * i + 2, 3 * i + 2])
+    fn segment_columns(&self, i: usize) -> (usize, usize) {
+        (3 * i, 3)
     }
 
     #[inline]
@@ -134,6 +146,15 @@ impl Model {
             Self::Puj(m) => 4 * m.n_segments(),
             Self::Pcc(m) => m.dof(),
         }
+    }
+
+    /// The limits of segment i with no face active.
+    pub(super) fn segment_limits(&self, i: usize) -> SegmentLimits {
+        let ((start, len), idle) = match self {
+            Self::Puj(m) => (m.segment_columns(i), m.idle_direction(i)),
+            Self::Pcc(m) => (m.segment_columns(i), m.idle_direction(i)),
+        };
+        SegmentLimits::new(start, len, idle)
     }
 
     /// Length of the unactuated model's buffer (5n for the twist-aware PUJ, else 0).

@@ -113,8 +113,10 @@ pub struct Scratch {
     pub dq: Vec<f64>,
     /// The candidate next state of [`TaskSpaceController::update`].
     pub(super) candidate: ControllerState,
-    /// `τ + K Δq` per segment from the first solve (reused when nothing is frozen).
-    pub(super) wanted: Vec<[f64; 3]>,
+    /// The pressure-limit faces active in this tick's solve, per segment.
+    pub(super) limits: Vec<super::limits::SegmentLimits>,
+    /// A zero vector of `q`'s length (one entry set at a time).
+    pub(super) unit: Vec<f64>,
     /// The measured twist-aware configuration (5n) when the PUJ model carries the twist.
     pub(super) twisted: Vec<f64>,
 }
