@@ -115,6 +115,16 @@ def summary(report: RunReport, record: Path | None = None) -> str:
         "per tick (p50 / p99 µs): "
         + ", ".join(f"{k} {v['p50_ns'] / 1e3:.1f}/{v['p99_ns'] / 1e3:.1f}" for k, v in st.items())
     )
+    j, w = report.jitter, report.input_to_write
+    lines.append(
+        f"period jitter (p50 / p99 / p99.9 / max µs): {j['p50_ns'] / 1e3:.1f} / "
+        f"{j['p99_ns'] / 1e3:.1f} / {j['p999_ns'] / 1e3:.1f} / {j['max_ns'] / 1e3:.1f}"
+    )
+    if w["count"]:
+        lines.append(
+            f"measurement age at write (p50 / p99 µs): {w['p50_ns'] / 1e3:.1f} / "
+            f"{w['p99_ns'] / 1e3:.1f}"
+        )
     for e in report.events:
         lines.append(f"  t={e['time_s']:.3f} s  {e['from']} → {e['to']}: {e['cause']}")
     if report.interrupted:

@@ -10,7 +10,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use hdrhistogram::Histogram;
+pub use hdrhistogram::Histogram;
 use nalgebra::Vector6;
 use puj_core::control::{ControllerState, Scratch, StepInfo, Target, TaskSpaceController};
 use puj_core::{Config, Pose};
@@ -71,6 +71,10 @@ pub struct RunReport {
     pub lateness_ns: Histogram<u64>,
     /// Period jitter: |measured period − nominal period| (ns).
     pub jitter_ns: Histogram<u64>,
+    /// Age of each fresh measurement when the write of its command starts (ns): from its
+    /// `stamp_s` (receive time on the run's clock) to the sink call, the sink's own time
+    /// (e.g. the Modbus round trip) excluded.
+    pub input_to_write_ns: Histogram<u64>,
     /// Wall time per stage, in the order of [`STAGES`].
     pub stages: [StageTiming; 6],
     /// Safety transitions, in order.
@@ -257,6 +261,7 @@ impl Runner {
             max_lateness_s: 0.0,
             lateness_ns: histogram(),
             jitter_ns: histogram(),
+            input_to_write_ns: histogram(),
             stages: [StageTiming::default(); 6],
             events: Vec::new(),
             final_state: SafetyState::Run,
@@ -317,8 +322,10 @@ impl Runner {
             }
             last_now = now;
 
+            // Stage times are differences of one mark per stage boundary.
+            let marks_start = Instant::now();
+
             // ---- read ----------------------------------------------------------------
-            let t = Instant::now();
             rec.fresh = match source.read(&mut rec.measurement) {
                 Ok(f) => f,
                 Err(e) => {
@@ -326,10 +333,9 @@ impl Runner {
                     false
                 }
             };
-            let t_read = t.elapsed();
+            let mark_read = Instant::now();
 
             // ---- check ---------------------------------------------------------------
-            let t = Instant::now();
             let mut verdict = if overrun_fault {
                 Verdict::Vent
             } else {
@@ -343,10 +349,9 @@ impl Runner {
                     (Target::Position(rec.target.translation.vector), None)
                 }
             };
-            let t_check = t.elapsed();
+            let mark_check = Instant::now();
 
             // ---- update --------------------------------------------------------------
-            let t = Instant::now();
             rec.controller_ran = false;
             rec.step = StepInfo::default();
             if verdict == Verdict::Control && supervisor.state() != SafetyState::Fault {
@@ -371,10 +376,9 @@ impl Runner {
             } else if supervisor.state() == SafetyState::Fault {
                 verdict = Verdict::Vent;
             }
-            let t_update = t.elapsed();
+            let mark_update = Instant::now();
 
             // ---- limit ---------------------------------------------------------------
-            let t = Instant::now();
             if rec.controller_ran {
                 rec.command_raw.copy_from_slice(&self.state.pressures);
                 let (v, _) = supervisor.limit(now, &self.state.pressures, &mut rec.command);
@@ -382,10 +386,16 @@ impl Runner {
             } else {
                 rec.command_raw.iter_mut().for_each(|p| *p = [f64::NAN; 4]);
             }
-            let t_limit = t.elapsed();
+            let mark_limit = Instant::now();
 
             // ---- write ---------------------------------------------------------------
-            let t = Instant::now();
+            if rec.fresh && verdict != Verdict::Vent {
+                // The tick's clock reading plus the time spent since it, minus the stamp.
+                let age = now + (mark_limit - marks_start).as_secs_f64() - rec.measurement.stamp_s;
+                report
+                    .input_to_write_ns
+                    .saturating_record((age.max(0.0) * 1e9) as u64);
+            }
             match verdict {
                 Verdict::Control | Verdict::Hold => {
                     if verdict == Verdict::Hold {
@@ -408,7 +418,7 @@ impl Runner {
                 }
                 supervisor.vented(now);
             }
-            let t_write = t.elapsed();
+            let mark_write = Instant::now();
 
             // ---- record --------------------------------------------------------------
             rec.tick = tick;
@@ -425,11 +435,11 @@ impl Runner {
                 velocity.map(|v: Vector6<f64>| [v[0], v[1], v[2], v[3], v[4], v[5]]);
             rec.safety_state = supervisor.state() as u8;
             rec.timings_ns = [
-                ns(t_read),
-                ns(t_check),
-                ns(t_update),
-                ns(t_limit),
-                ns(t_write),
+                ns(mark_read - marks_start),
+                ns(mark_check - mark_read),
+                ns(mark_update - mark_check),
+                ns(mark_limit - mark_update),
+                ns(mark_write - mark_limit),
                 record_ns,
             ];
             let buf = rec
@@ -438,7 +448,6 @@ impl Runner {
             if !source.truth(buf) {
                 rec.truth = None;
             }
-            let t = Instant::now();
             if let Some(obs) = observer.as_deref_mut() {
                 for e in &supervisor.events()[events_seen..] {
                     if let Err(err) = obs.event(e) {
@@ -450,7 +459,8 @@ impl Runner {
                 }
             }
             events_seen = supervisor.events().len();
-            record_ns = ns(t.elapsed());
+            // The record stage (this tick's record, truth and observer) is reported next tick.
+            record_ns = ns(mark_write.elapsed());
             for (h, v) in stage_hist.iter_mut().zip(rec.timings_ns) {
                 h.saturating_record(u64::from(v.max(1)));
             }

@@ -756,7 +756,7 @@ impl PyRunner {
 
 /// What a run did: `ticks`, `overruns`, `max_lateness_s`, `events`, `final_error_m`
 /// (measured), `final_true_error_m` (simulation), `fault`, `interrupted`, `final_state`,
-/// `stages` and `jitter` percentiles (ns), and the per-tick `trace`.
+/// `stages`, `jitter` and `input_to_write` percentiles (ns), and the per-tick `trace`.
 #[pyclass(name = "RunReport", module = "puj._core", frozen, get_all)]
 pub struct PyRunReport {
     ticks: u64,
@@ -770,7 +770,22 @@ pub struct PyRunReport {
     events: Py<PyList>,
     stages: Py<PyDict>,
     jitter: Py<PyDict>,
+    input_to_write: Py<PyDict>,
     trace: Py<PyDict>,
+}
+
+/// `{"p50_ns", "p99_ns", "p999_ns", "max_ns", "count"}` of a histogram.
+fn percentiles<'py>(
+    py: Python<'py>,
+    h: &puj_io::runner::Histogram<u64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (k, q) in [("p50_ns", 0.5), ("p99_ns", 0.99), ("p999_ns", 0.999)] {
+        d.set_item(k, h.value_at_quantile(q))?;
+    }
+    d.set_item("max_ns", h.max())?;
+    d.set_item("count", h.len())?;
+    Ok(d)
 }
 
 impl PyRunReport {
@@ -793,11 +808,8 @@ impl PyRunReport {
             d.set_item("max_ns", s.max_ns)?;
             stages.set_item(*name, d)?;
         }
-        let jitter = PyDict::new(py);
-        for (k, q) in [("p50_ns", 0.5), ("p99_ns", 0.99), ("p999_ns", 0.999)] {
-            jitter.set_item(k, r.jitter_ns.value_at_quantile(q))?;
-        }
-        jitter.set_item("max_ns", r.jitter_ns.max())?;
+        let jitter = percentiles(py, &r.jitter_ns)?;
+        let input_to_write = percentiles(py, &r.input_to_write_ns)?;
         let tr = &r.trace;
         let t = tr.time_s.len();
         let trace = PyDict::new(py);
@@ -832,6 +844,7 @@ impl PyRunReport {
             events: events.unbind(),
             stages: stages.unbind(),
             jitter: jitter.unbind(),
+            input_to_write: input_to_write.unbind(),
             trace: trace.unbind(),
         })
     }
