@@ -19,13 +19,24 @@ const Q: [f64; 16] = [
     0.08,
 ];
 
+/// Pressures (Pa) with a chamber at 0 or 250 kPa in every segment (`p1 + p4 = p2 + p3`).
+const LIMITS: [[f64; 4]; 4] = [
+    [0.0, 1.03e5, 1.47e5, 2.5e5],
+    [2.33e5, 1.15e5, 1.18e5, 0.0],
+    [2.5e5, 1.06e5, 1.44e5, 0.0],
+    [2.5e5, 0.96e5, 1.54e5, 0.0],
+];
+
 fn tick(c: &mut Criterion) {
-    for (label, task, model, bent) in [
-        ("puj_position", Task::Position, ControlModel::Puj, true),
-        ("puj_pose", Task::Pose, ControlModel::Puj, true),
-        ("puj_pose_straight", Task::Pose, ControlModel::Puj, false),
-        ("pcc_position", Task::Position, ControlModel::Pcc, true),
-        ("pcc_pose", Task::Pose, ControlModel::Pcc, true),
+    for (label, task, model, bent, on_limits) in [
+        ("puj_position", Task::Position, ControlModel::Puj, true, false),
+        ("puj_pose", Task::Pose, ControlModel::Puj, true, false),
+        ("puj_pose_straight", Task::Pose, ControlModel::Puj, false, false),
+        ("pcc_position", Task::Position, ControlModel::Pcc, true, false),
+        ("pcc_pose", Task::Pose, ControlModel::Pcc, true, false),
+        // Three segments with a chamber on its limit and a far target: the solve slides along
+        // the pressure limits (several passes).
+        ("puj_position_on_limits", Task::Position, ControlModel::Puj, true, true),
     ] {
         let mut config = Config::with_segments(4, Parametrization::Paper).unwrap();
         config.controller.task = task;
@@ -42,13 +53,22 @@ fn tick(c: &mut Criterion) {
         let mut frames = vec![Pose::identity(); 5];
         arm.forward_into(&q, &mut frames).unwrap();
         let mut goal = frames[4];
-        goal.translation.vector += Vector3::new(0.01, -0.005, 0.003);
+        goal.translation.vector += if on_limits {
+            Vector3::new(-0.05, 0.04, 0.03)
+        } else {
+            Vector3::new(0.01, -0.005, 0.003)
+        };
         let target = match task {
             Task::Position => Target::Position(goal.translation.vector),
             Task::Pose => Target::Pose(goal),
         };
         let mut scratch = ctl.scratch();
         let mut state = ctl.state();
+        if on_limits {
+            state
+                .start_from(ctl.actuation(), &LIMITS)
+                .expect("admissible pressures");
+        }
         // A state with history (integral, previous error, pressures).
         for _ in 0..5 {
             ctl.update(&mut state, &mut scratch, &frames, &target, None, 0.05)

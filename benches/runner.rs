@@ -11,7 +11,6 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::Vector3;
 use puj_core::control::{Target, TaskSpaceController};
 use puj_core::{Arm, Config, Pose};
 use puj_io::clock::ManualClock;
@@ -56,7 +55,10 @@ fn overhead(c: &mut Criterion) {
         .merged("[safety]\nmax_overrun_streak = 1000000\n")
         .unwrap();
     let f = frames(&config);
-    let target = Target::Position(Vector3::new(0.12, -0.05, 0.5));
+    // The frames' own tip: the controller does its whole tick (estimate, Jacobian, solve,
+    // mapping) with the same work every tick and never saturates, so the two sides differ by
+    // the runner alone.
+    let target = Target::Position(f[4].translation.vector);
     let ctl = TaskSpaceController::from_config(&config).unwrap();
     let period = 1.0 / ctl.config().rate_hz;
 
