@@ -25,6 +25,7 @@ __all__ = [
     "__version__",
     "_write_test_recording",
     "chambers_from_components",
+    "monotonic_s",
     "natnet_decode",
     "pcc_from_transform",
     "pcc_to_puj",
@@ -377,6 +378,9 @@ class RunReport:
     def jitter(self) -> dict[str, int]: ...
     @property
     def trace(self) -> dict[str, Any]: ...
+
+def monotonic_s() -> float:
+    """Seconds on the loop's monotonic time base (what drivers stamp measurements with)."""
 
 def replay_recording(path: str | os.PathLike[str]) -> dict[str, Any]: ...
 

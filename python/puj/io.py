@@ -6,7 +6,9 @@
   latency) and valves (first-order lag) on simulated time — source, sink and clock at once;
 * :class:`Runner`: read → check → update → limit → write → record at the controller's rate,
   with the safety supervisor (``[safety]``) between the controller and the sink;
-* :class:`Trajectory`: a CSV reference ``t,x,y,z[,qx,qy,qz,qw]``.
+* :class:`Trajectory`: a CSV reference ``t,x,y,z[,qx,qy,qz,qw]``;
+* :func:`monotonic_s`: the time base of stamps and of the runner's wall clock (s); a Python
+  source stamps what it receives with it.
 
 Any object with ``read() -> Measurement | None`` is a source, any with ``write(pressures)`` and
 ``vent()`` a sink, any with ``now()`` and ``wait_until(t)`` a clock. See ``docs/architecture.md``.
@@ -19,7 +21,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ._core import Measurement, Runner, RunReport, SimulatedRig, Trajectory
+from ._core import Measurement, Runner, RunReport, SimulatedRig, Trajectory, monotonic_s
 
 __all__ = [
     "Clock",
@@ -30,6 +32,7 @@ __all__ = [
     "Sink",
     "Source",
     "Trajectory",
+    "monotonic_s",
 ]
 
 

@@ -875,8 +875,16 @@ pub fn replay_recording(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
     Ok(d.unbind())
 }
 
+/// Seconds on the loop's monotonic time base (`puj_io::clock::monotonic_s`): what the drivers
+/// stamp received data with and the runner's wall clock reads. Python sources stamp with it.
+#[pyfunction]
+fn monotonic_s() -> f64 {
+    puj_io::clock::monotonic_s()
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(replay_recording, m)?)?;
+    m.add_function(wrap_pyfunction!(monotonic_s, m)?)?;
     m.add_class::<PyMeasurement>()?;
     m.add_class::<PySimulatedRig>()?;
     m.add_class::<PyTrajectory>()?;

@@ -17,9 +17,36 @@
 //! registration = { translation_m = [0.0, 0.0, 0.0], rotation_xyzw = [0.0, 0.0, 0.0, 1.0] }
 //! ```
 //!
+//! With `backend = "motioncapture"` (libmotioncapture, a Python driver) the system is named by
+//! `kind` and `hostname` instead of the NatNet addresses, and bodies are names:
+//!
+//! ```toml
+//! [mocap]
+//! backend = "motioncapture"
+//! kind = "vicon"                     # one of MOTIONCAPTURE_KINDS
+//! hostname = "192.168.0.20"          # required except for kind = "mock"
+//! options = { port = "22222" }       # further string options of that kind
+//! bodies = ["base", "seg1", "seg2", "seg3", "seg4"]
+//! ```
+//!
 //! Validated on load (errors name the key: `mocap.bodies[2]`, `mocap.stale_after_s`, …).
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
+
+/// The kinds of system libmotioncapture 1.1 connects to (`mocap.kind`).
+pub const MOTIONCAPTURE_KINDS: [&str; 9] = [
+    "vicon",
+    "qualisys",
+    "vrpn",
+    "optitrack",
+    "optitrack_closed_source",
+    "nokov",
+    "motionanalysis",
+    "fzmotion",
+    "mock",
+];
 
 /// Which motion-capture backend feeds the loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -96,8 +123,16 @@ pub struct MocapConfig {
     pub offsets: Vec<TransformConfig>,
     /// The mocap world in the arm's base frame (world → base).
     pub registration: TransformConfig,
-    /// A run stops with a timeout when no frame arrived for this long (s).
+    /// A run stops with a timeout when no frame arrived for this long (s); the
+    /// libmotioncapture backend marks every frame invalid instead.
     pub stale_after_s: f64,
+    /// libmotioncapture's system kind (`backend = "motioncapture"`), one of
+    /// [`MOTIONCAPTURE_KINDS`].
+    pub kind: String,
+    /// The system's host for libmotioncapture (name or address, optionally `:port`).
+    pub hostname: String,
+    /// Further libmotioncapture options of the kind, as strings (e.g. `port`, `rigid_bodies`).
+    pub options: BTreeMap<String, String>,
 }
 
 impl Default for MocapConfig {
@@ -114,6 +149,9 @@ impl Default for MocapConfig {
             offsets: Vec::new(),
             registration: TransformConfig::default(),
             stale_after_s: 0.1,
+            kind: String::new(),
+            hostname: String::new(),
+            options: BTreeMap::new(),
         }
     }
 }
@@ -133,6 +171,9 @@ struct MocapToml {
     offsets: Vec<TransformConfig>,
     registration: TransformConfig,
     stale_after_s: f64,
+    kind: String,
+    hostname: String,
+    options: BTreeMap<String, String>,
 }
 
 impl Default for MocapToml {
@@ -150,6 +191,9 @@ impl Default for MocapToml {
             offsets: d.offsets,
             registration: d.registration,
             stale_after_s: d.stale_after_s,
+            kind: d.kind,
+            hostname: d.hostname,
+            options: d.options,
         }
     }
 }
@@ -169,6 +213,9 @@ impl TryFrom<MocapToml> for MocapConfig {
             offsets: t.offsets,
             registration: t.registration,
             stale_after_s: t.stale_after_s,
+            kind: t.kind,
+            hostname: t.hostname,
+            options: t.options,
         };
         c.validate()?;
         Ok(c)
@@ -232,7 +279,48 @@ impl MocapConfig {
         for (i, o) in self.offsets.iter().enumerate() {
             o.validate(&format!("mocap.offsets[{i}]"))?;
         }
-        self.registration.validate("mocap.registration")
+        self.registration.validate("mocap.registration")?;
+        self.validate_motioncapture()
+    }
+
+    /// The libmotioncapture keys: `kind`, `hostname`, `options`, and bodies by name.
+    fn validate_motioncapture(&self) -> Result<(), String> {
+        for k in self.options.keys() {
+            if k.is_empty() {
+                return Err("mocap.options has an empty key".into());
+            }
+            if k == "hostname" {
+                return Err("mocap.options.hostname: set mocap.hostname instead".into());
+            }
+        }
+        if !self.kind.is_empty() && !MOTIONCAPTURE_KINDS.contains(&self.kind.as_str()) {
+            return Err(format!(
+                "mocap.kind = {:?} is not a libmotioncapture kind (one of {MOTIONCAPTURE_KINDS:?})",
+                self.kind
+            ));
+        }
+        if self.backend != MocapBackend::Motioncapture {
+            return Ok(());
+        }
+        if self.kind.is_empty() {
+            return Err(format!(
+                "mocap.kind is required for backend = \"motioncapture\" (one of {MOTIONCAPTURE_KINDS:?})"
+            ));
+        }
+        if self.kind != "mock" && self.hostname.trim().is_empty() {
+            return Err(format!(
+                "mocap.hostname is required for backend = \"motioncapture\" with kind = {:?}",
+                self.kind
+            ));
+        }
+        for (i, b) in self.bodies.iter().enumerate() {
+            if let BodyRef::Id(id) = b {
+                return Err(format!(
+                    "mocap.bodies[{i}] = {id}: libmotioncapture names its bodies; give the name"
+                ));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -288,6 +376,28 @@ stale_after_s = 0.05
     }
 
     #[test]
+    fn motioncapture_section_parses() {
+        let c = parse(
+            r#"[mocap]
+backend = "motioncapture"
+kind = "qualisys"
+hostname = "10.0.0.7"
+options = { port = "22223", enable_pointcloud = "false" }
+bodies = ["base", "tip"]
+"#,
+        )
+        .unwrap();
+        assert_eq!(c.backend, MocapBackend::Motioncapture);
+        assert_eq!(c.kind, "qualisys");
+        assert_eq!(c.hostname, "10.0.0.7");
+        assert_eq!(c.options["port"], "22223");
+        assert_eq!(c.options.len(), 2);
+        // A mock system needs no host.
+        parse("[mocap]\nbackend = \"motioncapture\"\nkind = \"mock\"\nbodies = [\"a\", \"b\"]\n")
+            .unwrap();
+    }
+
+    #[test]
     fn errors_name_the_key() {
         let cases = [
             ("backend = \"vicon\"", "backend"),
@@ -307,6 +417,21 @@ stale_after_s = 0.05
                 "mocap.registration.translation_m[1]",
             ),
             ("data_port = 0", "mocap.data_port"),
+            ("kind = \"vicom\"", "mocap.kind"),
+            (
+                "backend = \"motioncapture\"\nbodies = [\"a\", \"b\"]",
+                "mocap.kind",
+            ),
+            (
+                "backend = \"motioncapture\"\nkind = \"vicon\"\nbodies = [\"a\", \"b\"]",
+                "mocap.hostname",
+            ),
+            (
+                "backend = \"motioncapture\"\nkind = \"mock\"\nbodies = [\"a\", 7]",
+                "mocap.bodies[1]",
+            ),
+            ("options = { hostname = \"x\" }", "mocap.options.hostname"),
+            ("options = { port = 22222 }", "options"),
         ];
         for (body, key) in cases {
             let e = parse(&format!("[mocap]\n{body}\n")).unwrap_err();
