@@ -8,6 +8,8 @@ puj run --sim (--target X,Y,Z | --trajectory F.csv) [--duration S] [--record F.m
 puj replay F.mcap [--check]                re-run a recording; --check: exit 1 unless exact
 puj plot F.mcap --out DIR                  tip vs target, pressures, safety states (PNG)
 puj valves set|vent|sweep [--config F]     bring-up of the valves of [valves] (see --help)
+puj mocap register [--config F] [--samples N] [--out F.toml]
+                                           [mocap] registration and offsets from the rest pose
 """
 
 from __future__ import annotations
@@ -143,6 +145,13 @@ def parser() -> argparse.ArgumentParser:
     from . import valves_cli
 
     valves_cli.add_parser(sub, CONFIG_HELP)
+    # Temporary: `puj mocap` is built by mocap_check.add_parser at merge; register joins it.
+    from . import mocap_register
+
+    mocap = sub.add_parser("mocap", help="motion-capture bring-up: register")
+    mocap_register.add_register(
+        mocap.add_subparsers(dest="mocap_command", required=True), CONFIG_HELP
+    )
     return p
 
 

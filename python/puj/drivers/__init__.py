@@ -76,6 +76,6 @@ def open_source(config: Config | str | os.PathLike[str]) -> MocapSource:
 
         return MotionCaptureSource(config)
     raise ValueError(
-        f"mocap.backend = {backend!r}: no motion capture is configured "
+        f'mocap.backend = "{backend}": no motion capture is configured '
         '(set [mocap] backend = "natnet" or "motioncapture", and its bodies)'
     )

@@ -149,6 +149,11 @@ class MotionCaptureSource:
             )
         if self._error is not None:
             self._thread.join()
+            if "Unknown motion capture type" in str(self._error):
+                raise ValueError(
+                    f'mocap.kind = "{self._kind}": this build of the motioncapture package '
+                    f"does not include it ({self._error})"
+                ) from self._error
             raise ConnectionError(
                 f"{self._where()}: libmotioncapture could not connect: {self._error} "
                 "(check mocap.kind, mocap.hostname and mocap.options)"
