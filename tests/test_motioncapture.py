@@ -322,6 +322,7 @@ def test_source_errors_name_the_key() -> None:
     )
     with pytest.raises(ValueError, match='mocap.kind = "nokov"'):
         MotionCaptureSource(nokov)
+
     # A failing connect names the system and the keys to check.
     def refuse(kind: str, options: dict[str, str]) -> Any:
         raise RuntimeError("no route to host")

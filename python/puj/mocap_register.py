@@ -38,6 +38,7 @@ from .drivers.frames import (
     invert,
     matrix_to_quat,
     quat_to_matrix,
+    rotation_angle,
     to_transform_config,
 )
 from .io import Measurement
@@ -68,7 +69,7 @@ def average_rotation(rotations: ArrayLike) -> F64:
     r = np.asarray(rotations, dtype=np.float64)
     if r.ndim != 3 or r.shape[1:] != (3, 3) or len(r) == 0:
         raise ValueError(f"rotations: expected shape (N, 3, 3) with N >= 1, got {r.shape}")
-    q = np.array([matrix_to_quat(m) for m in r])
+    q = matrix_to_quat(r)
     _, vecs = np.linalg.eigh(q.T @ q)
     return quat_to_matrix(vecs[:, -1])
 
@@ -83,12 +84,6 @@ def average_pose(poses: ArrayLike) -> F64:
     out[:3, :3] = average_rotation(t[:, :3, :3])
     out[:3, 3] = t[:, :3, 3].mean(axis=0)
     return out
-
-
-def _angle(r: F64) -> float:
-    """Rotation angle (rad) of a rotation matrix, accurate near zero."""
-    q = matrix_to_quat(r)
-    return float(2.0 * np.arctan2(np.linalg.norm(q[:3]), abs(q[3])))
 
 
 @dataclass(frozen=True)
@@ -135,11 +130,10 @@ class Registration:
             f"{'body':<{width}}  spread mm  spread °  residual mm  residual °  |offset| mm",
         ]
         for i, n in enumerate(names):
-            rows.append(
-                f"{n:<{width}}  {self.spread_m[i] * 1e3:9.3f}  {np.degrees(self.spread_rad[i]):8.3f}"
-                f"  {self.residual_m[i] * 1e3:11.3f}  {np.degrees(self.residual_rad[i]):10.3f}"
-                f"  {np.linalg.norm(self.offsets[i][:3, 3]) * 1e3:11.1f}"
-            )
+            spread = f"{self.spread_m[i] * 1e3:9.3f}  {np.degrees(self.spread_rad[i]):8.3f}"
+            residual = f"{self.residual_m[i] * 1e3:11.3f}  {np.degrees(self.residual_rad[i]):10.3f}"
+            offset = f"{np.linalg.norm(self.offsets[i][:3, 3]) * 1e3:11.1f}"
+            rows.append(f"{n:<{width}}  {spread}  {residual}  {offset}")
         return "\n".join(rows)
 
 
@@ -174,19 +168,14 @@ def register(
     offsets_inv = [invert(o) for o in offsets]
 
     spread_m = np.sqrt(np.mean(np.sum((s[:, :, :3, 3] - mean[:, :3, 3]) ** 2, axis=2), axis=0))
-    spread_rad = np.array(
-        [
-            np.sqrt(np.mean([_angle(mean[i, :3, :3].T @ s[j, i, :3, :3]) ** 2 for j in range(n)]))
-            for i in range(k)
-        ]
-    )
-    res_m = np.zeros(k)
-    res_rad = np.zeros(k)
-    for j in range(n):
-        for i in range(k):
-            e = invert(rest_a[i]) @ reg @ s[j, i] @ offsets_inv[i]
-            res_m[i] = max(res_m[i], float(np.linalg.norm(e[:3, 3])))
-            res_rad[i] = max(res_rad[i], _angle(e[:3, :3]))
+    # the rotation of each sample relative to its body's average: R̄ᵀ R
+    rel = np.einsum("kba,nkbc->nkac", mean[:, :3, :3], s[:, :, :3, :3])
+    spread_rad = np.sqrt(np.mean(rotation_angle(rel) ** 2, axis=0))
+    # each sample mapped with the result, relative to its rest frame: S_rest⁻¹ · R · T · O⁻¹
+    left = np.array([invert(rest_a[i]) @ reg for i in range(k)])
+    err = np.einsum("kab,nkbc,kcd->nkad", left, s, np.array(offsets_inv))
+    res_m = np.linalg.norm(err[:, :, :3, 3], axis=2).max(axis=0)
+    res_rad = rotation_angle(err[:, :, :3, :3]).max(axis=0)
     return Registration(reg, offsets, mean, spread_m, spread_rad, res_m, res_rad, n)
 
 
@@ -224,19 +213,20 @@ def collect(
         if clock() > deadline:
             raise TimeoutError(_shortfall(len(out), count, timeout_s, seen, invalid, names))
         m: Measurement | None = source.read()
-        if m is None:
-            if wait is not None:
-                wait(min(0.1, max(0.0, deadline - clock())))
-            else:
-                time.sleep(0.002)
-            continue
-        valid = np.asarray(m.valid, dtype=bool)
-        if invalid is None:
-            invalid = np.zeros(len(valid), dtype=np.int64)
-        seen += 1
-        invalid += ~valid
-        if valid.all():
-            out.append(np.array(m.frames))
+        if m is not None:
+            valid = np.asarray(m.valid, dtype=bool)
+            if invalid is None:
+                invalid = np.zeros(len(valid), dtype=np.int64)
+            seen += 1
+            invalid += ~valid
+            if valid.all():
+                out.append(np.array(m.frames))
+                continue
+        # nothing new, or a frame with an invalid body (a stale stream repeats those): wait
+        if wait is not None:
+            wait(min(0.1, max(0.0, deadline - clock())))
+        else:
+            time.sleep(0.002)
     return np.array(out)
 
 
@@ -324,9 +314,7 @@ def add_register(mocap_subparsers: Any, config_help: str) -> argparse.ArgumentPa
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     r.add_argument("--config", type=Path, default=None, help=config_help)
-    r.add_argument(
-        "--samples", type=int, default=200, help="measurements to average (default 200)"
-    )
+    r.add_argument("--samples", type=int, default=200, help="measurements to average (default 200)")
     r.add_argument(
         "--out",
         type=Path,

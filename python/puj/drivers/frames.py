@@ -23,6 +23,7 @@ __all__ = [
     "map_body",
     "matrix_to_quat",
     "quat_to_matrix",
+    "rotation_angle",
     "to_transform_config",
     "transform_list",
 ]
@@ -41,30 +42,46 @@ def quat_to_matrix(q_xyzw: ArrayLike) -> F64:
 
 
 def matrix_to_quat(r: ArrayLike) -> F64:
-    """Unit quaternion ``[x, y, z, w]`` (w ≥ 0) of a rotation matrix (3, 3).
+    """Unit quaternion ``[x, y, z, w]`` (w ≥ 0) of a rotation matrix (3, 3), or of a stack
+    (..., 3, 3) → (..., 4).
 
     The largest of the four squared components is taken from the trace or a diagonal element
     (Shepperd's method), so the result is accurate for every rotation.
     """
     m = np.asarray(r, dtype=np.float64)
-    t = np.trace(m)
-    d = np.diag(m)
-    k = int(np.argmax([t, d[0], d[1], d[2]]))
-    if k == 0:
-        s = 2.0 * np.sqrt(1.0 + t)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
-    elif k == 1:
-        s = 2.0 * np.sqrt(1.0 + 2 * d[0] - t)
-        q = [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-    elif k == 2:
-        s = 2.0 * np.sqrt(1.0 + 2 * d[1] - t)
-        q = [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 + 2 * d[2] - t)
-        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
-    out = np.asarray(q, dtype=np.float64)
-    out /= np.linalg.norm(out)
-    return out if out[3] >= 0 else -out
+    d0, d1, d2 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    t = d0 + d1 + d2
+    k = np.argmax(np.stack([t, d0, d1, d2], axis=-1), axis=-1)
+    s = 2.0 * np.sqrt(np.maximum(1.0 + np.choose(k, [t, 2 * d0 - t, 2 * d1 - t, 2 * d2 - t]), 0))
+    s = np.where(s > 0, s, 1.0)
+    a21, a12 = m[..., 2, 1], m[..., 1, 2]
+    a02, a20 = m[..., 0, 2], m[..., 2, 0]
+    a10, a01 = m[..., 1, 0], m[..., 0, 1]
+    cands = np.stack(
+        [
+            # k = 0: w largest
+            np.stack([(a21 - a12) / s, (a02 - a20) / s, (a10 - a01) / s, s / 4], axis=-1),
+            # k = 1: x largest
+            np.stack([s / 4, (a01 + a10) / s, (a02 + a20) / s, (a21 - a12) / s], axis=-1),
+            # k = 2: y largest
+            np.stack([(a01 + a10) / s, s / 4, (a12 + a21) / s, (a02 - a20) / s], axis=-1),
+            # k = 3: z largest
+            np.stack([(a02 + a20) / s, (a12 + a21) / s, s / 4, (a10 - a01) / s], axis=-1),
+        ],
+        axis=0,
+    )
+    q = np.take_along_axis(cands, k[None, ..., None], axis=0)[0]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    out: F64 = np.where(q[..., 3:4] < 0, -q, q)
+    return out
+
+
+def rotation_angle(r: ArrayLike) -> F64:
+    """Rotation angle (rad, in [0, π]) of a rotation matrix (3, 3) or a stack (..., 3, 3);
+    accurate near 0 (from the quaternion, not from the trace alone)."""
+    q = matrix_to_quat(r)
+    out: F64 = 2.0 * np.arctan2(np.linalg.norm(q[..., :3], axis=-1), np.abs(q[..., 3]))
+    return out
 
 
 def from_transform_config(t: Mapping[str, Any] | None) -> F64:

@@ -29,6 +29,7 @@ frame invalid, so the loop's supervisor holds and then vents. A failure of the S
 from __future__ import annotations
 
 import atexit
+import importlib
 import os
 import threading
 import weakref
@@ -75,7 +76,7 @@ class _Frame:
 
 def _sdk_connect() -> Connect:
     try:
-        import motioncapture
+        motioncapture = importlib.import_module("motioncapture")  # untyped (pybind11)
     except ImportError as e:
         raise ValueError(
             'mocap.backend = "motioncapture" needs the motioncapture package: '
@@ -245,8 +246,10 @@ class MotionCaptureSource:
         failed); False after ``timeout_s`` without one."""
         with self._cond:
             return self._cond.wait_for(
-                lambda: self._error is not None
-                or (self._latest is not None and self._latest.seq != self._consumed),
+                lambda: (
+                    self._error is not None
+                    or (self._latest is not None and self._latest.seq != self._consumed)
+                ),
                 timeout_s,
             )
 
