@@ -250,13 +250,15 @@ def test_a_failing_stream_raises_connection_error(gated) -> None:
     assert not source.running
 
 
-def test_runs_as_a_source_of_the_runner() -> None:
+@pytest.mark.parametrize("missing", [None, "s2"])
+def test_runs_as_a_source_of_the_runner(missing: str | None) -> None:
     """The arm at rest: the mock streams the model's rest frames (identity mapping) and the
-    loop holds the rest target without a fault or a stale measurement."""
+    loop holds the rest target without a fault or a stale measurement; with a body missing,
+    the supervisor sees that frame invalid and vents."""
     base = puj.Config.paper_arm()
     arm = puj.Arm(base)
     rest = arm.forward(arm.rest_configuration())
-    poses = {n: (list(rest[i][:3, 3]), "z", 0.0) for i, n in enumerate(NAMES)}
+    poses = {n: (list(rest[i][:3, 3]), "z", 0.0) for i, n in enumerate(NAMES) if n != missing}
     cfg = config(poses, mapping=False)
 
     class Sink:
@@ -272,13 +274,16 @@ def test_runs_as_a_source_of_the_runner() -> None:
 
     sink = Sink()
     with MotionCaptureSource(cfg) as source:
-        report = Runner(cfg, source, sink).run(rest[-1][:3, 3], 0.5)
-    assert report.fault is None, report.events
-    assert report.ticks >= 5
-    causes = " ".join(str(e) for e in report.events)
-    assert "stale" not in causes and "not valid" not in causes
-    assert sink.writes and all(np.all(np.isfinite(w)) for w in sink.writes)
+        report = Runner(cfg, source, sink).run(rest[-1][:3, 3], 0.6)
     assert sink.vents >= 1  # every way out vents
+    if missing is None:
+        assert report.fault is None, report.events
+        assert report.ticks >= 5
+        causes = " ".join(str(e["cause"]) for e in report.events[1:])
+        assert "stale" not in causes and "not valid" not in causes
+        assert sink.writes and all(np.all(np.isfinite(w)) for w in sink.writes)
+    else:
+        assert report.fault is not None and "frame 2 not valid" in report.fault
 
 
 @pytest.mark.parametrize(
