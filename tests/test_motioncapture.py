@@ -10,6 +10,7 @@ source runs on a clock the test sets.
 
 from __future__ import annotations
 
+import re
 import threading
 from collections.abc import Iterator
 from typing import Any
@@ -18,11 +19,11 @@ import numpy as np
 import pytest
 
 import puj
-from puj.drivers import open_source
+from puj.drivers import config_section, open_source
 from puj.drivers.motioncapture import MotionCaptureSource
 from puj.io import Runner, monotonic_s
 
-from conftest import homogeneous, require, rot_x, rot_y, rot_z
+from conftest import CONFIGS, ROOT, homogeneous, require, rot_x, rot_y, rot_z
 
 motioncapture = require("motioncapture")
 
@@ -351,3 +352,16 @@ def test_open_source_dispatches_natnet_to_puj_io(monkeypatch: pytest.MonkeyPatch
     monkeypatch.setattr(puj.io, "NatNetSource", Fake, raising=False)
     s = open_source(natnet)
     assert isinstance(s, Fake) and s.config.to_toml() == natnet.to_toml()
+
+
+def test_the_readme_real_arm_config_is_valid() -> None:
+    """The worked example of "Running on a real arm", laid over the shipped model, loads, and
+    a registration fragment merges into it."""
+    text = (ROOT / "README.md").read_text().split("## Running on a real arm", 1)[1]
+    example = re.search(r"```toml\n(.*?)```", text, re.S).group(1)
+    cfg = puj.Config.from_toml((CONFIGS / "paper_arm.toml").read_text() + "\n" + example)
+    mocap = config_section(cfg, "mocap")
+    assert mocap["backend"] == "natnet" and len(mocap["bodies"]) == cfg.segments + 1
+    assert config_section(cfg, "valves")["modbus"]["preset"] == "festo_cpx_vppm"
+    assert config_section(cfg, "safety")["max_pressure_pa"] == 1.2e5
+    cfg.merged("[mocap]\nregistration = { translation_m = [0.0, 0.0, 0.1] }\noffsets = []\n")
