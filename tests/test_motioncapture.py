@@ -365,3 +365,19 @@ def test_the_readme_real_arm_config_is_valid() -> None:
     assert config_section(cfg, "valves")["modbus"]["preset"] == "festo_cpx_vppm"
     assert config_section(cfg, "safety")["max_pressure_pa"] == 1.2e5
     cfg.merged("[mocap]\nregistration = { translation_m = [0.0, 0.0, 0.1] }\noffsets = []\n")
+
+
+def test_a_connect_that_hangs_times_out_naming_the_host() -> None:
+    release = threading.Event()
+    started = threading.Event()
+
+    def hang(kind: str, options: dict[str, str]) -> Gate:
+        started.set()
+        release.wait(10.0)  # blocks like an unreachable host (without the GIL here)
+        return Gate()
+
+    cfg = config().merged('[mocap]\nkind = "vicon"\nhostname = "10.0.0.99"\n')
+    with pytest.raises(TimeoutError, match="motioncapture vicon at 10.0.0.99.*mocap.hostname"):
+        MotionCaptureSource(cfg, connect=hang, connect_timeout_s=0.05)
+    assert started.is_set()
+    release.set()  # the worker returns from connect, sees the stop and ends

@@ -132,7 +132,7 @@ class MotionCaptureSource:
         self._latest: _Frame | None = None
         self._error: BaseException | None = None
         self._consumed = 0
-        self._opened_s = self._clock()
+        self._opened_s = self._clock()  # reset once connected
         self._thread = threading.Thread(
             target=self._work,
             args=(sdk_connect,),
@@ -159,6 +159,7 @@ class MotionCaptureSource:
                 f"{self._where()}: libmotioncapture could not connect: {self._error} "
                 "(check mocap.kind, mocap.hostname and mocap.options)"
             ) from self._error
+        self._opened_s = self._clock()  # the staleness deadline runs from the connection
 
     # -- worker thread -------------------------------------------------------------------------
 
