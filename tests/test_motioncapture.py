@@ -376,8 +376,8 @@ def test_a_connect_that_hangs_times_out_naming_the_host() -> None:
         release.wait(10.0)  # blocks like an unreachable host (without the GIL here)
         return Gate()
 
-    cfg = config().merged('[mocap]\nkind = "vicon"\nhostname = "10.0.0.99"\n')
-    with pytest.raises(TimeoutError, match="motioncapture vicon at 10.0.0.99.*mocap.hostname"):
+    cfg = config().merged('[mocap]\nkind = "vicon"\nhostname = "127.0.0.1"\n')
+    with pytest.raises(TimeoutError, match="motioncapture vicon at 127.0.0.1.*mocap.hostname"):
         MotionCaptureSource(cfg, connect=hang, connect_timeout_s=0.05)
     assert started.is_set()
     release.set()  # the worker returns from connect, sees the stop and ends
