@@ -8,6 +8,8 @@ puj run --sim (--target X,Y,Z | --trajectory F.csv) [--duration S] [--record F.m
 puj replay F.mcap [--check]                re-run a recording; --check: exit 1 unless exact
 puj plot F.mcap --out DIR                  tip vs target, pressures, safety states (PNG)
 puj valves set|vent|sweep [--config F]     bring-up of the valves of [valves] (see --help)
+puj sweep SPEC.toml --out DIR [--engine local|ray] [--address ADDR] [--workers N]
+                                           one experiment over many configurations
 """
 
 from __future__ import annotations
@@ -90,6 +92,16 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from . import sweep
+
+    summary = sweep.run(
+        args.spec, args.out, engine=args.engine, address=args.address, workers=args.workers
+    )
+    print(sweep.describe(summary, Path(args.out)))
+    return 130 if summary["interrupted"] else 0
+
+
 CONFIG_HELP = "configuration TOML (default: the shipped paper arm)"
 
 
@@ -140,6 +152,13 @@ def parser() -> argparse.ArgumentParser:
     pl.add_argument("recording", type=Path)
     pl.add_argument("--out", type=Path, required=True, help="output directory")
     pl.set_defaults(func=_plot)
+    sw = sub.add_parser("sweep", help="one experiment over many configurations (local or Ray)")
+    sw.add_argument("spec", type=Path, help="sweep spec TOML (examples: configs/sweeps/)")
+    sw.add_argument("--out", type=Path, required=True, help="output directory (resumes)")
+    sw.add_argument("--engine", choices=["local", "ray"], default="local")
+    sw.add_argument("--address", default=None, help="Ray cluster address (--engine ray)")
+    sw.add_argument("--workers", type=int, default=None, help="processes (default: CPUs)")
+    sw.set_defaults(func=_sweep)
     from . import valves_cli
 
     valves_cli.add_parser(sub, CONFIG_HELP)
