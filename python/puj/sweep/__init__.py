@@ -155,9 +155,13 @@ def describe(summary: dict[str, Any], out: Path) -> str:
     inv = s["this_invocation"]
     lines = [
         f"{s['finished']}/{s['runs']} runs finished"
-        + (f" ({s['resumed_from_directory']} from an earlier invocation)"
-           if s["resumed_from_directory"] else "")
-        + ": " + ", ".join(f"{n} {k}" for k, n in sorted(s["status"].items())),
+        + (
+            f" ({s['resumed_from_directory']} from an earlier invocation)"
+            if s["resumed_from_directory"]
+            else ""
+        )
+        + ": "
+        + ", ".join(f"{n} {k}" for k, n in sorted(s["status"].items())),
     ]
     if inv["runs"] and inv["runs_per_minute"]:
         lines.append(
@@ -172,6 +176,6 @@ def describe(summary: dict[str, Any], out: Path) -> str:
         lines.append(f"best by median {b['metric']} ({b['goal']}): {point} → {b['median']:.4g}")
         lines.append(f"wrote {out / 'best.toml'}")
     if s["interrupted"]:
-        lines.append(f"interrupted: the finished runs are kept; run the same command to resume")
+        lines.append("interrupted: the finished runs are kept; run the same command to resume")
     lines.append(f"wrote {out / 'results.parquet'} and {out / 'summary.json'}")
     return "\n".join(lines)

@@ -9,6 +9,7 @@ and re-raises; what was handed to ``on_result`` is kept by the caller.
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 import signal
@@ -65,9 +66,7 @@ def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def run_local(
-    tasks: Iterable[Task], workers: int, on_result: Callable[[Row], None]
-) -> None:
+def run_local(tasks: Iterable[Task], workers: int, on_result: Callable[[Row], None]) -> None:
     """A :class:`concurrent.futures.ProcessPoolExecutor` of ``workers`` fresh (spawned)
     processes; at most ``2 × workers`` tasks in flight."""
     ctx = multiprocessing.get_context("spawn")
@@ -118,13 +117,13 @@ def run_ray(
     started = False
     if not ray.is_initialized():
         if address:
-            ray.init(address=address, log_to_driver=False, logging_level="WARNING")
+            ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
         else:
             ray.init(
                 num_cpus=workers,
                 include_dashboard=False,
                 log_to_driver=False,
-                logging_level="WARNING",
+                logging_level=logging.WARNING,
             )
         started = True
     try:

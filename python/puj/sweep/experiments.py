@@ -234,8 +234,6 @@ def get_experiment(name: str) -> Experiment:
 
 
 SWEEP_EXPERIMENTS: dict[str, Experiment] = {
-    "step": Experiment(
-        "step", run_step, STEP_DEFAULTS, STEP_METRICS, implied_config=_step_config
-    ),
+    "step": Experiment("step", run_step, STEP_DEFAULTS, STEP_METRICS, implied_config=_step_config),
     "noop": Experiment("noop", run_noop, {"x": 0.0, "sleep_s": 0.0}, ("draw", "x")),
 }

@@ -153,12 +153,19 @@ def _map(out: Path, rows: list[Row], kx: str, ky: str, metrics: list[str]) -> Pa
         for j in range(len(ys)):
             for i in range(len(xs)):
                 if fails[j, i]:
-                    ax.text(i, j, f"{fails[j, i]}×", ha="center", va="center", color="red",
-                            fontsize=8, fontweight="bold")
+                    ax.text(
+                        i,
+                        j,
+                        f"{fails[j, i]}×",
+                        ha="center",
+                        va="center",
+                        color="red",
+                        fontsize=8,
+                        fontweight="bold",
+                    )
                 elif not np.isfinite(grid[j, i]):
                     ax.text(i, j, "–", ha="center", va="center", color="gray", fontsize=8)
-        ax.set_xticks(range(len(xs)), [_label(json.loads(v)) for v in xs], rotation=45,
-                      fontsize=8)
+        ax.set_xticks(range(len(xs)), [_label(json.loads(v)) for v in xs], rotation=45, fontsize=8)
         ax.set_yticks(range(len(ys)), [_label(json.loads(v)) for v in ys], fontsize=8)
         ax.set_xlabel(kx)
         ax.set_ylabel(ky)

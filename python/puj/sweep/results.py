@@ -45,9 +45,7 @@ class Journal:
             out.mkdir(parents=True, exist_ok=True)
             _atomic_write(
                 meta_path,
-                json.dumps(
-                    {"digest": digest, "source": spec.source, "runs": spec.n_runs}, indent=2
-                )
+                json.dumps({"digest": digest, "source": spec.source, "runs": spec.n_runs}, indent=2)
                 + "\n",
             )
             _atomic_write(out / "spec.toml", spec.text)
@@ -74,6 +72,7 @@ class Journal:
 
     def append(self, row: Row) -> None:
         if self._file is None:
+            _drop_cut_line(self.path)
             self._file = self.path.open("a")
         self._file.write(json.dumps(row, allow_nan=True) + "\n")
         self._file.flush()
@@ -83,6 +82,16 @@ class Journal:
         if self._file is not None:
             self._file.close()
             self._file = None
+
+
+def _drop_cut_line(path: Path) -> None:
+    """Truncates ``path`` after its last newline (a line cut by a crash is dropped)."""
+    if not path.is_file():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with path.open("r+b") as f:
+            f.truncate(data.rfind(b"\n") + 1)
 
 
 def _atomic_write(path: Path, text: str | bytes) -> None:
@@ -105,8 +114,8 @@ def metric_names(spec: Spec, rows: list[Row]) -> list[str]:
 
 def write_table(out: Path, spec: Spec, rows: list[Row]) -> Path:
     """``results.parquet``: one row per finished run, by index; written atomically."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    import pyarrow as pa  # type: ignore[import-untyped]
+    import pyarrow.parquet as pq  # type: ignore[import-untyped]
 
     rows = sorted(rows, key=lambda r: r["index"])
     cols: dict[str, Any] = {
@@ -134,12 +143,12 @@ def write_table(out: Path, spec: Spec, rows: list[Row]) -> Path:
 
 def read_table(out: Path) -> list[dict[str, Any]]:
     """``results.parquet`` as a list of row dicts (by index)."""
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # type: ignore[import-untyped]
 
     return pq.read_table(Path(out) / "results.parquet").to_pylist()  # type: ignore[no-any-return]
 
 
-def _score(values: list[float], goal: str) -> float:
+def _score(values: list[float | None], goal: str) -> float:
     worst = math.inf if goal == "min" else -math.inf
     v = [x if x is not None and math.isfinite(x) else worst for x in values]
     return float(np.median(v)) if v else worst

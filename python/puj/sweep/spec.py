@@ -215,7 +215,7 @@ def run_seed(spec_seed: int, index: int) -> int:
 
 
 def _draw(rng: np.random.Generator, dist: dict[str, Any]) -> Any:
-    (kind, arg), = dist.items()
+    ((kind, arg),) = dist.items()
     if kind == "uniform":
         return float(rng.uniform(arg[0], arg[1]))
     if kind == "log_uniform":
@@ -376,7 +376,7 @@ def parse(text: str, base_dir: Path | None = None, source: str = "<spec>") -> Sp
     metric = obj.get("metric")
     goal = obj.get("goal", "min")
     if goal not in ("min", "max"):
-        raise SpecError(f"{source}: objective.goal = {goal!r}: expected \"min\" or \"max\"")
+        raise SpecError(f'{source}: objective.goal = {goal!r}: expected "min" or "max"')
     if metric is not None and exp.metrics is not None and metric not in exp.metrics:
         raise SpecError(
             f"{source}: objective.metric = {metric!r}: experiment {name!r} reports "
@@ -442,7 +442,7 @@ def _check_dist(key: str, dist: Any, source: str) -> None:
         raise SpecError(
             f"{where}: expected one of {{ {' | '.join(f'{d} = [..]' for d in DISTRIBUTIONS)} }}"
         )
-    (kind, arg), = dist.items()
+    ((kind, arg),) = dist.items()
     if not isinstance(arg, list) or not arg:
         raise SpecError(f"{where}.{kind}: expected a non-empty list")
     if kind == "choice":
