@@ -100,8 +100,18 @@ def _line(out: Path, spec: Spec, rows: list[Row], key: str, metric: str) -> Path
         label="runs",
     )
     if (~ok).any():
-        yf = np.where(np.isfinite(y[~ok]), y[~ok], np.nan)
-        ax.plot(x[~ok], yf, "x", color="tab:red", ms=6, label=f"failed ({(~ok).sum()})")
+        # Failed runs at their value, or on the top edge where they have none.
+        yf = y[~ok]
+        top = ax.get_ylim()[1]
+        ax.plot(
+            x[~ok],
+            np.where(np.isfinite(yf), yf, top),
+            "x",
+            color="tab:red",
+            ms=6,
+            clip_on=False,
+            label=f"failed ({(~ok).sum()})",
+        )
     if ticks is not None:
         ax.set_xticks(range(len(ticks)), ticks)
     pos_y = y[ok & np.isfinite(y)]
