@@ -330,3 +330,18 @@ def test_shipped_sweep_specs_validate():
         spec = sweep.load(p)
         tasks = spec.tasks()
         assert len(tasks) == spec.n_runs > 1, p
+
+
+def test_experiment_summaries_become_metrics_without_wall_times():
+    from puj.sweep.experiments import flatten_numbers
+
+    summary = {
+        "loads": {"0g": {"puj": {"settling_time_s": 2.5, "unsettled_runs": 0}}},
+        "settings": {"model": "puj", "targets_m": [[0.1, 0.2, 0.3]], "quick": True},
+        "wall_time_s": 12.3,
+    }
+    assert flatten_numbers(summary) == {
+        "loads/0g/puj/settling_time_s": 2.5,
+        "loads/0g/puj/unsettled_runs": 0.0,
+        "settings/quick": 1.0,
+    }

@@ -17,6 +17,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -78,7 +79,15 @@ def run_local(tasks: Iterable[Task], workers: int, on_result: Callable[[Row], No
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for f in done:
-                on_result(f.result())
+                try:
+                    row = f.result()
+                except BrokenProcessPool as e:
+                    raise RuntimeError(
+                        f"a worker process died ({e}); the finished runs are kept: run the same "
+                        "sweep again to resume. (From a script, call puj.sweep.run under "
+                        "`if __name__ == '__main__':`: the workers are spawned and import it.)"
+                    ) from None
+                on_result(row)
             _fill(it, pending, 2 * workers, lambda t: pool.submit(execute, t))
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)

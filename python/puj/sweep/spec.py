@@ -112,6 +112,7 @@ class Spec:
     text: str = ""
     source: str = ""
     _experiment: Experiment | None = field(default=None, repr=False)
+    _configs: dict[tuple[str, str], str] = field(default_factory=dict, repr=False)
 
     @property
     def exp(self) -> Experiment:
@@ -178,25 +179,30 @@ class Spec:
                             quick=self.quick,
                             params=params,
                             experiment_params=exp_params,
-                            config_toml=config.to_toml(),
+                            config_toml=config,
                             workdir=wd,
                         )
                     )
                     index += 1
         return out
 
-    def _config_for(self, index: int, params: dict[str, Any], cfg: dict[str, Any]) -> Config:
-        config = self.base_config
+    def _config_for(self, index: int, params: dict[str, Any], cfg: dict[str, Any]) -> str:
         defaults = self.exp.config_defaults(params)
+        text = fragment(cfg) if cfg else ""
+        cached = self._configs.get((defaults, text))
+        if cached is not None:
+            return cached
+        config = self.base_config
         try:
             if defaults:
                 config = config.merged(defaults)
             if cfg:
-                config = config.merged(fragment(cfg))
+                config = config.merged(text)
         except ValueError as e:
             shown = ", ".join(f"{k} = {_show(v)}" for k, v in cfg.items())
             raise SpecError(f"run {index} ({shown}): {e}") from None
-        return config
+        self._configs[(defaults, text)] = config.to_toml()
+        return self._configs[(defaults, text)]
 
     def sample(self, i: int) -> dict[str, Any]:
         """The random values of sample ``i``: each key drawn from its own stream of
