@@ -61,6 +61,7 @@ def step_direct(tmp_path_factory):
     return spec, [sweep.execute(t) for t in spec.tasks()]
 
 
+@pytest.mark.ray
 def test_local_and_ray_give_the_rows_of_a_direct_serial_run(tmp_path, step_direct):
     ray = require("ray")
     spec, direct = step_direct
@@ -133,7 +134,7 @@ tip_mass_kg = [0.0, -1.0]
 metric = "final_error_m"
 """,
     )
-    s = sweep.run(path, tmp_path / "out", workers=1, progress=False)
+    s = sweep.run(path, tmp_path / "out", workers=1, progress=False, plots=False)
     assert s["complete"] and s["finished"] == 4
     rows = {(r["controller.kp"], r["tip_mass_kg"]): r for r in read_table(tmp_path / "out")}
     assert rows[(0.8, 0.0)]["status"] == "ok" and rows[(0.8, 0.0)]["error"] is None
@@ -301,7 +302,7 @@ def test_cli_runs_a_sweep_and_writes_plots_and_the_best_fragment(tmp_path):
     spec = write(
         tmp_path,
         'experiment = "noop"\n[grid]\nx = [1.0, 2.0]\n"controller.kp" = [0.5, 0.9]\n'
-        '[objective]\nmetric = "x"\ngoal = "max"\n',
+        '[objective]\nmetric = "x"\ngoal = "max"\n[plot]\nmetrics = ["x"]\n',
     )
     out = tmp_path / "out"
     r = subprocess.run(

@@ -160,8 +160,11 @@ def describe(summary: dict[str, Any], out: Path) -> str:
             if s["resumed_from_directory"]
             else ""
         )
-        + ": "
-        + ", ".join(f"{n} {k}" for k, n in sorted(s["status"].items())),
+        + (
+            ": " + ", ".join(f"{n} {k}" for k, n in sorted(s["status"].items()))
+            if s["status"]
+            else ""
+        )
     ]
     if inv["runs"] and inv["runs_per_minute"]:
         lines.append(
