@@ -4,7 +4,8 @@
   value of the key and the spread of the other keys at it (interquartile band, min–max band).
 * ``map.png``: the heatmap keys (``[plot] heatmap``, or the first two varied keys) as x and y,
   one panel per metric, each cell the median over the other keys; a cell with a failed run is
-  marked with its count of failures (e.g. ``2×``).
+  marked with its count of failures (e.g. ``2×``). Not drawn when an axis has more than
+  :data:`MAX_CELLS` distinct values (a random key).
 """
 
 from __future__ import annotations
@@ -51,9 +52,15 @@ def plot_all(out: Path, spec: Spec, rows: list[Row], metrics: list[str]) -> list
         for m in metrics:
             written.append(_line(out, spec, rows, key, m))
     keys = spec.heatmap or (spec.varied[:2] if len(spec.varied) >= 2 else None)
-    if keys is not None:
+    if keys is not None and all(
+        len({json.dumps(r["params"].get(k)) for r in rows}) <= MAX_CELLS for k in keys
+    ):
         written.append(_map(out, rows, keys[0], keys[1], metrics))
     return written
+
+
+#: A heatmap axis with more distinct values than this (a random key) is not drawn.
+MAX_CELLS = 60
 
 
 def _line(out: Path, spec: Spec, rows: list[Row], key: str, metric: str) -> Path:
@@ -141,14 +148,13 @@ def _map(out: Path, rows: list[Row], kx: str, ky: str, metrics: list[str]) -> Pa
     for ax, m in zip(axes[0], metrics, strict=True):
         grid = np.full((len(ys), len(xs)), math.nan)
         fails = np.zeros((len(ys), len(xs)), dtype=int)
+        cells: dict[tuple[str, str], list[Row]] = {}
+        for r in rows:
+            key = (json.dumps(r["params"].get(kx)), json.dumps(r["params"].get(ky)))
+            cells.setdefault(key, []).append(r)
         for j, yv in enumerate(ys):
             for i, xv in enumerate(xs):
-                cell = [
-                    r
-                    for r in rows
-                    if json.dumps(r["params"].get(kx)) == xv
-                    and json.dumps(r["params"].get(ky)) == yv
-                ]
+                cell = cells.get((xv, yv), [])
                 fails[j, i] = sum(r["status"] != "ok" for r in cell)
                 v = _metric_values(cell, m)
                 v = v[np.isfinite(v)]
