@@ -200,7 +200,7 @@ class Spec:
                 config = config.merged(text)
         except ValueError as e:
             shown = ", ".join(f"{k} = {_show(v)}" for k, v in cfg.items())
-            raise SpecError(f"run {index} ({shown}): {e}") from None
+            raise SpecError(f"run {index} ({shown}): {_core_message(e)}") from None
         self._configs[(defaults, text)] = config.to_toml()
         return self._configs[(defaults, text)]
 
@@ -261,6 +261,17 @@ def toml_value(v: Any) -> str:
     if isinstance(v, list | tuple):
         return "[" + ", ".join(toml_value(x) for x in v) + "]"
     raise TypeError(f"cannot write {type(v).__name__} {v!r} as TOML")
+
+
+def _core_message(e: Exception) -> str:
+    """The core's configuration error without the excerpt of its merged TOML text (whose line
+    numbers are not the spec's): ``config: unknown field `kpp`, expected one of ...``."""
+    text = str(e)
+    if "TOML parse error" not in text:
+        return text
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("|")]
+    head = text.split(":", 1)[0] if text.startswith("config:") else ""
+    return (f"{head}: " if head else "") + lines[-1].strip()
 
 
 def _show(v: Any) -> str:
@@ -373,7 +384,9 @@ def parse(text: str, base_dir: Path | None = None, source: str = "<spec>") -> Sp
         try:
             base.merged(fragment({k: first}))
         except (ValueError, TypeError) as e:
-            raise SpecError(f"{source}: [{seen[k]}] configuration key {k!r}: {e}") from None
+            raise SpecError(
+                f"{source}: [{seen[k]}] configuration key {k!r}: {_core_message(e)}"
+            ) from None
 
     obj = _table(raw, "objective", source)
     bad = sorted(set(obj) - {"metric", "goal"})
