@@ -1,6 +1,6 @@
 """`puj sweep`: the same rows on both engines, failures recorded, resume, Ctrl-C, validation.
 
-The sweeps here are small (≤ 8 runs of the quick closed-loop step or of the no-op run); the Ray
+The sweeps here are small (≤ 12 runs of the quick closed-loop step or of the no-op run); the Ray
 instance is local, 2 CPUs, started by the one test that needs it and shut down after it.
 """
 
@@ -19,6 +19,7 @@ import pytest
 import puj
 from puj import sweep
 from puj.io import Runner, SimulatedRig
+from puj.sweep.experiments import STEP_METRICS
 from puj.sweep.results import read_table
 
 from conftest import ROOT, require
@@ -29,7 +30,7 @@ seed = 31
 quick = true
 [grid]
 "controller.kp" = [0.6, 1.0]
-tip_mass_kg = [0.0, 0.5]
+tip_mass_kg = [0.0, 0.5, -1.0]  # -1: the rig refuses it, a run that raises
 [random]
 samples = 2
 noise_m = { log_uniform = [1e-4, 5e-4] }
@@ -65,11 +66,12 @@ def step_direct(tmp_path_factory):
 def test_local_and_ray_give_the_rows_of_a_direct_serial_run(tmp_path, step_direct):
     ray = require("ray")
     spec, direct = step_direct
-    assert len(direct) == 8 and all(r["status"] == "ok" for r in direct)
-    assert len({r["seed"] for r in direct}) == 8  # every run its own seed
+    assert len(direct) == 12
+    assert [r["status"] for r in direct].count("ok") == 8
+    assert len({r["seed"] for r in direct}) == 12  # every run its own seed
     path = write(tmp_path, STEP_SPEC)
     local = sweep.run(path, tmp_path / "local", workers=2, progress=False, plots=False)
-    assert local["complete"] and local["status"] == {"ok": 8}
+    assert local["complete"] and local["status"] == {"ok": 8, "error": 4}
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
     try:
         on_ray = sweep.run(path, tmp_path / "ray", engine="ray", progress=False, plots=False)
@@ -86,18 +88,20 @@ def test_local_and_ray_give_the_rows_of_a_direct_serial_run(tmp_path, step_direc
             "status": r["status"],
             "error": r["error"],
             **r["params"],
-            **r["metrics"],
+            **{m: r["metrics"].get(m) for m in STEP_METRICS},
         }
         for r in direct
     ]
     assert exact(a) == exact(flat)
     # The noise differs between runs, so equal rows are not equal by accident.
-    assert len({r["final_error_m"] for r in a}) == 8
+    assert len({r["final_error_m"] for r in a if r["status"] == "ok"}) == 8
 
 
 def test_step_measures_what_the_runner_does_on_the_simulated_rig(step_direct):
     spec, direct = step_direct
-    task, row = spec.tasks()[5], direct[5]
+    k = next(i for i, r in enumerate(direct) if r["params"]["tip_mass_kg"] == 0.5)
+    task, row = spec.tasks()[k], direct[k]
+    assert row["status"] == "ok"
     p = task.experiment_params
     cfg = puj.Config.paper_arm().merged(
         f"[controller]\nkp = {task.params['controller.kp']!r}\n"
