@@ -8,6 +8,8 @@
 //! * [`device`]: the [`Source`], [`Sink`] and [`Clock`] traits, a dummy of each, and
 //!   [`Shared`] (one device behind several roles, e.g. the simulated rig);
 //! * [`clock`]: the process-wide monotonic time base and the wall and manual clocks;
+//! * `emulate` (features `natnet` and `modbus`): the emulated arm, a simulated rig in real time
+//!   behind a NatNet server and a Modbus TCP server;
 //! * [`record`]: the MCAP recording of a run ([`record::Recorder`]) and its reader
 //!   ([`record::Recording`]).
 //!
@@ -17,6 +19,8 @@
 
 pub mod clock;
 pub mod device;
+#[cfg(all(feature = "natnet", feature = "modbus"))]
+pub mod emulate;
 pub mod error;
 pub mod measurement;
 #[cfg(feature = "natnet")]

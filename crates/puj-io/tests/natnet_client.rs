@@ -1,9 +1,9 @@
-//! The NatNet client and source over real sockets on 127.0.0.1, against a server made of our
-//! encoder (unicast, and multicast on `lo`), and the source's frame mapping against a feed
-//! double. Every server here stops within a few seconds.
+//! The NatNet client and source over real sockets on 127.0.0.1, against the library's server
+//! ([`NatNetServer`], made of our encoder; unicast, and multicast on `lo`), and the source's
+//! frame mapping against a feed double. Every server here stops within a few seconds.
 #![cfg(feature = "natnet")]
 
-use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
+use std::net::{Ipv4Addr, UdpSocket};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
@@ -59,9 +59,9 @@ fn frame(n: i32) -> FrameOfData {
     }
 }
 
-/// A NatNet 4.1 server on 127.0.0.1 from our encoder: answers CONNECT and REQUEST_MODELDEF,
-/// streams a frame every 2 ms to its unicast subscribers (those that sent KEEPALIVE) or to
-/// the multicast group, for at most `for_s`.
+/// The library's NatNet 4.1 server on 127.0.0.1, with a thread that streams `frame(n)` every
+/// 2 ms to its unicast subscribers (those that sent KEEPALIVE) or to the multicast group, for
+/// at most `for_s`.
 struct TestServer {
     command_port: u16,
     data_port: u16,
@@ -71,67 +71,30 @@ struct TestServer {
 
 impl TestServer {
     fn start(multicast: bool, for_s: f64) -> Self {
-        let v = Version::V4_1;
-        let cmd = UdpSocket::bind("127.0.0.1:0").unwrap();
-        cmd.set_read_timeout(Some(Duration::from_millis(2)))
-            .unwrap();
-        let command_port = cmd.local_addr().unwrap().port();
-        let data_port = UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        let data = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::DGRAM, None).unwrap();
-        data.set_multicast_if_v4(&Ipv4Addr::LOCALHOST).unwrap();
-        data.bind(&SocketAddr::from((Ipv4Addr::LOCALHOST, 0)).into())
-            .unwrap();
-        let data: UdpSocket = data.into();
+        let server = NatNetServer::start(
+            NatNetServerOptions {
+                version: Version::V4_1,
+                name: "puj test server".into(),
+                app_version: [3, 1, 0, 0],
+                multicast,
+                multicast_group: GROUP,
+                ..NatNetServerOptions::default()
+            },
+            &model_defs(),
+        )
+        .unwrap();
+        let (command_port, data_port) = (server.command_port(), server.data_port());
         let stop = Arc::new(AtomicBool::new(false));
         let stop2 = Arc::clone(&stop);
         let thread = std::thread::spawn(move || {
             let started = Instant::now();
-            let mut subscribers: Vec<SocketAddr> = Vec::new();
-            let mut buf = [0u8; 2048];
             let mut n = 0;
             while !stop2.load(Ordering::Relaxed) && started.elapsed().as_secs_f64() < for_s {
-                if let Ok((len, from)) = cmd.recv_from(&mut buf) {
-                    let reply = match decode(&buf[..len], v) {
-                        Ok(Message::Connect(_)) => Some(Message::ServerInfo(ServerInfo {
-                            sender: SenderInfo {
-                                name: "puj test server".into(),
-                                app_version: [3, 1, 0, 0],
-                                natnet_version: v,
-                            },
-                            connection: Some(ConnectionInfo {
-                                clock_frequency_hz: 10_000_000,
-                                data_port,
-                                multicast,
-                                multicast_group: GROUP.octets(),
-                            }),
-                        })),
-                        Ok(Message::RequestModelDef) => Some(Message::ModelDefs(model_defs())),
-                        Ok(Message::KeepAlive) => {
-                            if !subscribers.contains(&from) {
-                                subscribers.push(from);
-                            }
-                            None
-                        }
-                        _ => None,
-                    };
-                    if let Some(r) = reply {
-                        cmd.send_to(&encode(&r, v).unwrap(), from).unwrap();
-                    }
-                }
                 n += 1;
-                let p = encode(&Message::FrameOfData(Box::new(frame(n))), v).unwrap();
-                if multicast {
-                    let _ = data.send_to(&p, (GROUP, data_port));
-                } else {
-                    for s in &subscribers {
-                        let _ = cmd.send_to(&p, s);
-                    }
-                }
+                server.send_frame(&frame(n)).unwrap();
+                std::thread::sleep(Duration::from_millis(2));
             }
+            server.stop();
         });
         Self {
             command_port,

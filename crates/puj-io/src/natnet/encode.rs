@@ -195,6 +195,22 @@ pub fn encode_into(message: &Message, version: Version, out: &mut Vec<u8>) -> Re
     Ok(())
 }
 
+/// Encodes one FRAMEOFDATA packet of `f` into `out` (cleared first), without building a
+/// [`Message`] (no copy of the frame): what a server calls per frame.
+pub fn encode_frame_into(f: &FrameOfData, version: Version, out: &mut Vec<u8>) -> Result<()> {
+    if !version.is_supported() {
+        return Err(EncodeError::UnsupportedVersion { version });
+    }
+    out.clear();
+    out.extend_from_slice(&[0; 4]);
+    frame(&mut Writer { out }, f, version)?;
+    let bytes = out.len() - 4;
+    let n = u16::try_from(bytes).map_err(|_| EncodeError::TooLong { bytes })?;
+    out[0..2].copy_from_slice(&id::FRAMEOFDATA.to_le_bytes());
+    out[2..4].copy_from_slice(&n.to_le_bytes());
+    Ok(())
+}
+
 fn sender_info(w: &mut Writer, s: &SenderInfo) -> Result<()> {
     let name = s.name.as_bytes();
     if name.len() > 255 {

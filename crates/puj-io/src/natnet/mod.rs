@@ -1,6 +1,7 @@
 //! NatNet, the streaming protocol of OptiTrack Motive: a decoder and encoder for NatNet 3.0
-//! through 4.2, the client (command-port handshake, unicast and multicast data) and
-//! [`NatNetSource`], which maps rigid bodies to the arm's segment-end frames.
+//! through 4.2, the client (command-port handshake, unicast and multicast data),
+//! [`NatNetSource`], which maps rigid bodies to the arm's segment-end frames, and
+//! [`NatNetServer`], the server side (the emulated arm's motion capture, the tests' peer).
 //!
 //! The protocol, its versions and the choices made here are described in `docs/natnet.md`.
 
@@ -8,12 +9,14 @@ pub mod client;
 pub mod decode;
 pub mod encode;
 pub mod message;
+pub mod server;
 pub mod source;
 
 pub use client::{NatNetClient, NatNetClientConfig, ReceivedFrame};
 pub use decode::{DecodeError, decode, decode_frame_into, message_id};
-pub use encode::{EncodeError, encode, encode_into};
+pub use encode::{EncodeError, encode, encode_frame_into, encode_into};
 pub use message::*;
+pub use server::{NatNetServer, NatNetServerOptions, ServerStats};
 pub use source::{NatNetSource, SourceBody};
 
 /// Default command port of a NatNet server.

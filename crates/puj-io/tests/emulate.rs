@@ -1,0 +1,234 @@
+//! The emulated arm over loopback sockets, through the library's own NatNet client and Modbus
+//! sink (the drivers `puj run` uses): the bodies and the registration round trip, the valve
+//! registers drive the simulated chambers, an untracked body and a paused stream reach the
+//! source as invalid and stale, and a stopped emulator is a typed error naming the device.
+#![cfg(all(feature = "natnet", feature = "modbus"))]
+
+use std::time::{Duration, Instant};
+
+use puj_core::Config;
+use puj_core::config::mocap::BodyRef;
+use puj_io::emulate::{Emulator, EmulatorOptions};
+use puj_io::natnet::{NatNetClient, NatNetClientConfig, NatNetSource, Version};
+use puj_io::{Error, Measurement, Sink, Source};
+use puj_sim::RigOptions;
+
+/// The paper arm behind NatNet unicast and Modbus on 127.0.0.1, with a mocap world that is
+/// Y-up 1.5 m below the base and a 1 cm pivot offset on the tip body.
+fn config() -> Config {
+    Config::paper_arm()
+        .merged(
+            r#"
+[mocap]
+backend = "natnet"
+multicast = false
+bodies = ["base", "s1", "s2", "s3", "tip"]
+stale_after_s = 0.2
+registration = { translation_m = [0.0, 0.0, 1.5], rotation_xyzw = [-0.70710678118654752, 0.0, 0.0, 0.70710678118654752] }
+offsets = [{}, {}, {}, {}, { translation_m = [0.01, 0.0, 0.0] }]
+
+[valves]
+backend = "modbus_tcp"
+timeout_s = 0.5
+
+[valves.modbus]
+address = "127.0.0.1"
+"#,
+        )
+        .unwrap()
+}
+
+/// `config` pointed at the emulator's ports.
+fn client_config(emu: &Emulator) -> Config {
+    let p = emu.ports();
+    config()
+        .merged(&format!(
+            "[mocap]\ncommand_port = {}\ndata_port = {}\n[valves.modbus]\nport = {}\n",
+            p.command, p.data, p.modbus
+        ))
+        .unwrap()
+}
+
+fn quiet_rig() -> EmulatorOptions {
+    EmulatorOptions {
+        rig: RigOptions {
+            noise_m: 0.0,
+            latency_s: 0.0,
+            ..RigOptions::default()
+        },
+        ..EmulatorOptions::default()
+    }
+}
+
+/// Reads until a measurement arrives (at most 3 s).
+fn next(src: &mut impl Source, m: &mut Measurement) {
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(3) {
+        if src.read(m).unwrap() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    panic!("no measurement within 3 s");
+}
+
+#[test]
+fn client_sees_the_named_bodies_and_the_source_recovers_the_rigs_frames() {
+    let emu = Emulator::start(&config(), quiet_rig()).unwrap();
+    let p = emu.ports();
+    let client = NatNetClient::connect(&NatNetClientConfig {
+        command_port: p.command,
+        multicast: false,
+        ..NatNetClientConfig::default()
+    })
+    .unwrap();
+    assert_eq!(client.version(), Version::V4_1);
+    assert_eq!(client.server_info().sender.name, "puj emulated arm");
+    let names: Vec<&str> = client
+        .model_defs()
+        .rigid_bodies()
+        .map(|b| b.name.as_str())
+        .collect();
+    assert_eq!(names, ["base", "s1", "s2", "s3", "tip"]);
+    drop(client);
+
+    let cfg = client_config(&emu);
+    let mut src = NatNetSource::from_config(&cfg.mocap).unwrap();
+    let mut m = Measurement::empty(5);
+    // The arm hangs at rest: the frames the source maps back (registration and offset
+    // undone) are the rig's true frames, to f32 precision on a 1.5 m lever.
+    for _ in 0..5 {
+        next(&mut src, &mut m);
+        assert!(m.all_valid());
+        let truth = emu.true_frames();
+        for (i, (a, b)) in m.frames.iter().zip(&truth).enumerate() {
+            let d = (a.translation.vector - b.translation.vector).norm();
+            let r = (a.rotation.matrix() - b.rotation.matrix()).norm();
+            assert!(d < 2e-6 && r < 2e-6, "frame {i}: {d} m, {r}");
+        }
+        // The tip hangs 0.6 m below the base along +z of the base frame.
+        let tip = m.frames[4].translation.vector;
+        assert!((tip.z - 0.6).abs() < 0.01 && tip.xy().norm() < 1e-3, "{tip}");
+    }
+    // Device stamps are the capture times on the rig's clock, increasing.
+    let first = m.device_stamp_s.unwrap();
+    next(&mut src, &mut m);
+    assert!(m.device_stamp_s.unwrap() > first);
+}
+
+#[test]
+fn modbus_registers_drive_the_simulated_valves() {
+    let emu = Emulator::start(&config(), quiet_rig()).unwrap();
+    let cfg = client_config(&emu);
+    let mut sink = puj_io::valves::open(&cfg).unwrap();
+    // Segment 1, chamber 1 and 3 at 1 bar: the default map puts (s, c) on channel 4 s + c,
+    // the default scaling is mbar.
+    let mut p = vec![[0.0; 4]; 4];
+    p[0] = [1.0e5, 0.0, 0.6e5, 0.0];
+    sink.write(&p).unwrap();
+    let regs = emu.registers();
+    assert_eq!(&regs[..4], &[1000, 0, 600, 0]);
+    assert!(regs[4..].iter().all(|&r| r == 0));
+    assert_eq!(emu.commanded_from_registers(), p);
+    let t0 = Instant::now();
+    let before = emu.true_frames()[4].translation.vector;
+    // The rig takes the command within a tick, its valves follow with their 50 ms lag.
+    while t0.elapsed() < Duration::from_secs(3) && emu.actual()[0][0] < 0.99e5 {
+        sink.write(&p).unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert_eq!(emu.commanded(), p);
+    let a = emu.actual();
+    assert!((a[0][0] - 1.0e5).abs() < 1e3 && (a[0][2] - 0.6e5).abs() < 1e3, "{a:?}");
+    // The read-back registers carry the lagged pressures; the sink reports them.
+    sink.write(&p).unwrap();
+    let back = sink.actual().unwrap();
+    assert!((back[0][0] - a[0][0]).abs() < 2e3, "{back:?} vs {a:?}");
+    assert!(emu.true_frames()[4].translation.vector != before, "the arm moved");
+    sink.vent().unwrap();
+    assert!(emu.registers().iter().all(|&r| r == 0));
+    let s = emu.stats();
+    assert!(s.ticks > 0 && s.modbus_writes >= 3 && s.error.is_none(), "{s:?}");
+}
+
+#[test]
+fn untracked_body_is_invalid_and_a_paused_stream_goes_stale() {
+    let emu = Emulator::start(&config(), quiet_rig()).unwrap();
+    let cfg = client_config(&emu);
+    let mut src = NatNetSource::from_config(&cfg.mocap).unwrap();
+    let mut m = Measurement::empty(5);
+    next(&mut src, &mut m);
+    assert!(m.all_valid());
+    emu.set_tracked(2, false).unwrap();
+    let t0 = Instant::now();
+    while m.valid[2] && t0.elapsed() < Duration::from_secs(3) {
+        next(&mut src, &mut m);
+    }
+    assert_eq!(m.valid, [true, true, false, true, true]);
+    assert_eq!(m.frames[2], puj_core::Pose::identity(), "not the last pose");
+    assert!(emu.set_tracked(5, false).is_err());
+    emu.set_streaming(false);
+    // Frames stop: nothing new, then the source's stale deadline is a timeout naming it.
+    let t0 = Instant::now();
+    let e = loop {
+        match src.read(&mut m) {
+            Ok(_) if t0.elapsed() < Duration::from_secs(3) => {
+                std::thread::sleep(Duration::from_millis(5))
+            }
+            Ok(_) => panic!("never went stale"),
+            Err(e) => break e,
+        }
+    };
+    let name = format!("natnet 127.0.0.1:{}", emu.ports().command);
+    assert!(
+        matches!(&e, Error::Timeout { device, timeout_s } if *device == name && *timeout_s == 0.2),
+        "{e:?}"
+    );
+}
+
+#[test]
+fn stopped_emulator_is_a_typed_error_naming_the_device() {
+    let emu = Emulator::start(&config(), quiet_rig()).unwrap();
+    let cfg = client_config(&emu);
+    let port = emu.ports().modbus;
+    let mut sink = puj_io::valves::open(&cfg).unwrap();
+    sink.write(&[[0.5e5; 4]; 4]).unwrap();
+    emu.stop();
+    let e = sink.write(&[[0.5e5; 4]; 4]).unwrap_err();
+    assert!(
+        matches!(&e, Error::Disconnected { device, .. } | Error::Timeout { device, .. }
+            if *device == format!("modbus 127.0.0.1:{port}")),
+        "{e:?}"
+    );
+    assert!(sink.vent().is_err(), "nobody to vent to");
+}
+
+#[test]
+fn ports_in_use_and_bad_options_are_errors() {
+    let a = Emulator::start(&config(), quiet_rig()).unwrap();
+    let e = Emulator::start(
+        &config(),
+        EmulatorOptions {
+            modbus_port: a.ports().modbus,
+            ..quiet_rig()
+        },
+    )
+    .unwrap_err();
+    assert!(
+        e.to_string()
+            .contains(&format!("127.0.0.1:{}", a.ports().modbus)),
+        "{e}"
+    );
+    let e = Emulator::start(
+        &config(),
+        EmulatorOptions {
+            mocap_rate_hz: 0.0,
+            ..quiet_rig()
+        },
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("mocap_rate_hz"), "{e}");
+    let mut c = config();
+    c.mocap.bodies.push(BodyRef::Id(9));
+    assert!(Emulator::start(&c, quiet_rig()).is_err());
+}
