@@ -3,11 +3,16 @@
 puj demo                                   the main job: star tracking on the simulated arm
 puj experiment NAME --out DIR [--quick]    one of the paper's studies (see --help)
 puj calibrate [--out FILE]                 fit the stiffness K on the (simulated) arm
-puj run --sim (--target X,Y,Z | --trajectory F.csv) [--duration S] [--record F.mcap]
-                                           the closed loop (simulated arm, or the drivers)
+puj run [--sim] [--config F] (--target X,Y,Z | --trajectory F.csv) [--duration S]
+        [--record F.mcap]                  the closed loop (--sim: simulated arm; else the
+                                           drivers of [mocap] and [valves])
 puj replay F.mcap [--check]                re-run a recording; --check: exit 1 unless exact
 puj plot F.mcap --out DIR                  tip vs target, pressures, safety states (PNG)
 puj valves set|vent|sweep [--config F]     bring-up of the valves of [valves] (see --help)
+puj mocap check [--config F] [--duration S]
+                                           bring-up of the motion capture of [mocap]
+puj emulate [--config F] [--natnet-port P] [--command-port P] [--modbus-port P] [--duration S]
+                                           the simulated arm behind NatNet and Modbus TCP
 """
 
 from __future__ import annotations
@@ -64,6 +69,7 @@ def _run(args: argparse.Namespace) -> int:
     duration = args.duration
     if duration is None:
         duration = trajectory.duration_s if trajectory is not None else 8.0
+    valves: dict[str, object] = {}
     report = runs.run(
         config,
         sim=args.sim,
@@ -71,8 +77,9 @@ def _run(args: argparse.Namespace) -> int:
         trajectory=trajectory,
         duration_s=duration,
         record=args.record,
+        valves_status=valves,
     )
-    print(runs.summary(report, args.record))
+    print(runs.summary(report, args.record, valves))
     return runs.exit_code(report)
 
 
@@ -140,9 +147,11 @@ def parser() -> argparse.ArgumentParser:
     pl.add_argument("recording", type=Path)
     pl.add_argument("--out", type=Path, required=True, help="output directory")
     pl.set_defaults(func=_plot)
-    from . import valves_cli
+    from . import emulate_cli, mocap_check, valves_cli
 
     valves_cli.add_parser(sub, CONFIG_HELP)
+    emulate_cli.add_parser(sub, CONFIG_HELP)
+    mocap_check.add_parser(sub, CONFIG_HELP)
     return p
 
 

@@ -6,10 +6,17 @@
   latency) and valves (first-order lag) on simulated time — source, sink and clock at once;
 * :class:`Runner`: read → check → update → limit → write → record at the controller's rate,
   with the safety supervisor (``[safety]``) between the controller and the sink;
-* :class:`Trajectory`: a CSV reference ``t,x,y,z[,qx,qy,qz,qw]``.
+* :class:`Trajectory`: a CSV reference ``t,x,y,z[,qx,qy,qz,qw]``;
+* :class:`NatNetSource`: the segment-end frames from the NatNet server of ``[mocap]`` (Rust);
+  ``read()`` and ``info()`` (server, version, bodies, latency);
+* :class:`Valves`: the valve driver of ``[valves]`` (Rust; ``puj.drivers.valves.open``);
+* :class:`Emulator`: the simulated arm in real time behind a NatNet and a Modbus TCP server on
+  127.0.0.1 (``puj emulate``, ``docs/emulate.md``).
 
 Any object with ``read() -> Measurement | None`` is a source, any with ``write(pressures)`` and
-``vent()`` a sink, any with ``now()`` and ``wait_until(t)`` a clock. See ``docs/architecture.md``.
+``vent()`` a sink, any with ``now()`` and ``wait_until(t)`` a clock. The rig, ``NatNetSource``
+and ``Valves`` are native: the runner uses them without calling Python. See
+``docs/architecture.md``.
 """
 
 from __future__ import annotations
@@ -19,17 +26,29 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ._core import Measurement, Runner, RunReport, SimulatedRig, Trajectory
+from ._core import (
+    Emulator,
+    Measurement,
+    NatNetSource,
+    Runner,
+    RunReport,
+    SimulatedRig,
+    Trajectory,
+    Valves,
+)
 
 __all__ = [
     "Clock",
+    "Emulator",
     "Measurement",
+    "NatNetSource",
     "RunReport",
     "Runner",
     "SimulatedRig",
     "Sink",
     "Source",
     "Trajectory",
+    "Valves",
 ]
 
 

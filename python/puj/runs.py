@@ -1,7 +1,8 @@
 """Closed-loop runs as the command line makes them: ``puj run``, ``puj replay``, ``puj plot``.
 
 A run is the shared Rust loop (:mod:`puj.io`) on the simulated rig (``--sim``) or on the
-configured drivers, towards a fixed target or a CSV trajectory, optionally recorded to MCAP.
+configured drivers (``[mocap]``, ``[valves]``; e.g. ``configs/emulated.toml`` against
+``puj emulate``), towards a fixed target or a CSV trajectory, optionally recorded to MCAP.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ._core import Config, TaskSpaceController
+from ._core import Config, TaskSpaceController, Valves
 from .io import Runner, RunReport, SimulatedRig, Trajectory
 
 STATES = ("run", "hold", "stopped", "fault")
@@ -67,18 +68,57 @@ def run(
     duration_s: float,
     record: Path | None = None,
     progress: bool = True,
+    valves_status: dict[str, Any] | None = None,
 ) -> RunReport:
-    """One run of the loop; the summary is printed by :func:`summary`."""
-    if not sim:
-        raise ValueError(
-            "puj run without --sim needs motion-capture and valve drivers ([mocap], [valves]); "
-            "use --sim for the simulated arm"
-        )
+    """One run of the loop; the summary is printed by :func:`summary`.
+
+    ``sim``: on the simulated rig (simulated time). Otherwise on the drivers of the config:
+    ``[mocap]`` (``puj.drivers.sources.open``: NatNet natively) and ``[valves]``
+    (``puj.io.Valves``, native) on the wall clock — no Python inside the loop. The valves are
+    vented and released on every way out; ``valves_status`` (if given) receives
+    ``vent_attempts`` and ``last_vent_error`` for :func:`summary`.
+    """
     reference: Any = trajectory if trajectory is not None else target
     if reference is None:
         raise ValueError("give --target X,Y,Z or --trajectory F.csv")
-    rig = sim_rig(config)
-    runner = Runner(config, rig, rig, record=record)
+    if sim:
+        rig = sim_rig(config)
+        return _run(Runner(config, rig, rig, record=record), config, reference, duration_s, progress)
+    source, valves = open_devices(config)
+    try:
+        report = _run(
+            Runner(config, source, valves, record=record), config, reference, duration_s, progress
+        )
+    finally:
+        try:
+            valves.close()  # vents (again) and releases the device
+        except (OSError, RuntimeError):
+            pass  # counted: last_vent_error below
+        if valves_status is not None:
+            valves_status["vent_attempts"] = valves.vent_attempts
+            valves_status["last_vent_error"] = valves.last_vent_error
+    return report
+
+
+def open_devices(config: Config) -> tuple[Any, Valves]:
+    """The motion capture and valves of ``config`` for ``puj run`` without ``--sim``."""
+    from .drivers import sources
+
+    missing = [s for s in ("mocap", "valves") if sources.backend(config, s) == "none"]
+    if missing:
+        raise ValueError(
+            "puj run without --sim needs motion-capture and valve drivers: "
+            + ", ".join(f'[{s}] backend is "none"' for s in missing)
+            + " in the config; use --sim for the simulated arm, or configs/emulated.toml "
+            "against `puj emulate`"
+        )
+    source = sources.open(config)
+    return source, Valves.open(config)
+
+
+def _run(
+    runner: Runner, config: Config, reference: Any, duration_s: float, progress: bool
+) -> RunReport:
     bar = None
     if progress and sys.stderr.isatty():
         from tqdm import tqdm
@@ -93,15 +133,18 @@ def run(
 
     try:
         with sigterm_as_interrupt():
-            report = runner.run(reference, duration_s, progress=tick)
+            # No progress callback without a bar: nothing in the loop calls Python.
+            report = runner.run(reference, duration_s, progress=tick if bar is not None else None)
     finally:
         if bar is not None:
             bar.close()
     return report
 
 
-def summary(report: RunReport, record: Path | None = None) -> str:
-    """A one-screen summary of a run."""
+def summary(
+    report: RunReport, record: Path | None = None, valves_status: dict[str, Any] | None = None
+) -> str:
+    """A one-screen summary of a run (``valves_status``: see :func:`run`)."""
     lines = [
         f"ticks {report.ticks}, overruns {report.overruns}, "
         f"max lateness {report.max_lateness_s * 1e3:.2f} ms",
@@ -119,8 +162,15 @@ def summary(report: RunReport, record: Path | None = None) -> str:
         lines.append(f"  t={e['time_s']:.3f} s  {e['from']} → {e['to']}: {e['cause']}")
     if report.interrupted:
         lines.append("interrupted: the valves were vented")
+    last = (valves_status or {}).get("last_vent_error")
     if report.fault:
-        lines.append(f"FAULT: {report.fault} (the valves were vented)")
+        vented = "venting was attempted" if last else "the valves were vented"
+        lines.append(f"FAULT: {report.fault} ({vented})")
+    if valves_status:
+        lines.append(
+            f"valves: {valves_status['vent_attempts']} vent attempts"
+            + (f"; the last failed: {last}" if last else "; the last succeeded")
+        )
     if record is not None:
         lines.append(f"recorded to {record}")
     return "\n".join(lines)

@@ -518,7 +518,8 @@ fn run(
         let sim_now = s.rig.time();
         let Shared { rig, tracked, .. } = &mut *s;
         let capture = rig.latest();
-        frame_number = frame_number.wrapping_add(1);
+        // Frame numbers count slots, like a camera's: a skipped slot is a gap.
+        frame_number = frame_number.wrapping_add(1 + skipped as i32);
         frame.frame_number = frame_number;
         for (i, b) in frame.rigid_bodies.iter_mut().enumerate() {
             b.id = plan.ids[i];

@@ -10,7 +10,7 @@ use puj_core::Config;
 use puj_core::config::mocap::BodyRef;
 use puj_io::emulate::{Emulator, EmulatorOptions};
 use puj_io::natnet::{NatNetClient, NatNetClientConfig, NatNetSource, Version};
-use puj_io::{Error, Measurement, Sink, Source};
+use puj_io::{Error, Measurement, Source};
 use puj_sim::RigOptions;
 
 /// The paper arm behind NatNet unicast and Modbus on 127.0.0.1, with a mocap world that is

@@ -1,7 +1,8 @@
 //! `puj.io`: the shared Rust loop from Python — `Measurement`, `SimulatedRig`, `Trajectory`,
 //! `Runner` and its `RunReport`. Python objects with `read()` / `write()` / `vent()` (and
 //! `now()` / `wait_until()`) work as devices: the runner calls back into Python for them and
-//! holds the GIL only for those calls; native devices (the rig) run without Python.
+//! holds the GIL only for those calls; native devices (the rig, `NatNetSource`, `Valves`) run
+//! without Python.
 
 use std::path::PathBuf;
 use std::sync::Mutex;
@@ -77,6 +78,13 @@ fn frames_array<'py>(py: Python<'py>, f: &[Pose]) -> PyResult<Bound<'py, PyArray
 #[pyclass(name = "Measurement", module = "puj._core", frozen)]
 pub struct PyMeasurement {
     inner: Measurement,
+}
+
+impl PyMeasurement {
+    /// Wraps a measurement a native source produced.
+    pub(crate) fn from_inner(inner: Measurement) -> Self {
+        Self { inner }
+    }
 }
 
 #[pymethods]
@@ -566,6 +574,31 @@ fn device(obj: &Bound<'_, PyAny>) -> Device {
     }
 }
 
+/// A source the loop reads without Python: the rig, or the NatNet source.
+fn native_source(obj: &Bound<'_, PyAny>) -> Option<Box<dyn Source + Send>> {
+    if let Ok(r) = obj.cast::<PySimulatedRig>() {
+        return Some(Box::new(r.get().rig.clone()));
+    }
+    if let Ok(s) = obj.cast::<crate::natnet::PyNatNetSource>() {
+        return Some(Box::new(s.get().source.clone()));
+    }
+    None
+}
+
+/// A sink the loop writes without Python: the rig, or valves opened from `[valves]` (also
+/// behind the `puj.drivers.valves.Valves` facade, whose `_inner` they are).
+fn native_sink(obj: &Bound<'_, PyAny>) -> Option<Box<dyn Sink + Send>> {
+    if let Ok(r) = obj.cast::<PySimulatedRig>() {
+        return Some(Box::new(r.get().rig.clone()));
+    }
+    let valves = |o: &Bound<'_, PyAny>| {
+        o.cast::<crate::valves::PyValves>()
+            .ok()
+            .map(|v| Box::new(v.get().handle()) as Box<dyn Sink + Send>)
+    };
+    valves(obj).or_else(|| obj.getattr("_inner").ok().and_then(|i| valves(&i)))
+}
+
 /// The loop: read → check → update → limit → write → record at the controller's rate, with the
 /// safety supervisor between the controller and the sink (see `docs/architecture.md`).
 #[pyclass(name = "Runner", module = "puj._core")]
@@ -662,14 +695,10 @@ impl PyRunner {
             } else {
                 Box::new(read_target(reference)?)
             };
-        let mut source: Box<dyn Source + Send> = match device(self.source.bind(py)) {
-            Device::Rig(r) => Box::new(r),
-            Device::Py(o) => Box::new(PySource(o)),
-        };
-        let mut sink: Box<dyn Sink + Send> = match device(self.sink.bind(py)) {
-            Device::Rig(r) => Box::new(r),
-            Device::Py(o) => Box::new(PySink(o)),
-        };
+        let mut source: Box<dyn Source + Send> = native_source(self.source.bind(py))
+            .unwrap_or_else(|| Box::new(PySource(self.source.clone_ref(py))));
+        let mut sink: Box<dyn Sink + Send> = native_sink(self.sink.bind(py))
+            .unwrap_or_else(|| Box::new(PySink(self.sink.clone_ref(py))));
         let mut clock: Box<dyn Clock + Send> = match (&self.clock, device(self.source.bind(py))) {
             (Some(c), _) => match device(c.bind(py)) {
                 Device::Rig(r) => Box::new(r),

@@ -8,6 +8,7 @@ mod arm;
 mod config;
 mod control;
 mod convert;
+mod emulate;
 mod io;
 mod linalg;
 mod natnet;
@@ -38,5 +39,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     record::register(m)?;
     valves::register(m)?;
     natnet::register(m)?;
+    emulate::register(m)?;
     Ok(())
 }

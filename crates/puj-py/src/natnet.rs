@@ -1,13 +1,17 @@
-//! `puj.drivers.natnet.decode`: the Rust NatNet decoder from Python (messages as dicts).
+//! `puj.drivers.natnet.decode`: the Rust NatNet decoder from Python (messages as dicts), and
+//! `puj.io.NatNetSource`, the Rust NatNet source (a native device of the runner).
 
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyConnectionError, PyOSError, PyTimeoutError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList};
 
 use puj_io::natnet::{
-    self, Analog, DataDescription, FrameOfData, LabeledMarker, Message, RigidBody,
+    self, Analog, DataDescription, FrameOfData, LabeledMarker, Message, NatNetSource, RigidBody,
     RigidBodyDescription, SenderInfo, Version,
 };
+use puj_io::{Measurement, Shared, Source};
+
+use crate::io::PyMeasurement;
 
 type D<'py> = Bound<'py, PyDict>;
 
@@ -274,7 +278,117 @@ fn natnet_decode<'py>(
     message(py, &m)
 }
 
+/// A driver error: no answer → `TimeoutError`, lost connection → `ConnectionError`, a bad
+/// packet or argument → `ValueError`, any other device failure → `OSError`.
+pub fn source_err(e: puj_io::Error) -> PyErr {
+    let msg = e.to_string();
+    match e {
+        puj_io::Error::Core(c) => crate::convert::err(c),
+        puj_io::Error::Timeout { .. } => PyTimeoutError::new_err(msg),
+        puj_io::Error::Disconnected { .. } => PyConnectionError::new_err(msg),
+        puj_io::Error::Input { .. }
+        | puj_io::Error::NatNetDecode(_)
+        | puj_io::Error::NatNetEncode(_) => PyValueError::new_err(msg),
+        _ => PyOSError::new_err(msg),
+    }
+}
+
+/// The segment-end frames from a NatNet server (`[mocap]`, `backend = "natnet"`): connects,
+/// resolves `mocap.bodies`, then receives in a Rust thread. A native source of `Runner`: the
+/// loop reads it without Python.
+#[pyclass(name = "NatNetSource", module = "puj._core", frozen)]
+pub struct PyNatNetSource {
+    pub(crate) source: Shared<NatNetSource>,
+    frames: usize,
+}
+
+#[pymethods]
+impl PyNatNetSource {
+    /// Connects to the server of `config` (a `Config` or a TOML path). Errors name the server
+    /// (`TimeoutError` when it does not answer) or the body that it does not have.
+    #[new]
+    fn new(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let c = crate::config::resolve(Some(config), None, None)?;
+        let mocap = c.mocap.clone();
+        let source = py
+            .detach(|| NatNetSource::from_config(&mocap))
+            .map_err(source_err)?;
+        Ok(Self {
+            frames: source.bodies().len(),
+            source: Shared::new(source),
+        })
+    }
+
+    /// The newest measurement since the previous call (frames `(n+1, 4, 4)` in the arm's base
+    /// frame, `valid` per body, `stamp_s` the local monotonic receive time, `device_stamp_s`
+    /// the server's timestamp, `seq` its frame number), or None if nothing new arrived.
+    /// Raises `TimeoutError` once no frame came for `mocap.stale_after_s`.
+    fn read(&self) -> PyResult<Option<PyMeasurement>> {
+        let mut m = Measurement::empty(self.frames);
+        match self.source.lock().read(&mut m).map_err(source_err)? {
+            true => Ok(Some(PyMeasurement::from_inner(m))),
+            false => Ok(None),
+        }
+    }
+
+    /// The server and the stream: `backend`, `device`, `server` (application name),
+    /// `app_version`, `natnet_version` (4-tuples), `multicast`, `bodies` (the configured ones in
+    /// frame order: `name`, `id`), `server_bodies` (every rigid body of the model
+    /// definitions), `frames_received`, `bad_packets`, and `latency_s`: the server's latency of
+    /// the newest frame read (camera mid-exposure → transmit, from its camera stamps) plus
+    /// its time from arrival to now, or None before the first frame.
+    fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let src = self.source.lock();
+        let client = src.feed();
+        let d = PyDict::new(py);
+        let si = client.server_info();
+        let t = |a: [u8; 4]| (a[0], a[1], a[2], a[3]);
+        d.set_item("backend", "natnet")?;
+        d.set_item("device", client.name())?;
+        d.set_item("server", &si.sender.name)?;
+        d.set_item("app_version", t(si.sender.app_version))?;
+        d.set_item("natnet_version", t(client.version().to_bytes()))?;
+        let defs = client.model_defs();
+        let body = |id: i32| -> PyResult<Bound<'py, PyDict>> {
+            let b = PyDict::new(py);
+            b.set_item("name", defs.rigid_bodies().find(|r| r.id == id).map(|r| r.name.clone()))?;
+            b.set_item("id", id)?;
+            Ok(b)
+        };
+        let bodies = PyList::empty(py);
+        for b in src.bodies() {
+            bodies.append(body(b.id)?)?;
+        }
+        d.set_item("bodies", bodies)?;
+        let all = PyList::empty(py);
+        for r in defs.rigid_bodies() {
+            all.append(body(r.id)?)?;
+        }
+        d.set_item("server_bodies", all)?;
+        let conn = si.connection;
+        d.set_item("multicast", conn.is_some_and(|c| c.multicast))?;
+        let (frames, bad, _) = client.stats();
+        d.set_item("frames_received", frames)?;
+        d.set_item("bad_packets", bad)?;
+        let last = src.last_frame();
+        let hz = conn.map_or(0, |c| c.clock_frequency_hz);
+        let latency = (last.received_s > 0.0).then(|| {
+            let f = &last.frame;
+            let server = if hz > 0 && f.transmit >= f.camera_mid_exposure && f.camera_mid_exposure > 0
+            {
+                (f.transmit - f.camera_mid_exposure) as f64 / hz as f64
+            } else {
+                0.0
+            };
+            server + (puj_io::clock::monotonic_s() - last.received_s)
+        });
+        d.set_item("latency_s", latency)?;
+        Ok(d)
+    }
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(natnet_decode, m)?)?;
+    m.add_class::<PyNatNetSource>()?;
     Ok(())
 }

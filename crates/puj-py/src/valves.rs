@@ -1,7 +1,7 @@
 //! `puj._core.Valves` (the valve sink of `[valves]`) and `puj._core.ModbusServer` (the loopback
 //! Modbus TCP server of the emulated arm). Conversion only; every request runs without the GIL.
 
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use numpy::{PyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyConnectionError, PyRuntimeError, PyTimeoutError};
@@ -27,12 +27,39 @@ pub fn io_err(e: puj_io::Error) -> PyErr {
 
 struct Inner {
     sink: Box<dyn Sink + Send>,
+    vents: u64,
+    last_vent_error: Option<String>,
+}
+
+/// The open valve driver as the runner uses it natively (no Python in the loop): every call
+/// locks the one driver; vents are counted and their last failure kept for the report.
+#[derive(Clone)]
+pub struct ValveHandle(Arc<Mutex<Inner>>);
+
+impl ValveHandle {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+impl Sink for ValveHandle {
+    fn write(&mut self, pressures: &[[f64; 4]]) -> puj_io::Result<()> {
+        self.lock().sink.write(pressures)
+    }
+
+    fn vent(&mut self) -> puj_io::Result<()> {
+        let mut g = self.lock();
+        g.vents += 1;
+        let r = g.sink.vent();
+        g.last_vent_error = r.as_ref().err().map(ToString::to_string);
+        r
+    }
 }
 
 /// The valves of a configuration; see `puj.drivers.valves`.
 #[pyclass(name = "Valves", module = "puj._core", frozen)]
 pub struct PyValves {
-    inner: Mutex<Inner>,
+    inner: ValveHandle,
     segments: usize,
     backend: &'static str,
     limit_pa: f64,
@@ -40,7 +67,12 @@ pub struct PyValves {
 
 impl PyValves {
     fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
-        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+        self.inner.lock()
+    }
+
+    /// The driver as a native sink of the runner.
+    pub fn handle(&self) -> ValveHandle {
+        self.inner.clone()
     }
 }
 
@@ -52,7 +84,11 @@ impl PyValves {
         let c = config.inner.clone();
         let sink = py.detach(|| puj_io::valves::open(&c)).map_err(io_err)?;
         Ok(Self {
-            inner: Mutex::new(Inner { sink }),
+            inner: ValveHandle(Arc::new(Mutex::new(Inner {
+                sink,
+                vents: 0,
+                last_vent_error: None,
+            }))),
             segments: c.arm.segments,
             backend: c.valves.backend.name(),
             limit_pa: c
@@ -98,7 +134,20 @@ impl PyValves {
 
     /// Vents every chamber (reconnects once if needed).
     fn vent(&self, py: Python<'_>) -> PyResult<()> {
-        py.detach(|| self.lock().sink.vent()).map_err(io_err)
+        let mut h = self.handle();
+        py.detach(move || h.vent()).map_err(io_err)
+    }
+
+    /// Vents attempted so far (by `vent()`, `close()` or a run on these valves).
+    #[getter]
+    fn vent_attempts(&self) -> u64 {
+        self.lock().vents
+    }
+
+    /// The error of the last vent attempt, or None if it succeeded (or none was made).
+    #[getter]
+    fn last_vent_error(&self) -> Option<String> {
+        self.lock().last_vent_error.clone()
     }
 
     /// Vents, then releases the device (a slot terminal's slots are deactivated); later calls
@@ -106,7 +155,9 @@ impl PyValves {
     fn close(&self, py: Python<'_>) -> PyResult<()> {
         py.detach(|| {
             let mut g = self.lock();
+            g.vents += 1;
             let r = g.sink.vent();
+            g.last_vent_error = r.as_ref().err().map(ToString::to_string);
             g.sink = Box::new(puj_io::NullSink::default());
             r
         })

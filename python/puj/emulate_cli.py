@@ -1,0 +1,127 @@
+"""``puj emulate``: the simulated arm in real time behind the protocols of a real one.
+
+A NatNet server (motion capture: the segment bodies of ``[mocap] bodies`` at ``--rate`` Hz, with
+the simulated marker noise and latency) and a Modbus TCP server (valves: the holding registers
+of the ``[valves]`` register map, decoded through its channel map and scaling, drive the
+simulated chambers; the input registers carry their actual pressures), both on 127.0.0.1.
+``puj run --config configs/emulated.toml`` closes the loop against it over real sockets; see
+``docs/emulate.md``.
+
+Ports default to the config's (``[mocap] command_port``/``data_port``, ``[valves.modbus]
+port``); 0 picks a free one. The bound ports are printed (the last line before the run is
+``ports: {"command": …, "data": …, "modbus": …}``, JSON). Runs until SIGINT/SIGTERM or
+``--duration``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+from types import FrameType
+
+from ._core import Config
+from .io import Emulator
+
+
+def _emulate(args: argparse.Namespace) -> int:
+    from .drivers import sources
+
+    config = Config.load(args.config) if args.config else Config.paper_arm()
+    text = config.to_toml()
+    try:
+        import tomllib
+
+        table = tomllib.loads(text)
+    except ModuleNotFoundError:  # Python 3.10: ports from the flags (default ephemeral)
+        table = {}
+    mocap = table.get("mocap", {})
+    modbus = table.get("valves", {}).get("modbus", {})
+
+    def port(flag: int | None, default: int) -> int:
+        p = default if flag is None else flag
+        if not 0 <= p <= 65535:
+            raise ValueError(f"port {p} must lie in [0, 65535]")
+        return p
+
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= 0):
+        raise ValueError(f"--duration {args.duration} must be a finite number ≥ 0")
+    multicast = bool(mocap.get("multicast", False)) and sources.backend(config, "mocap") != "none"
+    emu = Emulator(
+        config,
+        command_port=port(args.command_port, int(mocap.get("command_port", 0))),
+        data_port=port(args.natnet_port, int(mocap.get("data_port", 0))),
+        modbus_port=port(args.modbus_port, int(modbus.get("port", 0))),
+        mocap_rate_hz=args.rate,
+        multicast=multicast,
+        noise_m=args.noise,
+        latency_s=args.latency,
+        seed=args.seed,
+    )
+
+    def terminate(signum: int, frame: FrameType | None) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        p = emu.ports
+        names = ", ".join(f"{n} ({i})" for n, i in emu.bodies)
+        print(f"puj emulate: {config.segments}-segment arm on 127.0.0.1")
+        print(
+            f"  natnet: command port {p['command']}, data port {p['data']} "
+            f"({'multicast' if multicast else 'unicast'}, {args.rate:g} Hz); bodies {names}"
+        )
+        print(f"  modbus: port {p['modbus']}")
+        print("ports: " + json.dumps(p), flush=True)
+        t0 = time.monotonic()
+        while args.duration is None or time.monotonic() - t0 < args.duration:
+            time.sleep(0.05)
+            err = emu.stats()["error"]
+            if err:
+                print(f"puj emulate: error: {err}", file=sys.stderr)
+                return 1
+        return 0
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        s = emu.stats()
+        emu.stop()
+        signal.signal(signal.SIGTERM, previous)
+        print(
+            f"puj emulate: stopped after {s['sim_time_s']:.1f} s: {s['ticks']} ticks "
+            f"({s['overruns']} skipped), {s['frames_sent']} frames sent, "
+            f"{s['modbus_writes']} Modbus writes",
+            flush=True,
+        )
+
+
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser], config_help: str) -> None:
+    """Adds ``puj emulate`` to the command line."""
+    e = sub.add_parser(
+        "emulate", help="the simulated arm in real time behind NatNet and Modbus TCP (127.0.0.1)"
+    )
+    e.add_argument("--config", type=Path, default=None, help=config_help)
+    e.add_argument(
+        "--natnet-port", type=int, default=None, help="NatNet data port (default [mocap] data_port)"
+    )
+    e.add_argument(
+        "--command-port",
+        type=int,
+        default=None,
+        help="NatNet command port (default [mocap] command_port)",
+    )
+    e.add_argument(
+        "--modbus-port", type=int, default=None, help="Modbus TCP port (default [valves.modbus])"
+    )
+    e.add_argument("--duration", type=float, default=None, help="seconds (default: until Ctrl-C)")
+    e.add_argument("--rate", type=float, default=120.0, help="mocap frames per second (120)")
+    e.add_argument(
+        "--noise", type=float, default=0.2e-3, help="marker noise (m, default 0.2e-3)"
+    )
+    e.add_argument("--latency", type=float, default=0.01, help="mocap latency (s, default 0.01)")
+    e.add_argument("--seed", type=int, default=0, help="seed of the noise (default 0)")
+    e.set_defaults(func=_emulate)
