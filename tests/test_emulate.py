@@ -1,0 +1,312 @@
+"""The emulated arm: ``puj emulate`` and ``puj run`` on the real drivers, over loopback sockets.
+
+* The closed loop through NatNet and Modbus TCP (``puj run`` against ``puj emulate``, both
+  subprocesses) converges like the same run in-process on the simulated rig.
+* SIGINT of ``puj run`` leaves the emulator's holding registers at zero, read by pymodbus's
+  client (an independent Modbus implementation).
+* Killing the emulator makes ``puj run`` attempt the vent and exit non-zero naming the cause.
+* A stale stream and an untracked body reach the supervisor as hold, then vent.
+* ``puj mocap check`` lists the bodies and a rate near the emulator's.
+
+Servers listen on 127.0.0.1 with ephemeral ports; every subprocess is killed in ``finally``.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import puj
+from puj.io import Emulator, NatNetSource, Runner, SimulatedRig, Valves
+
+from conftest import require
+
+require("pymodbus")
+from pymodbus.client import ModbusTcpClient  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+EMULATED = ROOT / "configs" / "emulated.toml"
+CFG = puj.Config.load(EMULATED)
+PUJ = [sys.executable, "-m", "puj.cli"]
+
+
+def reachable_target(pressures: list[float]) -> np.ndarray:
+    """The tip of the static equilibrium under known pressures: a target the arm can reach."""
+    state = puj.sim.SoftArmSim(CFG).solve_static(np.tile(pressures, (4, 1)), tip_mass=0.0)
+    return np.asarray(state.frames[-1][:3, 3])
+
+
+GOAL = reachable_target([6.0e4, 1.0e4, 7.0e4, 0.0])
+
+
+def at_ports(ports: dict[str, int]) -> puj.Config:
+    """``configs/emulated.toml`` pointed at an emulator's ports."""
+    return CFG.merged(
+        f"[mocap]\ncommand_port = {ports['command']}\ndata_port = {ports['data']}\n"
+        f"[valves.modbus]\nport = {ports['modbus']}\n"
+    )
+
+
+def kill(p: subprocess.Popen[str]) -> None:
+    if p.poll() is None:
+        p.kill()
+    p.wait(timeout=10)
+
+
+@pytest.fixture
+def emulator(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], dict[str, int], Path]]:
+    """``puj emulate`` on ephemeral ports; yields the process, its ports and a config file for
+    ``puj run`` against it."""
+    p = subprocess.Popen(
+        [*PUJ, "emulate", "--config", str(EMULATED)]
+        + ["--command-port", "0", "--natnet-port", "0", "--modbus-port", "0", "--duration", "120"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        ports = None
+        assert p.stdout is not None
+        for line in p.stdout:
+            if line.startswith("ports: "):
+                ports = json.loads(line[len("ports: ") :])
+                break
+        assert ports is not None, p.stderr.read() if p.stderr else ""
+        cfg = tmp_path / "run.toml"
+        cfg.write_text(at_ports(ports).to_toml())
+        yield p, ports, cfg
+    finally:
+        kill(p)
+
+
+def holding(client: ModbusTcpClient) -> list[int]:
+    r = client.read_holding_registers(0, count=16)
+    assert not r.isError(), r
+    return list(r.registers)
+
+
+def wait_pressurized(client: ModbusTcpClient, run: subprocess.Popen[str]) -> list[int]:
+    """Polls the registers until the run commands pressure (at most 20 s)."""
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        assert run.poll() is None, run.communicate()
+        regs = holding(client)
+        if any(regs):
+            return regs
+        time.sleep(0.05)
+    raise AssertionError("puj run never pressurized the emulated valves")
+
+
+def test_emulated_config_is_the_paper_arm_with_devices():
+    text = EMULATED.read_text()
+    devices = text[text.index("\n[mocap]") :]
+    assert "[mocap]" not in text[: text.index("\n[mocap]")]
+    assert puj.Config.paper_arm().merged(devices) == CFG, (
+        "configs/emulated.toml drifted from configs/paper_arm.toml"
+    )
+
+
+def test_emulated_run_converges_like_the_in_process_run(emulator, tmp_path, capsys):
+    _, _, cfg = emulator
+    rec = tmp_path / "emulated.mcap"
+    target = ",".join(f"{v:.6f}" for v in GOAL)
+    out = subprocess.run(
+        [*PUJ, "run", "--config", str(cfg), "--target", target, "--duration", "8"]
+        + ["--record", str(rec)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "final error (simulated" not in out.stdout, "a driver run knows no truth"
+    from puj.recording import read
+
+    r = read(rec)
+    emulated_tip = r.ticks["frames"][-1, -1, :3, 3]
+    emulated_error = float(np.linalg.norm(emulated_tip - GOAL))
+    printed = re.search(r"final error \(measured\): ([0-9.]+) mm", out.stdout)
+    assert printed is not None, out.stdout
+
+    # The same run in-process: the same config, the rig of the emulator (0.2 mm noise, 10 ms
+    # latency, 50 ms valves) on simulated time.
+    rig = SimulatedRig(CFG, noise_m=0.2e-3, latency_s=0.01, seed=0)
+    report = Runner(CFG, rig, rig).run(GOAL, 8.0)
+    sim_tip = report.trace["tip_m"][-1]
+    sim_error = float(np.linalg.norm(sim_tip - GOAL))
+    with capsys.disabled():
+        print(
+            f"\nfinal tip error: emulated {emulated_error * 1e3:.2f} mm (printed "
+            f"{printed.group(1)} mm), in-process {sim_error * 1e3:.2f} mm (true "
+            f"{report.final_true_error_m * 1e3:.2f} mm); tips "
+            f"{np.linalg.norm(emulated_tip - sim_tip) * 1e3:.2f} mm apart"
+        )
+    assert sim_error < 2e-3
+    assert emulated_error < 3e-3
+    assert np.linalg.norm(emulated_tip - sim_tip) < 4e-3
+    # Every tick of the emulated run was controlled on a valid, fresh measurement.
+    assert r.complete and len(r) == 160
+    assert np.all(r.ticks["safety_state"][:-1] == 0)
+
+
+def test_sigint_of_puj_run_leaves_the_registers_at_zero(emulator):
+    _, ports, cfg = emulator
+    client = ModbusTcpClient("127.0.0.1", port=ports["modbus"])
+    assert client.connect()
+    run = subprocess.Popen(
+        [*PUJ, "run", "--config", str(cfg), "--target", "0.05,0,0.58", "--duration", "60"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        wait_pressurized(client, run)
+        run.send_signal(signal.SIGINT)
+        stdout, stderr = run.communicate(timeout=20)
+        assert run.returncode == 0, stdout + stderr
+        assert "interrupted" in stdout and "the last succeeded" in stdout, stdout
+        assert holding(client) == [0] * 16
+    finally:
+        kill(run)
+        client.close()
+
+
+def test_killing_the_emulator_makes_puj_run_vent_and_fail_naming_the_cause(emulator):
+    emu, ports, cfg = emulator
+    client = ModbusTcpClient("127.0.0.1", port=ports["modbus"])
+    assert client.connect()
+    run = subprocess.Popen(
+        [*PUJ, "run", "--config", str(cfg), "--target", "0.05,0,0.58", "--duration", "60"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        wait_pressurized(client, run)
+        client.close()
+        emu.send_signal(signal.SIGKILL)
+        emu.wait(timeout=10)
+        stdout, stderr = run.communicate(timeout=30)
+        assert run.returncode == 1, stdout + stderr
+        fault = re.search(r"FAULT: (.*)", stdout)
+        assert fault is not None, stdout
+        # The cause names the device that went away (the valves' or the stream's server).
+        names = [f"modbus 127.0.0.1:{ports['modbus']}", f"natnet 127.0.0.1:{ports['command']}"]
+        assert any(n in fault.group(1) for n in names), stdout
+        assert "venting was attempted" in fault.group(1), stdout
+        attempts = re.search(r"valves: (\d+) vent attempts; the last failed: (.*)", stdout)
+        assert attempts is not None and int(attempts.group(1)) >= 1, stdout
+        assert f"modbus 127.0.0.1:{ports['modbus']}" in attempts.group(2), stdout
+    finally:
+        kill(run)
+
+
+def test_stale_stream_and_untracked_body_hold_then_vent():
+    with Emulator(CFG, noise_m=0.0) as emu:
+        config = at_ports(emu.ports)
+        for break_it, cause in [
+            (lambda: emu.set_streaming(False), "natnet 127.0.0.1"),
+            (lambda: emu.set_tracked(3, False), "frame 3 not valid"),
+        ]:
+            emu.set_streaming(True)
+            emu.set_tracked(3, True)
+            source, valves = NatNetSource(config), Valves.open(config)
+            timer = threading.Timer(1.0, break_it)
+            timer.start()
+            try:
+                report = Runner(config, source, valves).run(np.array([0.03, 0.0, 0.59]), 10.0)
+            finally:
+                timer.cancel()
+            states = [e["to"] for e in report.events]
+            assert states == ["hold", "fault"], report.events
+            assert report.events[0]["cause"].startswith(
+                "measurement stale" if "natnet" in cause else "frame 3"
+            ), report.events
+            # Stale: the source's deadline or the supervisor's hold_s, whichever ends first.
+            assert cause in report.fault or "measurement stale" in report.fault, report.fault
+            assert report.ticks < 40, "vented within the hold and stale deadlines, not at the end"
+            # Vented: the registers and the rig's command are zero; the valves still answer.
+            assert emu.registers() == [0] * 16
+            valves.close()
+            assert valves.last_vent_error is None and valves.vent_attempts >= 2
+
+
+def test_registers_written_by_pymodbus_drive_the_rig():
+    with Emulator(CFG, noise_m=0.0) as emu:
+        client = ModbusTcpClient("127.0.0.1", port=emu.ports["modbus"])
+        assert client.connect()
+        try:
+            # 1200 mbar on channel 5 = segment 2, chamber 2 (default map: 4 s + c).
+            client.write_registers(0, [0] * 5 + [1200] + [0] * 10)
+            deadline = time.monotonic() + 5
+            while time.monotonic() < deadline and emu.commanded()[1, 1] == 0:
+                time.sleep(0.01)
+            expected = np.zeros((4, 4))
+            expected[1, 1] = 1.2e5
+            assert np.array_equal(emu.commanded(), expected)
+            while time.monotonic() < deadline and emu.actual()[1, 1] < 1.19e5:
+                time.sleep(0.01)
+            r = client.read_input_registers(0, count=16)
+            assert not r.isError() and abs(r.registers[5] - 1200) <= 10, r
+            # Beyond the regulator's range (2.5 bar): saturated, never refused.
+            client.write_registers(5, [9000])
+            while time.monotonic() < deadline and emu.commanded()[1, 1] < 2.5e5:
+                time.sleep(0.01)
+            assert emu.commanded()[1, 1] == 2.5e5
+        finally:
+            client.close()
+        assert emu.stats()["error"] is None
+
+
+def test_puj_mocap_check_lists_the_bodies_and_the_rate(emulator):
+    _, _, cfg = emulator
+    out = subprocess.run(
+        [*PUJ, "mocap", "check", "--config", str(cfg), "--duration", "2"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "puj emulated arm" in out.stdout and "version: 4.1.0.0" in out.stdout
+    for i, name in enumerate(["base", "segment1", "segment2", "segment3", "segment4"]):
+        assert f"{name} (id {i + 1})" in out.stdout
+        assert re.search(rf"  {name}: valid 100\.0 %", out.stdout), out.stdout
+    rate = re.search(r"rate ([0-9.]+) Hz", out.stdout)
+    assert rate is not None, out.stdout
+    assert float(rate.group(1)) == pytest.approx(120.0, rel=0.05), out.stdout
+    assert re.search(r"latency p50 [0-9.]+ ms", out.stdout), out.stdout
+
+
+def test_puj_run_without_sim_or_drivers_names_what_is_missing():
+    out = subprocess.run(
+        [*PUJ, "run", "--target", "0.05,0,0.58", "--duration", "1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 2
+    assert '[mocap] backend is "none"' in out.stderr and "[valves]" in out.stderr, out.stderr
+
+
+def test_unreachable_emulator_fails_puj_run_naming_the_server(tmp_path):
+    with Emulator(CFG) as emu:
+        ports = emu.ports
+    cfg = tmp_path / "gone.toml"
+    cfg.write_text(at_ports(ports).to_toml())
+    out = subprocess.run(
+        [*PUJ, "run", "--config", str(cfg), "--target", "0.05,0,0.58", "--duration", "1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 2
+    assert f"natnet 127.0.0.1:{ports['command']}" in out.stderr, out.stderr
