@@ -113,6 +113,9 @@ def open_devices(config: Config) -> tuple[Any, Valves]:
             "against `puj emulate`"
         )
     source = sources.open(config)
+    wait = getattr(source, "wait_for_frame", None)
+    if wait is not None:
+        wait(2.0)  # so that the first tick has a measurement
     return source, Valves.open(config)
 
 

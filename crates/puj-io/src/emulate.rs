@@ -37,8 +37,8 @@ use crate::clock::monotonic_s;
 use crate::error::{Error, Result};
 use crate::natnet::source::transform_pose;
 use crate::natnet::{
-    DataDescription, FrameOfData, ModelDefs, NatNetServer, NatNetServerOptions,
-    RigidBody, RigidBodyDescription, Version,
+    DataDescription, FrameOfData, ModelDefs, NatNetServer, NatNetServerOptions, RigidBody,
+    RigidBodyDescription, Version,
 };
 use crate::valves::ChannelMap;
 use crate::valves::modbus_server::ModbusServer;
@@ -238,7 +238,12 @@ impl Emulator {
         let channels = ChannelMap::new(config, map.channel_count())?;
         let mocap = &config.mocap;
         let offsets: Vec<Pose> = (0..=n)
-            .map(|i| mocap.offsets.get(i).map_or(Pose::identity(), transform_pose))
+            .map(|i| {
+                mocap
+                    .offsets
+                    .get(i)
+                    .map_or(Pose::identity(), transform_pose)
+            })
             .collect();
         let plan = Plan {
             registration_inv: transform_pose(&mocap.registration).inverse(),
@@ -575,7 +580,10 @@ mod tests {
         assert_eq!(names, ["base", "body1", "a", "body3", "b"]);
         assert_eq!(ids, [2, 1, 4, 3, 5]);
         let (names, ids) = body_names(&Config::paper_arm());
-        assert_eq!(names, ["base", "segment1", "segment2", "segment3", "segment4"]);
+        assert_eq!(
+            names,
+            ["base", "segment1", "segment2", "segment3", "segment4"]
+        );
         assert_eq!(ids, [1, 2, 3, 4, 5]);
     }
 

@@ -108,7 +108,10 @@ fn client_sees_the_named_bodies_and_the_source_recovers_the_rigs_frames() {
         }
         // The tip hangs 0.6 m below the base along +z of the base frame.
         let tip = m.frames[4].translation.vector;
-        assert!((tip.z - 0.6).abs() < 0.01 && tip.xy().norm() < 1e-3, "{tip}");
+        assert!(
+            (tip.z - 0.6).abs() < 0.01 && tip.xy().norm() < 1e-3,
+            "{tip}"
+        );
     }
     // Device stamps are the capture times on the rig's clock, increasing.
     let first = m.device_stamp_s.unwrap();
@@ -139,16 +142,25 @@ fn modbus_registers_drive_the_simulated_valves() {
     }
     assert_eq!(emu.commanded(), p);
     let a = emu.actual();
-    assert!((a[0][0] - 1.0e5).abs() < 1e3 && (a[0][2] - 0.6e5).abs() < 1e3, "{a:?}");
+    assert!(
+        (a[0][0] - 1.0e5).abs() < 1e3 && (a[0][2] - 0.6e5).abs() < 1e3,
+        "{a:?}"
+    );
     // The read-back registers carry the lagged pressures; the sink reports them.
     sink.write(&p).unwrap();
     let back = sink.actual().unwrap();
     assert!((back[0][0] - a[0][0]).abs() < 2e3, "{back:?} vs {a:?}");
-    assert!(emu.true_frames()[4].translation.vector != before, "the arm moved");
+    assert!(
+        emu.true_frames()[4].translation.vector != before,
+        "the arm moved"
+    );
     sink.vent().unwrap();
     assert!(emu.registers().iter().all(|&r| r == 0));
     let s = emu.stats();
-    assert!(s.ticks > 0 && s.modbus_writes >= 3 && s.error.is_none(), "{s:?}");
+    assert!(
+        s.ticks > 0 && s.modbus_writes >= 3 && s.error.is_none(),
+        "{s:?}"
+    );
 }
 
 #[test]
@@ -231,4 +243,56 @@ fn ports_in_use_and_bad_options_are_errors() {
     let mut c = config();
     c.mocap.bodies.push(BodyRef::Id(9));
     assert!(Emulator::start(&c, quiet_rig()).is_err());
+}
+
+/// The loop of `puj run` on drivers, in Rust: the runner on the NatNet source and the Modbus
+/// sink on the wall clock, against the emulator. The tip approaches the target on fresh, valid
+/// measurements every tick, and the end of the run leaves the registers at zero.
+#[test]
+fn runner_closes_the_loop_over_loopback() {
+    use puj_io::clock::WallClock;
+    use puj_io::runner::{Devices, RunOptions, Runner};
+    use puj_io::safety::SafetyState;
+
+    let emu = Emulator::start(&config(), EmulatorOptions::default()).unwrap();
+    let cfg = client_config(&emu);
+    let mut source = NatNetSource::from_config(&cfg.mocap).unwrap();
+    source.wait_for_frame(2.0).unwrap();
+    let mut sink = puj_io::valves::open(&cfg).unwrap();
+    let mut runner = Runner::new(&cfg).unwrap();
+    // A target the arm can reach: the tip at the static equilibrium of known pressures.
+    let mut sim = puj_sim::SoftArmSim::from_config(&cfg).unwrap();
+    let loads = sim.loads();
+    let eq = sim
+        .solve_static(&[[6.0e4, 1.0e4, 7.0e4, 0.0]; 4], &loads)
+        .unwrap();
+    let target = eq.frames[4].translation.vector;
+    let start_error = (emu.true_frames()[4].translation.vector - target).norm();
+    let mut reference = puj_core::control::Target::Position(target);
+    let report = runner
+        .run(
+            Devices {
+                source: &mut source,
+                sink: sink.as_mut(),
+                clock: &mut WallClock::default(),
+            },
+            &mut reference,
+            RunOptions::for_duration(3.0),
+            None,
+            None,
+        )
+        .unwrap();
+    assert_eq!(report.fault, None, "{:?}", report.events);
+    assert!(
+        report.trace.state.iter().all(|s| *s == SafetyState::Run),
+        "{:?}",
+        report.events
+    );
+    // Under a fifth of the starting error after 3 s (kp = 0.8/s: e^(−2.4) ≈ 0.09 if linear).
+    assert!(
+        report.final_error_m < 0.2 * start_error,
+        "{} of {start_error}",
+        report.final_error_m
+    );
+    assert!(emu.registers().iter().all(|&r| r == 0), "vented at the end");
 }

@@ -331,6 +331,20 @@ impl PyNatNetSource {
         }
     }
 
+    /// Waits until the first frame has arrived (without consuming it), at most `timeout_s`
+    /// (`TimeoutError` naming the server), so that a run's first tick has a measurement.
+    #[pyo3(signature = (timeout_s=2.0))]
+    fn wait_for_frame(&self, py: Python<'_>, timeout_s: f64) -> PyResult<()> {
+        if !(timeout_s.is_finite() && timeout_s >= 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "timeout_s = {timeout_s} must be a finite number ≥ 0"
+            )));
+        }
+        let source = self.source.clone();
+        py.detach(move || source.lock().wait_for_frame(timeout_s))
+            .map_err(source_err)
+    }
+
     /// The server and the stream: `backend`, `device`, `server` (application name),
     /// `app_version`, `natnet_version` (4-tuples), `multicast`, `bodies` (the configured ones in
     /// frame order: `name`, `id`), `server_bodies` (every rigid body of the model
@@ -351,7 +365,12 @@ impl PyNatNetSource {
         let defs = client.model_defs();
         let body = |id: i32| -> PyResult<Bound<'py, PyDict>> {
             let b = PyDict::new(py);
-            b.set_item("name", defs.rigid_bodies().find(|r| r.id == id).map(|r| r.name.clone()))?;
+            b.set_item(
+                "name",
+                defs.rigid_bodies()
+                    .find(|r| r.id == id)
+                    .map(|r| r.name.clone()),
+            )?;
             b.set_item("id", id)?;
             Ok(b)
         };
@@ -374,12 +393,12 @@ impl PyNatNetSource {
         let hz = conn.map_or(0, |c| c.clock_frequency_hz);
         let latency = (last.received_s > 0.0).then(|| {
             let f = &last.frame;
-            let server = if hz > 0 && f.transmit >= f.camera_mid_exposure && f.camera_mid_exposure > 0
-            {
-                (f.transmit - f.camera_mid_exposure) as f64 / hz as f64
-            } else {
-                0.0
-            };
+            let server =
+                if hz > 0 && f.transmit >= f.camera_mid_exposure && f.camera_mid_exposure > 0 {
+                    (f.transmit - f.camera_mid_exposure) as f64 / hz as f64
+                } else {
+                    0.0
+                };
             server + (puj_io::clock::monotonic_s() - last.received_s)
         });
         d.set_item("latency_s", latency)?;

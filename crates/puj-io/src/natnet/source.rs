@@ -167,6 +167,25 @@ impl NatNetSource<NatNetClient> {
     }
 }
 
+impl NatNetSource<NatNetClient> {
+    /// Waits (polling every ms) until the client has received a frame, without consuming it, so
+    /// that a loop's first tick has a measurement. Fails with a timeout naming the server after
+    /// `timeout_s`.
+    pub fn wait_for_frame(&self, timeout_s: f64) -> Result<()> {
+        let deadline = monotonic_s() + timeout_s;
+        while self.feed.stats().0 == 0 {
+            if monotonic_s() >= deadline {
+                return Err(Error::Timeout {
+                    device: self.feed.name().to_owned(),
+                    timeout_s,
+                });
+            }
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        Ok(())
+    }
+}
+
 impl<F: FrameFeed> Source for NatNetSource<F> {
     fn read(&mut self, out: &mut Measurement) -> Result<bool> {
         if out.frames.len() != self.bodies.len() || out.valid.len() != self.bodies.len() {
