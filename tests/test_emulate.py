@@ -315,3 +315,51 @@ def test_unreachable_emulator_fails_puj_run_naming_the_server(tmp_path):
     )
     assert out.returncode == 2
     assert f"natnet 127.0.0.1:{ports['command']}" in out.stderr, out.stderr
+
+
+class ScriptedSource:
+    """A Python source like the libmotioncapture driver: a frame every 10 ms of wall time
+    (frame numbers count them), body 1 tracked in every other frame, then a stale spell."""
+
+    def __init__(self, stale_after_s: float) -> None:
+        self.t0 = time.monotonic()
+        self.seq = 0
+        self.stale_after_s = stale_after_s
+
+    def read(self) -> puj.io.Measurement | None:
+        now = time.monotonic()
+        if now - self.t0 > self.stale_after_s:
+            raise TimeoutError("scripted: no frame")
+        seq = int((now - self.t0) / 0.01)
+        if seq == self.seq:
+            return None
+        self.seq = seq
+        return puj.io.Measurement(
+            now, np.tile(np.eye(4), (3, 1, 1)), valid=[True, seq % 2 == 0, True], seq=seq
+        )
+
+    def info(self) -> dict[str, object]:
+        return {
+            "backend": "scripted",
+            "server": "script",
+            "version": "1.0",
+            "bodies": [{"name": "a", "id": 1}, {"name": "b", "id": 2}, {"id": 7}],
+        }
+
+
+def test_mocap_check_works_on_any_source_with_read_and_info():
+    import io
+
+    from puj.mocap_check import check
+
+    out = io.StringIO()
+    s = check(ScriptedSource(stale_after_s=1.0), 1.3, every_s=0.5, out=out)
+    text = out.getvalue()
+    assert "server: script" in text and "bodies: a (id 1), b (id 2), ? (id 7)" in text
+    assert s.rate_hz == pytest.approx(100.0, rel=0.05), text
+    names = [b["name"] for b in s.bodies]
+    assert names == ["a", "b", "id 7"]
+    assert s.bodies[0]["valid_fraction"] == 1.0
+    assert s.bodies[1]["valid_fraction"] == pytest.approx(0.5, abs=0.05)
+    assert s.stale_errors >= 1 and "stale: scripted: no frame" in text
+    assert s.ok and s.latency_ms == {}

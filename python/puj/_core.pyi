@@ -11,8 +11,10 @@ __all__ = [
     "Arm",
     "Config",
     "ConvergenceError",
+    "Emulator",
     "Measurement",
     "ModbusServer",
+    "NatNetSource",
     "PccArm",
     "RunReport",
     "Runner",
@@ -455,6 +457,7 @@ class ModbusServer:
 # ---- NatNet (puj.drivers.natnet) -----------------------------------------------------------------
 
 def natnet_decode(packet: bytes, version: tuple[int, int] = ...) -> dict[str, Any]: ...
+
 @final
 class NatNetSource:
     """Segment-end frames from the NatNet server of ``[mocap]`` (a native source of Runner)."""
@@ -479,7 +482,7 @@ class Emulator:
         data_port: int = 0,
         modbus_port: int = 0,
         mocap_rate_hz: float = 120.0,
-        natnet_version: tuple[int, int] = (4, 1),
+        natnet_version: tuple[int, int] = ...,
         multicast: bool = False,
         noise_m: float = 0.2e-3,
         latency_s: float = 0.01,

@@ -119,9 +119,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser], config_
     )
     e.add_argument("--duration", type=float, default=None, help="seconds (default: until Ctrl-C)")
     e.add_argument("--rate", type=float, default=120.0, help="mocap frames per second (120)")
-    e.add_argument(
-        "--noise", type=float, default=0.2e-3, help="marker noise (m, default 0.2e-3)"
-    )
+    e.add_argument("--noise", type=float, default=0.2e-3, help="marker noise (m, default 0.2e-3)")
     e.add_argument("--latency", type=float, default=0.01, help="mocap latency (s, default 0.01)")
     e.add_argument("--seed", type=int, default=0, help="seed of the noise (default 0)")
     e.set_defaults(func=_emulate)

@@ -97,9 +97,7 @@ def check(
     print(f"server: {server} ({info.get('device', info.get('backend', '?'))})", file=out)
     print(f"version: {version}", file=out)
     configured = info.get("bodies") or []
-    listed = ", ".join(
-        f"{b.get('name') or '?'} (id {b.get('id', '?')})" for b in configured
-    )
+    listed = ", ".join(f"{b.get('name') or '?'} (id {b.get('id', '?')})" for b in configured)
     print(f"bodies: {listed or '(as streamed)'}", file=out)
     out.flush()
 
@@ -138,9 +136,9 @@ def check(
                 window_first = (stamp, seq)
             last = (stamp, seq)
             frames += 1
-            for b, w, v in zip(bodies, range(len(bodies)), valid):
+            for w, b in enumerate(bodies):
                 b.seen += 1
-                if v:
+                if w < len(valid) and valid[w]:
                     b.valid += 1
                     window_valid[w] += 1
             lat = source.info().get("latency_s")
@@ -153,7 +151,7 @@ def check(
             span = every_s
             rate = _rate(window_first, last)
             parts = [f"t={now - t0:5.1f} s", f"{rate:6.1f} Hz"]
-            for b, w in zip(bodies, window_valid):
+            for b, w in zip(bodies, window_valid, strict=True):
                 parts.append(f"{b.name} {w / span:5.1f} Hz valid")
             if window_lat:
                 parts.append(f"latency {1e3 * float(np.median(window_lat)):.1f} ms")

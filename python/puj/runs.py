@@ -83,7 +83,8 @@ def run(
         raise ValueError("give --target X,Y,Z or --trajectory F.csv")
     if sim:
         rig = sim_rig(config)
-        return _run(Runner(config, rig, rig, record=record), config, reference, duration_s, progress)
+        runner = Runner(config, rig, rig, record=record)
+        return _run(runner, config, reference, duration_s, progress)
     source, valves = open_devices(config)
     try:
         report = _run(

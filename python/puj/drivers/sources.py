@@ -43,7 +43,7 @@ def open(config: Config) -> Any:  # noqa: A001 - the module's verb
             mc = importlib.import_module("puj.drivers.motioncapture")
         except ImportError as e:
             raise ValueError(
-                f"mocap.backend = \"motioncapture\" needs the libmotioncapture driver: {e} "
+                f'mocap.backend = "motioncapture" needs the libmotioncapture driver: {e} '
                 "(pip install 'puj[motioncapture]')"
             ) from None
         opener = getattr(mc, "open", None)
