@@ -158,6 +158,11 @@ def test_emulated_run_converges_like_the_in_process_run(emulator, tmp_path, caps
     # made the loop skip aside.
     assert r.complete and len(r) >= 150
     assert np.all(r.ticks["safety_state"][1:] == 0), r.events
+    # A wall-clock run replays bit for bit like a simulated one.
+    out = subprocess.run(
+        [*PUJ, "replay", str(rec), "--check"], capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0 and "reproduced exactly" in out.stdout, out.stdout + out.stderr
 
 
 def test_sigint_of_puj_run_leaves_the_registers_at_zero(emulator):

@@ -286,7 +286,9 @@ impl Runner {
                 report.interrupted = true;
                 break;
             }
-            let mut now = clock.now();
+            // The first tick is the start (`t0`), so that a replay, whose clock starts at the
+            // first recorded tick, sees the same time since the start on every tick.
+            let mut now = if tick == 0 { t0 } else { clock.now() };
             let mut deadline = t0 + slot as f64 * period;
             let mut lateness = now - deadline;
             let skipped = if lateness >= period {
