@@ -269,6 +269,7 @@ fn runner_closes_the_loop_over_loopback() {
     let target = eq.frames[4].translation.vector;
     let start_error = (emu.true_frames()[4].translation.vector - target).norm();
     let mut reference = puj_core::control::Target::Position(target);
+    let mut ticks = Ticks(Vec::new());
     let report = runner
         .run(
             Devices {
@@ -278,7 +279,7 @@ fn runner_closes_the_loop_over_loopback() {
             },
             &mut reference,
             RunOptions::for_duration(3.0),
-            None,
+            Some(&mut ticks),
             None,
         )
         .unwrap();
@@ -295,4 +296,20 @@ fn runner_closes_the_loop_over_loopback() {
         report.final_error_m
     );
     assert!(emu.registers().iter().all(|&r| r == 0), "vented at the end");
+    // The wall-clock run replays bit for bit on its recorded ticks.
+    let (check, _) = puj_io::replay::check(&mut Runner::new(&cfg).unwrap(), ticks.0).unwrap();
+    assert!(check.exact(), "{check:?}");
+}
+
+/// Keeps every tick record (what the recorder writes).
+struct Ticks(Vec<puj_io::TickRecord>);
+
+impl puj_io::Observer for Ticks {
+    fn tick(&mut self, record: &puj_io::TickRecord) -> puj_io::Result<()> {
+        self.0.push(record.clone());
+        Ok(())
+    }
+    fn event(&mut self, _event: &puj_io::Event) -> puj_io::Result<()> {
+        Ok(())
+    }
 }
