@@ -1,0 +1,221 @@
+//! One run of `puj-ctl run`: the devices (the simulated rig of `puj run --sim`, or the
+//! configured drivers), the recorder, `--realtime`, and the shared loop
+//! ([`puj_io::Runner::run`]) between them. The binary's `main` only parses arguments and prints;
+//! everything it runs is here, so tests (and benchmarks) call the same code with devices of
+//! their own.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use puj_core::Config;
+use puj_core::config::mocap::MocapBackend;
+use puj_io::clock::WallClock;
+use puj_io::natnet::NatNetSource;
+use puj_io::record::{EventRecord, Recorder, RecorderOptions};
+use puj_io::runner::{Devices, Observer, RunOptions, RunReport, Runner};
+use puj_io::{Clock, Sink, Source};
+use puj_sim::{RigOptions, SimulatedRig};
+
+use crate::error::{Error, Result};
+use crate::live::{LiveTarget, TargetStats};
+use crate::realtime::{RealtimeOptions, RealtimeReport};
+
+/// The rig options of `puj run --sim` (`python/puj/runs.py`): 0.2 mm marker noise, 10 ms
+/// latency, the default 50 ms valves, seed `seed`.
+pub fn sim_rig_options(seed: u64) -> RigOptions {
+    RigOptions {
+        noise_m: 0.2e-3,
+        latency_s: 0.01,
+        seed,
+        ..RigOptions::default()
+    }
+}
+
+/// The simulated rig of `--sim` for `config`, and a runner that starts from the pressures the
+/// rig holds (as `puj.io.Runner` does for a rig).
+pub fn sim_setup(config: &Config, seed: u64) -> Result<(SimulatedRig, Runner)> {
+    let rig = SimulatedRig::new(config, sim_rig_options(seed)).map_err(puj_io::Error::from)?;
+    let mut runner = Runner::new(config)?;
+    runner.start_from(rig.commanded())?;
+    Ok((rig, runner))
+}
+
+/// The drivers of `config`: the `[mocap]` source (NatNet) and the `[valves]` sink, connected.
+/// The valves open first; a source that then fails drops (and vents) them.
+pub fn open_drivers(config: &Config) -> Result<(Box<dyn Source + Send>, Box<dyn Sink + Send>)> {
+    let backend = config.mocap.backend;
+    if backend != MocapBackend::Natnet {
+        return Err(Error::Config(puj_io::Error::Input {
+            argument: "mocap.backend".into(),
+            message: match backend {
+                MocapBackend::None => "\"none\": a run on the arm needs backend = \"natnet\" (or use --sim for the simulated arm)".into(),
+                other => format!("{other:?} is read by the Python package only (puj run); puj-ctl reads backend = \"natnet\""),
+            },
+        }));
+    }
+    let sink = puj_io::valves::open(config).map_err(Error::Device)?;
+    let source = NatNetSource::from_config(&config.mocap).map_err(|e| match e {
+        puj_io::Error::Core(_) => Error::from(e),
+        e => Error::Device(e),
+    })?;
+    Ok((Box::new(source), sink))
+}
+
+/// A clock that runs no faster than wall time: `wait_until` advances the inner (simulated)
+/// clock, then sleeps until the same time has passed on the monotonic clock since the first
+/// call. `--sim --pace` uses it so that run-time targets steer the simulated arm live.
+#[derive(Debug)]
+pub struct Paced<C> {
+    inner: C,
+    wall: WallClock,
+    origin: Option<(f64, f64)>,
+}
+
+impl<C: Clock> Paced<C> {
+    /// Paces `inner`.
+    pub fn new(inner: C) -> Self {
+        Self {
+            inner,
+            wall: WallClock::default(),
+            origin: None,
+        }
+    }
+}
+
+impl<C: Clock> Clock for Paced<C> {
+    fn now(&mut self) -> f64 {
+        let t = self.inner.now();
+        if self.origin.is_none() {
+            self.origin = Some((t, self.wall.now()));
+        }
+        t
+    }
+
+    fn wait_until(&mut self, deadline_s: f64) {
+        let (t0, w0) = match self.origin {
+            Some(o) => o,
+            None => {
+                let o = (self.inner.now(), self.wall.now());
+                self.origin = Some(o);
+                o
+            }
+        };
+        self.inner.wait_until(deadline_s);
+        self.wall.wait_until(w0 + (deadline_s - t0));
+    }
+}
+
+/// Where and how to record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordTo {
+    /// The MCAP file (created or truncated).
+    pub path: PathBuf,
+    /// Whether the source knows the true frames (the simulated rig).
+    pub truth: bool,
+}
+
+/// How to run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopOptions {
+    /// Length of the run (s).
+    pub duration_s: f64,
+    /// Record to this file.
+    pub record: Option<RecordTo>,
+    /// Apply `--realtime` to the loop's thread before the first tick.
+    pub realtime: Option<RealtimeOptions>,
+}
+
+/// What a run did: the loop's report, the run-time target counts, what `--realtime` achieved.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    pub report: RunReport,
+    pub targets: TargetStats,
+    pub realtime: Option<RealtimeReport>,
+    /// Control rate (Hz).
+    pub rate_hz: f64,
+    /// The recording, if one was made.
+    pub recorded: Option<PathBuf>,
+    /// Time of the end of the run on the run's clock (s).
+    pub end_s: f64,
+}
+
+/// Name of the summary event (the last event of a recording; its cause is this prefix and the
+/// summary as JSON, see `docs/puj-ctl.md`).
+pub const SUMMARY_EVENT: &str = "puj-ctl summary ";
+
+fn create_recorder(path: &Path, truth: bool, runner: &Runner) -> Result<Recorder> {
+    let options = RecorderOptions {
+        truth,
+        start_pressures: Some(runner.state().pressures.clone()),
+        ..RecorderOptions::default()
+    };
+    Recorder::create(
+        path,
+        runner.controller().n_segments(),
+        &runner.config().to_toml(),
+        options,
+    )
+    .map_err(Error::Recording)
+}
+
+/// Runs `runner` on `devices` towards `reference` as `puj-ctl run` does: creates the
+/// recorder, applies `--realtime`, runs the shared loop until the duration is over, a fault
+/// latches or `stop` is set (every way out vents), then records the summary as the last event
+/// and finishes the file. Per tick nothing is allocated (the loop keeps no trace).
+pub fn execute(
+    runner: &mut Runner,
+    devices: Devices<'_>,
+    reference: &mut LiveTarget,
+    options: &LoopOptions,
+    stop: Option<&AtomicBool>,
+) -> Result<Outcome> {
+    let mut recorder = match &options.record {
+        Some(r) => Some(create_recorder(&r.path, r.truth, runner)?),
+        None => None,
+    };
+    let realtime = options.realtime.as_ref().map(crate::realtime::apply);
+    let result = runner.run(
+        devices,
+        reference,
+        RunOptions {
+            duration_s: options.duration_s,
+            max_ticks: None,
+            keep_trace: false,
+        },
+        recorder.as_mut().map(|r| r as &mut dyn Observer),
+        stop,
+    );
+    let report = match result {
+        Ok(r) => r,
+        Err(e) => {
+            // The loop vented; keep what was recorded.
+            if let Some(r) = recorder {
+                let _ = r.finish();
+            }
+            return Err(e.into());
+        }
+    };
+    let end_s = report.events.last().map_or(f64::NAN, |e| e.now_s);
+    let mut outcome = Outcome {
+        report,
+        targets: reference.stats(),
+        realtime,
+        rate_hz: 1.0 / runner.period_s(),
+        recorded: options.record.as_ref().map(|r| r.path.clone()),
+        end_s,
+    };
+    if let Some(mut r) = recorder {
+        let state = outcome.report.final_state as u8;
+        r.record_event(&EventRecord {
+            tick: outcome.report.ticks,
+            now_s: end_s,
+            from: state,
+            to: state,
+            cause: format!("{SUMMARY_EVENT}{}", crate::summary::json(&outcome)),
+        })
+        .map_err(Error::Recording)?;
+        r.finish().map_err(Error::Recording)?;
+    }
+    outcome.targets = reference.stats();
+    Ok(outcome)
+}
