@@ -59,10 +59,9 @@ impl std::fmt::Display for Reject {
                 write!(f, "{bytes} bytes, longer than {MAX_MESSAGE}")
             }
             Self::NotText => write!(f, "not UTF-8 text"),
-            Self::FieldCount { fields } => write!(
-                f,
-                "{fields} fields; expected x,y,z or x,y,z,qx,qy,qz,qw"
-            ),
+            Self::FieldCount { fields } => {
+                write!(f, "{fields} fields; expected x,y,z or x,y,z,qx,qy,qz,qw")
+            }
             Self::NotANumber { index } => write!(f, "field {index} is not a number"),
             Self::NonFinite { index } => write!(f, "field {index} is not finite"),
             Self::NotUnit { norm } => write!(
@@ -389,7 +388,12 @@ mod tests {
             panic!()
         };
         assert_eq!(p, start, "the start target before any message");
-        for m in [&b"0.01,0.02,0.5"[..], b"garbage", b"0.03,0.0,0.55\n", b"1,2"] {
+        for m in [
+            &b"0.01,0.02,0.5"[..],
+            b"garbage",
+            b"0.03,0.0,0.55\n",
+            b"1,2",
+        ] {
             tx.send_to(m, to).unwrap();
         }
         // Loopback delivery is immediate but not synchronous: poll until all four are in

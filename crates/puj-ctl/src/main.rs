@@ -9,12 +9,12 @@ use clap::{Args, Parser, Subcommand};
 use nalgebra::Vector3;
 use puj_core::Config;
 use puj_core::control::Target;
-use puj_io::clock::WallClock;
-use puj_io::runner::Devices;
-use puj_io::{Clock, Reference, Shared, Trajectory};
 use puj_ctl::realtime::RealtimeOptions;
 use puj_ctl::session::{self, Paced};
 use puj_ctl::{Error, Exit, LiveTarget, LoopOptions, RecordTo};
+use puj_io::clock::WallClock;
+use puj_io::runner::Devices;
+use puj_io::{Clock, Reference, Shared, Trajectory};
 
 const EXIT_CODES: &str = "\
 Exit codes:
@@ -265,7 +265,10 @@ fn run(args: RunArgs) -> Result<Exit, Error> {
     if let Some(rt) = &outcome.realtime {
         for (name, step) in rt.steps() {
             if !step.applied() {
-                eprintln!("puj-ctl: --realtime: {name}: {}; continuing without it", step.text());
+                eprintln!(
+                    "puj-ctl: --realtime: {name}: {}; continuing without it",
+                    step.text()
+                );
             }
         }
     }
@@ -345,10 +348,9 @@ fn replay(args: ReplayArgs) -> Result<Exit, Error> {
         return Ok(Exit::Ok);
     }
     match &c.first_mismatch {
-        Some((tick, what)) => println!(
-            "{} ticks differ; first: tick {tick} ({what})",
-            c.mismatches
-        ),
+        Some((tick, what)) => {
+            println!("{} ticks differ; first: tick {tick} ({what})", c.mismatches)
+        }
         None => println!(
             "{} ticks differ; {} of {} ticks replayed",
             c.mismatches, c.replayed, c.recorded

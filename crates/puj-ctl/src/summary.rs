@@ -136,7 +136,10 @@ pub fn text(o: &Outcome) -> String {
         lines.push(format!("final error (simulated arm): {:.2} mm", e * 1e3));
     }
     if r.final_error_m.is_finite() {
-        lines.push(format!("final error (measured): {:.2} mm", r.final_error_m * 1e3));
+        lines.push(format!(
+            "final error (measured): {:.2} mm",
+            r.final_error_m * 1e3
+        ));
     }
     let t = &o.targets;
     if t.accepted + t.bad > 0 {

@@ -1,0 +1,505 @@
+//! The built `puj-ctl` binary, run as a user runs it: convergence on the simulated arm, exit
+//! codes and messages for missing devices and bad configs, SIGTERM, record → replay, run-time
+//! targets over UDP and stdin, `--realtime`.
+
+use std::io::{BufRead, BufReader, Write};
+use std::net::{TcpListener, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+use puj_core::Config;
+use puj_io::record::Recording;
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_puj-ctl");
+
+/// A fresh scratch directory for one test.
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("puj-ctl-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn ctl(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().unwrap()
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// A reachable target: the tip of the simulated arm's static equilibrium under a known set of
+/// pressures (as `puj-io`'s runner tests), as `X,Y,Z` text that parses back to the same bits.
+fn reachable_target(config: &Config) -> String {
+    let mut sim = puj_sim::SoftArmSim::from_config(config).unwrap();
+    let loads = sim.loads();
+    let eq = sim
+        .solve_static(&[[6.0e4, 1.0e4, 7.0e4, 0.0]; 4], &loads)
+        .unwrap();
+    let p = eq.frames[4].translation.vector;
+    format!("{:?},{:?},{:?}", p.x, p.y, p.z)
+}
+
+#[test]
+fn sim_run_converges_to_a_reachable_target() {
+    let dir = scratch("converge");
+    let summary = dir.join("summary.json");
+    let target = reachable_target(&Config::paper_arm());
+    let out = ctl(&[
+        "run",
+        "--sim",
+        "--target",
+        &target,
+        "--duration",
+        "8",
+        "--summary-json",
+        summary.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let s = json(&summary);
+    assert_eq!(s["ticks"], 160, "8 s at the paper arm's 20 Hz");
+    assert_eq!(s["overruns"], 0);
+    assert_eq!(s["final_state"], "stopped");
+    let e = s["final_true_error_m"].as_f64().unwrap();
+    assert!(e < 2e-3, "final error {e} m");
+    let stdout = text(&out.stdout);
+    for want in [
+        "ticks 160",
+        "period jitter (µs): p50",
+        "p99.9",
+        "compute per tick",
+        "end of run",
+    ] {
+        assert!(stdout.contains(want), "{want:?} missing from:\n{stdout}");
+    }
+}
+
+/// A port on 127.0.0.1 that nothing listens on (bound, then released).
+fn free_udp_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn free_tcp_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[test]
+fn check_names_each_absent_device_with_the_device_exit_code() {
+    let dir = scratch("check-absent");
+    let (natnet, modbus) = (free_udp_port(), free_tcp_port());
+    let config = dir.join("rig.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "{}\n[mocap]\nbackend = \"natnet\"\nserver = \"127.0.0.1\"\nlocal = \"127.0.0.1\"\n\
+             multicast = false\ncommand_port = {natnet}\nbodies = [1, 2, 3, 4, 5]\n\n\
+             [valves]\nbackend = \"modbus_tcp\"\nconnect_timeout_s = 0.5\n\n\
+             [valves.modbus]\naddress = \"127.0.0.1\"\nport = {modbus}\npreset = \"generic\"\n",
+            puj_core::config::PAPER_ARM_TOML
+        ),
+    )
+    .unwrap();
+    let out = ctl(&["check", "--config", config.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(4), "{}", text(&out.stdout));
+    let all = text(&out.stdout) + &text(&out.stderr);
+    assert!(all.contains("config"), "{all}");
+    assert!(
+        all.contains(&format!("mocap: FAILED: natnet 127.0.0.1:{natnet}")),
+        "{all}"
+    );
+    assert!(
+        all.contains(&format!("valves: FAILED: modbus 127.0.0.1:{modbus}")),
+        "{all}"
+    );
+    // `run` on the same config: the same device exit code, nothing run.
+    let out = ctl(&[
+        "run",
+        "--config",
+        config.to_str().unwrap(),
+        "--target",
+        "0,0,0.55",
+    ]);
+    assert_eq!(out.status.code(), Some(4), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains(&format!("modbus 127.0.0.1:{modbus}")),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
+fn check_with_no_devices_configured_passes() {
+    let dir = scratch("check-none");
+    let config = dir.join("arm.toml");
+    std::fs::write(&config, puj_core::config::PAPER_ARM_TOML).unwrap();
+    let out = ctl(&["check", "--config", config.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("mocap: ok: none configured"), "{stdout}");
+    assert!(stdout.contains("valves: ok: none configured"), "{stdout}");
+}
+
+#[test]
+fn a_bad_config_gives_the_config_exit_code_naming_the_key() {
+    let dir = scratch("bad-config");
+    let cases = [
+        ("[arm]\nsegments = 4\nsegmnets = 4\n", "segmnets"),
+        (
+            "[arm]\nsegments = 4\n[mocap]\nstale_after_s = -1.0\n",
+            "mocap.stale_after_s",
+        ),
+    ];
+    for (i, (toml, key)) in cases.iter().enumerate() {
+        let config = dir.join(format!("bad{i}.toml"));
+        std::fs::write(&config, toml).unwrap();
+        let c = config.to_str().unwrap();
+        for args in [
+            vec!["check", "--config", c],
+            vec!["run", "--sim", "--config", c, "--target", "0,0,0.55"],
+        ] {
+            let out = ctl(&args);
+            let stderr = text(&out.stderr);
+            assert_eq!(out.status.code(), Some(3), "{args:?}: {stderr}");
+            assert!(stderr.contains(key), "{args:?}: {key:?} not in {stderr}");
+        }
+    }
+    // A --rate the controller section refuses names the key too.
+    let out = ctl(&["run", "--sim", "--target", "0,0,0.55", "--rate", "1e9"]);
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("rate_hz"),
+        "{}",
+        text(&out.stderr)
+    );
+    // A bad trajectory file names the line.
+    let csv = dir.join("bad.csv");
+    std::fs::write(&csv, "t,x,y,z\n0,0,0,0.5\n0,0,0,0.5\n").unwrap();
+    let out = ctl(&["run", "--sim", "--trajectory", csv.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("line 3"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
+fn bad_usage_gives_the_usage_exit_code() {
+    for args in [
+        vec!["run", "--sim"],
+        vec!["run", "--sim", "--target", "1,2"],
+        vec!["run", "--sim", "--target", "0,0,0.5", "--duration", "-1"],
+        vec!["run", "--pace", "--target", "0,0,0.5"],
+        vec!["launch"],
+    ] {
+        let out = ctl(&args);
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            text(&out.stderr)
+        );
+    }
+    let out = ctl(&["--help"]);
+    assert_eq!(out.status.code(), Some(0));
+    assert!(
+        text(&out.stdout).contains("Exit codes"),
+        "{}",
+        text(&out.stdout)
+    );
+}
+
+/// Spawns `puj-ctl run ...` and returns it once it printed its "running" line (returned).
+fn spawn_running(args: &[&str], stdin: Stdio) -> (std::process::Child, String) {
+    let mut child = Command::new(BIN)
+        .args(args)
+        .stdin(stdin)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    for _ in 0..10 {
+        line.clear();
+        if err.read_line(&mut line).unwrap() == 0 || line.contains("running") {
+            break;
+        }
+    }
+    assert!(line.contains("running"), "no running line: {line:?}");
+    // Keep draining stderr so the child never blocks on a full pipe.
+    std::thread::spawn(move || std::io::copy(&mut err, &mut std::io::sink()));
+    (child, line)
+}
+
+#[test]
+fn sigterm_vents_prints_the_summary_and_exits_zero() {
+    let dir = scratch("sigterm");
+    let rec = dir.join("run.mcap");
+    let (child, _) = spawn_running(
+        &[
+            "run",
+            "--sim",
+            "--target",
+            "0.02,0.0,0.58",
+            "--duration",
+            "100000",
+            "--record",
+            rec.to_str().unwrap(),
+        ],
+        Stdio::null(),
+    );
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    // SAFETY: signals a child process this test started.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let out = child.wait_with_output().unwrap();
+    let stdout = text(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    assert!(
+        stdout.contains("interrupted: the valves were vented"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("stop requested (vented)"), "{stdout}");
+    assert!(stdout.contains("period jitter"), "{stdout}");
+    // The recording is complete and ends with the stop and the summary.
+    let r = Recording::open(&rec).unwrap();
+    assert!(r.complete);
+    assert!(r.len() > 0 && (r.len() as f64) < 100000.0 * 20.0);
+    let n = r.events.len();
+    assert!(n >= 2, "{:?}", r.events);
+    assert!(
+        r.events[n - 2].cause.contains("stop requested"),
+        "{:?}",
+        r.events
+    );
+    assert_eq!(r.events[n - 2].to, 2, "stopped (vented)");
+    let summary = r.events[n - 1]
+        .cause
+        .strip_prefix(puj_ctl::session::SUMMARY_EVENT)
+        .unwrap();
+    let s: Value = serde_json::from_str(summary).unwrap();
+    assert_eq!(s["ticks"].as_u64().unwrap(), r.len() as u64);
+    assert_eq!(s["interrupted"], true);
+}
+
+#[test]
+fn a_recording_made_by_puj_ctl_replays_bit_for_bit() {
+    let dir = scratch("replay");
+    let rec = dir.join("run.mcap");
+    let csv = dir.join("traj.csv");
+    std::fs::write(
+        &csv,
+        "t,x,y,z\n0,0.0,0.0,0.59\n1.5,0.03,-0.02,0.58\n3,0.0,0.03,0.585\n",
+    )
+    .unwrap();
+    let out = ctl(&[
+        "run",
+        "--sim",
+        "--trajectory",
+        csv.to_str().unwrap(),
+        "--rate",
+        "50",
+        "--seed",
+        "7",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let r = Recording::open(&rec).unwrap();
+    assert_eq!(r.len(), 150, "3 s of the trajectory at --rate 50");
+    assert!(r.has_truth());
+    assert!(r.config_text.contains("rate_hz = 50"), "{}", r.config_text);
+    let out = ctl(&["replay", rec.to_str().unwrap(), "--check"]);
+    let stdout = text(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    assert!(
+        stdout.contains("150 ticks recorded, 150 replayed"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("every command reproduced exactly"),
+        "{stdout}"
+    );
+
+    // A recording whose start pressures were changed no longer replays: --check fails with 5.
+    // The rig starts vented; the first segment's start becomes 1 Pa in every chamber (same
+    // length, so the file stays well-formed; the metadata record carries no CRC).
+    let bytes = std::fs::read(&rec).unwrap();
+    let (from, to) = (b"[[0.0,0.0,0.0,0.0]", b"[[1.0,1.0,1.0,1.0]");
+    let at = bytes
+        .windows(from.len())
+        .position(|w| w == from)
+        .expect("the start pressures in the file");
+    let mut edited = bytes.clone();
+    edited[at..at + to.len()].copy_from_slice(to);
+    let bad = dir.join("edited.mcap");
+    std::fs::write(&bad, edited).unwrap();
+    let out = ctl(&["replay", bad.to_str().unwrap(), "--check"]);
+    assert_eq!(out.status.code(), Some(5), "{}", text(&out.stdout));
+    assert!(
+        text(&out.stdout).contains("ticks differ"),
+        "{}",
+        text(&out.stdout)
+    );
+
+    let out = ctl(&["replay", dir.join("missing.mcap").to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(6), "{}", text(&out.stderr));
+}
+
+#[test]
+fn udp_targets_steer_the_paced_simulation_and_bad_ones_are_counted() {
+    let dir = scratch("udp");
+    let rec = dir.join("run.mcap");
+    let summary = dir.join("summary.json");
+    let (child, line) = spawn_running(
+        &[
+            "run",
+            "--sim",
+            "--pace",
+            "--target",
+            "0,0,0.6",
+            "--duration",
+            "2",
+            "--target-udp",
+            "0",
+            "--record",
+            rec.to_str().unwrap(),
+            "--summary-json",
+            summary.to_str().unwrap(),
+        ],
+        Stdio::null(),
+    );
+    let port: u16 = line
+        .split("udp 127.0.0.1:")
+        .nth(1)
+        .and_then(|s| s.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no port in {line:?}"));
+    let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    // Let the first ticks run on the start target.
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    for m in ["0.02,0.01,0.58\n", "0.02,abc,0.58", "1,2", "20,10,580"] {
+        tx.send_to(m.as_bytes(), ("127.0.0.1", port)).unwrap();
+    }
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stdout));
+    let s = json(&summary);
+    assert_eq!(s["targets"]["accepted"], 1, "{s}");
+    assert_eq!(s["targets"]["bad"], 3, "{s}");
+    assert!(
+        s["targets"]["last_bad"]
+            .as_str()
+            .unwrap()
+            .contains("beyond"),
+        "{s}"
+    );
+    assert!(
+        text(&out.stdout).contains("1 accepted, 3 bad"),
+        "{}",
+        text(&out.stdout)
+    );
+    // The recording's target switched from the start target to the message's, never to a bad
+    // one.
+    let r = Recording::open(&rec).unwrap();
+    let targets: Vec<[f64; 3]> = r
+        .ticks()
+        .map(|t| t.target.translation.vector.into())
+        .collect();
+    assert_eq!(targets[0], [0.0, 0.0, 0.6]);
+    assert_eq!(*targets.last().unwrap(), [0.02, 0.01, 0.58]);
+    assert!(
+        targets
+            .iter()
+            .all(|t| *t == [0.0, 0.0, 0.6] || *t == [0.02, 0.01, 0.58]),
+        "only the start and the good message"
+    );
+}
+
+#[test]
+fn stdin_targets_set_the_pose_target() {
+    let dir = scratch("stdin");
+    let summary = dir.join("summary.json");
+    let rec = dir.join("run.mcap");
+    let (mut child, _) = spawn_running(
+        &[
+            "run",
+            "--sim",
+            "--pace",
+            "--target",
+            "0,0,0.6",
+            "--duration",
+            "1",
+            "--target-stdin",
+            "--record",
+            rec.to_str().unwrap(),
+            "--summary-json",
+            summary.to_str().unwrap(),
+        ],
+        Stdio::piped(),
+    );
+    let mut stdin = child.stdin.take().unwrap();
+    stdin
+        .write_all(b"# from a planner\n0.01,0,0.59,0,0,0,1\nnot a target\n")
+        .unwrap();
+    drop(stdin);
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stdout));
+    let s = json(&summary);
+    assert_eq!(
+        (
+            s["targets"]["accepted"].as_u64(),
+            s["targets"]["bad"].as_u64()
+        ),
+        (Some(1), Some(1))
+    );
+    let r = Recording::open(&rec).unwrap();
+    let last = r.tick(r.len() - 1);
+    assert!(last.target_is_pose, "a pose target from the 7-field line");
+    assert_eq!(last.target.translation.vector.x, 0.01);
+}
+
+#[test]
+fn realtime_is_applied_or_refused_with_a_reason_and_the_run_continues() {
+    let dir = scratch("realtime");
+    let summary = dir.join("summary.json");
+    let out = ctl(&[
+        "run",
+        "--sim",
+        "--target",
+        "0,0,0.6",
+        "--duration",
+        "0.5",
+        "--realtime",
+        "--summary-json",
+        summary.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let s = json(&summary);
+    let rt = &s["realtime"];
+    let stderr = text(&out.stderr);
+    for step in ["mlockall", "SCHED_FIFO", "CPU affinity"] {
+        let applied = rt[step]["applied"].as_bool().unwrap();
+        let detail = rt[step]["detail"].as_str().unwrap();
+        assert!(!detail.is_empty());
+        if !applied {
+            assert!(
+                stderr.contains(&format!("--realtime: {step}: {detail}; continuing")),
+                "{stderr}"
+            );
+        }
+    }
+    assert_eq!(s["ticks"], 10);
+}
