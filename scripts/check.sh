@@ -12,14 +12,16 @@ cargo fmt --all -- --check
 step "cargo clippy -D warnings"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 step "cargo doc -D warnings"
-RUSTDOCFLAGS="-D warnings" cargo doc -p puj-core -p puj-sim -p puj-io --no-deps --locked
-step "cargo test (puj-core, puj-sim, puj-io; release)"
-cargo test -p puj-core -p puj-sim -p puj-io --release --locked
+RUSTDOCFLAGS="-D warnings" cargo doc -p puj-core -p puj-sim -p puj-io -p puj-ctl --no-deps --locked
+step "cargo test (puj-core, puj-sim, puj-io, puj-ctl; release)"
+cargo test -p puj-core -p puj-sim -p puj-io -p puj-ctl --release --locked
 step "ruff"
 "$PY" -m ruff check python tests benches examples
 "$PY" -m ruff format --check python tests benches examples
 step "stub check and type check"
 "$PY" -m mypy.stubtest puj._core
 "$PY" -m mypy python/puj
+step "puj-ctl (release; tests/test_ctl.py runs it)"
+cargo build -p puj-ctl --release --locked
 step "pytest"
 "$PY" -m pytest -q

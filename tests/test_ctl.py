@@ -44,7 +44,9 @@ def puj(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
 
 def test_a_puj_ctl_recording_replays_bit_exact_in_python(tmp_path):
     rec = tmp_path / "ctl.mcap"
-    out = ctl("run", "--sim", "--target", "0.03,-0.01,0.585", "--duration", "4", "--record", str(rec))
+    out = ctl(
+        "run", "--sim", "--target", "0.03,-0.01,0.585", "--duration", "4", "--record", str(rec)
+    )
     assert out.returncode == 0, out.stderr
     r = read(rec)  # the independent reader (the `mcap` package)
     assert r.complete and len(r) == 80
@@ -59,7 +61,9 @@ def test_a_puj_ctl_recording_replays_bit_exact_in_python(tmp_path):
 
 def test_a_puj_run_recording_replays_bit_exact_in_puj_ctl(tmp_path):
     rec = tmp_path / "py.mcap"
-    out = puj("run", "--sim", "--target", "0.03,-0.01,0.585", "--duration", "4", "--record", str(rec))
+    out = puj(
+        "run", "--sim", "--target", "0.03,-0.01,0.585", "--duration", "4", "--record", str(rec)
+    )
     assert out.returncode == 0, out.stderr
     out = ctl("replay", str(rec), "--check")
     assert out.returncode == 0, out.stdout + out.stderr

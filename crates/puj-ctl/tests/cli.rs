@@ -277,7 +277,7 @@ fn sigterm_vents_prints_the_summary_and_exits_zero() {
     // The recording is complete and ends with the stop and the summary.
     let r = Recording::open(&rec).unwrap();
     assert!(r.complete);
-    assert!(r.len() > 0 && (r.len() as f64) < 100000.0 * 20.0);
+    assert!(!r.is_empty() && (r.len() as f64) < 100000.0 * 20.0);
     let n = r.events.len();
     assert!(n >= 2, "{:?}", r.events);
     assert!(
