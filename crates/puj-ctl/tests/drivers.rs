@@ -227,3 +227,27 @@ fn check_and_run_on_the_drivers_and_sigterm_leaves_the_valves_at_zero() {
     assert_eq!(modbus.holding(), vec![0; 16], "every valve register vented");
     modbus.stop();
 }
+
+#[test]
+fn motion_capture_that_stops_latches_a_fault_exits_1_and_vents() {
+    let dir = std::env::temp_dir().join(format!("puj-ctl-drivers-fault-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // Streams for 1.5 s, then falls silent.
+    let natnet = RestPoseServer::start(1.5);
+    let modbus = ModbusServer::start(0, 16, 16).unwrap();
+    let config = rig_config(&dir, natnet.command_port, modbus.local_addr().port());
+    let out = Command::new(BIN)
+        .args(["run", "--config", config.to_str().unwrap()])
+        .args(["--target", "0.05,0.0,0.58", "--duration", "30"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{stdout}");
+    assert!(stdout.contains("FAULT: "), "{stdout}");
+    assert!(
+        stdout.contains(&format!("natnet 127.0.0.1:{}", natnet.command_port)),
+        "the cause names the device: {stdout}"
+    );
+    assert_eq!(modbus.holding(), vec![0; 16], "every valve register vented");
+    modbus.stop();
+}
