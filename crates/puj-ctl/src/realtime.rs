@@ -78,28 +78,86 @@ fn errno_text() -> (i32, String) {
     (e.raw_os_error().unwrap_or(0), e.to_string())
 }
 
-/// Applies `options` to the calling thread (memory: the whole process).
+/// Whether this process holds `CAP_IPC_LOCK` (bit 14 of `CapEff` in `/proc/self/status`):
+/// then `RLIMIT_MEMLOCK` does not bound what it locks.
 #[cfg(target_os = "linux")]
-pub fn apply(options: &RealtimeOptions) -> RealtimeReport {
-    // SAFETY: plain system calls on this process/thread with valid arguments; no memory is
-    // handed to the kernel except the local structs, which outlive the calls.
-    let memory = unsafe {
-        if !options.lock_memory {
-            Step::Refused("not requested".into())
-        } else if libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0 {
-            Step::Applied("memory locked (current and future pages)".into())
+fn has_ipc_lock() -> bool {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("CapEff:"))
+                .and_then(|v| u64::from_str_radix(v.trim(), 16).ok())
+        })
+        .is_some_and(|caps| caps & (1 << 14) != 0)
+}
+
+/// Locks the process's memory. Future pages too (`MCL_FUTURE`) only when nothing bounds the
+/// locked total (`CAP_IPC_LOCK`, or an unlimited `RLIMIT_MEMLOCK` after raising the soft limit
+/// to the hard one): under a finite limit, locking future pages would make later allocations
+/// of the recorder and drivers fail once the limit is reached. Then only the current pages are
+/// locked — everything the loop touches, since it allocates nothing after start-up.
+#[cfg(target_os = "linux")]
+fn lock_memory() -> Step {
+    // SAFETY: getrlimit/setrlimit/mlockall with valid pointers to local structs.
+    unsafe {
+        let mut lim: libc::rlimit = std::mem::zeroed();
+        let unlimited = if libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut lim) == 0 {
+            if lim.rlim_cur != lim.rlim_max {
+                let raised = libc::rlimit {
+                    rlim_cur: lim.rlim_max,
+                    rlim_max: lim.rlim_max,
+                };
+                if libc::setrlimit(libc::RLIMIT_MEMLOCK, &raised) == 0 {
+                    lim = raised;
+                }
+            }
+            lim.rlim_cur == libc::RLIM_INFINITY
+        } else {
+            false
+        };
+        let future = unlimited || has_ipc_lock();
+        let flags = if future {
+            libc::MCL_CURRENT | libc::MCL_FUTURE
+        } else {
+            libc::MCL_CURRENT
+        };
+        if libc::mlockall(flags) == 0 {
+            if future {
+                Step::Applied("memory locked (current and future pages)".into())
+            } else {
+                Step::Applied(format!(
+                    "current pages locked; future pages not (RLIMIT_MEMLOCK {} KiB without CAP_IPC_LOCK; the loop allocates nothing after start-up)",
+                    lim.rlim_cur / 1024
+                ))
+            }
         } else {
             let (code, text) = errno_text();
             Step::Refused(format!(
                 "not permitted ({text}){}",
                 if code == libc::EPERM || code == libc::ENOMEM {
-                    "; needs CAP_IPC_LOCK or a larger RLIMIT_MEMLOCK (ulimit -l)"
+                    format!(
+                        "; needs CAP_IPC_LOCK or an RLIMIT_MEMLOCK (ulimit -l) above the {} KiB allowed",
+                        lim.rlim_cur / 1024
+                    )
                 } else {
-                    ""
+                    String::new()
                 }
             ))
         }
+    }
+}
+
+/// Applies `options` to the calling thread (memory: the whole process).
+#[cfg(target_os = "linux")]
+pub fn apply(options: &RealtimeOptions) -> RealtimeReport {
+    let memory = if options.lock_memory {
+        lock_memory()
+    } else {
+        Step::Refused("not requested".into())
     };
+    // SAFETY: plain system calls on this thread with valid arguments; no memory is handed to
+    // the kernel except the local structs, which outlive the calls.
     let scheduler = unsafe {
         let (lo, hi) = (
             libc::sched_get_priority_min(libc::SCHED_FIFO),
@@ -115,11 +173,11 @@ pub fn apply(options: &RealtimeOptions) -> RealtimeReport {
                 sched_priority: options.priority,
             };
             if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 {
-                Step::Applied(format!("SCHED_FIFO priority {}", options.priority))
+                Step::Applied(format!("priority {}", options.priority))
             } else {
                 let (code, text) = errno_text();
                 Step::Refused(format!(
-                    "SCHED_FIFO priority {} not permitted ({text}){}",
+                    "priority {} not permitted ({text}){}",
                     options.priority,
                     if code == libc::EPERM {
                         "; needs CAP_SYS_NICE (setcap cap_sys_nice+ep on the binary) or an RLIMIT_RTPRIO at least this high (ulimit -r)"
@@ -130,6 +188,7 @@ pub fn apply(options: &RealtimeOptions) -> RealtimeReport {
             }
         }
     };
+    // SAFETY: as above; `cpu_set_t` is plain data, zeroed is its empty set.
     let cpu = unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         let size = std::mem::size_of::<libc::cpu_set_t>();

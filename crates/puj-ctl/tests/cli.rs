@@ -503,3 +503,42 @@ fn realtime_is_applied_or_refused_with_a_reason_and_the_run_continues() {
     }
     assert_eq!(s["ticks"], 10);
 }
+
+#[test]
+fn realtime_refused_without_privileges_says_why_and_continues() {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: reads the effective user id.
+    if unsafe { libc::geteuid() } != 0 {
+        // Whether an unprivileged user may use SCHED_FIFO depends on its limits; the run
+        // continuing either way is the test above.
+        return;
+    }
+    // As root, run the binary as `nobody`: no CAP_SYS_NICE and RLIMIT_RTPRIO 0 unless the
+    // system raised it for everyone.
+    let out = Command::new(BIN)
+        .args([
+            "run",
+            "--sim",
+            "--target",
+            "0,0,0.6",
+            "--duration",
+            "0.5",
+            "--realtime",
+        ])
+        .uid(65534)
+        .gid(65534)
+        .current_dir(std::env::temp_dir())
+        .output()
+        .unwrap();
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("ticks 10 "), "{stdout}");
+    assert!(
+        stderr.contains("--realtime: SCHED_FIFO: priority 50 not permitted")
+            && stderr.contains("CAP_SYS_NICE")
+            && stderr.contains("continuing without it"),
+        "{stderr}"
+    );
+    assert!(stdout.contains("SCHED_FIFO NOT applied"), "{stdout}");
+}
