@@ -92,3 +92,16 @@ def test_both_front_ends_command_the_same_pressures_on_the_simulated_arm(tmp_pat
     assert [(e.tick, e.to_state, e.cause) for e in ra.events[:-1]] == [
         (e.tick, e.to_state, e.cause) for e in rb.events
     ]
+
+
+def test_puj_plot_reads_a_puj_ctl_recording(tmp_path):
+    rec = tmp_path / "ctl.mcap"
+    assert (
+        ctl(
+            "run", "--sim", "--target", "0.02,0,0.58", "--duration", "2", "--record", str(rec)
+        ).returncode
+        == 0
+    )
+    out = puj("plot", str(rec), "--out", str(tmp_path / "plots"))
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "plots" / "safety.png").stat().st_size > 10_000

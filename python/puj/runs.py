@@ -202,6 +202,8 @@ def plot(path: Path, out: Path) -> list[Path]:
     ax.step(time, t["safety_state"], where="post")
     ax.set_yticks(range(4), STATES)
     for e in rec.events:
+        if e.cause.startswith("puj-ctl summary "):  # puj-ctl's run summary, not a transition
+            continue
         ax.annotate(e.cause, (e.now_s - t["now_s"][0], e.to_state), fontsize=7, rotation=10)
     ax.set_xlabel("time (s)")
     ax.set_title("safety state")
