@@ -29,14 +29,38 @@ const LIMITS: [[f64; 4]; 4] = [
 
 fn tick(c: &mut Criterion) {
     for (label, task, model, bent, on_limits) in [
-        ("puj_position", Task::Position, ControlModel::Puj, true, false),
+        (
+            "puj_position",
+            Task::Position,
+            ControlModel::Puj,
+            true,
+            false,
+        ),
         ("puj_pose", Task::Pose, ControlModel::Puj, true, false),
-        ("puj_pose_straight", Task::Pose, ControlModel::Puj, false, false),
-        ("pcc_position", Task::Position, ControlModel::Pcc, true, false),
+        (
+            "puj_pose_straight",
+            Task::Pose,
+            ControlModel::Puj,
+            false,
+            false,
+        ),
+        (
+            "pcc_position",
+            Task::Position,
+            ControlModel::Pcc,
+            true,
+            false,
+        ),
         ("pcc_pose", Task::Pose, ControlModel::Pcc, true, false),
         // Three segments with a chamber on its limit and a far target: the solve slides along
         // the pressure limits (several passes).
-        ("puj_position_on_limits", Task::Position, ControlModel::Puj, true, true),
+        (
+            "puj_position_on_limits",
+            Task::Position,
+            ControlModel::Puj,
+            true,
+            true,
+        ),
     ] {
         let mut config = Config::with_segments(4, Parametrization::Paper).unwrap();
         config.controller.task = task;

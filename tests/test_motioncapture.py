@@ -200,34 +200,33 @@ def test_nothing_new_is_none_and_each_frame_is_read_once(gated) -> None:
     assert m2.seq == 2 and m2.stamp_s == 0.05 and m2.valid.all()
 
 
-def test_a_stale_stream_gives_invalid_frames_never_the_previous_pose(gated) -> None:
+def test_a_late_frame_is_invalid_and_a_dead_stream_times_out(gated) -> None:
     source, gate, clock = gated  # stale_after_s = 0.1
     assert next_frame(source, gate).valid.all()
     clock.t = 0.09
     assert source.read() is None
-    clock.t = 0.2  # no frame for 0.2 s > 0.1 s
-    stale = source.read()
-    assert stale is not None
-    assert not stale.valid.any()
-    assert stale.stamp_s == 0.2
-    np.testing.assert_array_equal(stale.frames, np.tile(np.eye(4), (5, 1, 1)))
-    # A frame received at 0.2 but read at 0.35 is stale too.
+    # A frame received at 0.09 but read at 0.2 (> 0.1 s later) is stale: all invalid.
+    clock.t = 0.09
     gate.sem.release()
     assert source.wait(10.0)
-    clock.t = 0.35
+    clock.t = 0.2
     late = source.read()
-    assert late.seq == 2 and late.stamp_s == 0.2 and not late.valid.any()
+    assert late.seq == 2 and late.stamp_s == 0.09 and not late.valid.any()
     # A fresh frame is valid again.
     fresh = next_frame(source, gate)
     assert fresh.seq == 3 and fresh.valid.all()
+    # Nothing more for 0.1 s: a dead stream, a timeout naming the system and the key.
+    clock.t = 0.2 + 0.1001
+    with pytest.raises(TimeoutError, match=r"no frame within 0.1 s \(mocap.stale_after_s\)"):
+        source.read()
 
 
-def test_no_frame_since_opening_goes_stale(gated) -> None:
+def test_no_frame_since_opening_times_out(gated) -> None:
     source, _, clock = gated
     assert source.read() is None
     clock.t = 0.11
-    m = source.read()
-    assert m is not None and not m.valid.any() and m.seq == 0
+    with pytest.raises(TimeoutError, match="mocap.stale_after_s"):
+        source.read()
 
 
 def test_close_stops_the_worker_thread() -> None:

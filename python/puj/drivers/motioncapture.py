@@ -20,9 +20,10 @@ Python API has no device stamps). Frame ``i`` is
 
 Validity: libmotioncapture leaves an occluded or untracked body out of a frame; such a body, a
 non-finite pose or a zero quaternion gives ``valid[i] = False`` and the identity pose, never
-the previous pose. When the newest frame is older than ``[mocap] stale_after_s`` (or none
-arrived for that long since opening), :meth:`read` returns a measurement stamped now with every
-frame invalid, so the loop's supervisor holds and then vents. A failure of the SDK in the worker
+the previous pose. A frame older than ``[mocap] stale_after_s`` when it is read has every frame
+invalid (the supervisor holds, then vents); no frame at all for ``stale_after_s`` (since the
+previous one, or since opening) is a dead stream: :meth:`read` raises ``TimeoutError`` naming the
+system, as the NatNet source does, and the loop vents at once and latches. A failure of the SDK in the worker
 (connection lost) is raised by the next :meth:`read` as ``ConnectionError``.
 """
 
@@ -223,8 +224,9 @@ class MotionCaptureSource:
         return frames, valid
 
     def read(self) -> Measurement | None:
-        """The newest frame since the previous call as a measurement, an all-invalid
-        measurement when the stream is stale, or None if nothing new arrived yet."""
+        """The newest frame since the previous call as a measurement (all frames invalid if it
+        is older than ``stale_after_s``), or None if nothing new arrived yet; ``TimeoutError``
+        when no frame came for ``stale_after_s``."""
         with self._cond:
             f, err = self._latest, self._error
         if err is not None:
@@ -238,8 +240,9 @@ class MotionCaptureSource:
             return Measurement(f.stamp_s, frames, valid, f.seq)
         last = f.stamp_s if f is not None else self._opened_s
         if now - last > self._stale_after_s:
-            n = len(self._names)
-            return Measurement(now, np.tile(np.eye(4), (n, 1, 1)), [False] * n, self._consumed)
+            raise TimeoutError(
+                f"{self._where()}: no frame within {self._stale_after_s} s (mocap.stale_after_s)"
+            )
         return None
 
     def wait(self, timeout_s: float) -> bool:
