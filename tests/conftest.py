@@ -1,11 +1,22 @@
-"""Shared helpers for the test suite: independent numpy reference formulas."""
+"""Shared helpers for the test suite: independent numpy reference formulas, and the emulated
+arm (``puj emulate`` on ephemeral ports) for the tests that run a front end against it."""
+
+from __future__ import annotations
 
 import importlib
+import json
 import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+
+import puj
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
@@ -63,3 +74,80 @@ def vee(w: np.ndarray) -> np.ndarray:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261213)
+
+
+# ---- the emulated arm ---------------------------------------------------------------------
+
+EMULATED = CONFIGS / "emulated.toml"
+EMULATED_CONFIG = puj.Config.load(EMULATED)
+PUJ = [sys.executable, "-m", "puj.cli"]
+
+
+def reachable_target(pressures: list[float]) -> np.ndarray:
+    """The tip of the static equilibrium under known pressures: a target the arm can reach."""
+    state = puj.sim.SoftArmSim(EMULATED_CONFIG).solve_static(
+        np.tile(pressures, (4, 1)), tip_mass=0.0
+    )
+    return np.asarray(state.frames[-1][:3, 3])
+
+
+GOAL = reachable_target([6.0e4, 1.0e4, 7.0e4, 0.0])
+
+
+def at_ports(ports: dict[str, int]) -> puj.Config:
+    """``configs/emulated.toml`` pointed at an emulator's ports."""
+    return EMULATED_CONFIG.merged(
+        f"[mocap]\ncommand_port = {ports['command']}\ndata_port = {ports['data']}\n"
+        f"[valves.modbus]\nport = {ports['modbus']}\n"
+    )
+
+
+def kill(p: subprocess.Popen[str]) -> None:
+    if p.poll() is None:
+        p.kill()
+    p.wait(timeout=10)
+
+
+@pytest.fixture
+def emulator(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], dict[str, int], Path]]:
+    """``puj emulate`` on ephemeral ports; yields the process, its ports and a config file for
+    a front end (``puj run``, ``puj-ctl run``) against it."""
+    p = subprocess.Popen(
+        [*PUJ, "emulate", "--config", str(EMULATED)]
+        + ["--command-port", "0", "--natnet-port", "0", "--modbus-port", "0", "--duration", "120"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        ports = None
+        assert p.stdout is not None
+        for line in p.stdout:
+            if line.startswith("ports: "):
+                ports = json.loads(line[len("ports: ") :])
+                break
+        assert ports is not None, p.stderr.read() if p.stderr else ""
+        cfg = tmp_path / "run.toml"
+        cfg.write_text(at_ports(ports).to_toml())
+        yield p, ports, cfg
+    finally:
+        kill(p)
+
+
+def holding(client: Any) -> list[int]:
+    """The 16 holding registers of the emulated valves, read by a pymodbus client."""
+    r = client.read_holding_registers(0, count=16)
+    assert not r.isError(), r
+    return list(r.registers)
+
+
+def wait_pressurized(client: Any, run: subprocess.Popen[str]) -> list[int]:
+    """Polls the registers until the run commands pressure (at most 20 s)."""
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        assert run.poll() is None, run.communicate()
+        regs = holding(client)
+        if any(regs):
+            return regs
+        time.sleep(0.05)
+    raise AssertionError(f"the run never pressurized the emulated valves: {run.args}")

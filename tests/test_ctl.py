@@ -1,11 +1,18 @@
 """puj-ctl (the standalone Rust controller) beside the Python front end: one loop, one recording
 format. A recording made by either replays bit for bit in the other, and on the simulated arm
-both command the same pressures bit for bit."""
+both command the same pressures bit for bit.
+
+Against the emulated arm (``puj emulate``, a subprocess on ephemeral 127.0.0.1 ports), the
+binary on its real drivers converges like the same run in-process on the simulated rig,
+SIGTERM leaves the holding registers at zero (read by pymodbus), and an emulator that is not
+there is the device exit code naming the device."""
 
 from __future__ import annotations
 
 import json
 import os
+import re
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -13,7 +20,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from puj.io import Emulator, Runner, SimulatedRig
 from puj.recording import read
+
+from conftest import EMULATED_CONFIG, GOAL, at_ports, holding, kill, require, wait_pressurized
 
 ROOT = Path(__file__).resolve().parent.parent
 SUMMARY = "puj-ctl summary "
@@ -105,3 +115,98 @@ def test_puj_plot_reads_a_puj_ctl_recording(tmp_path):
     out = puj("plot", str(rec), "--out", str(tmp_path / "plots"))
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "plots" / "safety.png").stat().st_size > 10_000
+
+
+# ---- against the emulated arm ---------------------------------------------------------------
+
+EXIT_DEVICE = 4  # docs/puj-ctl.md, "Exit codes"
+
+
+def test_puj_ctl_on_the_emulated_arm_converges_like_the_in_process_run(emulator, tmp_path, capsys):
+    _, _, cfg = emulator
+    rec, summary = tmp_path / "ctl.mcap", tmp_path / "summary.json"
+    target = ",".join(f"{v:.6f}" for v in GOAL)
+    out = ctl(
+        "run", "--config", str(cfg), "--target", target, "--duration", "8",
+        "--record", str(rec), "--summary-json", str(summary),
+    )  # fmt: skip
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "running on the configured drivers" in out.stderr, out.stderr
+    assert "final error (simulated" not in out.stdout, "a driver run knows no truth"
+    printed = re.search(r"final error \(measured\): ([0-9.]+) mm", out.stdout)
+    assert printed is not None, out.stdout
+    r = read(rec)
+    ctl_tip = r.ticks["frames"][-1, -1, :3, 3]
+    ctl_error = float(np.linalg.norm(ctl_tip - GOAL))
+
+    # The same run in-process: the same config, the rig of the emulator on simulated time.
+    rig = SimulatedRig(EMULATED_CONFIG, noise_m=0.2e-3, latency_s=0.01, seed=0)
+    report = Runner(EMULATED_CONFIG, rig, rig).run(GOAL, 8.0)
+    sim_tip = report.trace["tip_m"][-1]
+    sim_error = float(np.linalg.norm(sim_tip - GOAL))
+    s = json.loads(summary.read_text())
+    w = s["histograms_ns"]["input_to_write"]
+    with capsys.disabled():
+        print(
+            f"\nfinal tip error: puj-ctl on the emulator {ctl_error * 1e3:.2f} mm (printed "
+            f"{printed.group(1)} mm), in-process {sim_error * 1e3:.2f} mm; tips "
+            f"{np.linalg.norm(ctl_tip - sim_tip) * 1e3:.2f} mm apart; input to write p50 "
+            f"{w['p50_ns'] / 1e3:.1f} µs, p99 {w['p99_ns'] / 1e3:.1f} µs ({w['count']} writes)"
+        )
+    assert sim_error < 2e-3
+    assert ctl_error < 3e-3
+    assert np.linalg.norm(ctl_tip - sim_tip) < 4e-3
+    # Controlled on valid, fresh measurements throughout (the first tick may precede the first
+    # frame): 8 s at 20 Hz, a slot a loaded machine made the loop skip aside.
+    assert r.complete and len(r) >= 150 and s["ticks"] == len(r)
+    assert np.all(r.ticks["safety_state"][1:] == 0), r.events
+    assert s["final_state"] == "stopped" and s["fault"] is None
+    # Fresh NatNet frames reached the valves: their age at the write is measured, and it is the
+    # age of a received packet (at least the loop's own compute, well under a period).
+    assert w["count"] >= 140 and 0 < w["p50_ns"] < 50e6, w
+    # A wall-clock recording of the binary replays bit for bit in the Python package.
+    out = puj("replay", str(rec), "--check")
+    assert out.returncode == 0 and "reproduced exactly" in out.stdout, out.stdout + out.stderr
+
+
+def test_sigterm_of_puj_ctl_on_the_emulated_arm_vents_and_exits_0(emulator):
+    require("pymodbus")
+    from pymodbus.client import ModbusTcpClient
+
+    _, ports, cfg = emulator
+    client = ModbusTcpClient("127.0.0.1", port=ports["modbus"])
+    assert client.connect()
+    run = subprocess.Popen(
+        [str(ctl_binary()), "run", "--config", str(cfg), "--target", "0.05,0,0.58"]
+        + ["--duration", "60"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        wait_pressurized(client, run)
+        run.send_signal(signal.SIGTERM)
+        stdout, stderr = run.communicate(timeout=20)
+        assert run.returncode == 0, stdout + stderr
+        assert re.search(r"^ticks \d+ at 20 Hz", stdout, re.M), stdout
+        assert "stop requested (vented)" in stdout, stdout
+        assert "interrupted: the valves were vented" in stdout and "FAULT" not in stdout, stdout
+        assert holding(client) == [0] * 16
+    finally:
+        kill(run)
+        client.close()
+
+
+def test_puj_ctl_without_the_emulator_is_the_device_exit_naming_the_device(tmp_path):
+    with Emulator(EMULATED_CONFIG) as emu:
+        ports = emu.ports  # bound, then released: nothing listens there any more
+    cfg = tmp_path / "gone.toml"
+    cfg.write_text(at_ports(ports).to_toml())
+    out = ctl("run", "--config", str(cfg), "--target", "0.05,0,0.58", "--duration", "1")
+    assert out.returncode == EXIT_DEVICE, out.stdout + out.stderr
+    assert f"modbus 127.0.0.1:{ports['modbus']}" in out.stderr, out.stderr
+    assert out.stdout == "", "nothing ran, so there is no summary"
+    out = ctl("check", "--config", str(cfg))
+    assert out.returncode == EXIT_DEVICE, out.stdout + out.stderr
+    assert f"mocap: FAILED: natnet 127.0.0.1:{ports['command']}" in out.stdout, out.stdout
+    assert f"valves: FAILED: modbus 127.0.0.1:{ports['modbus']}" in out.stdout, out.stdout
