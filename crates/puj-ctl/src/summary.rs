@@ -1,6 +1,7 @@
 //! The summary of a run: printed on exit and recorded as the last event of the recording
-//! (JSON). Deadline statistics (ticks, overruns, the HDR histograms of the report), compute
-//! time per stage, run-time target counts, safety events, what `--realtime` achieved.
+//! (JSON). Deadline statistics (ticks, overruns, the HDR histograms of the report: period
+//! jitter, tick lateness, the age of a fresh measurement when its write starts), compute time
+//! per stage, run-time target counts, safety events, what `--realtime` achieved.
 
 use hdrhistogram::Histogram;
 use puj_io::runner::{RunReport, STAGES};
@@ -17,6 +18,7 @@ pub fn histograms(report: &RunReport) -> Vec<(&'static str, &Histogram<u64>)> {
     vec![
         ("period jitter", &report.jitter_ns),
         ("tick lateness", &report.lateness_ns),
+        ("input to write", &report.input_to_write_ns),
     ]
 }
 
