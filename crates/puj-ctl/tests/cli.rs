@@ -67,10 +67,16 @@ fn sim_run_converges_to_a_reachable_target() {
     assert_eq!(s["final_state"], "stopped");
     let e = s["final_true_error_m"].as_f64().unwrap();
     assert!(e < 2e-3, "final error {e} m");
+    // The ticks that wrote the command of a fresh measurement are timed from its stamp.
+    let fresh = s["histograms_ns"]["input_to_write"]["count"]
+        .as_u64()
+        .unwrap();
+    assert!(fresh > 100, "fresh measurements written: {fresh}");
     let stdout = text(&out.stdout);
     for want in [
         "ticks 160",
         "period jitter (µs): p50",
+        "input to write (µs): p50",
         "p99.9",
         "compute per tick",
         "end of run",
