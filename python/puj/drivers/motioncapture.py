@@ -23,8 +23,8 @@ non-finite pose or a zero quaternion gives ``valid[i] = False`` and the identity
 the previous pose. A frame older than ``[mocap] stale_after_s`` when it is read has every frame
 invalid (the supervisor holds, then vents); no frame at all for ``stale_after_s`` (since the
 previous one, or since opening) is a dead stream: :meth:`read` raises ``TimeoutError`` naming the
-system, as the NatNet source does, and the loop vents at once and latches. A failure of the SDK in the worker
-(connection lost) is raised by the next :meth:`read` as ``ConnectionError``.
+system, as the NatNet source does, and the loop vents at once and latches. A failure of the
+SDK in the worker (connection lost) is raised by the next :meth:`read` as ``ConnectionError``.
 """
 
 from __future__ import annotations
