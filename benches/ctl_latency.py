@@ -5,11 +5,12 @@ and Modbus TCP, on ephemeral 127.0.0.1 ports).
 
     cargo build -p puj-ctl --release
     .venv/bin/python benches/ctl_latency.py [--duration 60] [--rates 200,1000]
-                                            [--mocap-rate 1000] [--out F.json]
+                                            [--mocap-rate 1000] [--read-back] [--out F.json]
 
 Both front ends get the same config (``configs/emulated.toml`` at the emulator's ports with
-``[controller] rate_hz`` set to the rate; ``puj-ctl`` also gets ``--rate``), the same target
-and duration, and record the run (``--record``). Every figure comes from the recordings, one
+``[controller] rate_hz`` set to the rate and, unless ``--read-back``, ``[valves.modbus]
+read_back = false``; ``puj-ctl`` also gets ``--rate``), the same target and duration, and
+record the run (``--record``). Every figure comes from the recordings, one
 code path for both, per tick:
 
 * period jitter: ``|dt_s − 1/rate|`` (ticks after the first);
@@ -21,8 +22,8 @@ code path for both, per tick:
   JSON beside); the Modbus round trip is not in it;
 * the loop's own share of it (read → write start: read + check + update + limit), the
   latency the binary adds to a packet that is waiting when the tick starts;
-* the write round trip: the write stage (one Modbus FC16 request/response, plus the input
-  register read-back of ``read_back = true``).
+* the write round trip: the write stage, one Modbus FC16 request and its response (with
+  ``--read-back``, then one FC4 read of the actual pressures as well).
 
 Ticks and overruns are those the front end prints. The script checks the binary's goal: the
 loop's share p99 ≤ 20 µs, and no overrun at 1 kHz.
@@ -131,6 +132,10 @@ def from_recording(path: Path, rate_hz: float) -> dict[str, Any]:
         "wait_for_tick_us": quantiles_us(wait_ns),
         "loop_us": quantiles_us(loop_ns.astype(float)),
         "write_round_trip_us": quantiles_us(timings[written, 4].astype(float)),
+        "stages_us": {
+            name: quantiles_us(timings[fresh, k].astype(float))
+            for k, name in enumerate(["read", "check", "update", "limit"])
+        },
     }
 
 
@@ -201,9 +206,11 @@ def verdicts(rows: list[dict[str, Any]]) -> list[str]:
             continue
         added = r["loop_us"]["p99"]
         ok = added <= GOAL_ADDED_P99_US
+        stages = ", ".join(f"{k} {q['p99']:.1f}" for k, q in r["stages_us"].items())
         line = (
             f"puj-ctl at {r['rate_hz']:g} Hz: added latency (read → write start) p99 "
-            f"{added:.1f} µs, goal ≤ {GOAL_ADDED_P99_US:g} µs: {'met' if ok else 'NOT met'}"
+            f"{added:.1f} µs ({stages}), goal ≤ {GOAL_ADDED_P99_US:g} µs: "
+            f"{'met' if ok else 'NOT met'}"
         )
         if r["rate_hz"] >= 1000:
             line += (
@@ -227,6 +234,11 @@ def main(argv: list[str] | None = None) -> int:
         default=1000.0,
         help="the emulator's NatNet frames per second (default 1000)",
     )
+    ap.add_argument(
+        "--read-back",
+        action="store_true",
+        help="keep [valves.modbus] read_back = true (an FC4 read after each write)",
+    )
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
     args = ap.parse_args(argv)
     rates = [float(r) for r in args.rates.split(",") if r.strip()]
@@ -249,6 +261,7 @@ def main(argv: list[str] | None = None) -> int:
                         f"[mocap]\ncommand_port = {ports['command']}\n"
                         f"data_port = {ports['data']}\n"
                         f"[valves.modbus]\nport = {ports['modbus']}\n"
+                        f"read_back = {'true' if args.read_back else 'false'}\n"
                     ).to_toml()
                 )
                 for fe in front_ends:
@@ -273,6 +286,7 @@ def main(argv: list[str] | None = None) -> int:
                 {
                     "duration_s": args.duration,
                     "mocap_rate_hz": args.mocap_rate,
+                    "read_back": args.read_back,
                     "emulator": emulator_line,
                     "cpus": os.cpu_count(),
                     "load_average": {"before": load_before, "after": load_after},
