@@ -5,7 +5,8 @@ and Modbus TCP, on ephemeral 127.0.0.1 ports).
 
     cargo build -p puj-ctl --release
     .venv/bin/python benches/ctl_latency.py [--duration 60] [--rates 200,1000]
-                                            [--mocap-rate 1000] [--read-back] [--out F.json]
+                                            [--mocap-rate 1000] [--read-back] [--realtime]
+                                            [--out F.json]
 
 Both front ends get the same config (``configs/emulated.toml`` at the emulator's ports with
 ``[controller] rate_hz`` set to the rate and, unless ``--read-back``, ``[valves.modbus]
@@ -142,10 +143,11 @@ def from_recording(path: Path, rate_hz: float) -> dict[str, Any]:
 def run_one(
     front_end: str, config: Path, rate: float, target: str, duration: float, work: Path
 ) -> dict[str, Any]:
-    rec = work / f"{front_end}-{rate:g}.mcap"
+    rec = work / f"{front_end.replace(' ', '_')}-{rate:g}.mcap"
     common = ["--config", str(config), "--target", target, "--duration", f"{duration:g}"]
-    if front_end == "puj-ctl":
+    if front_end.startswith("puj-ctl"):
         cmd = [str(ctl_binary()), "run", *common, "--rate", f"{rate:g}", "--record", str(rec)]
+        cmd += front_end.split()[1:]  # "puj-ctl --realtime"
     else:
         cmd = [*PUJ, "run", *common, "--record", str(rec)]
     t0 = time.monotonic()
@@ -161,6 +163,7 @@ def run_one(
         out.stdout,
     )
     fault = re.search(r"^FAULT: (.*)$", out.stdout, re.M)
+    realtime = re.search(r"^realtime: (.*)$", out.stdout, re.M)
     row: dict[str, Any] = {
         "front_end": front_end,
         "rate_hz": rate,
@@ -169,6 +172,7 @@ def run_one(
         "ticks": int(head.group(1)),
         "overruns": int(head.group(2)),
         "fault": fault.group(1) if fault else None,
+        "realtime": realtime.group(1) if realtime else None,
         "printed_input_to_write_us": (
             [float(g) for g in printed.groups() if g is not None] if printed else None
         ),
@@ -202,13 +206,13 @@ def table(rows: list[dict[str, Any]]) -> str:
 def verdicts(rows: list[dict[str, Any]]) -> list[str]:
     out = []
     for r in rows:
-        if r["front_end"] != "puj-ctl":
+        if not r["front_end"].startswith("puj-ctl"):
             continue
         added = r["loop_us"]["p99"]
         ok = added <= GOAL_ADDED_P99_US
         stages = ", ".join(f"{k} {q['p99']:.1f}" for k, q in r["stages_us"].items())
         line = (
-            f"puj-ctl at {r['rate_hz']:g} Hz: added latency (read → write start) p99 "
+            f"{r['front_end']} at {r['rate_hz']:g} Hz: added latency (read → write start) p99 "
             f"{added:.1f} µs ({stages}), goal ≤ {GOAL_ADDED_P99_US:g} µs: "
             f"{'met' if ok else 'NOT met'}"
         )
@@ -218,6 +222,8 @@ def verdicts(rows: list[dict[str, Any]]) -> list[str]:
             )
         if r["fault"]:
             line += f"; FAULT: {r['fault']}"
+        if r["realtime"]:
+            line += f"; realtime: {r['realtime']}"
         out.append(line)
     return out
 
@@ -239,11 +245,16 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="keep [valves.modbus] read_back = true (an FC4 read after each write)",
     )
+    ap.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run puj-ctl with --realtime (memory lock, SCHED_FIFO, a pinned CPU, as permitted)",
+    )
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
     args = ap.parse_args(argv)
     rates = [float(r) for r in args.rates.split(",") if r.strip()]
     exe = ctl_binary()
-    front_ends = ["puj-ctl", "puj run"]
+    front_ends = ["puj-ctl --realtime" if args.realtime else "puj-ctl", "puj run"]
     emulator_s = len(rates) * len(front_ends) * (args.duration * 3 + 30) + 60
     load_before = os.getloadavg()
     emu, ports = start_emulator(args.mocap_rate, emulator_s)
