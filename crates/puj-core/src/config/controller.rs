@@ -136,6 +136,12 @@ pub struct ControllerConfig {
     pub max_pressure_rate_pa_s: f64,
     /// `"puj"` (default) or `"pcc"` (the baseline).
     pub model: ControlModel,
+    /// Rate (1/s) at which the step relaxes every segment's bending torques `(τ_y, τ_x)`
+    /// toward zero in the null space of the task (default 0: off, as in the shipped configs; measured effects in `docs/math.md`).
+    /// The arm has more joints than task rows; without it the bends the task does not
+    /// constrain keep whatever they accumulated, and the arm drifts into costly S shapes
+    /// while it tracks. `docs/math.md`, Controller step 4.
+    pub bending_relaxation: f64,
 }
 
 impl Default for ControllerConfig {
@@ -157,6 +163,7 @@ impl Default for ControllerConfig {
             integral_limit: 0.05,
             max_pressure_rate_pa_s: 5.0e5,
             model: ControlModel::Puj,
+            bending_relaxation: 0.0,
         }
     }
 }
@@ -242,6 +249,12 @@ impl Section for ControllerConfig {
             self.max_pressure_rate_pa_s,
             self.max_pressure_rate_pa_s > 0.0,
             "a finite number > 0",
+        )?;
+        satisfies(
+            "controller.bending_relaxation",
+            self.bending_relaxation,
+            (0.0..=100.0).contains(&self.bending_relaxation),
+            "in [0, 100] (1/s)",
         )?;
         Ok(())
     }

@@ -31,7 +31,7 @@
 //! (frames, target, dt, estimate, Jacobian, Δq, τ, pressures) returns an error instead of
 //! becoming a command.
 
-use nalgebra::{Matrix6xX, Vector3, Vector6};
+use nalgebra::{Matrix6, Matrix6xX, Vector3, Vector6};
 
 mod limits;
 mod model;
@@ -149,6 +149,8 @@ impl TaskSpaceController {
             candidate: self.state(),
             limits: (0..self.n).map(|i| self.model.segment_limits(i)).collect(),
             unit: vec![0.0; dof],
+            relax: vec![0.0; dof],
+            projected: vec![0.0; dof],
             twisted: vec![0.0; self.model.twisted_dof()],
         }
     }
@@ -177,6 +179,8 @@ impl TaskSpaceController {
         check_len("scratch.weighted columns", s.weighted.ncols(), dof)?;
         check_len("scratch.limits", s.limits.len(), self.n)?;
         check_len("scratch.unit", s.unit.len(), dof)?;
+        check_len("scratch.relax", s.relax.len(), dof)?;
+        check_len("scratch.projected", s.projected.len(), dof)?;
         check_len("scratch.frames", s.data.frames.len(), self.n + 1)
     }
 
@@ -221,6 +225,47 @@ impl TaskSpaceController {
             *gc = n[0] * dc[0] + n[1] * dc[1] + n[2] * dc[2];
         }
         g
+    }
+
+    /// The minimum-norm step of segment i's columns that scales its bending torques
+    /// `(τ_y, τ_x)` by `1 − a` and leaves its axial force (`K·rates(Δq) = −a (τ_y, τ_x, 0)`),
+    /// over its columns; zero where the rates cannot realise it (the PCC model's straight
+    /// segment, whose bending plane is undefined).
+    fn relax_step<M: ControlKinematics>(
+        &self,
+        model: &M,
+        i: usize,
+        a: f64,
+        state: &ControllerState,
+        q: &[f64],
+        unit: &mut [f64],
+    ) -> [f64; MAX_COLUMNS] {
+        let (start, len) = model.segment_columns(i);
+        let [k1, k2, _] = self.stiffness[i];
+        let t = state.torques[i];
+        let want = Vector3::new(-a * t[0] / k1, -a * t[1] / k2, 0.0);
+        // The rates are linear in Δq: R (3 × len) column by column.
+        let mut r = [Vector3::zeros(); MAX_COLUMNS];
+        for (c, rc) in r.iter_mut().enumerate().take(len) {
+            unit[start + c] = 1.0;
+            *rc = Vector3::from(model.actuation_rates(i, q, unit));
+            unit[start + c] = 0.0;
+        }
+        let mut rrt = nalgebra::Matrix3::zeros();
+        for rc in &r[..len] {
+            rrt += rc * rc.transpose();
+        }
+        let mut out = [0.0; MAX_COLUMNS];
+        if let Some(inv) = rrt
+            .try_inverse()
+            .filter(|_| rrt.determinant().abs() > 1e-12)
+        {
+            let y = inv * want;
+            for (o, rc) in out.iter_mut().zip(&r[..len]) {
+                *o = rc.dot(&y);
+            }
+        }
+        out
     }
 
     /// One tick in place: on success `state` holds the new state and `state.pressures` the
@@ -402,9 +447,32 @@ impl TaskSpaceController {
                 uw[r] *= w;
             }
         }
+        // Bending relaxation: r scales every segment's bending torques by
+        // exp(−bending_relaxation dt); its part in the exact null space of the task rows is
+        // added to the step, so the task sees none of it whatever the damping.
+        let relaxing = c.bending_relaxation > 0.0;
+        if relaxing {
+            let a = -(-c.bending_relaxation * dt).exp_m1();
+            for i in 0..self.n {
+                let r = self.relax_step(model, i, a, state, &scratch.q, &mut scratch.unit);
+                let (start, len) = model.segment_columns(i);
+                scratch.relax[start..start + len].copy_from_slice(&r[..len]);
+            }
+            check_finite("bending relaxation", &scratch.relax)?;
+        }
+        for l in &mut scratch.limits {
+            l.clear();
+        }
         let mut lambda = self
             .dls
             .solve(&scratch.weighted, &active, &uw, &mut scratch.dq)?;
+        if relaxing {
+            scratch.projected.copy_from_slice(&scratch.relax);
+            relax_in_null_space(&scratch.weighted, &active, &mut scratch.projected);
+            for (d, r) in scratch.dq.iter_mut().zip(&scratch.projected) {
+                *d += r;
+            }
+        }
         check_finite("Δq", &scratch.dq)?;
 
         // ---- pressure limits inside the solve (limits.rs) -------------------------------
@@ -413,9 +481,6 @@ impl TaskSpaceController {
         // so the other joints take over; each pass adds at least one face, at most two per
         // segment.
         let bounds = self.actuation.limits();
-        for l in &mut scratch.limits {
-            l.clear();
-        }
         for _pass in 0..2 * self.n {
             let mut added = false;
             for i in 0..self.n {
@@ -450,6 +515,19 @@ impl TaskSpaceController {
             lambda = self
                 .dls
                 .solve(&scratch.weighted, &active, &rhs, &mut scratch.dq)?;
+            if relaxing {
+                // Segments on a face do not relax (relaxing along a face fights the clamp at
+                // its kinks); the others' relaxation is projected onto the null space of the
+                // reduced task, so a segment on a face may slide along it to make room.
+                scratch.projected.copy_from_slice(&scratch.relax);
+                for l in scratch.limits.iter().filter(|l| l.is_active()) {
+                    scratch.projected[l.start..l.start + l.len].fill(0.0);
+                }
+                relax_in_null_space(&scratch.weighted, &active, &mut scratch.projected);
+                for (d, r) in scratch.dq.iter_mut().zip(&scratch.projected) {
+                    *d += r;
+                }
+            }
             for l in scratch.limits.iter().filter(|l| l.is_active()) {
                 l.expand(&mut scratch.dq);
             }
@@ -517,6 +595,32 @@ impl TaskSpaceController {
             pressure_limited,
             rate_limited,
         })
+    }
+}
+
+/// `r ← (I − Jᵀ(J Jᵀ)⁻¹J) r` over the active rows of `j`: the part of `r` that moves no
+/// active task row. Where `J Jᵀ` is not positive definite (a rank-deficient task), `r` is set to
+/// zero: no relaxation that tick. No allocation.
+fn relax_in_null_space(j: &Matrix6xX<f64>, active: &[bool; 6], r: &mut [f64]) {
+    let mut g = Matrix6::identity();
+    let mut jr = Vector6::zeros();
+    for a in (0..6).filter(|&a| active[a]) {
+        jr[a] = j.row(a).iter().zip(r.iter()).map(|(x, y)| x * y).sum();
+        for b in (0..6).filter(|&b| active[b]) {
+            g[(a, b)] = j.row(a).dot(&j.row(b));
+        }
+    }
+    match g.cholesky() {
+        Some(ch) => {
+            let y = ch.solve(&jr);
+            for (c, rc) in r.iter_mut().enumerate() {
+                *rc -= (0..6)
+                    .filter(|&a| active[a])
+                    .map(|a| j[(a, c)] * y[a])
+                    .sum::<f64>();
+            }
+        }
+        None => r.fill(0.0),
     }
 }
 
@@ -947,6 +1051,152 @@ mod tests {
         }
     }
 
+    /// `Σ τ_y²/k_θ1 + τ_x²/k_θ2` (J): the bending effort a command holds.
+    fn bending_energy(ctl: &TaskSpaceController, state: &ControllerState) -> f64 {
+        state
+            .torques
+            .iter()
+            .zip(&ctl.stiffness)
+            .map(|(t, k)| t[0] * t[0] / k[0] + t[1] * t[1] / k[1])
+            .sum()
+    }
+
+    /// `I − J⁺J` of the active rows by SVD (nalgebra's general pseudo-inverse): the
+    /// independent reference of `relax_in_null_space`.
+    fn null_projector(j: &Matrix6xX<f64>, active: &[bool; 6]) -> nalgebra::DMatrix<f64> {
+        let rows: Vec<usize> = (0..6).filter(|&r| active[r]).collect();
+        let ja = nalgebra::DMatrix::from_fn(rows.len(), j.ncols(), |r, c| j[(rows[r], c)]);
+        let pinv = ja.clone().pseudo_inverse(1e-12).unwrap();
+        nalgebra::DMatrix::identity(j.ncols(), j.ncols()) - pinv * ja
+    }
+
+    /// The relaxation changes the step only in the null space of the task, by exactly
+    /// `(I − J⁺J) r` (checked against an SVD pseudo-inverse), and moves the bends toward
+    /// straight: on random admissible commands of both models and tasks, with no limit active.
+    #[test]
+    fn bending_relaxation_is_the_null_space_projection_of_r() {
+        let cases = [
+            (Task::Position, ControlModel::Puj),
+            (Task::Pose, ControlModel::Puj),
+            (Task::Position, ControlModel::Pcc),
+        ];
+        let pressures = prop::collection::vec(prop::array::uniform4(0.05e5..1.2e5f64), 4);
+        let offset = prop::array::uniform3(-0.01..0.01f64);
+        let mut r = runner(300, 23);
+        let checked = std::cell::Cell::new(0);
+        r.run(&(0..cases.len(), pressures, offset), |(k, p, off)| {
+            let (task, model) = cases[k];
+            let mut c = config(task, model, Parametrization::Paper);
+            let off_ctl = TaskSpaceController::from_config(&c).unwrap();
+            c.controller.bending_relaxation = 2.0;
+            let ctl = TaskSpaceController::from_config(&c).unwrap();
+            let mut plant = LinearPlant::new(&c);
+            let mut state = ctl.state();
+            for (i, pi) in p.iter().enumerate() {
+                let (q, _) = ctl.actuation().pressures(ctl.actuation().torque(*pi));
+                state.pressures[i] = q;
+                state.torques[i] = ctl.actuation().torque(q);
+            }
+            let frames = plant.observe(&state.torques).to_vec();
+            let mut goal = frames[4];
+            goal.translation.vector += Vector3::from(off);
+            let target = Target::Pose(goal);
+            let (mut s0, mut s1) = (ctl.state(), ctl.state());
+            let (mut x0, mut x1) = (off_ctl.scratch(), ctl.scratch());
+            let i0 = off_ctl.step(&state, &mut s0, &mut x0, &frames, &target, None, 0.05);
+            let i1 = ctl.step(&state, &mut s1, &mut x1, &frames, &target, None, 0.05);
+            let (Ok(i0), Ok(i1)) = (i0, i1) else {
+                return Ok(());
+            };
+            if i0.pressure_limited || i1.pressure_limited {
+                return Ok(());
+            }
+            let active = [
+                true,
+                true,
+                true,
+                task == Task::Pose,
+                task == Task::Pose,
+                task == Task::Pose,
+            ];
+            let mut j = x1.data.jacobian.clone();
+            if task == Task::Pose {
+                for row in 3..6 {
+                    j.row_mut(row).scale_mut(ctl.orientation_scale);
+                }
+            }
+            let diff = nalgebra::DVector::from_iterator(
+                x1.dq.len(),
+                x1.dq.iter().zip(&x0.dq).map(|(a, b)| a - b),
+            );
+            let expected =
+                null_projector(&j, &active) * nalgebra::DVector::from_column_slice(&x1.relax);
+            let scale = nalgebra::DVector::from_column_slice(&x1.relax)
+                .norm()
+                .max(1e-12);
+            prop_assert!(
+                (&diff - &expected).norm() <= 1e-8 * scale,
+                "{diff} vs {expected}"
+            );
+            // Along r: a projection never points against what it projects.
+            prop_assert!(diff.dot(&nalgebra::DVector::from_column_slice(&x1.relax)) >= -1e-15);
+            checked.set(checked.get() + 1);
+            Ok(())
+        })
+        .unwrap();
+        assert!(
+            checked.get() > 100,
+            "only {} cases without a limit",
+            checked.get()
+        );
+    }
+
+    /// From an S-shaped arm (alternate segments bent opposite ways, as tracking leaves it) to a
+    /// fixed reachable target on the linear plant: the relaxed loop converges as well (to
+    /// 0.1 mm; with segments on a pressure limit the clamp and the relaxation leave a residual
+    /// of ≈ 20 µm here), to a straighter arm: lower bending effort.
+    #[test]
+    fn bending_relaxation_converges_to_a_straighter_arm() {
+        let mut c = config(Task::Position, ControlModel::Puj, Parametrization::Paper);
+        let off_ctl = TaskSpaceController::from_config(&c).unwrap();
+        c.controller.bending_relaxation = 1.0;
+        let ctl = TaskSpaceController::from_config(&c).unwrap();
+        let mut plant = LinearPlant::new(&c);
+        let goal = reachable(&mut plant, &ctl);
+        let target = Target::Position(goal.translation.vector);
+        let s_shape = [
+            [0.9e5, 0.1e5, 0.6e5, 0.4e5],
+            [0.1e5, 0.9e5, 0.4e5, 0.6e5],
+            [0.9e5, 0.1e5, 0.6e5, 0.4e5],
+            [0.1e5, 0.9e5, 0.4e5, 0.6e5],
+        ];
+        let run = |ctl: &TaskSpaceController, plant: &mut LinearPlant| {
+            let mut state = ctl.state();
+            for (i, p) in s_shape.iter().enumerate() {
+                let (q, _) = ctl.actuation().pressures(ctl.actuation().torque(*p));
+                state.pressures[i] = q;
+                state.torques[i] = ctl.actuation().torque(q);
+            }
+            let mut scratch = ctl.scratch();
+            let mut info = StepInfo::default();
+            for _ in 0..600 {
+                let frames = plant.observe(&state.torques).to_vec();
+                info = ctl
+                    .update(&mut state, &mut scratch, &frames, &target, None, 0.05)
+                    .unwrap();
+            }
+            (state, info, scratch)
+        };
+        let (s0, i0, _) = run(&off_ctl, &mut plant);
+        let (s1, i1, _) = run(&ctl, &mut plant);
+        assert!(
+            i0.position_error_m < 1e-4 && i1.position_error_m < 1e-4,
+            "{i0:?} {i1:?}"
+        );
+        let (e0, e1) = (bending_energy(&off_ctl, &s0), bending_energy(&ctl, &s1));
+        assert!(e1 < 0.7 * e0, "bending effort {e1} J relaxed vs {e0} J");
+    }
+
     #[test]
     fn config_keys_are_named() {
         let base = "[arm]\nsegments = 2\n[controller]\n";
@@ -975,6 +1225,11 @@ mod tests {
                 "controller.max_pressure_rate_pa_s",
             ),
             ("orientation_weight = 0\n", "controller.orientation_weight"),
+            ("bending_relaxation = -1\n", "controller.bending_relaxation"),
+            (
+                "bending_relaxation = 1e3\n",
+                "controller.bending_relaxation",
+            ),
             ("kpp = 1\n", "kpp"),
             ("task = \"orientation\"\n", "task"),
         ] {

@@ -117,6 +117,11 @@ pub struct Scratch {
     pub(super) limits: Vec<super::limits::SegmentLimits>,
     /// A zero vector of `q`'s length (one entry set at a time).
     pub(super) unit: Vec<f64>,
+    /// The bending-relaxation step of each segment (`q`'s length; unused when
+    /// `controller.bending_relaxation` is 0).
+    pub(super) relax: Vec<f64>,
+    /// Its part in the null space of the (reduced) task, added to `Δq`.
+    pub(super) projected: Vec<f64>,
     /// The measured twist-aware configuration (5n) when the PUJ model carries the twist.
     pub(super) twisted: Vec<f64>,
 }
