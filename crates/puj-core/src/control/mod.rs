@@ -12,6 +12,10 @@
 //!    (the orientation rows of `J` and of the command are scaled by
 //!    [`ControllerConfig::orientation_weight`], in m/rad); the bracket is a task-space
 //!    *velocity*, so the gains are per second and the law does not depend on the control rate;
+//!    a segment the step would carry across a face of its admissible pressure polytope is put
+//!    onto the face and the task re-solved on the rest (`limits.rs`), and, when
+//!    `controller.bending_relaxation` > 0, the bends the task leaves free relax toward straight
+//!    in the exact null space of the task rows;
 //! 4. `Δτ = K Δq` per segment, `(τ_y, τ_x, F_z) += (k_θ1 Δθ1, k_θ2 Δθ2, k_d (Δd1 + Δd2))`;
 //! 5. pressures by the eq. (6)–(7) mapping ([`Actuation`], limits `[0, max_pressure_pa]`), then
 //!    the slew-rate limit `|Δp| ≤ max_pressure_rate_pa_s · dt`;
