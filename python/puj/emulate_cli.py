@@ -29,18 +29,11 @@ from .io import Emulator
 
 
 def _emulate(args: argparse.Namespace) -> int:
-    from .drivers import sources
+    from .drivers import config_section
 
     config = Config.load(args.config) if args.config else Config.paper_arm()
-    text = config.to_toml()
-    try:
-        import tomllib
-
-        table = tomllib.loads(text)
-    except ModuleNotFoundError:  # Python 3.10: ports from the flags (default ephemeral)
-        table = {}
-    mocap = table.get("mocap", {})
-    modbus = table.get("valves", {}).get("modbus", {})
+    mocap = config_section(config, "mocap")
+    modbus = config_section(config, "valves").get("modbus", {})
 
     def port(flag: int | None, default: int) -> int:
         p = default if flag is None else flag
@@ -50,7 +43,7 @@ def _emulate(args: argparse.Namespace) -> int:
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= 0):
         raise ValueError(f"--duration {args.duration} must be a finite number ≥ 0")
-    multicast = bool(mocap.get("multicast", False)) and sources.backend(config, "mocap") != "none"
+    multicast = bool(mocap.get("multicast", False)) and mocap.get("backend", "none") != "none"
     emu = Emulator(
         config,
         command_port=port(args.command_port, int(mocap.get("command_port", 0))),

@@ -20,17 +20,14 @@ from types import FrameType
 import numpy as np
 
 from ._core import Config
+from .drivers import config_section
 from .drivers import valves as _valves
 
 
 def limit_pa(config: Config, v: _valves.Valves) -> float:
     """The clamp of every bring-up command (Pa)."""
     limit = v.limit_pa
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python 3.10: the driver's own limit only
-        return limit
-    safety = tomllib.loads(config.to_toml()).get("safety", {})
+    safety = config_section(config, "safety")
     if "max_pressure_pa" in safety:
         limit = min(limit, float(safety["max_pressure_pa"]))
     return limit

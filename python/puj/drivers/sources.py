@@ -13,24 +13,17 @@ and ``info() -> dict`` (``backend``, ``server``, ``natnet_version`` or the SDK's
 from __future__ import annotations
 
 import importlib
-import re
 from typing import Any
 
 from .._core import Config, NatNetSource
+from . import config_section
 
 __all__ = ["backend", "open"]
 
 
 def backend(config: Config, section: str) -> str:
     """``[section] backend`` of ``config`` (``"none"`` when absent)."""
-    text = config.to_toml()
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python 3.10: the one key, from the section's own lines
-        m = re.search(rf"(?ms)^\[{section}\]\n(.*?)(?=^\[|\Z)", text)
-        k = re.search(r'(?m)^backend = "(\w+)"', m.group(1)) if m else None
-        return k.group(1) if k else "none"
-    return str(tomllib.loads(text).get(section, {}).get("backend", "none"))
+    return str(config_section(config, section).get("backend", "none"))
 
 
 def open(config: Config) -> Any:  # noqa: A001 - the module's verb
