@@ -12,11 +12,8 @@ and ``info() -> dict`` (``backend``, ``server``, ``natnet_version`` or the SDK's
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
-from .._core import Config, NatNetSource
-from . import config_section
+from .._core import Config
+from . import MocapSource, config_section, open_source
 
 __all__ = ["backend", "open"]
 
@@ -26,24 +23,7 @@ def backend(config: Config, section: str) -> str:
     return str(config_section(config, section).get("backend", "none"))
 
 
-def open(config: Config) -> Any:  # noqa: A001 - the module's verb
-    """Connects to the motion capture of ``config``; errors name the server or the key."""
-    b = backend(config, "mocap")
-    if b == "natnet":
-        return NatNetSource(config)
-    if b == "motioncapture":
-        try:
-            mc = importlib.import_module("puj.drivers.motioncapture")
-        except ImportError as e:
-            raise ValueError(
-                f'mocap.backend = "motioncapture" needs the libmotioncapture driver: {e} '
-                "(pip install 'puj[motioncapture]')"
-            ) from None
-        opener = getattr(mc, "open", None)
-        if opener is None:
-            raise ValueError("puj.drivers.motioncapture has no open(config)")
-        return opener(config)
-    raise ValueError(
-        f'mocap.backend = "{b}": no motion capture configured '
-        '(set [mocap] backend = "natnet" or "motioncapture")'
-    )
+def open(config: Config) -> MocapSource:  # noqa: A001 - the module's verb
+    """Connects to the motion capture of ``config`` (:func:`puj.drivers.open_source`); errors
+    name the server or the key."""
+    return open_source(config)
