@@ -98,13 +98,6 @@ class Settings:
         return Settings(duration_s=5.0, sample_period_s=0.005, ramp_levels=51)
 
 
-def chambers(py: float, px: float) -> F64:
-    """Chamber pressures [p1..p4] of bending components by the one-sided eq. (6), so that
-    p1 + p4 = p2 + p3."""
-    a, b, c, d = max(py, 0.0), max(-py, 0.0), max(px, 0.0), max(-px, 0.0)
-    return np.array([a + c, b + c, a + d, b + d])
-
-
 def step_pressures(case: str, n: int, p_max: float) -> F64:
     """Chamber pressures (n, 4) in Pa, order p1..p4 (docs/conventions.md), for a dynamic case."""
     p = np.zeros((n, 4))
@@ -122,7 +115,7 @@ def step_pressures(case: str, n: int, p_max: float) -> F64:
             phi = np.radians(22.5 + 45.0 * i)
             c, sn = np.cos(phi), np.sin(phi)
             k = spans[i] / (abs(c) + abs(sn))
-            p[i] = chambers(k * c, k * sn)
+            p[i] = puj.chambers_from_components(k * c, k * sn)
     elif case == "helical_step":
         # One chamber per segment, turning from segment to segment: oblique bends (φ = ±45°,
         # ±135°), each in another direction, with moments close to the planar case's.
