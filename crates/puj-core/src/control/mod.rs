@@ -204,6 +204,25 @@ impl TaskSpaceController {
         [t[0] + k1 * dt1, t[1] + k2 * dt2, t[2] + kd * dl]
     }
 
+    /// The model's `(Δθ1, Δθ2, Δ(d1 + d2))` per unit step of each of segment i's columns (the
+    /// rates are linear in `Δq`); `unit` is a zero vector of `q`'s length, left zero.
+    #[inline]
+    fn rate_columns<M: ControlKinematics>(
+        model: &M,
+        i: usize,
+        q: &[f64],
+        unit: &mut [f64],
+    ) -> [Vector3<f64>; MAX_COLUMNS] {
+        let (start, len) = model.segment_columns(i);
+        let mut r = [Vector3::zeros(); MAX_COLUMNS];
+        for (c, rc) in r.iter_mut().enumerate().take(len) {
+            unit[start + c] = 1.0;
+            *rc = Vector3::from(model.actuation_rates(i, q, unit));
+            unit[start + c] = 0.0;
+        }
+        r
+    }
+
     /// `∂(normal · Δc)/∂Δq_j` of segment i over its columns: how each column moves the
     /// segment's components across `face` (Pa per unit of `q`).
     #[inline]
@@ -215,14 +234,15 @@ impl TaskSpaceController {
         q: &[f64],
         unit: &mut [f64],
     ) -> [f64; MAX_COLUMNS] {
-        let (start, len) = model.segment_columns(i);
+        let (_, len) = model.segment_columns(i);
         let [k1, k2, kd] = self.stiffness[i];
         let n = face.normal();
         let mut g = [0.0; MAX_COLUMNS];
-        for (c, gc) in g.iter_mut().enumerate().take(len) {
-            unit[start + c] = 1.0;
-            let r = model.actuation_rates(i, q, unit);
-            unit[start + c] = 0.0;
+        for (gc, r) in g
+            .iter_mut()
+            .zip(Self::rate_columns(model, i, q, unit))
+            .take(len)
+        {
             let dc = self
                 .actuation
                 .components_from_torque([k1 * r[0], k2 * r[1], kd * r[2]]);
@@ -244,17 +264,11 @@ impl TaskSpaceController {
         q: &[f64],
         unit: &mut [f64],
     ) -> [f64; MAX_COLUMNS] {
-        let (start, len) = model.segment_columns(i);
+        let (_, len) = model.segment_columns(i);
         let [k1, k2, _] = self.stiffness[i];
         let t = state.torques[i];
         let want = Vector3::new(-a * t[0] / k1, -a * t[1] / k2, 0.0);
-        // The rates are linear in Δq: R (3 × len) column by column.
-        let mut r = [Vector3::zeros(); MAX_COLUMNS];
-        for (c, rc) in r.iter_mut().enumerate().take(len) {
-            unit[start + c] = 1.0;
-            *rc = Vector3::from(model.actuation_rates(i, q, unit));
-            unit[start + c] = 0.0;
-        }
+        let r = Self::rate_columns(model, i, q, unit); // R (3 × len), column by column
         let mut rrt = nalgebra::Matrix3::zeros();
         for rc in &r[..len] {
             rrt += rc * rc.transpose();
