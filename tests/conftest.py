@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ import numpy as np
 import pytest
 
 import puj
+from puj.io import Runner, RunReport, SimulatedRig
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
@@ -83,15 +85,25 @@ EMULATED_CONFIG = puj.Config.load(EMULATED)
 PUJ = [sys.executable, "-m", "puj.cli"]
 
 
-def reachable_target(pressures: list[float]) -> np.ndarray:
+def reachable_target(pressures: list[float], config: puj.Config = EMULATED_CONFIG) -> np.ndarray:
     """The tip of the static equilibrium under known pressures: a target the arm can reach."""
-    state = puj.sim.SoftArmSim(EMULATED_CONFIG).solve_static(
-        np.tile(pressures, (4, 1)), tip_mass=0.0
-    )
+    state = puj.sim.SoftArmSim(config).solve_static(np.tile(pressures, (4, 1)), tip_mass=0.0)
     return np.asarray(state.frames[-1][:3, 3])
 
 
 GOAL = reachable_target([6.0e4, 1.0e4, 7.0e4, 0.0])
+
+
+def puj_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    """``puj ARGS`` of this interpreter, run to completion with its output captured as text."""
+    return subprocess.run([*PUJ, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def in_process_run(duration_s: float) -> RunReport:
+    """The run to ``GOAL`` in-process on the emulator's rig (0.2 mm noise, 10 ms latency, 50 ms
+    valves) on simulated time: what a front end against ``puj emulate`` is compared with."""
+    rig = SimulatedRig(EMULATED_CONFIG, noise_m=0.2e-3, latency_s=0.01, seed=0)
+    return Runner(EMULATED_CONFIG, rig, rig).run(GOAL, duration_s)
 
 
 def at_ports(ports: dict[str, int]) -> puj.Config:
@@ -151,3 +163,23 @@ def wait_pressurized(client: Any, run: subprocess.Popen[str]) -> list[int]:
             return regs
         time.sleep(0.05)
     raise AssertionError(f"the run never pressurized the emulated valves: {run.args}")
+
+
+@contextmanager
+def pressurized(
+    ports: dict[str, int], args: list[str]
+) -> Iterator[tuple[Any, subprocess.Popen[str]]]:
+    """A pymodbus client connected to the emulator's valves and the front end ``args`` started
+    against it, yielded once the run commands pressure; the run is killed and the client
+    closed on exit."""
+    from pymodbus.client import ModbusTcpClient
+
+    client = ModbusTcpClient("127.0.0.1", port=ports["modbus"])
+    assert client.connect()
+    run = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_pressurized(client, run)
+        yield client, run
+    finally:
+        kill(run)
+        client.close()

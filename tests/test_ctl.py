@@ -14,18 +14,26 @@ import os
 import re
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from puj.io import Emulator, Runner, SimulatedRig
+from puj.io import Emulator
 from puj.recording import read
 
-from conftest import EMULATED_CONFIG, GOAL, at_ports, holding, kill, require, wait_pressurized
+from conftest import (
+    EMULATED_CONFIG,
+    GOAL,
+    ROOT,
+    at_ports,
+    holding,
+    in_process_run,
+    pressurized,
+    require,
+)
+from conftest import puj_cli as puj
 
-ROOT = Path(__file__).resolve().parent.parent
 SUMMARY = "puj-ctl summary "
 
 
@@ -43,12 +51,6 @@ def ctl_binary() -> Path:
 def ctl(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [str(ctl_binary()), *args], capture_output=True, text=True, timeout=timeout
-    )
-
-
-def puj(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "puj.cli", *args], capture_output=True, text=True, timeout=timeout
     )
 
 
@@ -140,8 +142,7 @@ def test_puj_ctl_on_the_emulated_arm_converges_like_the_in_process_run(emulator,
     ctl_error = float(np.linalg.norm(ctl_tip - GOAL))
 
     # The same run in-process: the same config, the rig of the emulator on simulated time.
-    rig = SimulatedRig(EMULATED_CONFIG, noise_m=0.2e-3, latency_s=0.01, seed=0)
-    report = Runner(EMULATED_CONFIG, rig, rig).run(GOAL, 8.0)
+    report = in_process_run(8.0)
     sim_tip = report.trace["tip_m"][-1]
     sim_error = float(np.linalg.norm(sim_tip - GOAL))
     s = json.loads(summary.read_text())
@@ -171,20 +172,9 @@ def test_puj_ctl_on_the_emulated_arm_converges_like_the_in_process_run(emulator,
 
 def test_sigterm_of_puj_ctl_on_the_emulated_arm_vents_and_exits_0(emulator):
     require("pymodbus")
-    from pymodbus.client import ModbusTcpClient
-
     _, ports, cfg = emulator
-    client = ModbusTcpClient("127.0.0.1", port=ports["modbus"])
-    assert client.connect()
-    run = subprocess.Popen(
-        [str(ctl_binary()), "run", "--config", str(cfg), "--target", "0.05,0,0.58"]
-        + ["--duration", "60"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        wait_pressurized(client, run)
+    args = [str(ctl_binary()), "run", "--config", str(cfg), "--target", "0.05,0,0.58"]
+    with pressurized(ports, [*args, "--duration", "60"]) as (client, run):
         run.send_signal(signal.SIGTERM)
         stdout, stderr = run.communicate(timeout=20)
         assert run.returncode == 0, stdout + stderr
@@ -192,9 +182,6 @@ def test_sigterm_of_puj_ctl_on_the_emulated_arm_vents_and_exits_0(emulator):
         assert "stop requested (vented)" in stdout, stdout
         assert "interrupted: the valves were vented" in stdout and "FAULT" not in stdout, stdout
         assert holding(client) == [0] * 16
-    finally:
-        kill(run)
-        client.close()
 
 
 def test_puj_ctl_without_the_emulator_is_the_device_exit_naming_the_device(tmp_path):

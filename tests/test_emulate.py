@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import re
 import signal
-import subprocess
 import threading
 import time
 
@@ -23,7 +22,7 @@ import numpy as np
 import pytest
 
 import puj
-from puj.io import Emulator, NatNetSource, Runner, SimulatedRig, Valves
+from puj.io import Emulator, NatNetSource, Runner, Valves
 
 from conftest import (
     EMULATED,
@@ -32,9 +31,10 @@ from conftest import (
     PUJ,
     at_ports,
     holding,
-    kill,
+    in_process_run,
+    pressurized,
+    puj_cli,
     require,
-    wait_pressurized,
 )
 
 require("pymodbus")
@@ -56,12 +56,8 @@ def test_emulated_run_converges_like_the_in_process_run(emulator, tmp_path, caps
     _, _, cfg = emulator
     rec = tmp_path / "emulated.mcap"
     target = ",".join(f"{v:.6f}" for v in GOAL)
-    out = subprocess.run(
-        [*PUJ, "run", "--config", str(cfg), "--target", target, "--duration", "8"]
-        + ["--record", str(rec)],
-        capture_output=True,
-        text=True,
-        timeout=120,
+    out = puj_cli(
+        "run", "--config", str(cfg), "--target", target, "--duration", "8", "--record", str(rec)
     )
     assert out.returncode == 0, out.stdout + out.stderr
     assert "final error (simulated" not in out.stdout, "a driver run knows no truth"
@@ -75,8 +71,7 @@ def test_emulated_run_converges_like_the_in_process_run(emulator, tmp_path, caps
 
     # The same run in-process: the same config, the rig of the emulator (0.2 mm noise, 10 ms
     # latency, 50 ms valves) on simulated time.
-    rig = SimulatedRig(CFG, noise_m=0.2e-3, latency_s=0.01, seed=0)
-    report = Runner(CFG, rig, rig).run(GOAL, 8.0)
+    report = in_process_run(8.0)
     sim_tip = report.trace["tip_m"][-1]
     sim_error = float(np.linalg.norm(sim_tip - GOAL))
     with capsys.disabled():
@@ -95,46 +90,28 @@ def test_emulated_run_converges_like_the_in_process_run(emulator, tmp_path, caps
     assert r.complete and len(r) >= 150
     assert np.all(r.ticks["safety_state"][1:] == 0), r.events
     # A wall-clock run replays bit for bit like a simulated one.
-    out = subprocess.run(
-        [*PUJ, "replay", str(rec), "--check"], capture_output=True, text=True, timeout=120
-    )
+    out = puj_cli("replay", str(rec), "--check")
     assert out.returncode == 0 and "reproduced exactly" in out.stdout, out.stdout + out.stderr
+
+
+def long_run(cfg) -> list[str]:
+    """``puj run`` against the emulator for 60 s (ended by the test)."""
+    return [*PUJ, "run", "--config", str(cfg), "--target", "0.05,0,0.58", "--duration", "60"]
 
 
 def test_sigint_of_puj_run_leaves_the_registers_at_zero(emulator):
     _, ports, cfg = emulator
-    client = ModbusTcpClient("127.0.0.1", port=ports["modbus"])
-    assert client.connect()
-    run = subprocess.Popen(
-        [*PUJ, "run", "--config", str(cfg), "--target", "0.05,0,0.58", "--duration", "60"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        wait_pressurized(client, run)
+    with pressurized(ports, long_run(cfg)) as (client, run):
         run.send_signal(signal.SIGINT)
         stdout, stderr = run.communicate(timeout=20)
         assert run.returncode == 0, stdout + stderr
         assert "interrupted" in stdout and "the last succeeded" in stdout, stdout
         assert holding(client) == [0] * 16
-    finally:
-        kill(run)
-        client.close()
 
 
 def test_killing_the_emulator_makes_puj_run_vent_and_fail_naming_the_cause(emulator):
     emu, ports, cfg = emulator
-    client = ModbusTcpClient("127.0.0.1", port=ports["modbus"])
-    assert client.connect()
-    run = subprocess.Popen(
-        [*PUJ, "run", "--config", str(cfg), "--target", "0.05,0,0.58", "--duration", "60"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        wait_pressurized(client, run)
+    with pressurized(ports, long_run(cfg)) as (client, run):
         client.close()
         emu.send_signal(signal.SIGKILL)
         emu.wait(timeout=10)
@@ -149,8 +126,6 @@ def test_killing_the_emulator_makes_puj_run_vent_and_fail_naming_the_cause(emula
         attempts = re.search(r"valves: (\d+) vent attempts; the last failed: (.*)", stdout)
         assert attempts is not None and int(attempts.group(1)) >= 1, stdout
         assert f"modbus 127.0.0.1:{ports['modbus']}" in attempts.group(2), stdout
-    finally:
-        kill(run)
 
 
 def test_stale_stream_and_untracked_body_hold_then_vent():
@@ -215,12 +190,7 @@ def test_registers_written_by_pymodbus_drive_the_rig():
 
 def test_puj_mocap_check_lists_the_bodies_and_the_rate(emulator):
     _, _, cfg = emulator
-    out = subprocess.run(
-        [*PUJ, "mocap", "check", "--config", str(cfg), "--duration", "2"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    out = puj_cli("mocap", "check", "--config", str(cfg), "--duration", "2", timeout=60)
     assert out.returncode == 0, out.stdout + out.stderr
     assert "puj emulated arm" in out.stdout and "version: 4.1.0.0" in out.stdout
     for i, name in enumerate(["base", "segment1", "segment2", "segment3", "segment4"]):
@@ -233,12 +203,7 @@ def test_puj_mocap_check_lists_the_bodies_and_the_rate(emulator):
 
 
 def test_puj_run_without_sim_or_drivers_names_what_is_missing():
-    out = subprocess.run(
-        [*PUJ, "run", "--target", "0.05,0,0.58", "--duration", "1"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    out = puj_cli("run", "--target", "0.05,0,0.58", "--duration", "1", timeout=60)
     assert out.returncode == 2
     assert '[mocap] backend is "none"' in out.stderr and "[valves]" in out.stderr, out.stderr
 
@@ -248,11 +213,8 @@ def test_unreachable_emulator_fails_puj_run_naming_the_server(tmp_path):
         ports = emu.ports
     cfg = tmp_path / "gone.toml"
     cfg.write_text(at_ports(ports).to_toml())
-    out = subprocess.run(
-        [*PUJ, "run", "--config", str(cfg), "--target", "0.05,0,0.58", "--duration", "1"],
-        capture_output=True,
-        text=True,
-        timeout=60,
+    out = puj_cli(
+        "run", "--config", str(cfg), "--target", "0.05,0,0.58", "--duration", "1", timeout=60
     )
     assert out.returncode == 2
     assert f"natnet 127.0.0.1:{ports['command']}" in out.stderr, out.stderr

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -11,15 +10,10 @@ import pytest
 import puj
 from puj.io import Measurement, Runner, SimulatedRig
 
+from conftest import PUJ, puj_cli, reachable_target
+
 CFG = puj.Config.paper_arm()
 PERIOD = 1.0 / puj.TaskSpaceController(CFG).rate_hz
-
-
-def reachable_target(pressures: list[float]) -> np.ndarray:
-    """The tip of the static equilibrium under known pressures: a target the arm can reach."""
-    sim = puj.sim.SoftArmSim(CFG)
-    state = sim.solve_static(np.tile(pressures, (4, 1)), tip_mass=0.0)
-    return np.asarray(state.frames[-1][:3, 3])
 
 
 class StoppingSource:
@@ -58,7 +52,7 @@ class FlakySink:
 
 def test_runner_converges_on_the_simulated_rig():
     rig = SimulatedRig(CFG, noise_m=0.2e-3, latency_s=0.01, seed=2)
-    goal = reachable_target([6.0e4, 1.0e4, 7.0e4, 0.0])
+    goal = reachable_target([6.0e4, 1.0e4, 7.0e4, 0.0], CFG)
     report = Runner(CFG, rig, rig).run(goal, 8.0)
     assert report.ticks == 160 and report.overruns == 0
     assert report.final_true_error_m < 2e-3
@@ -120,28 +114,17 @@ def test_trajectory_reference_and_bad_csv(tmp_path):
 
 
 def test_puj_run_sim_converges_and_prints_the_summary():
-    goal = reachable_target([6.0e4, 1.0e4, 7.0e4, 0.0])
+    goal = reachable_target([6.0e4, 1.0e4, 7.0e4, 0.0], CFG)
     target = ",".join(f"{v:.6f}" for v in goal)
-    out = subprocess.run(
-        [sys.executable, "-m", "puj.cli", "run", "--sim", "--target", target, "--duration", "8"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    out = puj_cli("run", "--sim", "--target", target, "--duration", "8")
     assert out.returncode == 0, out.stderr
     line = next(x for x in out.stdout.splitlines() if x.startswith("final error (simulated"))
     assert float(line.split(":")[1].split()[0]) < 2.0, out.stdout
 
 
-def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "puj.cli", *args], capture_output=True, text=True, timeout=timeout
-    )
-
-
 def test_record_then_replay_is_bit_exact_and_plots(tmp_path):
     rec = tmp_path / "r.mcap"
-    out = _cli("run", "--sim", "--target", "0.1,0,0.55", "--duration", "8", "--record", str(rec))
+    out = puj_cli("run", "--sim", "--target", "0.1,0,0.55", "--duration", "8", "--record", str(rec))
     assert out.returncode == 0, out.stderr
     assert "final error (simulated arm)" in out.stdout
     from puj.recording import read
@@ -151,9 +134,9 @@ def test_record_then_replay_is_bit_exact_and_plots(tmp_path):
     assert np.all(np.diff(r.ticks["now_s"]) > 0)
     assert np.all(r.ticks["command"] >= 0) and np.all(r.ticks["command"] <= 2.5e5)
     assert puj.Config.from_toml(r.config_text) == CFG
-    out = _cli("replay", str(rec), "--check")
+    out = puj_cli("replay", str(rec), "--check")
     assert out.returncode == 0 and "reproduced exactly" in out.stdout, out.stdout + out.stderr
-    out = _cli("plot", str(rec), "--out", str(tmp_path / "plots"))
+    out = puj_cli("plot", str(rec), "--out", str(tmp_path / "plots"))
     assert out.returncode == 0, out.stderr
     for name in ("tip.png", "pressures.png", "safety.png"):
         assert (tmp_path / "plots" / name).stat().st_size > 10_000
@@ -169,7 +152,7 @@ def test_a_recording_carries_the_config_and_start_of_its_own_run(tmp_path):
 
     assert "kp = 0.6" in read(rec).config_text
     # Replayed under its own gains and from its own start pressures: exact.
-    assert _cli("replay", str(rec), "--check").returncode == 0
+    assert puj_cli("replay", str(rec), "--check").returncode == 0
 
 
 def test_kill_9_mid_run_leaves_a_file_readable_up_to_the_last_flush(tmp_path):
@@ -178,7 +161,7 @@ def test_kill_9_mid_run_leaves_a_file_readable_up_to_the_last_flush(tmp_path):
 
     rec = tmp_path / "killed.mcap"
     p = subprocess.Popen(
-        [sys.executable, "-m", "puj.cli", "run", "--sim", "--target", "0.05,0,0.6"]
+        [*PUJ, "run", "--sim", "--target", "0.05,0,0.6"]
         + ["--duration", "3000", "--record", str(rec)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -197,5 +180,5 @@ def test_kill_9_mid_run_leaves_a_file_readable_up_to_the_last_flush(tmp_path):
     assert not r.complete, "killed: no footer"
     assert len(r) > 100
     assert np.array_equal(r.ticks["tick"], np.arange(len(r)))
-    out = _cli("replay", str(rec), "--check")
+    out = puj_cli("replay", str(rec), "--check")
     assert out.returncode == 0 and "cut" in out.stdout, out.stdout + out.stderr
