@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._core import Config, ModbusServer
 from .._core import Valves as _Valves
+from . import as_config
 
 __all__ = ["ModbusServer", "Valves", "open"]
 
@@ -78,6 +79,4 @@ class Valves:
 
 def open(config: Config | str | os.PathLike[str]) -> Valves:  # noqa: A001 - the module's verb
     """Connects to the valves of ``config`` (a :class:`puj.Config` or a TOML path)."""
-    if not isinstance(config, Config):
-        config = Config.load(config)
-    return Valves(_Valves.open(config))
+    return Valves(_Valves.open(as_config(config)))
