@@ -18,14 +18,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import sys
 import time
 from pathlib import Path
-from types import FrameType
 
 from ._core import Config
 from .io import Emulator
+from .util import sigterm_as_interrupt
 
 
 def _emulate(args: argparse.Namespace) -> int:
@@ -56,40 +55,36 @@ def _emulate(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
 
-    def terminate(signum: int, frame: FrameType | None) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, terminate)
-    try:
-        p = emu.ports
-        names = ", ".join(f"{n} ({i})" for n, i in emu.bodies)
-        print(f"puj emulate: {config.segments}-segment arm on 127.0.0.1")
-        print(
-            f"  natnet: command port {p['command']}, data port {p['data']} "
-            f"({'multicast' if multicast else 'unicast'}, {args.rate:g} Hz); bodies {names}"
-        )
-        print(f"  modbus: port {p['modbus']}")
-        print("ports: " + json.dumps(p), flush=True)
-        t0 = time.monotonic()
-        while args.duration is None or time.monotonic() - t0 < args.duration:
-            time.sleep(0.05)
-            err = emu.stats()["error"]
-            if err:
-                print(f"puj emulate: error: {err}", file=sys.stderr)
-                return 1
-        return 0
-    except KeyboardInterrupt:
-        return 0
-    finally:
-        s = emu.stats()
-        emu.stop()
-        signal.signal(signal.SIGTERM, previous)
-        print(
-            f"puj emulate: stopped after {s['sim_time_s']:.1f} s: {s['ticks']} ticks "
-            f"({s['overruns']} skipped), {s['frames_sent']} frames sent, "
-            f"{s['modbus_writes']} Modbus writes",
-            flush=True,
-        )
+    with sigterm_as_interrupt():
+        try:
+            p = emu.ports
+            names = ", ".join(f"{n} ({i})" for n, i in emu.bodies)
+            print(f"puj emulate: {config.segments}-segment arm on 127.0.0.1")
+            print(
+                f"  natnet: command port {p['command']}, data port {p['data']} "
+                f"({'multicast' if multicast else 'unicast'}, {args.rate:g} Hz); bodies {names}"
+            )
+            print(f"  modbus: port {p['modbus']}")
+            print("ports: " + json.dumps(p), flush=True)
+            t0 = time.monotonic()
+            while args.duration is None or time.monotonic() - t0 < args.duration:
+                time.sleep(0.05)
+                err = emu.stats()["error"]
+                if err:
+                    print(f"puj emulate: error: {err}", file=sys.stderr)
+                    return 1
+            return 0
+        except KeyboardInterrupt:
+            return 0
+        finally:
+            s = emu.stats()
+            emu.stop()
+            print(
+                f"puj emulate: stopped after {s['sim_time_s']:.1f} s: {s['ticks']} ticks "
+                f"({s['overruns']} skipped), {s['frames_sent']} frames sent, "
+                f"{s['modbus_writes']} Modbus writes",
+                flush=True,
+            )
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser], config_help: str) -> None:

@@ -17,15 +17,15 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 from typing import Any, TextIO
 
 import numpy as np
+
+from .util import sigterm_as_interrupt
 
 __all__ = ["add_parser", "check"]
 
@@ -218,19 +218,14 @@ def _check(args: argparse.Namespace) -> int:
 
     config = Config.load(args.config) if args.config else Config.paper_arm()
 
-    def terminate(signum: int, frame: FrameType | None) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, terminate)
     try:
-        source = sources.open(config)
-        s = check(source, args.duration, every_s=args.every)
-        return 0 if s.ok else 1
+        with sigterm_as_interrupt():
+            source = sources.open(config)
+            s = check(source, args.duration, every_s=args.every)
+            return 0 if s.ok else 1
     except KeyboardInterrupt:
         print("puj mocap check: interrupted")
         return 130
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def add_parser(

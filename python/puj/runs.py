@@ -9,10 +9,7 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import sys
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +17,7 @@ import numpy as np
 
 from ._core import Config, TaskSpaceController, Valves
 from .io import Runner, RunReport, SimulatedRig, Trajectory
+from .util import sigterm_as_interrupt
 
 STATES = ("run", "hold", "stopped", "fault")
 
@@ -34,24 +32,6 @@ def parse_target(text: str) -> np.ndarray:
     if len(values) != 3 or not all(math.isfinite(v) for v in values):
         raise ValueError(f"--target {text!r}: expected three finite numbers X,Y,Z in metres")
     return np.array(values)
-
-
-@contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM raises KeyboardInterrupt inside the block, so the loop stops and vents."""
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def sim_rig(config: Config, seed: int = 0) -> SimulatedRig:

@@ -1,10 +1,13 @@
-"""Small shared helpers of the package: the float64 array type and a progress bar."""
+"""Small shared helpers of the package: the float64 array type, a progress bar and SIGTERM as
+Ctrl-C for the command line."""
 
 from __future__ import annotations
 
+import signal
 import sys
 from collections.abc import Iterable, Iterator
-from typing import TypeVar
+from contextlib import contextmanager
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,3 +30,21 @@ def progress(items: Iterable[T], total: int, label: str) -> Iterator[T]:
         dynamic_ncols=True,
         mininterval=0.2,
     )
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises KeyboardInterrupt inside the block, so the loop stops and vents."""
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -10,18 +10,17 @@ command vents all chambers on its way out, including Ctrl-C and SIGTERM. Command
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from types import FrameType
 
 import numpy as np
 
 from ._core import Config
 from .drivers import config_section
 from .drivers import valves as _valves
+from .util import sigterm_as_interrupt
 
 
 def limit_pa(config: Config, v: _valves.Valves) -> float:
@@ -79,27 +78,23 @@ def _with_valves(args: argparse.Namespace, body: Callable[[Config, _valves.Valve
         raise ValueError(f"--rate {args.rate} must be a finite number > 0")
     config = Config.load(args.config) if args.config else Config.paper_arm()
 
-    def terminate(signum: int, frame: FrameType | None) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, terminate)
-    v = _valves.open(config)
-    try:
-        body(config, v)
-        return 0
-    except KeyboardInterrupt:
-        print("\npuj valves: interrupted")
-        return 130
-    except RuntimeError as e:
-        print(f"puj valves: error: {e}", file=sys.stderr)
-        return 1
-    finally:
+    with sigterm_as_interrupt():
+        v = _valves.open(config)
         try:
-            v.close()  # vents and releases the device
-            print("puj valves: vented")
-        except (ConnectionError, TimeoutError, RuntimeError) as e:
-            print(f"puj valves: error: vent failed: {e}", file=sys.stderr)
-        signal.signal(signal.SIGTERM, previous)
+            body(config, v)
+            return 0
+        except KeyboardInterrupt:
+            print("\npuj valves: interrupted")
+            return 130
+        except RuntimeError as e:
+            print(f"puj valves: error: {e}", file=sys.stderr)
+            return 1
+        finally:
+            try:
+                v.close()  # vents and releases the device
+                print("puj valves: vented")
+            except (ConnectionError, TimeoutError, RuntimeError) as e:
+                print(f"puj valves: error: vent failed: {e}", file=sys.stderr)
 
 
 def _set(args: argparse.Namespace) -> int:
