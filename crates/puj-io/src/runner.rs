@@ -254,6 +254,8 @@ impl Runner {
         let limits = Limits::from_config(&self.config, period);
         let mut supervisor = Supervisor::new(limits, &self.state.pressures, t0);
         let mut rec = TickRecord::new(n, false);
+        // The true frames' buffer while the source reports none (`rec.truth` holds it else).
+        let mut spare_truth = vec![Pose::identity(); n + 1];
         let mut events_seen = 0;
         let mut report = RunReport {
             ticks: 0,
@@ -444,11 +446,15 @@ impl Runner {
                 ns(mark_write - mark_limit),
                 record_ns,
             ];
-            let buf = rec
+            // One buffer moves between the record and `spare_truth`: no allocation per tick.
+            let mut buf = rec
                 .truth
-                .get_or_insert_with(|| vec![Pose::identity(); n + 1]);
-            if !source.truth(buf) {
-                rec.truth = None;
+                .take()
+                .unwrap_or_else(|| std::mem::take(&mut spare_truth));
+            if source.truth(&mut buf) {
+                rec.truth = Some(buf);
+            } else {
+                spare_truth = buf;
             }
             if let Some(obs) = observer.as_deref_mut() {
                 for e in &supervisor.events()[events_seen..] {
