@@ -22,15 +22,15 @@ import sys
 import time
 from pathlib import Path
 
-from ._core import Config
 from .io import Emulator
 from .util import sigterm_as_interrupt
 
 
 def _emulate(args: argparse.Namespace) -> int:
     from .drivers import config_section
+    from .runs import config_from
 
-    config = Config.load(args.config) if args.config else Config.paper_arm()
+    config = config_from(args.config)
     mocap = config_section(config, "mocap")
     modbus = config_section(config, "valves").get("modbus", {})
 

@@ -213,10 +213,10 @@ def format_summary(s: Summary) -> str:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from ._core import Config
     from .drivers import sources
+    from .runs import config_from
 
-    config = Config.load(args.config) if args.config else Config.paper_arm()
+    config = config_from(args.config)
 
     try:
         with sigterm_as_interrupt():

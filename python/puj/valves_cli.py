@@ -76,7 +76,9 @@ def _command(v: _valves.Valves, cells: list[tuple[int, int]], p: float) -> np.nd
 def _with_valves(args: argparse.Namespace, body: Callable[[Config, _valves.Valves], None]) -> int:
     if not (np.isfinite(args.rate) and args.rate > 0.0):
         raise ValueError(f"--rate {args.rate} must be a finite number > 0")
-    config = Config.load(args.config) if args.config else Config.paper_arm()
+    from .runs import config_from
+
+    config = config_from(args.config)
 
     with sigterm_as_interrupt():
         v = _valves.open(config)
