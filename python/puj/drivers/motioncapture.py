@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 
 from .._core import Config, Measurement, monotonic_s
 from . import as_config, config_section
-from .frames import from_transform_config, invert, quat_to_matrix, transform_list
+from .frames import from_transform_config, invert, map_body, quat_to_matrix, transform_list
 
 F64 = NDArray[np.float64]
 
@@ -219,7 +219,7 @@ class MotionCaptureSource:
             t = np.eye(4)
             t[:3, :3] = quat_to_matrix(q)
             t[:3, 3] = p
-            frames[i] = self._registration @ t @ self._offsets_inv[i]
+            frames[i] = map_body(self._registration, t, self._offsets_inv[i])
             valid[i] = True
         return frames, valid
 
