@@ -4,7 +4,7 @@
 
 use nalgebra::{Matrix6, Matrix6xX, MatrixXx6, Vector6};
 
-use crate::error::{Error, Result, check_finite, check_len};
+use crate::error::{Error, Result, check_finite, check_len, check_non_negative};
 
 /// Damped least squares for 6-row task Jacobians, without allocation: the damping is
 /// `λ² = λ_max² · (1 − (σ_min/σ₀)²)` when the smallest singular value of the active rows
@@ -33,15 +33,7 @@ impl DampedLeastSquares {
             ("damping", self.damping),
             ("singular_threshold", self.singular_threshold),
         ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(Error::OutOfRange {
-                    argument,
-                    index: String::new(),
-                    value: v,
-                    min: 0.0,
-                    max: f64::INFINITY,
-                });
-            }
+            check_non_negative(argument, v)?;
         }
         Ok(())
     }

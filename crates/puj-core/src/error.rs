@@ -113,6 +113,21 @@ pub fn check_len(argument: &'static str, got: usize, expected: usize) -> Result<
     }
 }
 
+/// Fails with [`Error::OutOfRange`] (bounds `[0, ∞)`) unless `value` is finite and ≥ 0.
+pub fn check_non_negative(argument: &'static str, value: f64) -> Result<()> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::OutOfRange {
+            argument,
+            index: String::new(),
+            value,
+            min: 0.0,
+            max: f64::INFINITY,
+        })
+    }
+}
+
 /// Fails with [`Error::NonFinite`] naming the first non-finite entry of `values`.
 pub fn check_finite(argument: &'static str, values: &[f64]) -> Result<()> {
     match values.iter().position(|v| !v.is_finite()) {

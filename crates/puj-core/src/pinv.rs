@@ -4,7 +4,7 @@
 
 use nalgebra::DMatrix;
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, check_non_negative};
 
 pub use crate::dls::DampedLeastSquares;
 
@@ -32,15 +32,7 @@ fn check_matrix(argument: &'static str, j: &DMatrix<f64>) -> Result<()> {
 pub fn pinv_svd(j: &DMatrix<f64>, rtol: Option<f64>) -> Result<DMatrix<f64>> {
     check_matrix("J", j)?;
     let rtol = rtol.unwrap_or(j.nrows().max(j.ncols()) as f64 * f64::EPSILON);
-    if !(rtol.is_finite() && rtol >= 0.0) {
-        return Err(Error::OutOfRange {
-            argument: "rtol",
-            index: String::new(),
-            value: rtol,
-            min: 0.0,
-            max: f64::INFINITY,
-        });
-    }
+    check_non_negative("rtol", rtol)?;
     damped_svd(j, 0.0, rtol)
 }
 
@@ -48,15 +40,7 @@ pub fn pinv_svd(j: &DMatrix<f64>, rtol: Option<f64>) -> Result<DMatrix<f64>> {
 /// through the SVD (`σ / (σ² + λ²)` per singular value). Allocates.
 pub fn pinv_damped(j: &DMatrix<f64>, damping: f64) -> Result<DMatrix<f64>> {
     check_matrix("J", j)?;
-    if !(damping.is_finite() && damping >= 0.0) {
-        return Err(Error::OutOfRange {
-            argument: "damping",
-            index: String::new(),
-            value: damping,
-            min: 0.0,
-            max: f64::INFINITY,
-        });
-    }
+    check_non_negative("damping", damping)?;
     let rtol = j.nrows().max(j.ncols()) as f64 * f64::EPSILON;
     damped_svd(j, damping, rtol)
 }

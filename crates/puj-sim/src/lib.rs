@@ -41,7 +41,7 @@ pub use rod::{RodModel, Section};
 pub use statics::StaticSolution;
 
 use puj_core::config::Config;
-use puj_core::error::{Error, Result};
+use puj_core::error::{Error, Result, check_non_negative};
 use puj_core::so3::Pose;
 use statics::StaticWorkspace;
 
@@ -93,29 +93,13 @@ impl Loads {
                 }),
             }
         };
-        if !(self.tip_mass_kg.is_finite() && self.tip_mass_kg >= 0.0) {
-            return Err(Error::OutOfRange {
-                argument: "tip_mass",
-                index: String::new(),
-                value: self.tip_mass_kg,
-                min: 0.0,
-                max: f64::INFINITY,
-            });
-        }
+        check_non_negative("tip_mass", self.tip_mass_kg)?;
         finite3("tip_force", &self.tip_force_n)?;
         finite3("tip_moment", &self.tip_moment_nm)?;
         finite3("gravity", &self.gravity_m_s2)?;
         if let Some(s) = &self.tip_spring {
             finite3("tip_spring.anchor", &s.anchor_m)?;
-            if !(s.stiffness_n_m.is_finite() && s.stiffness_n_m >= 0.0) {
-                return Err(Error::OutOfRange {
-                    argument: "tip_spring.stiffness",
-                    index: String::new(),
-                    value: s.stiffness_n_m,
-                    min: 0.0,
-                    max: f64::INFINITY,
-                });
-            }
+            check_non_negative("tip_spring.stiffness", s.stiffness_n_m)?;
         }
         Ok(())
     }

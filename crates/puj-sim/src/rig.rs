@@ -14,7 +14,7 @@
 use std::collections::VecDeque;
 
 use nalgebra::{Matrix3, Rotation3, Translation3, Vector3};
-use puj_core::error::{Error, Result};
+use puj_core::error::{Error, Result, check_non_negative};
 use puj_core::{Config, Pose};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -70,15 +70,7 @@ impl RigOptions {
             ("latency_s", self.latency_s),
             ("valve_time_constant_s", self.valve_time_constant_s),
         ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(Error::OutOfRange {
-                    argument,
-                    index: String::new(),
-                    value: v,
-                    min: 0.0,
-                    max: f64::INFINITY,
-                });
-            }
+            check_non_negative(argument, v)?;
         }
         if !(self.marker_radius_m.is_finite() && self.marker_radius_m > 0.0) {
             return Err(Error::OutOfRange {
