@@ -80,12 +80,6 @@ def controller(
     )
 
 
-def chambers(py: float, px: float, pz: float = 0.0) -> F64:
-    """Chamber pressures [p1..p4] (Pa) of pressure components, by the one-sided eq. (6)
-    (``puj.chambers_from_components``; ``docs/math.md``, "Actuation")."""
-    return puj.chambers_from_components(py, px, pz)
-
-
 def run_plant(
     config: puj.Config,
     ctl: puj.TaskSpaceController,

@@ -16,7 +16,7 @@ import numpy as np
 import puj
 from puj.io import SimulatedRig
 
-from ._closed_loop import MODELS, Plant, chambers, controller, run_plant
+from ._closed_loop import MODELS, Plant, controller, run_plant
 from ._common import F64, Timer, markdown_table, prepare, progress, write_csv, write_json
 
 SPRING_N_M = 60.0
@@ -29,7 +29,7 @@ def handle_position(config: puj.Config) -> F64:
 
     n = config.segments
     p_max = puj.TaskSpaceController(config).pressure_limits[1]
-    p = np.stack([chambers(0.3 * p_max, 0.05 * p_max) for _ in range(n)])
+    p = np.stack([puj.chambers_from_components(0.3 * p_max, 0.05 * p_max) for _ in range(n)])
     state = SoftArmSim(config).solve_static(p)
     if not state.converged:
         raise RuntimeError(f"handle pose did not converge ({state.residual:.2e})")

@@ -19,7 +19,6 @@ from ._closed_loop import (
     LOADS_KG,
     MODELS,
     Plant,
-    chambers,
     controller,
     run_plant,
     settling_time,
@@ -45,7 +44,7 @@ def targets(config: puj.Config, count: int, seed: int) -> tuple[F64, F64]:
             r, a = rng.uniform(0.1, 0.5) * p_max, rng.uniform(0, 2 * np.pi)
             py, px = r * np.cos(a), r * np.sin(a)
             s = (abs(py) + abs(px)) / r
-            p[i] = chambers(py / s, px / s)
+            p[i] = puj.chambers_from_components(py / s, px / s)
         state = sim.solve_static(p)
         if state.converged:
             out.append(state.frames[-1][:3, 3])

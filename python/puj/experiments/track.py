@@ -15,7 +15,7 @@ import numpy as np
 
 import puj
 
-from ._closed_loop import LOADS_KG, MODELS, Plant, chambers, controller, run_plant
+from ._closed_loop import LOADS_KG, MODELS, Plant, controller, run_plant
 from ._common import F64, Timer, markdown_table, prepare, progress, write_csv, write_json
 
 RECORD_HZ = 50.0
@@ -39,7 +39,7 @@ def star_components(count: int, outer: float, inner: float) -> F64:
 
 def pressures_of(components: F64, n: int) -> F64:
     """Chamber pressures (n, 4) for one component pair, the same bend in every segment."""
-    return np.stack([chambers(components[0], components[1]) for _ in range(n)])
+    return np.stack([puj.chambers_from_components(components[0], components[1]) for _ in range(n)])
 
 
 def record_reference(config: puj.Config, poses: int, quick: bool) -> tuple[F64, F64]:
