@@ -47,101 +47,67 @@ fn record(c: &mut Criterion) {
         b.iter(|| black_box(std::time::Instant::now()))
     });
 
-    {
-        let mut w = mcap::WriteOptions::new()
-            .compression(None)
-            .disable_seeking(true)
-            .chunk_size(None)
-            .create(mcap::write::NoSeek::new(std::io::sink()))
-            .unwrap();
-        let schema = w.add_schema("s", "x", b"").unwrap();
-        let channel = w
-            .add_channel(schema, "/t", "x", &Default::default())
-            .unwrap();
-        let mut k = 0u64;
-        c.bench_function("record/mcap_write_only", |b| {
-            b.iter(|| {
-                let header = mcap::records::MessageHeader {
-                    channel_id: channel,
-                    sequence: k as u32,
-                    log_time: k,
-                    publish_time: k,
-                };
-                w.write_to_known_channel(&header, black_box(&src)).unwrap();
-                k += 1;
-                if k % FLUSH_EVERY == 0 {
-                    w.flush().unwrap();
-                }
-            })
-        });
-    }
-    {
-        let mut w = mcap::WriteOptions::new()
-            .compression(None)
-            .disable_seeking(true)
-            .chunk_size(None)
+    mcap_write(c, "record/mcap_write_only", writer_options(), &src);
+    mcap_write(
+        c,
+        "record/mcap_write_no_crc",
+        writer_options()
+            .calculate_chunk_crcs(false)
+            .calculate_data_section_crc(false),
+        &src,
+    );
+    mcap_write(
+        c,
+        "record/mcap_write_no_crc_no_index",
+        writer_options()
             .calculate_chunk_crcs(false)
             .calculate_data_section_crc(false)
-            .create(mcap::write::NoSeek::new(std::io::sink()))
-            .unwrap();
-        let schema = w.add_schema("s", "x", b"").unwrap();
-        let channel = w
-            .add_channel(schema, "/t", "x", &Default::default())
-            .unwrap();
-        let mut k = 0u64;
-        c.bench_function("record/mcap_write_no_crc", |b| {
-            b.iter(|| {
-                let header = mcap::records::MessageHeader {
-                    channel_id: channel,
-                    sequence: k as u32,
-                    log_time: k,
-                    publish_time: k,
-                };
-                w.write_to_known_channel(&header, black_box(&src)).unwrap();
-                k += 1;
-                if k % FLUSH_EVERY == 0 {
-                    w.flush().unwrap();
-                }
-            })
-        });
-    }
-    {
-        let mut w = mcap::WriteOptions::new()
-            .compression(None)
-            .disable_seeking(true)
-            .chunk_size(None)
-            .calculate_chunk_crcs(false)
-            .calculate_data_section_crc(false)
-            .emit_message_indexes(false)
-            .create(mcap::write::NoSeek::new(std::io::sink()))
-            .unwrap();
-        let schema = w.add_schema("s", "x", b"").unwrap();
-        let channel = w
-            .add_channel(schema, "/t", "x", &Default::default())
-            .unwrap();
-        let mut k = 0u64;
-        c.bench_function("record/mcap_write_no_crc_no_index", |b| {
-            b.iter(|| {
-                let header = mcap::records::MessageHeader {
-                    channel_id: channel,
-                    sequence: k as u32,
-                    log_time: k,
-                    publish_time: k,
-                };
-                w.write_to_known_channel(&header, black_box(&src)).unwrap();
-                k += 1;
-                if k % FLUSH_EVERY == 0 {
-                    w.flush().unwrap();
-                }
-            })
-        });
-    }
+            .emit_message_indexes(false),
+        &src,
+    );
     // The loop's side: record_tick only. The writer thread drains between batches of 50 ticks
     // (untimed), as it does between the ticks of a real loop.
     let sink = Recorder::new(std::io::sink(), N, "", options()).unwrap();
     loop_side(c, "record/tick_loop_side_sink", sink, &mut tick);
     let file = Recorder::create("/dev/null", N, "", options()).unwrap();
     loop_side(c, "record/tick_loop_side_dev_null", file, &mut tick);
+}
+
+/// The options every `mcap_write_*` case shares: uncompressed, no seeking, no chunk size.
+fn writer_options() -> mcap::WriteOptions {
+    mcap::WriteOptions::new()
+        .compression(None)
+        .disable_seeking(true)
+        .chunk_size(None)
+}
+
+/// The writer thread's per-message work: `message` written by an `mcap` writer with `options`
+/// to `io::sink()`, flushed every `FLUSH_EVERY` messages.
+fn mcap_write(c: &mut Criterion, label: &str, options: mcap::WriteOptions, message: &[u8]) {
+    let mut w = options
+        .create(mcap::write::NoSeek::new(std::io::sink()))
+        .unwrap();
+    let schema = w.add_schema("s", "x", b"").unwrap();
+    let channel = w
+        .add_channel(schema, "/t", "x", &Default::default())
+        .unwrap();
+    let mut k = 0u64;
+    c.bench_function(label, |b| {
+        b.iter(|| {
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: k as u32,
+                log_time: k,
+                publish_time: k,
+            };
+            w.write_to_known_channel(&header, black_box(message))
+                .unwrap();
+            k += 1;
+            if k % FLUSH_EVERY == 0 {
+                w.flush().unwrap();
+            }
+        })
+    });
 }
 
 fn loop_side<W: Write + Send + 'static>(
