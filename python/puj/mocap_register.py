@@ -42,8 +42,7 @@ from .drivers.frames import (
     to_transform_config,
 )
 from .io import Measurement
-
-F64 = NDArray[np.float64]
+from .util import F64
 
 __all__ = [
     "Registration",

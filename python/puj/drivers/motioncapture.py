@@ -40,13 +40,11 @@ from types import TracebackType
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from .._core import Config, Measurement, monotonic_s
+from ..util import F64
 from . import as_config, config_section
 from .frames import from_transform_config, invert, map_body, quat_to_matrix, transform_list
-
-F64 = NDArray[np.float64]
 
 __all__ = ["MotionCaptureSource"]
 
