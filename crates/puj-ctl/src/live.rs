@@ -15,7 +15,7 @@
 //! fixed buffer, stdin is read by a thread of its own that hands parsed targets over.
 //! See `docs/puj-ctl.md` for the interface.
 
-use std::io::{BufRead, ErrorKind};
+use std::io::BufRead;
 use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
 use std::sync::{Arc, Mutex, MutexGuard};
 
@@ -287,17 +287,12 @@ impl LiveTarget {
         };
         if let Some(sock) = &self.udp {
             for _ in 0..MAX_DATAGRAMS_PER_TICK {
+                // A datagram longer than the buffer arrives cut to `MAX_MESSAGE + 1` bytes,
+                // which `parse` rejects as too long.
                 match sock.recv_from(&mut self.buf) {
-                    Ok((n, _)) => {
-                        let r = if n > MAX_MESSAGE {
-                            Err(Reject::TooLong { bytes: n })
-                        } else {
-                            parse(&self.buf[..n], self.limit_m)
-                        };
-                        inbox.take(Channel::Udp, r);
-                    }
-                    Err(e) if e.kind() == ErrorKind::WouldBlock => break,
-                    // ICMP errors and the like: nothing to read this tick.
+                    Ok((n, _)) => inbox.take(Channel::Udp, parse(&self.buf[..n], self.limit_m)),
+                    // Nothing waiting (`WouldBlock`), or ICMP errors and the like: nothing to
+                    // read this tick.
                     Err(_) => break,
                 }
             }
