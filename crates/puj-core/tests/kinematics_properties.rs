@@ -41,11 +41,17 @@ fn world() -> impl Strategy<Value = Pose> {
         .prop_map(|(w, p)| so3::pose(so3::exp(&Vector3::from(w)), Vector3::from(p)))
 }
 
-fn roundtrip(p: Parametrization, method: EstimationMethod, segs: &[[f64; 4]], w: &Pose) {
-    let arm = Arm::new(segs.len(), p).unwrap();
-    let q: Vec<f64> = segs.iter().flatten().copied().collect();
-    let mut frames = vec![Pose::identity(); segs.len() + 1];
-    arm.forward_into(&q, &mut frames).unwrap();
+/// Forward kinematics of `q` on `arm`, moved into the world frame `w`, estimated back with
+/// `method`: asserts `q` is recovered to 1e-9 and returns the frames and the estimate.
+fn fit(
+    arm: &Arm,
+    p: Parametrization,
+    method: EstimationMethod,
+    q: &[f64],
+    w: &Pose,
+) -> (Vec<Pose>, Vec<f64>) {
+    let mut frames = vec![Pose::identity(); arm.n_segments() + 1];
+    arm.forward_into(q, &mut frames).unwrap();
     for f in frames.iter_mut() {
         *f = w * *f;
     }
@@ -63,6 +69,13 @@ fn roundtrip(p: Parametrization, method: EstimationMethod, segs: &[[f64; 4]], w:
             "{p:?} {method:?} q[{k}]: {a} vs {b}; q = {q:?}"
         );
     }
+    (frames, q_hat)
+}
+
+fn roundtrip(p: Parametrization, method: EstimationMethod, segs: &[[f64; 4]], w: &Pose) {
+    let arm = Arm::new(segs.len(), p).unwrap();
+    let q: Vec<f64> = segs.iter().flatten().copied().collect();
+    fit(&arm, p, method, &q, w);
 }
 
 proptest! {
@@ -89,25 +102,7 @@ proptest! {
 fn roundtrip_twist(p: Parametrization, method: EstimationMethod, segs: &[[f64; 5]], w: &Pose) {
     let arm = Arm::new(segs.len(), p).unwrap().with_twist(true);
     let q: Vec<f64> = segs.iter().flatten().copied().collect();
-    let mut frames = vec![Pose::identity(); segs.len() + 1];
-    arm.forward_into(&q, &mut frames).unwrap();
-    for f in frames.iter_mut() {
-        *f = w * *f;
-    }
-    let est = Estimator {
-        method,
-        epsilon_rad: 0.05,
-        position_noise_m: 0.0,
-        orthonormality_tolerance: 1e-6,
-    };
-    let mut q_hat = vec![0.0; q.len()];
-    arm.estimate_with(&frames, &est, &mut q_hat, None).unwrap();
-    for (k, (a, b)) in q.iter().zip(&q_hat).enumerate() {
-        assert!(
-            (a - b).abs() < 1e-9,
-            "{p:?} {method:?} q[{k}]: {a} vs {b}; q = {q:?}"
-        );
-    }
+    let (frames, q_hat) = fit(&arm, p, method, &q, w);
     let tip = w * arm.tip(&q_hat).unwrap();
     let miss = (tip.translation.vector - frames[segs.len()].translation.vector).norm();
     assert!(miss < 1e-9, "{p:?} tip {miss}");
