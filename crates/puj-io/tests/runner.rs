@@ -86,22 +86,58 @@ fn scripted(
     (arm, clock)
 }
 
+/// A fresh runner of `config` on a [`scripted`] arm (`(stop_after_s, nan_after_s)`) whose
+/// waits end `lateness_s` late, writing to `sink`, towards `target` for `duration_s`.
+fn run_scripted(
+    config: &Config,
+    (stop_after_s, nan_after_s): (f64, f64),
+    lateness_s: f64,
+    sink: &mut NullSink,
+    target: Vector3<f64>,
+    duration_s: f64,
+) -> RunReport {
+    let (mut source, clock) = scripted(config, stop_after_s, nan_after_s);
+    clock.lock().lateness_s = lateness_s;
+    let mut clk = clock.clone();
+    let mut runner = Runner::new(config).unwrap();
+    let mut target = Target::Position(target);
+    run_for(
+        &mut runner,
+        &mut source,
+        sink,
+        &mut clk,
+        &mut target,
+        duration_s,
+    )
+    .unwrap()
+}
+
+/// A fresh runner of `config` on a simulated rig with `options` (source, sink and clock),
+/// towards `target` for `duration_s`: the report and the rig.
+fn run_on_rig(
+    config: &Config,
+    options: RigOptions,
+    mut target: Target,
+    duration_s: f64,
+) -> (RunReport, Shared<SimulatedRig>) {
+    let rig = Shared::new(SimulatedRig::new(config, options).unwrap());
+    let (mut source, mut sink, mut clock) = (rig.clone(), rig.clone(), rig.clone());
+    let mut runner = Runner::new(config).unwrap();
+    let report = run_for(
+        &mut runner,
+        &mut source,
+        &mut sink,
+        &mut clock,
+        &mut target,
+        duration_s,
+    )
+    .unwrap();
+    (report, rig)
+}
+
 #[test]
 fn converges_on_the_simulated_rig() {
     let config = Config::paper_arm();
-    let rig = SimulatedRig::new(
-        &config,
-        RigOptions {
-            noise_m: 0.2e-3,
-            latency_s: 0.01,
-            seed: 3,
-            ..RigOptions::default()
-        },
-    )
-    .unwrap();
-    let rig = Shared::new(rig);
-    let (mut source, mut sink, mut clock) = (rig.clone(), rig.clone(), rig.clone());
-    let mut runner = Runner::new(&config).unwrap();
     // A reachable target: the tip of the static equilibrium under a known set of pressures.
     let mut sim = puj_sim::SoftArmSim::from_config(&config).unwrap();
     let loads = sim.loads();
@@ -109,16 +145,17 @@ fn converges_on_the_simulated_rig() {
         .solve_static(&[[6.0e4, 1.0e4, 7.0e4, 0.0]; 4], &loads)
         .unwrap();
     let goal = goal.frames[4].translation.vector;
-    let mut target = Target::Position(goal);
-    let report = run_for(
-        &mut runner,
-        &mut source,
-        &mut sink,
-        &mut clock,
-        &mut target,
+    let (report, rig) = run_on_rig(
+        &config,
+        RigOptions {
+            noise_m: 0.2e-3,
+            latency_s: 0.01,
+            seed: 3,
+            ..RigOptions::default()
+        },
+        Target::Position(goal),
         8.0,
-    )
-    .unwrap();
+    );
     assert_eq!(report.ticks, 160);
     assert_eq!(report.overruns, 0);
     let e = report.final_true_error_m.unwrap();
@@ -135,7 +172,7 @@ fn converges_on_the_simulated_rig() {
 fn the_run_of_the_quick_start_converges() {
     let config = Config::paper_arm();
     for (duration_s, bound_m) in [(8.0, 10e-3), (12.0, 1e-3)] {
-        let rig = SimulatedRig::new(
+        let (report, _) = run_on_rig(
             &config,
             RigOptions {
                 noise_m: 0.2e-3,
@@ -143,21 +180,9 @@ fn the_run_of_the_quick_start_converges() {
                 seed: 0,
                 ..RigOptions::default()
             },
-        )
-        .unwrap();
-        let rig = Shared::new(rig);
-        let (mut source, mut sink, mut clock) = (rig.clone(), rig.clone(), rig.clone());
-        let mut runner = Runner::new(&config).unwrap();
-        let mut target = Target::Position(Vector3::new(0.1, 0.0, 0.55));
-        let report = run_for(
-            &mut runner,
-            &mut source,
-            &mut sink,
-            &mut clock,
-            &mut target,
+            Target::Position(Vector3::new(0.1, 0.0, 0.55)),
             duration_s,
-        )
-        .unwrap();
+        );
         let e = report.final_true_error_m.unwrap();
         assert!(e < bound_m, "after {duration_s} s: {e} m");
         assert_eq!(report.final_state, SafetyState::Stopped);
@@ -167,20 +192,15 @@ fn the_run_of_the_quick_start_converges() {
 #[test]
 fn a_source_that_stops_holds_then_vents_within_hold_s_plus_two_periods() {
     let config = Config::paper_arm();
-    let (mut source, clock) = scripted(&config, 1.0, f64::INFINITY);
     let mut sink = NullSink::default();
-    let mut clk = clock.clone();
-    let mut runner = Runner::new(&config).unwrap();
-    let mut target = Target::Position(Vector3::new(0.0, 0.0, 0.6));
-    let report = run_for(
-        &mut runner,
-        &mut source,
+    let report = run_scripted(
+        &config,
+        (1.0, f64::INFINITY),
+        0.0,
         &mut sink,
-        &mut clk,
-        &mut target,
+        Vector3::new(0.0, 0.0, 0.6),
         3.0,
-    )
-    .unwrap();
+    );
     let to: Vec<_> = report.events.iter().map(|e| e.to).collect();
     assert_eq!(to, [SafetyState::Hold, SafetyState::Fault]);
     let period = 1.0 / config.controller.rate_hz;
@@ -199,20 +219,15 @@ fn a_source_that_stops_holds_then_vents_within_hold_s_plus_two_periods() {
 #[test]
 fn nan_frames_vent_and_latch() {
     let config = Config::paper_arm();
-    let (mut source, clock) = scripted(&config, f64::INFINITY, 0.5);
     let mut sink = NullSink::default();
-    let mut clk = clock.clone();
-    let mut runner = Runner::new(&config).unwrap();
-    let mut target = Target::Position(Vector3::new(0.05, 0.0, 0.58));
-    let report = run_for(
-        &mut runner,
-        &mut source,
+    let report = run_scripted(
+        &config,
+        (f64::INFINITY, 0.5),
+        0.0,
         &mut sink,
-        &mut clk,
-        &mut target,
+        Vector3::new(0.05, 0.0, 0.58),
         2.0,
-    )
-    .unwrap();
+    );
     assert_eq!(report.final_state, SafetyState::Fault);
     let cause = report.fault.unwrap();
     assert!(cause.contains("not finite"), "{cause}");
@@ -227,23 +242,18 @@ fn nan_frames_vent_and_latch() {
 #[test]
 fn a_failing_sink_vents_with_a_clear_cause() {
     let config = Config::paper_arm();
-    let (mut source, clock) = scripted(&config, f64::INFINITY, f64::INFINITY);
     let mut sink = NullSink {
         fail_writes: Some("connection reset by peer".into()),
         ..NullSink::default()
     };
-    let mut clk = clock.clone();
-    let mut runner = Runner::new(&config).unwrap();
-    let mut target = Target::Position(Vector3::new(0.05, 0.0, 0.58));
-    let report = run_for(
-        &mut runner,
-        &mut source,
+    let report = run_scripted(
+        &config,
+        (f64::INFINITY, f64::INFINITY),
+        0.0,
         &mut sink,
-        &mut clk,
-        &mut target,
+        Vector3::new(0.05, 0.0, 0.58),
         1.0,
-    )
-    .unwrap();
+    );
     let cause = report.fault.unwrap();
     assert!(
         cause.contains("sink failed") && cause.contains("connection reset"),
@@ -256,26 +266,20 @@ fn a_failing_sink_vents_with_a_clear_cause() {
 #[test]
 fn overruns_are_skipped_and_counted_not_caught_up() {
     let config = Config::paper_arm();
-    let (mut source, clock) = scripted(&config, f64::INFINITY, f64::INFINITY);
     let mut sink = NullSink::default();
-    // Every wait lands 1.5 periods late: each tick skips one slot.
     let period = 1.0 / config.controller.rate_hz;
-    clock.lock().lateness_s = 1.5 * period;
     let config = config
         .merged("[safety]\nmax_overrun_streak = 1000\n")
         .unwrap();
-    let mut clk = clock.clone();
-    let mut runner = Runner::new(&config).unwrap();
-    let mut target = Target::Position(Vector3::new(0.0, 0.0, 0.6));
-    let report = run_for(
-        &mut runner,
-        &mut source,
+    // Every wait lands 1.5 periods late: each tick skips one slot.
+    let report = run_scripted(
+        &config,
+        (f64::INFINITY, f64::INFINITY),
+        1.5 * period,
         &mut sink,
-        &mut clk,
-        &mut target,
+        Vector3::new(0.0, 0.0, 0.6),
         2.0,
-    )
-    .unwrap();
+    );
     // 40 slots; tick 0 on time, then every wait ends 1.5 periods late and skips one slot.
     assert_eq!((report.ticks, report.overruns), (20, 20));
     assert!((report.max_lateness_s - 0.5 * period).abs() < 1e-9);
@@ -285,21 +289,15 @@ fn overruns_are_skipped_and_counted_not_caught_up() {
 #[test]
 fn an_overrun_streak_latches_a_fault() {
     let config = Config::paper_arm();
-    let (mut source, clock) = scripted(&config, f64::INFINITY, f64::INFINITY);
     let mut sink = NullSink::default();
-    clock.lock().lateness_s = 1.5 / config.controller.rate_hz;
-    let mut clk = clock.clone();
-    let mut runner = Runner::new(&config).unwrap();
-    let mut target = Target::Position(Vector3::new(0.0, 0.0, 0.6));
-    let report = run_for(
-        &mut runner,
-        &mut source,
+    let report = run_scripted(
+        &config,
+        (f64::INFINITY, f64::INFINITY),
+        1.5 / config.controller.rate_hz,
         &mut sink,
-        &mut clk,
-        &mut target,
+        Vector3::new(0.0, 0.0, 0.6),
         5.0,
-    )
-    .unwrap();
+    );
     assert_eq!(report.final_state, SafetyState::Fault);
     assert_eq!(
         report.ticks,
