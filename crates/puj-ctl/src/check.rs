@@ -27,10 +27,7 @@ pub struct DeviceCheck {
 }
 
 fn check_natnet(config: &Config) -> Result<String> {
-    let mut source = NatNetSource::from_config(&config.mocap).map_err(|e| match e {
-        puj_io::Error::Core(_) => Error::from(e),
-        e => Error::Device(e),
-    })?;
+    let mut source = crate::session::open_natnet(config)?;
     let client = source.feed();
     let info = client.server_info();
     let app = &info.sender;

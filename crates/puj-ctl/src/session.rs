@@ -54,11 +54,17 @@ pub fn open_drivers(config: &Config) -> Result<(Box<dyn Source + Send>, Box<dyn 
         }));
     }
     let sink = puj_io::valves::open(config).map_err(Error::Device)?;
-    let source = NatNetSource::from_config(&config.mocap).map_err(|e| match e {
+    let source = open_natnet(config)?;
+    Ok((Box::new(source), sink))
+}
+
+/// The NatNet source of `config`'s `[mocap]` section, connected: an invalid section is a
+/// configuration error, anything else a device error.
+pub(crate) fn open_natnet(config: &Config) -> Result<NatNetSource> {
+    NatNetSource::from_config(&config.mocap).map_err(|e| match e {
         puj_io::Error::Core(_) => Error::from(e),
         e => Error::Device(e),
-    })?;
-    Ok((Box::new(source), sink))
+    })
 }
 
 /// A clock that runs no faster than wall time: `wait_until` advances the inner (simulated)
