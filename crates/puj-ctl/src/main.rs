@@ -167,18 +167,14 @@ fn run(args: RunArgs) -> Result<Exit, Error> {
         match (&args.target, &args.trajectory) {
             (Some(p), _) => (Box::new(Target::Position(*p)), None),
             (None, Some(path)) => {
-                let text = std::fs::read_to_string(path).map_err(|e| {
+                let bad = |e: &dyn std::fmt::Display| {
                     Error::Config(puj_io::Error::Input {
                         argument: "--trajectory".into(),
                         message: format!("{}: {e}", path.display()),
                     })
-                })?;
-                let t = Trajectory::from_csv(&text).map_err(|e| {
-                    Error::Config(puj_io::Error::Input {
-                        argument: "--trajectory".into(),
-                        message: format!("{}: {e}", path.display()),
-                    })
-                })?;
+                };
+                let text = std::fs::read_to_string(path).map_err(|e| bad(&e))?;
+                let t = Trajectory::from_csv(&text).map_err(|e| bad(&e))?;
                 let d = t.duration_s();
                 (Box::new(t), Some(d))
             }
