@@ -455,13 +455,17 @@ impl TaskSpaceController {
         check_finite("task command", u.as_slice())?;
 
         // ---- Δq = J†(u dt), weighted damped least squares ------------------------------
-        scratch.weighted.copy_from(&scratch.data.jacobian);
         let w = self.orientation_scale;
         let mut uw = u * dt;
         // Inactive rows are ignored by the solve, so only active orientation rows are scaled.
+        weigh(
+            &scratch.data.jacobian,
+            orientation,
+            w,
+            &mut scratch.weighted,
+        );
         if orientation {
             for r in 3..6 {
-                scratch.weighted.row_mut(r).scale_mut(w);
                 uw[r] *= w;
             }
         }
@@ -485,11 +489,7 @@ impl TaskSpaceController {
             .dls
             .solve(&scratch.weighted, &active, &uw, &mut scratch.dq)?;
         if relaxing {
-            scratch.projected.copy_from_slice(&scratch.relax);
-            relax_in_null_space(&scratch.weighted, &active, &mut scratch.projected);
-            for (d, r) in scratch.dq.iter_mut().zip(&scratch.projected) {
-                *d += r;
-            }
+            add_relaxation(scratch, &active);
         }
         check_finite("Δq", &scratch.dq)?;
 
@@ -520,13 +520,13 @@ impl TaskSpaceController {
             if !added {
                 break;
             }
-            scratch.weighted.copy_from(&scratch.data.jacobian);
+            weigh(
+                &scratch.data.jacobian,
+                orientation,
+                w,
+                &mut scratch.weighted,
+            );
             let mut rhs = uw;
-            if orientation {
-                for r in 3..6 {
-                    scratch.weighted.row_mut(r).scale_mut(w);
-                }
-            }
             for l in scratch.limits.iter().filter(|l| l.is_active()) {
                 l.apply(&mut scratch.weighted, &mut rhs);
             }
@@ -534,17 +534,7 @@ impl TaskSpaceController {
                 .dls
                 .solve(&scratch.weighted, &active, &rhs, &mut scratch.dq)?;
             if relaxing {
-                // Segments on a face do not relax (relaxing along a face fights the clamp at
-                // its kinks); the others' relaxation is projected onto the null space of the
-                // reduced task, so a segment on a face may slide along it to make room.
-                scratch.projected.copy_from_slice(&scratch.relax);
-                for l in scratch.limits.iter().filter(|l| l.is_active()) {
-                    scratch.projected[l.start..l.start + l.len].fill(0.0);
-                }
-                relax_in_null_space(&scratch.weighted, &active, &mut scratch.projected);
-                for (d, r) in scratch.dq.iter_mut().zip(&scratch.projected) {
-                    *d += r;
-                }
+                add_relaxation(scratch, &active);
             }
             for l in scratch.limits.iter().filter(|l| l.is_active()) {
                 l.expand(&mut scratch.dq);
@@ -613,6 +603,31 @@ impl TaskSpaceController {
             pressure_limited,
             rate_limited,
         })
+    }
+}
+
+/// `out` = the Jacobian `j` with its orientation rows scaled by `w` (when `orientation`).
+fn weigh(j: &Matrix6xX<f64>, orientation: bool, w: f64, out: &mut Matrix6xX<f64>) {
+    out.copy_from(j);
+    if orientation {
+        for r in 3..6 {
+            out.row_mut(r).scale_mut(w);
+        }
+    }
+}
+
+/// `Δq += (I − J⁺J) r` with the solve's (weighted, reduced) Jacobian. Segments on a face do
+/// not relax (relaxing along a face fights the clamp at its kinks): their part of `r` is
+/// zero, and the others' relaxation is projected onto the null space of the reduced task, so a
+/// segment on a face may slide along it to make room.
+fn add_relaxation(scratch: &mut Scratch, active: &[bool; 6]) {
+    scratch.projected.copy_from_slice(&scratch.relax);
+    for l in scratch.limits.iter().filter(|l| l.is_active()) {
+        scratch.projected[l.start..l.start + l.len].fill(0.0);
+    }
+    relax_in_null_space(&scratch.weighted, active, &mut scratch.projected);
+    for (d, r) in scratch.dq.iter_mut().zip(&scratch.projected) {
+        *d += r;
     }
 }
 
