@@ -6,7 +6,7 @@
 //! with exit code 0; a stream that pauses latches a fault naming the device, exit 1, vented.
 
 use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use puj_core::Config;
@@ -35,6 +35,19 @@ fn emulated(dir: &std::path::Path) -> (Emulator, std::path::PathBuf) {
 
 fn all_zero(emu: &Emulator) -> bool {
     emu.registers().iter().all(|&v| v == 0)
+}
+
+/// Waits (bounded) until the controller has commanded pressure; kills `child` and fails if it
+/// never does.
+fn wait_for_pressure(emu: &Emulator, child: &mut Child) {
+    let t0 = Instant::now();
+    while all_zero(emu) && t0.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    if all_zero(emu) {
+        child.kill().unwrap();
+        panic!("the loop never commanded pressure");
+    }
 }
 
 #[test]
@@ -88,15 +101,7 @@ fn check_and_run_on_the_drivers_and_sigterm_leaves_the_valves_at_zero() {
         "{line}"
     );
     std::thread::spawn(move || std::io::copy(&mut err, &mut std::io::sink()));
-    // Wait (bounded) until the controller has commanded pressure.
-    let t0 = Instant::now();
-    while all_zero(&emu) && t0.elapsed() < Duration::from_secs(20) {
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    if all_zero(&emu) {
-        child.kill().unwrap();
-        panic!("the loop never commanded pressure");
-    }
+    wait_for_pressure(&emu, &mut child);
     // The registers reach the simulated chambers.
     let t0 = Instant::now();
     while emu.commanded().iter().flatten().all(|&p| p == 0.0)
@@ -141,15 +146,8 @@ fn motion_capture_that_stops_latches_a_fault_exits_1_and_vents() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    // Wait (bounded) until the controller has commanded pressure, then pause the stream.
-    let t0 = Instant::now();
-    while all_zero(&emu) && t0.elapsed() < Duration::from_secs(20) {
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    if all_zero(&emu) {
-        child.kill().unwrap();
-        panic!("the loop never commanded pressure");
-    }
+    wait_for_pressure(&emu, &mut child);
+    // Pause the stream: the source goes stale.
     emu.set_streaming(false);
     let out = child.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
