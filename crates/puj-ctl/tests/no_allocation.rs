@@ -102,6 +102,39 @@ fn scratch(name: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("puj-ctl-noalloc-{}-{name}", std::process::id()))
 }
 
+/// Runs [`puj_ctl::execute`] on `devices` towards `live` for `duration_s`, recording to the
+/// scratch file `name` (true frames with `truth`), while [`planner`] sends target messages to
+/// `live`'s UDP port; counts this thread's allocations during the run. Returns the outcome and
+/// the number of messages sent.
+fn counted_run(
+    runner: &mut puj_io::Runner,
+    devices: Devices<'_>,
+    live: &mut LiveTarget,
+    duration_s: f64,
+    name: &str,
+    truth: bool,
+) -> (puj_ctl::Outcome, u64) {
+    live.listen_udp(0).unwrap();
+    let done = Arc::new(AtomicBool::new(false));
+    let sender = planner(live.udp_port().unwrap(), done.clone());
+    let path = scratch(name);
+    let options = LoopOptions {
+        duration_s,
+        record: Some(RecordTo {
+            path: path.clone(),
+            truth,
+        }),
+        realtime: None,
+    };
+    ALLOCATIONS.with(|c| c.set(Some(0)));
+    let outcome = puj_ctl::execute(runner, devices, live, &options, None).unwrap();
+    ALLOCATIONS.with(|c| c.set(None));
+    done.store(true, Ordering::Relaxed);
+    let sent = sender.join().unwrap();
+    let _ = std::fs::remove_file(&path);
+    (outcome, sent)
+}
+
 #[test]
 fn the_run_on_the_simulated_rig_allocates_nothing_per_tick() {
     assert!(
@@ -127,20 +160,7 @@ fn the_run_on_the_simulated_rig_allocates_nothing_per_tick() {
         Box::new(Target::Position(Vector3::new(0.0, 0.0, 0.6))),
         LiveTarget::reach_limit_m(&config.segment_lengths()),
     );
-    live.listen_udp(0).unwrap();
-    let done = Arc::new(AtomicBool::new(false));
-    let sender = planner(live.udp_port().unwrap(), done.clone());
-    let path = scratch("sim.mcap");
-    let options = LoopOptions {
-        duration_s: ticks as f64 / 100.0,
-        record: Some(RecordTo {
-            path: path.clone(),
-            truth: true,
-        }),
-        realtime: None,
-    };
-    ALLOCATIONS.with(|c| c.set(Some(0)));
-    let outcome = puj_ctl::execute(
+    let (outcome, sent) = counted_run(
         &mut runner,
         Devices {
             source: &mut source,
@@ -148,14 +168,10 @@ fn the_run_on_the_simulated_rig_allocates_nothing_per_tick() {
             clock: &mut clock,
         },
         &mut live,
-        &options,
-        None,
-    )
-    .unwrap();
-    ALLOCATIONS.with(|c| c.set(None));
-    done.store(true, Ordering::Relaxed);
-    let sent = sender.join().unwrap();
-    let _ = std::fs::remove_file(&path);
+        ticks as f64 / 100.0,
+        "sim.mcap",
+        true,
+    );
     assert_eq!(outcome.report.ticks, ticks as u64);
     assert!(
         outcome.targets.accepted > 0 && outcome.targets.bad > 0,
@@ -223,20 +239,7 @@ fn wall_clock_run(knows_truth: bool) -> Vec<(usize, usize)> {
         Box::new(Target::Position(Vector3::new(0.01, 0.0, 0.59))),
         LiveTarget::reach_limit_m(&config.segment_lengths()),
     );
-    live.listen_udp(0).unwrap();
-    let done = Arc::new(AtomicBool::new(false));
-    let sender = planner(live.udp_port().unwrap(), done.clone());
-    let path = scratch(&format!("wall-{knows_truth}.mcap"));
-    let options = LoopOptions {
-        duration_s: ticks as f64 / 200.0,
-        record: Some(RecordTo {
-            path: path.clone(),
-            truth: knows_truth,
-        }),
-        realtime: None,
-    };
-    ALLOCATIONS.with(|c| c.set(Some(0)));
-    let outcome = puj_ctl::execute(
+    let (outcome, _) = counted_run(
         &mut runner,
         Devices {
             source: &mut source,
@@ -244,14 +247,10 @@ fn wall_clock_run(knows_truth: bool) -> Vec<(usize, usize)> {
             clock: &mut clock,
         },
         &mut live,
-        &options,
-        None,
-    )
-    .unwrap();
-    ALLOCATIONS.with(|c| c.set(None));
-    done.store(true, Ordering::Relaxed);
-    sender.join().unwrap();
-    let _ = std::fs::remove_file(&path);
+        ticks as f64 / 200.0,
+        &format!("wall-{knows_truth}.mcap"),
+        knows_truth,
+    );
     assert!(outcome.report.ticks > 0);
     assert!(sink.writes > 0, "commands reached the sink");
     // Overruns on a loaded machine skip ticks; whatever ran is counted.
