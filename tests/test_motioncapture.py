@@ -380,3 +380,24 @@ def test_a_connect_that_hangs_times_out_naming_the_host() -> None:
         MotionCaptureSource(cfg, connect=hang, connect_timeout_s=0.05)
     assert started.is_set()
     release.set()  # the worker returns from connect, sees the stop and ends
+
+
+def test_puj_run_opens_the_motioncapture_source_and_waits_for_a_first_frame() -> None:
+    """The path of ``puj run`` without ``--sim`` (``drivers.sources.open``, then
+    ``wait_for_frame``): the libmotioncapture backend opens and the first tick has a frame."""
+    from puj.drivers import sources
+
+    source = sources.open(config())
+    try:
+        assert isinstance(source, MotionCaptureSource)
+        source.wait_for_frame(10.0)
+        m = source.read()
+        assert m is not None and m.valid.all()
+    finally:
+        source.close()
+
+
+def test_wait_for_frame_times_out_naming_the_system(gated) -> None:
+    source, _, _ = gated  # the gate releases no frame
+    with pytest.raises(TimeoutError, match="no frame within 0.05 s"):
+        source.wait_for_frame(0.05)

@@ -255,6 +255,13 @@ class MotionCaptureSource:
                 timeout_s,
             )
 
+    def wait_for_frame(self, timeout_s: float) -> None:
+        """Blocks until a frame :meth:`read` has not returned yet is there, so that a loop's
+        first tick has a measurement (as ``NatNetSource.wait_for_frame``); ``TimeoutError``
+        naming the system after ``timeout_s`` without one."""
+        if not self.wait(timeout_s):
+            raise TimeoutError(f"{self._where()}: no frame within {timeout_s} s")
+
     def info(self) -> dict[str, Any]:
         """``backend``, ``kind``, ``server`` (the hostname), ``bodies`` (configured, base
         first), ``streamed`` (the names in the newest frame), ``frames`` (received so far) and
