@@ -180,24 +180,31 @@ impl Supervisor {
             return Verdict::Vent;
         }
         let age = now_s - m.stamp_s;
-        let problem = if age.is_nan() || age > self.limits.stale_after_s + TIME_SLACK_S {
-            Some(if m.stamp_s.is_finite() {
+        let stale_after_s = self.limits.stale_after_s;
+        let stale = age.is_nan() || age > stale_after_s + TIME_SLACK_S;
+        let invalid = if stale {
+            None
+        } else {
+            m.valid.iter().position(|v| !v)
+        };
+        // The cause text, built only for a transition (a hold tick would discard it).
+        let cause = || {
+            if !stale {
+                let i = invalid.unwrap_or_default();
+                format!("frame {i} not valid (not tracked)")
+            } else if m.stamp_s.is_finite() {
                 format!(
                     "measurement stale: {:.1} ms old > {:.1} ms",
                     age * 1e3,
-                    self.limits.stale_after_s * 1e3
+                    stale_after_s * 1e3
                 )
             } else {
                 "no measurement yet".to_owned()
-            })
-        } else {
-            m.valid
-                .iter()
-                .position(|v| !v)
-                .map(|i| format!("frame {i} not valid (not tracked)"))
+            }
         };
+        let problem = stale || invalid.is_some();
         match (problem, self.state) {
-            (None, SafetyState::Hold) => {
+            (false, SafetyState::Hold) => {
                 let held = now_s - self.hold_since_s;
                 self.go(
                     now_s,
@@ -206,19 +213,20 @@ impl Supervisor {
                 );
                 Verdict::Control
             }
-            (None, _) => Verdict::Control,
-            (Some(cause), SafetyState::Run) => {
+            (false, _) => Verdict::Control,
+            (true, SafetyState::Run) => {
                 self.hold_since_s = now_s;
-                self.go(now_s, SafetyState::Hold, cause);
+                self.go(now_s, SafetyState::Hold, cause());
                 self.hold_or_vent(now_s)
             }
-            (Some(cause), _) => {
+            (true, _) => {
                 if self.hold_or_vent(now_s) == Verdict::Vent {
                     self.fault(
                         now_s,
                         format!(
-                            "no good measurement for {:.1} ms ≥ hold_s: {cause}",
-                            (now_s - self.hold_since_s) * 1e3
+                            "no good measurement for {:.1} ms ≥ hold_s: {}",
+                            (now_s - self.hold_since_s) * 1e3,
+                            cause()
                         ),
                     );
                     return Verdict::Vent;
@@ -383,6 +391,30 @@ mod tests {
         assert_eq!(s.assess(clock.now(), &m), Verdict::Hold);
         assert_eq!(s.state(), SafetyState::Hold);
         assert!(s.events()[0].cause.contains("stale"), "{:?}", s.events());
+    }
+
+    /// The hold and the fault name the problem of the measurement that caused them.
+    #[test]
+    fn hold_and_fault_causes_name_the_problem() {
+        let mut clock = ManualClock::at(0.0);
+        let mut s = supervisor(0.0);
+        let mut m = measurement(0.0);
+        m.valid[1] = false;
+        while clock.now() < 0.25 {
+            m.stamp_s = clock.now();
+            assert_eq!(s.assess(clock.now(), &m), Verdict::Hold);
+            clock.advance(PERIOD);
+        }
+        m.stamp_s = clock.now();
+        assert_eq!(s.assess(clock.now(), &m), Verdict::Vent);
+        let causes: Vec<_> = s.events().iter().map(|e| e.cause.as_str()).collect();
+        assert_eq!(
+            causes,
+            [
+                "frame 1 not valid (not tracked)",
+                "no good measurement for 250.0 ms ≥ hold_s: frame 1 not valid (not tracked)",
+            ]
+        );
     }
 
     #[test]
