@@ -377,8 +377,9 @@ impl Emulator {
     /// Counters so far.
     pub fn stats(&self) -> EmulatorStats {
         let mut s = lock(&self.shared).stats.clone();
-        s.subscribers = self.natnet.stats().subscribers;
-        s.frames_sent = self.natnet.stats().frames_sent;
+        let natnet = self.natnet.stats();
+        s.subscribers = natnet.subscribers;
+        s.frames_sent = natnet.frames_sent;
         s.modbus_writes = self.modbus.writes();
         s
     }
@@ -470,6 +471,7 @@ fn run(
         ..Default::default()
     };
     let mut pressures = Vec::with_capacity(n_bodies);
+    let mut holding = Vec::new();
     let mut actual_regs = vec![0u16; plan.map.read_back_count()];
     let mut frame_number: i32 = 0;
     let t0 = monotonic_s();
@@ -492,7 +494,8 @@ fn run(
         slot += skipped + 1;
 
         // 1. registers → rig command.
-        decode_setpoints(&plan.map, &plan.channels, &modbus.holding(), &mut pressures);
+        modbus.holding_into(&mut holding);
+        decode_setpoints(&plan.map, &plan.channels, &holding, &mut pressures);
         for p in pressures.iter_mut().flatten() {
             *p = if p.is_finite() {
                 p.clamp(0.0, plan.max_pa)

@@ -161,6 +161,11 @@ impl ModbusServer {
         self.registers.lock().holding.clone()
     }
 
+    /// Copies the holding registers into `out`, reusing its allocation (a per-tick reader).
+    pub fn holding_into(&self, out: &mut Vec<u16>) {
+        out.clone_from(&self.registers.lock().holding);
+    }
+
     /// Write requests served so far.
     pub fn writes(&self) -> u64 {
         self.registers.lock().writes
