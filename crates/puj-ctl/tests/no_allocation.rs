@@ -267,12 +267,9 @@ fn the_run_on_the_wall_clock_with_a_null_sink_allocates_nothing_per_tick() {
     );
 }
 
-/// Real drivers know no true frames. `Runner::run` (puj-io runner.rs) allocates the truth
-/// buffer of the tick record anew on every tick for such a source (`get_or_insert_with` after
-/// the previous tick set it to `None`): one allocation per tick. Un-ignore once the runner
-/// keeps that buffer.
+/// Real drivers know no true frames: the runner keeps the truth buffer across ticks for such a
+/// source too.
 #[test]
-#[ignore = "puj-io's runner allocates the truth buffer per tick for sources without true frames"]
 fn the_run_with_a_source_without_true_frames_allocates_nothing_per_tick() {
     let bad = wall_clock_run(false);
     assert!(
