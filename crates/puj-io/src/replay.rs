@@ -136,12 +136,11 @@ fn same(a: &[[f64; 4]], b: &[[f64; 4]]) -> bool {
 /// Re-runs `runner` (built from the recording's config, started from the recorded start
 /// pressures) on the recorded `ticks` and compares each command bit for bit.
 pub fn check(runner: &mut Runner, ticks: Vec<TickRecord>) -> Result<(ReplayCheck, TickLog)> {
-    let recorded = ticks.clone();
     let n_ticks = ticks.len() as u64;
     let first = ticks[0].now_s;
     let last = ticks[ticks.len() - 1].now_s;
     let replay = Shared::new(Replay::new(ticks)?);
-    let (mut source, mut clock, mut reference) = (replay.clone(), replay.clone(), replay);
+    let (mut source, mut clock, mut reference) = (replay.clone(), replay.clone(), replay.clone());
     let mut sink = NullSink::default();
     let mut log = TickLog::default();
     // Enough slots for every recorded tick (skipped slots included); stop at the last one.
@@ -161,6 +160,9 @@ pub fn check(runner: &mut Runner, ticks: Vec<TickRecord>) -> Result<(ReplayCheck
         Some(&mut log),
         None,
     )?;
+    // The replay only moves its index over the ticks: compare against them, not a copy.
+    let replay = replay.lock();
+    let recorded = &replay.ticks;
     let mut out = ReplayCheck {
         recorded: recorded.len(),
         replayed: log.ticks.len().min(n_ticks as usize),
