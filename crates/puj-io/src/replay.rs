@@ -137,8 +137,10 @@ fn same(a: &[[f64; 4]], b: &[[f64; 4]]) -> bool {
 /// pressures) on the recorded `ticks` and compares each command bit for bit.
 pub fn check(runner: &mut Runner, ticks: Vec<TickRecord>) -> Result<(ReplayCheck, TickLog)> {
     let n_ticks = ticks.len() as u64;
-    let first = ticks[0].now_s;
-    let last = ticks[ticks.len() - 1].now_s;
+    let (first, last) = match (ticks.first(), ticks.last()) {
+        (Some(a), Some(b)) => (a.now_s, b.now_s),
+        _ => (0.0, 0.0), // rejected by `Replay::new` below
+    };
     let replay = Shared::new(Replay::new(ticks)?);
     let (mut source, mut clock, mut reference) = (replay.clone(), replay.clone(), replay.clone());
     let mut sink = NullSink::default();
@@ -186,4 +188,16 @@ pub fn check(runner: &mut Runner, ticks: Vec<TickRecord>) -> Result<(ReplayCheck
     }
     log.ticks.truncate(recorded.len());
     Ok((out, log))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_empty_recording_is_an_error_not_a_panic() {
+        let mut runner = Runner::new(&puj_core::Config::paper_arm()).unwrap();
+        let e = check(&mut runner, Vec::new()).unwrap_err();
+        assert!(e.to_string().contains("has no ticks to replay"), "{e}");
+    }
 }
