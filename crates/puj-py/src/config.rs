@@ -1,7 +1,8 @@
 //! `puj.Config`: the TOML schema, parsed and validated in Rust.
 
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::PyString;
+use pyo3::types::{PyDict, PyList, PyString};
 
 use puj_core::Config;
 
@@ -63,6 +64,25 @@ impl PyConfig {
         self.inner.to_toml()
     }
 
+    /// Section `name` (e.g. ``"mocap"``, ``"valves"``) as a dict with every default spelled
+    /// out, as in `to_toml`; unknown names raise `ValueError` listing the sections.
+    fn section<'py>(&self, py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
+        let table = toml::Table::try_from(&self.inner)
+            .map_err(|e| PyValueError::new_err(format!("config: {e}")))?;
+        match table.get(name) {
+            Some(section @ toml::Value::Table(_)) => toml_to_py(py, section),
+            _ => Err(PyValueError::new_err(format!(
+                "section {name:?}: not a section of the configuration (one of {})",
+                table
+                    .iter()
+                    .filter(|(_, v)| v.is_table())
+                    .map(|(k, _)| k.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ))),
+        }
+    }
+
     /// Number of segments.
     #[getter]
     fn segments(&self) -> usize {
@@ -107,6 +127,31 @@ impl PyConfig {
             self.inner.arm.parametrization.name()
         )
     }
+}
+
+/// A TOML value as the Python object `tomllib` would give (dates as their text).
+fn toml_to_py<'py>(py: Python<'py>, value: &toml::Value) -> PyResult<Bound<'py, PyAny>> {
+    Ok(match value {
+        toml::Value::String(s) => PyString::new(py, s).into_any(),
+        toml::Value::Integer(i) => i.into_pyobject(py)?.into_any(),
+        toml::Value::Float(f) => f.into_pyobject(py)?.into_any(),
+        toml::Value::Boolean(b) => b.into_pyobject(py)?.to_owned().into_any(),
+        toml::Value::Datetime(d) => PyString::new(py, &d.to_string()).into_any(),
+        toml::Value::Array(items) => {
+            let list = PyList::empty(py);
+            for item in items {
+                list.append(toml_to_py(py, item)?)?;
+            }
+            list.into_any()
+        }
+        toml::Value::Table(table) => {
+            let dict = PyDict::new(py);
+            for (k, v) in table {
+                dict.set_item(k, toml_to_py(py, v)?)?;
+            }
+            dict.into_any()
+        }
+    })
 }
 
 /// The configuration an `Arm(config=None, *, segments=None, parametrization=None)` call means:
