@@ -345,6 +345,13 @@ impl PyNatNetSource {
             .map_err(source_err)
     }
 
+    /// Releases the connection: the receiving thread stops and its socket is closed
+    /// (idempotent). Reads after it find nothing new, until `mocap.stale_after_s` raises.
+    fn close(&self, py: Python<'_>) {
+        let source = self.source.clone();
+        py.detach(move || source.lock().close());
+    }
+
     /// The server and the stream: `backend`, `device`, `server` (application name),
     /// `app_version`, `natnet_version` (4-tuples), `multicast`, `bodies` (the configured ones in
     /// frame order: `name`, `id`), `server_bodies` (every rigid body of the model

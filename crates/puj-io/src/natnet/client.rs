@@ -245,6 +245,15 @@ impl NatNetClient {
         })
     }
 
+    /// Stops the receiver thread and releases its socket (idempotent); no frame arrives
+    /// after it.
+    pub fn close(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+
     /// The device name used in errors (`"natnet 10.0.0.2:1510"`).
     pub fn name(&self) -> &str {
         &self.name
@@ -307,10 +316,7 @@ impl NatNetClient {
 
 impl Drop for NatNetClient {
     fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        self.close();
     }
 }
 

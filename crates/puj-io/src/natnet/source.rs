@@ -184,6 +184,11 @@ impl NatNetSource<NatNetClient> {
         }
         Ok(())
     }
+
+    /// Releases the connection ([`NatNetClient::close`]); reads after it find nothing new.
+    pub fn close(&mut self) {
+        self.feed.close();
+    }
 }
 
 impl<F: FrameFeed> Source for NatNetSource<F> {
