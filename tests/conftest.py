@@ -94,9 +94,45 @@ def reachable_target(pressures: list[float], config: puj.Config = EMULATED_CONFI
 GOAL = reachable_target([6.0e4, 1.0e4, 7.0e4, 0.0])
 
 
-def puj_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+def puj_cli(
+    *args: str, timeout: float = 120, cwd: Path | None = None
+) -> subprocess.CompletedProcess[str]:
     """``puj ARGS`` of this interpreter, run to completion with its output captured as text."""
-    return subprocess.run([*PUJ, *args], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run([*PUJ, *args], capture_output=True, text=True, timeout=timeout, cwd=cwd)
+
+
+def puj_ok(
+    *args: str, timeout: float = 300, cwd: Path | None = None
+) -> subprocess.CompletedProcess[str]:
+    """:func:`puj_cli` that must exit 0 (the tail of stderr otherwise)."""
+    r = puj_cli(*args, timeout=timeout, cwd=cwd)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r
+
+
+@contextmanager
+def long_sim_run(
+    record: Path, min_bytes: int = 1, stdout: int = subprocess.PIPE, stderr: int = subprocess.PIPE
+) -> Iterator[subprocess.Popen[str]]:
+    """``puj run --sim`` recording to ``record`` for far longer than any test (simulated time
+    is faster than the wall clock, still minutes), yielded once the recording holds
+    ``min_bytes`` (the loop is running); killed on exit if still alive."""
+    p = subprocess.Popen(
+        [*PUJ, "run", "--sim", "--target", "0.05,0,0.6", "--duration", "100000"]
+        + ["--record", str(record)],
+        stdout=stdout,
+        stderr=stderr,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not (record.is_file() and record.stat().st_size >= min_bytes):
+            assert p.poll() is None, p.communicate()
+            assert time.monotonic() < deadline, f"the run did not record {min_bytes} bytes"
+            time.sleep(0.02)
+        yield p
+    finally:
+        kill(p)
 
 
 def in_process_run(duration_s: float) -> RunReport:

@@ -6,7 +6,8 @@
   client (an independent Modbus implementation).
 * Killing the emulator makes ``puj run`` attempt the vent and exit non-zero naming the cause.
 * A stale stream and an untracked body reach the supervisor as hold, then vent.
-* ``puj mocap check`` lists the bodies and a rate near the emulator's.
+* ``puj mocap check`` lists the bodies and a rate near the emulator's; ``puj mocap register``
+  on NatNet recovers the emulator's registration; ``puj valves vent`` zeroes its registers.
 
 Servers listen on 127.0.0.1 with ephemeral ports; every subprocess is killed in ``finally``.
 """
@@ -202,6 +203,52 @@ def test_puj_mocap_check_lists_the_bodies_and_the_rate(emulator):
     assert re.search(r"latency p50 [0-9.]+ ms", out.stdout), out.stdout
 
 
+def test_puj_mocap_register_on_natnet_recovers_the_emulators_registration(emulator, tmp_path):
+    from puj.drivers.frames import from_transform_config
+
+    _, _, cfg = emulator
+    out_file = tmp_path / "reg.toml"
+    out = puj_cli(
+        "mocap",
+        "register",
+        "--config",
+        str(cfg),
+        "--samples",
+        "30",
+        "--out",
+        str(out_file),
+        timeout=60,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    text = out_file.read_text()
+    assert text.startswith("# puj mocap register: 30 samples from natnet"), text
+    found = puj.Config.load(cfg).merged(text).section("mocap")
+    known = from_transform_config(CFG.section("mocap")["registration"])
+    reg = from_transform_config(found["registration"])
+    # The emulator streams the straight, vented arm through the config's registration with
+    # 0.2 mm marker noise (the base body's rotation noise moves the registration by a few mm
+    # at the 1.5 m of the world origin).
+    assert np.linalg.norm(reg[:3, 3] - known[:3, 3]) < 5e-3, (reg, known)
+    np.testing.assert_allclose(reg[:3, :3], known[:3, :3], atol=5e-3)
+    for o in found["offsets"]:
+        assert np.linalg.norm(from_transform_config(o)[:3, 3]) < 5e-3, found["offsets"]
+
+
+def test_puj_valves_vent_on_the_emulators_modbus(emulator):
+    _, ports, cfg = emulator
+    client = ModbusTcpClient("127.0.0.1", port=ports["modbus"])
+    assert client.connect()
+    try:
+        client.write_registers(0, [500] * 16)
+        assert holding(client) == [500] * 16
+        out = puj_cli("valves", "vent", "--config", str(cfg), timeout=60)
+        assert out.returncode == 0, out.stdout + out.stderr
+        assert "puj valves: vented" in out.stdout
+        assert holding(client) == [0] * 16
+    finally:
+        client.close()
+
+
 def test_puj_run_without_sim_or_drivers_names_what_is_missing():
     out = puj_cli("run", "--target", "0.05,0,0.58", "--duration", "1", timeout=60)
     assert out.returncode == 2
@@ -216,8 +263,9 @@ def test_unreachable_emulator_fails_puj_run_naming_the_server(tmp_path):
     out = puj_cli(
         "run", "--config", str(cfg), "--target", "0.05,0,0.58", "--duration", "1", timeout=60
     )
-    assert out.returncode == 2
+    assert out.returncode == 1, out.stdout + out.stderr
     assert f"natnet 127.0.0.1:{ports['command']}" in out.stderr, out.stderr
+    assert "Traceback" not in out.stderr, out.stderr
 
 
 class ScriptedSource:
@@ -253,7 +301,7 @@ class ScriptedSource:
 def test_mocap_check_works_on_any_source_with_read_and_info():
     import io
 
-    from puj.mocap_check import check
+    from puj.cli.mocap import check
 
     out = io.StringIO()
     s = check(ScriptedSource(stale_after_s=1.0), 1.3, every_s=0.5, out=out)

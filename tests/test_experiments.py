@@ -2,28 +2,17 @@
 physics rather than against their own output."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 import puj
 
+from conftest import puj_cli as puj_any
+from conftest import puj_ok as puj_cli
+
 MODELS = ("puj_paper", "puj_paper_regularized", "puj_torsion_free", "puj_twist", "pcc")
 CASES = ("planar", "gravity_load", "helical", "helical_step", "ramp_x0", "ramp_x0_mocap")
-
-
-def puj_cli(*args, cwd=None):
-    r = subprocess.run(
-        [sys.executable, "-m", "puj.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=cwd,
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
-    return r
 
 
 @pytest.fixture(scope="module")
@@ -155,27 +144,9 @@ def test_calibration_recovers_the_rod_stiffness(tmp_path):
 
 
 def test_cli_errors_are_clear(tmp_path):
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "puj.cli",
-            "experiment",
-            "model-accuracy",
-            "--out",
-            str(tmp_path),
-            "--config",
-            str(tmp_path / "missing.toml"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    missing = str(tmp_path / "missing.toml")
+    r = puj_any("experiment", "model-accuracy", "--out", str(tmp_path), "--config", missing)
     assert r.returncode == 2 and "missing.toml" in r.stderr
-    r = subprocess.run(
-        [sys.executable, "-m", "puj.cli", "experiment", "nope", "--out", "x"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    assert "Traceback" not in r.stderr, r.stderr
+    r = puj_any("experiment", "nope", "--out", "x")
     assert r.returncode == 2 and "invalid choice" in r.stderr

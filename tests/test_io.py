@@ -10,7 +10,7 @@ import pytest
 import puj
 from puj.io import Measurement, Runner, SimulatedRig
 
-from conftest import PUJ, puj_cli, reachable_target
+from conftest import long_sim_run, puj_cli, reachable_target
 
 CFG = puj.Config.paper_arm()
 PERIOD = 1.0 / puj.TaskSpaceController(CFG).rate_hz
@@ -157,21 +157,9 @@ def test_a_recording_carries_the_config_and_start_of_its_own_run(tmp_path):
 
 def test_kill_9_mid_run_leaves_a_file_readable_up_to_the_last_flush(tmp_path):
     import signal
-    import time
 
     rec = tmp_path / "killed.mcap"
-    p = subprocess.Popen(
-        [*PUJ, "run", "--sim", "--target", "0.05,0,0.6"]
-        + ["--duration", "3000", "--record", str(rec)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and (not rec.exists() or rec.stat().st_size < 200_000):
-            time.sleep(0.05)
-        assert rec.exists() and rec.stat().st_size >= 200_000, "the run did not record"
-    finally:
+    with long_sim_run(rec, 200_000, subprocess.DEVNULL, subprocess.DEVNULL) as p:
         p.send_signal(signal.SIGKILL)
         p.wait(timeout=10)
     from puj.recording import read

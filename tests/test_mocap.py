@@ -4,7 +4,7 @@ act as specified."""
 import numpy as np
 import pytest
 
-from puj.mocap import SimulatedMocap, fit_rigid
+from puj.sim.mocap import SimulatedMocap, fit_rigid
 
 from conftest import random_pose
 

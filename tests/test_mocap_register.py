@@ -16,10 +16,9 @@ from hypothesis import strategies as st
 
 import puj
 from puj import cli
-from puj.drivers import config_section
 from puj.drivers.frames import from_transform_config
 from puj.drivers.motioncapture import MotionCaptureSource
-from puj.mocap_register import average_rotation, register, rest_frames
+from puj.registration import average_rotation, register, rest_frames
 
 from conftest import homogeneous, random_pose, require, rot_x, rot_z
 
@@ -150,7 +149,7 @@ def test_fragment_merges_into_a_config(rng: np.random.Generator) -> None:
     r = register(raw_poses(reg, offsets)[None], REST, base_offset=offsets[0])
     cfg = puj.Config.paper_arm().merged('[mocap]\nbackend = "natnet"\nbodies = [1, 2, 3, 4, 5]\n')
     merged = cfg.merged(r.to_toml("a header\nof two lines"))
-    section = config_section(merged, "mocap")
+    section = merged.section("mocap")
     np.testing.assert_allclose(from_transform_config(section["registration"]), reg, atol=1e-12)
     for i, o in enumerate(section["offsets"]):
         np.testing.assert_allclose(from_transform_config(o), offsets[i], atol=1e-12)
@@ -192,7 +191,7 @@ def test_cli_registers_a_mock_system(tmp_path, rng: np.random.Generator, capsys)
     text = out.read_text()
     assert text.startswith("# puj mocap register: 20 samples from motioncapture")
     merged = puj.Config.load(path).merged(text)
-    section = config_section(merged, "mocap")
+    section = merged.section("mocap")
     # float32 poses in libmotioncapture
     np.testing.assert_allclose(from_transform_config(section["registration"]), reg, atol=2e-6)
     for i, o in enumerate(section["offsets"]):
@@ -213,6 +212,18 @@ def test_cli_names_the_body_that_never_shows(tmp_path, rng: np.random.Generator,
     rc = cli.main(
         ["mocap", "register", "--config", str(path), "--samples", "5", "--timeout", "0.3"]
     )
-    assert rc == 2
+    assert rc == 1  # a device that did not deliver: TimeoutError
     err = capsys.readouterr().err
     assert "0 of 5 samples" in err and "mocap.bodies[2] = 's2' invalid in 100 %" in err
+
+
+def test_cli_check_on_a_mock_system(tmp_path, rng: np.random.Generator, capsys) -> None:
+    poses = raw_poses(random_pose(rng), np.tile(np.eye(4), (5, 1, 1)))
+    path = tmp_path / "arm.toml"
+    path.write_text(mock_config(poses, np.eye(4), NAMES))
+    rc = cli.main(["mocap", "check", "--config", str(path), "--duration", "1", "--every", "0.5"])
+    printed = capsys.readouterr().out
+    assert rc == 0, printed
+    for name in NAMES:
+        assert f"  {name}: valid 100.0 %" in printed, printed
+    assert printed.rstrip().endswith("OK"), printed

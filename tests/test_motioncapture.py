@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import puj
-from puj.drivers import config_section, open_source
+from puj.drivers import open_source
 from puj.drivers.motioncapture import MotionCaptureSource
 from puj.io import Runner, monotonic_s
 
@@ -163,7 +163,7 @@ def test_frames_arrive_and_map_to_the_hand_computed_poses() -> None:
             np.testing.assert_allclose(m.frames[i], expected_frame(name, i), atol=1e-6)
         info = source.info()
         assert info["backend"] == "motioncapture" and info["kind"] == "mock"
-        assert info["bodies"] == NAMES
+        assert info["bodies"] == [{"name": n, "id": None} for n in NAMES]
         assert sorted(info["streamed"]) == sorted(NAMES)
         assert info["frames"] >= 1 and info["running"]
 
@@ -359,10 +359,10 @@ def test_the_readme_real_arm_config_is_valid() -> None:
     text = (ROOT / "README.md").read_text().split("## Running on a real arm", 1)[1]
     example = re.search(r"```toml\n(.*?)```", text, re.S).group(1)
     cfg = puj.Config.from_toml((CONFIGS / "paper_arm.toml").read_text() + "\n" + example)
-    mocap = config_section(cfg, "mocap")
+    mocap = cfg.section("mocap")
     assert mocap["backend"] == "natnet" and len(mocap["bodies"]) == cfg.segments + 1
-    assert config_section(cfg, "valves")["modbus"]["preset"] == "festo_cpx_vppm"
-    assert config_section(cfg, "safety")["max_pressure_pa"] == 1.2e5
+    assert cfg.section("valves")["modbus"]["preset"] == "festo_cpx_vppm"
+    assert cfg.section("safety")["max_pressure_pa"] == 1.2e5
     cfg.merged("[mocap]\nregistration = { translation_m = [0.0, 0.0, 0.1] }\noffsets = []\n")
 
 

@@ -9,7 +9,6 @@ import math
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -22,7 +21,7 @@ from puj.io import Runner, SimulatedRig
 from puj.sweep.experiments import STEP_METRICS
 from puj.sweep.results import read_table
 
-from conftest import ROOT, require
+from conftest import PUJ, ROOT, puj_cli, require
 
 STEP_SPEC = """
 experiment = "step"
@@ -198,7 +197,7 @@ def test_ctrl_c_stops_cleanly_and_the_rest_resumes(tmp_path):
     path = write(tmp_path, NOOP_SPEC + "[fixed]\nsleep_s = 0.4\n")
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    cmd = [sys.executable, "-m", "puj.cli", "sweep", str(path), "--out", str(out), "--workers", "1"]
+    cmd = [*PUJ, "sweep", str(path), "--out", str(out), "--workers", "1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
     journal = out / "runs.jsonl"
     deadline = time.monotonic() + 60
@@ -309,13 +308,7 @@ def test_cli_runs_a_sweep_and_writes_plots_and_the_best_fragment(tmp_path):
         '[objective]\nmetric = "x"\ngoal = "max"\n[plot]\nmetrics = ["x"]\n',
     )
     out = tmp_path / "out"
-    r = subprocess.run(
-        [sys.executable, "-m", "puj.cli", "sweep", str(spec), "--out", str(out), "--workers", "1"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=120,
-    )
+    r = puj_cli("sweep", str(spec), "--out", str(out), "--workers", "1", cwd=ROOT)
     assert r.returncode == 0, r.stderr
     assert "4/4 runs finished: 4 ok" in r.stdout
     assert {"map.png", "x_vs_x.png", "x_vs_controller.kp.png", "best.toml"} <= {

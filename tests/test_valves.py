@@ -32,7 +32,7 @@ import pytest
 import puj
 from puj.drivers import valves
 
-from conftest import require
+from conftest import PUJ, puj_cli, require
 
 require("pymodbus")
 from pymodbus.client import ModbusTcpClient  # noqa: E402
@@ -378,7 +378,7 @@ def test_cli_set_is_clamped_and_ctrl_c_vents(tmp_path: Path) -> None:
         cfg = tmp_path / "arm.toml"
         cfg.write_text(modbus_config(server.port, "[valves.scaling]\ndevice_max = 6000").to_toml())
         proc = subprocess.Popen(
-            [sys.executable, "-m", "puj.cli", "valves", "set", "9e5", "--chamber", "2", "3"]
+            [*PUJ, "valves", "set", "9e5", "--chamber", "2", "3"]
             + ["--hold", "60", "--config", str(cfg)],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -404,6 +404,19 @@ def test_cli_set_is_clamped_and_ctrl_c_vents(tmp_path: Path) -> None:
         assert server.holding() == [0] * 16
     finally:
         server.stop()
+
+
+def test_cli_unresolvable_terminal_fails_naming_it_without_a_traceback(tmp_path: Path) -> None:
+    cfg = tmp_path / "arm.toml"
+    cfg.write_text(
+        modbus_config(502)
+        .merged('[valves.modbus]\naddress = "no-such-host.invalid:502"\n')
+        .to_toml()
+    )
+    out = puj_cli("valves", "vent", "--config", str(cfg), timeout=60)
+    assert out.returncode == 1, out.stdout + out.stderr
+    assert "Traceback" not in out.stderr, out.stderr
+    assert out.stderr.startswith("puj: ") and "no-such-host.invalid" in out.stderr, out.stderr
 
 
 def test_cli_sweep_ramps_one_chamber_and_vents(tmp_path: Path) -> None:

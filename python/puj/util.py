@@ -1,8 +1,9 @@
-"""Small shared helpers of the package: the float64 array type, a progress bar and SIGTERM as
-Ctrl-C for the command line."""
+"""Small shared helpers of the package: the float64 array type, the configuration of a
+``--config`` argument, a progress bar and SIGTERM as Ctrl-C for the command line."""
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from collections.abc import Iterable, Iterator
@@ -11,6 +12,8 @@ from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
+
+from ._core import Config
 
 T = TypeVar("T")
 F64 = NDArray[np.float64]
@@ -30,6 +33,11 @@ def progress(items: Iterable[T], total: int, label: str) -> Iterator[T]:
         dynamic_ncols=True,
         mininterval=0.2,
     )
+
+
+def config_from(path: os.PathLike[str] | str | None) -> Config:
+    """The configuration at ``path``, or the shipped paper arm when it is None."""
+    return Config.paper_arm() if path is None else Config.load(path)
 
 
 @contextmanager

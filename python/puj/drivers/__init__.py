@@ -13,12 +13,11 @@ Either is a source of :class:`puj.io.Runner` with ``read()``, ``info()`` and ``c
 from __future__ import annotations
 
 import os
-import sys
 from typing import Any, Protocol
 
 from .._core import Config, Measurement
 
-__all__ = ["MocapSource", "config_section", "open_source"]
+__all__ = ["MocapSource", "as_config", "open_source"]
 
 
 class MocapSource(Protocol):
@@ -42,16 +41,6 @@ def as_config(config: Config | str | os.PathLike[str]) -> Config:
     return config if isinstance(config, Config) else Config.load(config)
 
 
-def config_section(config: Config, name: str) -> dict[str, Any]:
-    """Section ``name`` of a validated configuration as a dict (``{}`` when absent)."""
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # Python 3.10
-        import tomli as tomllib
-    section = tomllib.loads(config.to_toml()).get(name, {})
-    return dict(section)
-
-
 def open_source(config: Config | str | os.PathLike[str]) -> MocapSource:
     """Opens (connects) the motion capture of ``[mocap] backend``.
 
@@ -59,7 +48,7 @@ def open_source(config: Config | str | os.PathLike[str]) -> MocapSource:
     driver is not available in this installation (with what to install).
     """
     config = as_config(config)
-    backend = config_section(config, "mocap").get("backend", "none")
+    backend = config.section("mocap").get("backend", "none")
     if backend == "natnet":
         from .. import io
 

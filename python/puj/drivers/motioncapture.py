@@ -43,7 +43,7 @@ import numpy as np
 
 from .._core import Config, Measurement, monotonic_s
 from ..util import F64
-from . import as_config, config_section
+from . import as_config
 from .frames import from_transform_config, invert, map_body, quat_to_matrix, transform_list
 
 __all__ = ["MotionCaptureSource"]
@@ -104,7 +104,7 @@ class MotionCaptureSource:
         clock: Callable[[], float] | None = None,
         connect_timeout_s: float = 30.0,
     ) -> None:
-        section = config_section(as_config(config), "mocap")
+        section = as_config(config).section("mocap")
         backend = section.get("backend", "none")
         if backend != "motioncapture":
             raise ValueError(f'mocap.backend = "{backend}" is not "motioncapture"')
@@ -264,7 +264,8 @@ class MotionCaptureSource:
 
     def info(self) -> dict[str, Any]:
         """``backend``, ``kind``, ``server`` (the hostname), ``bodies`` (configured, base
-        first), ``streamed`` (the names in the newest frame), ``frames`` (received so far) and
+        first, as ``{"name", "id"}`` like every source's; libmotioncapture has no ids: None),
+        ``streamed`` (the names in the newest frame), ``frames`` (received so far) and
         ``running`` (the worker thread is alive)."""
         with self._cond:
             f = self._latest
@@ -272,7 +273,7 @@ class MotionCaptureSource:
             "backend": "motioncapture",
             "kind": self._kind,
             "server": self._hostname,
-            "bodies": list(self._names),
+            "bodies": [{"name": n, "id": None} for n in self._names],
             "streamed": list(f.streamed) if f is not None else [],
             "frames": f.seq if f is not None else 0,
             "stale_after_s": self._stale_after_s,

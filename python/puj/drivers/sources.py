@@ -13,14 +13,14 @@ and ``info() -> dict`` (``backend``, ``server``, ``natnet_version`` or the SDK's
 from __future__ import annotations
 
 from .._core import Config
-from . import MocapSource, config_section, open_source
+from . import MocapSource, open_source
 
 __all__ = ["backend", "open"]
 
 
 def backend(config: Config, section: str) -> str:
     """``[section] backend`` of ``config`` (``"none"`` when absent)."""
-    return str(config_section(config, section).get("backend", "none"))
+    return str(config.section(section).get("backend", "none"))
 
 
 def open(config: Config) -> MocapSource:  # noqa: A001 - the module's verb

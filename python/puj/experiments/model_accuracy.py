@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 import puj
-from puj.mocap import SimulatedMocap
+from puj.sim.mocap import SimulatedMocap
 
 from ._common import (
     F64,

@@ -1,4 +1,4 @@
-"""Motion capture as the experiments and the closed loop see it.
+"""Simulated motion capture: what a marker-based system would report of the simulator.
 
 `SimulatedMocap` turns true segment-end frames into what a marker-based system (OptiTrack-style
 virtual rigid bodies) reports: each rigid body's pivot sits off the segment centre by a fixed
@@ -11,9 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 
-F64 = NDArray[np.float64]
+from ..util import F64
 
 
 def fit_rigid(template: F64, observed: F64) -> F64:

@@ -1,4 +1,7 @@
-"""``puj mocap check``: is the motion capture of ``[mocap]`` streaming what the loop needs?
+"""``puj mocap check`` and ``puj mocap register``: the bring-up of the motion capture of
+``[mocap]``, on any backend (NatNet, libmotioncapture).
+
+``puj mocap check``: is the motion capture of ``[mocap]`` streaming what the loop needs?
 
 Connects (``puj.drivers.sources.open``), prints the server, its version and the configured
 bodies, then, live every ``--every`` seconds, the frame rate and per body its rate of valid
@@ -11,6 +14,9 @@ read in which it was valid. Latency is what the source's ``info()["latency_s"]``
 camera exposure → transmit as the server stamps it, plus the time from arrival to the read).
 
 Exit status: 0 when frames arrived and every body was valid in at least one, 1 otherwise.
+
+``puj mocap register``: the registration and body offsets from the straight rest pose
+(:mod:`puj.registration`), written as a ``[mocap]`` fragment.
 """
 
 from __future__ import annotations
@@ -25,7 +31,9 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from .util import sigterm_as_interrupt
+from .. import registration
+from ..util import config_from, sigterm_as_interrupt
+from . import add_config_argument
 
 __all__ = ["add_parser", "check"]
 
@@ -84,10 +92,13 @@ def check(
     duration_s: float,
     *,
     every_s: float = 1.0,
-    out: TextIO = sys.stdout,
+    out: TextIO | None = None,
     poll_s: float = 5e-4,
 ) -> Summary:
-    """Reads ``source`` for ``duration_s`` seconds, printing live lines to ``out``."""
+    """Reads ``source`` for ``duration_s`` seconds, printing live lines to ``out`` (default:
+    the ``sys.stdout`` of the call)."""
+    if out is None:
+        out = sys.stdout
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise ValueError(f"duration {duration_s} must be a finite number > 0")
     if not (math.isfinite(every_s) and every_s > 0):
@@ -97,7 +108,10 @@ def check(
     print(f"server: {server} ({info.get('device', info.get('backend', '?'))})", file=out)
     print(f"version: {version}", file=out)
     configured = info.get("bodies") or []
-    listed = ", ".join(f"{b.get('name') or '?'} (id {b.get('id', '?')})" for b in configured)
+    listed = ", ".join(
+        (b.get("name") or "?") + (f" (id {b['id']})" if b.get("id") is not None else "")
+        for b in configured
+    )
     print(f"bodies: {listed or '(as streamed)'}", file=out)
     out.flush()
 
@@ -213,31 +227,67 @@ def format_summary(s: Summary) -> str:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from .drivers import sources
-    from .runs import config_from
+    from ..drivers import sources
 
     config = config_from(args.config)
 
     try:
         with sigterm_as_interrupt():
             source = sources.open(config)
-            s = check(source, args.duration, every_s=args.every)
+            try:
+                s = check(source, args.duration, every_s=args.every)
+            finally:
+                source.close()
             return 0 if s.ok else 1
     except KeyboardInterrupt:
         print("puj mocap check: interrupted")
         return 130
 
 
-def add_parser(
-    sub: argparse._SubParsersAction[argparse.ArgumentParser], config_help: str
-) -> argparse._SubParsersAction[argparse.ArgumentParser]:
-    """Adds ``puj mocap`` with its ``check`` subcommand; returns the ``mocap`` subparsers so
-    that other bring-up commands (``register``) join the same group."""
+def _register(args: argparse.Namespace) -> int:
+    config = config_from(args.config)
+    names = [str(b) for b in config.section("mocap").get("bodies", [])]
+    print(
+        f"puj mocap register: averaging {args.samples} measurements; the arm must be straight "
+        "at rest (valves vented) and still"
+    )
+    result = registration.run(config, args.samples, args.out, args.timeout)
+    print(result.summary(names or None))
+    worst_mm = result.spread_m.max() * 1e3
+    if worst_mm > 1.0 or np.degrees(result.spread_rad.max()) > 0.5:
+        print(
+            f"warning: the samples spread by up to {worst_mm:.2f} mm / "
+            f"{np.degrees(result.spread_rad.max()):.2f} deg: was the arm still?"
+        )
+    print(f"wrote {args.out}; use it with Config.load(...).merged(open('{args.out}').read())")
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Adds ``puj mocap check`` and ``puj mocap register`` to the command line."""
     p = sub.add_parser("mocap", help="bring-up of the motion capture of [mocap] (see --help)")
     ms = p.add_subparsers(dest="mocap_command", required=True)
     c = ms.add_parser("check", help="connect; print server, version, bodies, rates, latency")
-    c.add_argument("--config", type=Path, default=None, help=config_help)
+    add_config_argument(c)
     c.add_argument("--duration", type=float, default=5.0, help="seconds (default 5)")
     c.add_argument("--every", type=float, default=1.0, help="live line every S s (default 1)")
     c.set_defaults(func=_check)
-    return ms
+
+    r = ms.add_parser(
+        "register",
+        help="registration and body offsets from the straight rest pose ([mocap] fragment)",
+        description=registration.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_config_argument(r)
+    r.add_argument("--samples", type=int, default=200, help="measurements to average (default 200)")
+    r.add_argument(
+        "--out",
+        type=Path,
+        default=Path("mocap_registration.toml"),
+        help="[mocap] TOML fragment to write (default mocap_registration.toml)",
+    )
+    r.add_argument(
+        "--timeout", type=float, default=30.0, help="give up after this many seconds (30)"
+    )
+    r.set_defaults(func=_register)

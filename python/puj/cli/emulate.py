@@ -20,19 +20,16 @@ import json
 import math
 import sys
 import time
-from pathlib import Path
 
-from .io import Emulator
-from .util import sigterm_as_interrupt
+from ..io import Emulator
+from ..util import config_from, sigterm_as_interrupt
+from . import add_config_argument
 
 
 def _emulate(args: argparse.Namespace) -> int:
-    from .drivers import config_section
-    from .runs import config_from
-
     config = config_from(args.config)
-    mocap = config_section(config, "mocap")
-    modbus = config_section(config, "valves").get("modbus", {})
+    mocap = config.section("mocap")
+    modbus = config.section("valves").get("modbus", {})
 
     def port(flag: int | None, default: int) -> int:
         p = default if flag is None else flag
@@ -87,12 +84,12 @@ def _emulate(args: argparse.Namespace) -> int:
             )
 
 
-def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser], config_help: str) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Adds ``puj emulate`` to the command line."""
     e = sub.add_parser(
         "emulate", help="the simulated arm in real time behind NatNet and Modbus TCP (127.0.0.1)"
     )
-    e.add_argument("--config", type=Path, default=None, help=config_help)
+    add_config_argument(e)
     e.add_argument(
         "--natnet-port", type=int, default=None, help="NatNet data port (default [mocap] data_port)"
     )

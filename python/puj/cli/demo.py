@@ -4,6 +4,7 @@ it does not know, on the simulated paper arm, beside the PCC baseline; writes pl
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 from typing import Any
 
@@ -11,11 +12,14 @@ import numpy as np
 
 import puj
 
+from ..util import config_from
+from . import add_config_argument
+
 
 def run(out: Path = Path("puj-demo"), config: Path | None = None) -> dict[str, Any]:
-    from .experiments import track
+    from ..experiments import track
 
-    cfg = puj.Config.load(config) if config else puj.Config.paper_arm()
+    cfg = config_from(config)
     summary = track.run(out, quick=False, config=config, loads={"200g": 0.2})
     _snapshot(out / "arm_under_load.png", cfg)
     summary["plots"] = ["fig9_track.png", "arm_under_load.png"]
@@ -31,7 +35,7 @@ def _snapshot(path: Path, cfg: puj.Config) -> None:
     from puj.plots import arm_3d
     from puj.sim import SoftArmSim
 
-    from .experiments.track import pressures_of, star_components
+    from ..experiments.track import pressures_of, star_components
 
     p_max = puj.TaskSpaceController(cfg).pressure_limits[1]
     p = pressures_of(star_components(1, 0.2 * p_max, 0.08 * p_max)[0], cfg.segments)
@@ -58,3 +62,18 @@ def main_summary(summary: dict[str, Any], out: Path) -> str:
         f"{table(summary)}\n\nPlots and summary.json in {out}/ "
         f"({summary['wall_time_s']:.1f} s)"
     )
+
+
+def _demo(args: argparse.Namespace) -> int:
+    summary = run(Path(args.out), config=args.config)
+    print()
+    print(main_summary(summary, Path(args.out)))
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Adds ``puj demo`` to the command line."""
+    d = sub.add_parser("demo", help="track a star with an unknown 200 g load (simulated arm)")
+    d.add_argument("--out", default="puj-demo", help="output directory (default ./puj-demo)")
+    add_config_argument(d)
+    d.set_defaults(func=_demo)

@@ -7,17 +7,18 @@ configured drivers (``[mocap]``, ``[valves]``; e.g. ``configs/emulated.toml`` ag
 
 from __future__ import annotations
 
+import argparse
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ._core import Config, TaskSpaceController, Valves
-from .io import Runner, RunReport, SimulatedRig, Trajectory
-from .util import sigterm_as_interrupt
+from .._core import Config, TaskSpaceController, Valves
+from ..io import Runner, RunReport, SimulatedRig, Trajectory
+from ..util import config_from, sigterm_as_interrupt
+from . import add_config_argument
 
 STATES = ("run", "hold", "stopped", "fault")
 
@@ -83,7 +84,7 @@ def run(
 
 def open_devices(config: Config) -> tuple[Any, Valves]:
     """The motion capture and valves of ``config`` for ``puj run`` without ``--sim``."""
-    from .drivers import sources
+    from ..drivers import sources
 
     missing = [s for s in ("mocap", "valves") if sources.backend(config, s) == "none"]
     if missing:
@@ -175,14 +176,10 @@ def exit_code(report: RunReport) -> int:
     return 1 if report.fault else 0
 
 
-def config_from(path: os.PathLike[str] | str | None) -> Config:
-    return Config.paper_arm() if path is None else Config.load(path)
-
-
 def replay(path: Path, check: bool) -> int:
     """``puj replay``: re-runs the recorded controller and reports whether every command
     reproduces bit for bit; with ``check``, exit 1 unless it does."""
-    from ._core import replay_recording
+    from .._core import replay_recording
 
     r = replay_recording(path)
     cut = "" if r["complete"] else " (the file was cut: read up to its last complete chunk)"
@@ -201,7 +198,7 @@ def plot(path: Path, out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .recording import read
+    from ..recording import read
 
     rec = read(path)
     t = rec.ticks
@@ -256,3 +253,59 @@ def plot(path: Path, out: Path) -> list[Path]:
     fig.savefig(written[-1], dpi=110)
     plt.close(fig)
     return written
+
+
+def _run_command(args: argparse.Namespace) -> int:
+    config = config_from(args.config)
+    target = parse_target(args.target) if args.target else None
+    trajectory = Trajectory.load(args.trajectory) if args.trajectory else None
+    duration = args.duration
+    if duration is None:
+        duration = trajectory.duration_s if trajectory is not None else 8.0
+    valves: dict[str, object] = {}
+    report = run(
+        config,
+        sim=args.sim,
+        target=target,
+        trajectory=trajectory,
+        duration_s=duration,
+        record=args.record,
+        valves_status=valves,
+    )
+    print(summary(report, args.record, valves))
+    return exit_code(report)
+
+
+def _replay_command(args: argparse.Namespace) -> int:
+    return replay(args.recording, args.check)
+
+
+def _plot_command(args: argparse.Namespace) -> int:
+    for p in plot(args.recording, args.out):
+        print(f"wrote {p}")
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Adds ``puj run``, ``puj replay`` and ``puj plot`` to the command line."""
+    r = sub.add_parser("run", help="run the closed loop (--sim: on the simulated arm)")
+    add_config_argument(r)
+    r.add_argument("--sim", action="store_true", help="the simulated arm instead of drivers")
+    goal = r.add_mutually_exclusive_group(required=True)
+    goal.add_argument("--target", help="fixed tip target X,Y,Z in metres (world frame)")
+    goal.add_argument(
+        "--trajectory", type=Path, help="CSV with header t,x,y,z[,qx,qy,qz,qw] (s, m)"
+    )
+    r.add_argument("--duration", type=float, default=None, help="seconds (default 8)")
+    r.add_argument("--record", type=Path, default=None, help="record every tick to this MCAP")
+    r.set_defaults(func=_run_command)
+
+    rp = sub.add_parser("replay", help="re-run the controller on a recording (bit-exact check)")
+    rp.add_argument("recording", type=Path)
+    rp.add_argument("--check", action="store_true", help="exit 1 unless every command matches")
+    rp.set_defaults(func=_replay_command)
+
+    pl = sub.add_parser("plot", help="plot a recording: tip vs target, pressures, safety")
+    pl.add_argument("recording", type=Path)
+    pl.add_argument("--out", type=Path, required=True, help="output directory")
+    pl.set_defaults(func=_plot_command)

@@ -15,8 +15,11 @@ docs/conventions.md ("Chambers"), within ``[actuation.min_pressure_pa,
 actuation.max_pressure_pa]``. Loads are dead loads in the base frame; gravity defaults to the
 config's ``(0, 0, 9.81)`` (the arm hangs). Bad input raises ``ValueError`` naming the
 argument, the index and the bound.
+
+:mod:`puj.sim.mocap` is the simulated motion capture the experiments measure the simulator
+with (:class:`puj.sim.mocap.SimulatedMocap`).
 """
 
-from ._core import SoftArmSim, StaticState
+from .._core import SoftArmSim, StaticState
 
 __all__ = ["SoftArmSim", "StaticState"]

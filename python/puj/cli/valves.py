@@ -13,21 +13,23 @@ import argparse
 import sys
 import time
 from collections.abc import Callable, Iterator
-from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
-from ._core import Config
-from .drivers import config_section
-from .drivers import valves as _valves
-from .util import sigterm_as_interrupt
+from .._core import Config
+from ..drivers import valves as _valves
+from ..util import config_from, sigterm_as_interrupt
+from . import add_config_argument
+
+_T = TypeVar("_T")
 
 
 def limit_pa(config: Config, v: _valves.Valves) -> float:
     """The clamp of every bring-up command (Pa)."""
     limit = v.limit_pa
-    safety = config_section(config, "safety")
-    if "max_pressure_pa" in safety:
+    safety = config.section("safety")
+    if safety.get("max_pressure_pa") is not None:
         limit = min(limit, float(safety["max_pressure_pa"]))
     return limit
 
@@ -74,29 +76,40 @@ def _command(v: _valves.Valves, cells: list[tuple[int, int]], p: float) -> np.nd
 
 
 def _with_valves(args: argparse.Namespace, body: Callable[[Config, _valves.Valves], None]) -> int:
+    """Opens the valves, runs ``body`` and vents on every way out. A device error reaches
+    :func:`puj.cli.main` (which names it) after the vent was attempted."""
     if not (np.isfinite(args.rate) and args.rate > 0.0):
         raise ValueError(f"--rate {args.rate} must be a finite number > 0")
-    from .runs import config_from
-
     config = config_from(args.config)
 
     with sigterm_as_interrupt():
-        v = _valves.open(config)
+        v = _device_errors(_valves.open, config)
         try:
-            body(config, v)
+            _device_errors(body, config, v)
             return 0
         except KeyboardInterrupt:
             print("\npuj valves: interrupted")
             return 130
-        except RuntimeError as e:
-            print(f"puj valves: error: {e}", file=sys.stderr)
-            return 1
         finally:
             try:
-                v.close()  # vents and releases the device
+                _device_errors(v.close)  # vents and releases the device
                 print("puj valves: vented")
-            except (ConnectionError, TimeoutError, RuntimeError) as e:
-                print(f"puj valves: error: vent failed: {e}", file=sys.stderr)
+            except OSError as e:
+                print(f"puj: vent failed: {e}", file=sys.stderr)
+
+
+def _device_errors(f: Callable[..., _T], *args: object) -> _T:
+    """``f(*args)`` with a device's ``RuntimeError`` raised as the ``OSError`` it is.
+
+    Remove once the bindings raise every device error as an ``OSError`` subclass
+    (``puj.DeviceError``); until then the valve drivers report a refusal as ``RuntimeError``.
+    """
+    try:
+        return f(*args)
+    except RuntimeError as e:
+        if isinstance(e, (NotImplementedError, RecursionError)):
+            raise
+        raise OSError(str(e)) from e
 
 
 def _set(args: argparse.Namespace) -> int:
@@ -133,13 +146,13 @@ def _sweep(args: argparse.Namespace) -> int:
     return _with_valves(args, body)
 
 
-def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser], config_help: str) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Adds ``puj valves …`` to the command line."""
     p = sub.add_parser("valves", help="bring-up: set, vent or sweep the valves of [valves]")
     vs = p.add_subparsers(dest="valves_command", required=True)
 
     def common(q: argparse.ArgumentParser) -> None:
-        q.add_argument("--config", type=Path, default=None, help=config_help)
+        add_config_argument(q)
         q.add_argument("--rate", type=float, default=20.0, help="commands per second (default 20)")
 
     def chamber(q: argparse.ArgumentParser) -> None:

@@ -1,5 +1,5 @@
-"""``puj mocap register``: the world → base registration and the per-body offsets of ``[mocap]``
-from the arm at its straight rest pose.
+"""The world → base registration and the per-body offsets of ``[mocap]`` from the arm at its
+straight rest pose (what ``puj mocap register`` writes).
 
 Convention (``docs/motioncapture.md``). Frame ``i`` of the arm is
 ``S_i = registration · T_w_bi · offset_i⁻¹`` (``T_w_bi``: body ``i``'s pose in the mocap world;
@@ -21,7 +21,6 @@ frames against the rest frames, are reported.
 
 from __future__ import annotations
 
-import argparse
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._core import Arm, Config
-from .drivers import MocapSource, config_section, open_source
+from .drivers import MocapSource, open_source
 from .drivers.frames import (
     from_transform_config,
     invert,
@@ -46,7 +45,6 @@ from .util import F64
 
 __all__ = [
     "Registration",
-    "add_register",
     "average_pose",
     "average_rotation",
     "collect",
@@ -258,7 +256,7 @@ def run(
 ) -> Registration:
     """``puj mocap register``: reads ``samples`` raw measurements from ``config``'s motion
     capture, computes the registration and offsets and writes the fragment to ``out``."""
-    section = config_section(config, "mocap")
+    section = config.section("mocap")
     names = [str(b) for b in section.get("bodies", [])]
     offsets = section.get("offsets") or []
     base_offset = from_transform_config(offsets[0]) if offsets else np.eye(4)
@@ -281,47 +279,3 @@ def run(
     )
     out.write_text(result.to_toml(header))
     return result
-
-
-def _register_cli(args: argparse.Namespace) -> int:
-    from .runs import config_from
-
-    config = config_from(args.config)
-    names = [str(b) for b in config_section(config, "mocap").get("bodies", [])]
-    print(
-        f"puj mocap register: averaging {args.samples} measurements; the arm must be straight "
-        "at rest (valves vented) and still"
-    )
-    result = run(config, args.samples, args.out, args.timeout)
-    print(result.summary(names or None))
-    worst_mm = result.spread_m.max() * 1e3
-    if worst_mm > 1.0 or np.degrees(result.spread_rad.max()) > 0.5:
-        print(
-            f"warning: the samples spread by up to {worst_mm:.2f} mm / "
-            f"{np.degrees(result.spread_rad.max()):.2f} deg: was the arm still?"
-        )
-    print(f"wrote {args.out}; use it with Config.load(...).merged(open('{args.out}').read())")
-    return 0
-
-
-def add_register(mocap_subparsers: Any, config_help: str) -> argparse.ArgumentParser:
-    """Adds ``register`` to the subparsers of ``puj mocap``."""
-    r: argparse.ArgumentParser = mocap_subparsers.add_parser(
-        "register",
-        help="registration and body offsets from the straight rest pose ([mocap] fragment)",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    r.add_argument("--config", type=Path, default=None, help=config_help)
-    r.add_argument("--samples", type=int, default=200, help="measurements to average (default 200)")
-    r.add_argument(
-        "--out",
-        type=Path,
-        default=Path("mocap_registration.toml"),
-        help="[mocap] TOML fragment to write (default mocap_registration.toml)",
-    )
-    r.add_argument(
-        "--timeout", type=float, default=30.0, help="give up after this many seconds (30)"
-    )
-    r.set_defaults(func=_register_cli)
-    return r
