@@ -1,13 +1,17 @@
-"""The ``puj`` command line as a whole: its exit statuses.
+"""The ``puj`` command line as a whole: its exit statuses, and a run that a burst of Ctrl-C
+cannot upset.
 
 Every command is a subprocess of this interpreter (``python -m puj.cli``), bounded in time.
 """
 
 from __future__ import annotations
 
+import signal
+import time
+
 import puj
 
-from conftest import puj_cli
+from conftest import long_sim_run, puj_cli
 
 
 def test_bad_input_exits_2_naming_it_without_a_traceback(tmp_path):
@@ -20,3 +24,20 @@ def test_bad_input_exits_2_naming_it_without_a_traceback(tmp_path):
     assert "Traceback" not in r.stderr
     r = puj_cli("run", "--sim", "--config", str(tmp_path / "missing.toml"), "--target", "0,0,0.6")
     assert r.returncode == 2 and "missing.toml: no such file" in r.stderr, r.stderr
+
+
+def test_a_burst_of_ctrl_c_during_puj_run_still_prints_the_summary(tmp_path):
+    rec = tmp_path / "run.mcap"
+    with long_sim_run(rec) as p:
+        time.sleep(0.5)  # well inside the loop
+        # Ctrl-C, then more of them while the loop vents, the file closes and the summary
+        # prints, until the process is gone.
+        deadline = time.monotonic() + 30
+        while p.poll() is None and time.monotonic() < deadline:
+            p.send_signal(signal.SIGINT)
+            time.sleep(0.002)
+        stdout, stderr = p.communicate(timeout=30)
+    assert "Traceback" not in stderr, stderr
+    assert p.returncode == 0, (p.returncode, stdout, stderr)
+    assert stdout.startswith("ticks ") and "interrupted: the valves were vented" in stdout, stdout
+    assert f"recorded to {rec}" in stdout, stdout

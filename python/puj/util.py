@@ -1,5 +1,5 @@
 """Small shared helpers of the package: the float64 array type, the configuration of a
-``--config`` argument, a progress bar and SIGTERM as Ctrl-C for the command line."""
+``--config`` argument, a progress bar, and Ctrl-C/SIGTERM that interrupt once."""
 
 from __future__ import annotations
 
@@ -41,18 +41,29 @@ def config_from(path: os.PathLike[str] | str | None) -> Config:
 
 
 @contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM raises KeyboardInterrupt inside the block, so the loop stops and vents."""
+def interrupt_once() -> Iterator[None]:
+    """Inside the block the first SIGINT (Ctrl-C) or SIGTERM raises ``KeyboardInterrupt``, so
+    that a loop stops and vents. From then on both are ignored, also after the block: the
+    program is on its way out, and a second Ctrl-C must not cut short the venting or the report
+    after it. Without a signal the previous handlers are restored."""
+    signals = (signal.SIGINT, signal.SIGTERM)
+    interrupted = False
 
-    def handler(signum: int, frame: Any) -> None:
+    def first(signum: int, frame: Any) -> None:
+        nonlocal interrupted
+        interrupted = True
+        for s in signals:
+            signal.signal(s, signal.SIG_IGN)
         raise KeyboardInterrupt
 
     try:
-        previous = signal.signal(signal.SIGTERM, handler)
+        previous = {s: signal.signal(s, first) for s in signals}
     except ValueError:  # not the main thread
         yield
         return
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        if not interrupted:
+            for s, handler in previous.items():
+                signal.signal(s, handler)

@@ -22,7 +22,7 @@ import sys
 import time
 
 from ..io import Emulator
-from ..util import config_from, sigterm_as_interrupt
+from ..util import config_from, interrupt_once
 from . import add_config_argument
 
 
@@ -52,7 +52,7 @@ def _emulate(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
 
-    with sigterm_as_interrupt():
+    with interrupt_once():
         try:
             p = emu.ports
             names = ", ".join(f"{n} ({i})" for n, i in emu.bodies)

@@ -32,7 +32,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from .. import registration
-from ..util import config_from, sigterm_as_interrupt
+from ..util import config_from, interrupt_once
 from . import add_config_argument
 
 __all__ = ["add_parser", "check"]
@@ -232,7 +232,7 @@ def _check(args: argparse.Namespace) -> int:
     config = config_from(args.config)
 
     try:
-        with sigterm_as_interrupt():
+        with interrupt_once():
             source = sources.open(config)
             try:
                 s = check(source, args.duration, every_s=args.every)

@@ -3,6 +3,9 @@
 A run is the shared Rust loop (:mod:`puj.io`) on the simulated rig (``--sim``) or on the
 configured drivers (``[mocap]``, ``[valves]``; e.g. ``configs/emulated.toml`` against
 ``puj emulate``), towards a fixed target or a CSV trajectory, optionally recorded to MCAP.
+
+The first Ctrl-C (or SIGTERM) stops the loop, which vents; later ones are ignored until the
+summary is printed, and the run exits 0 with ``interrupted: the valves were vented``.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import numpy as np
 
 from .._core import Config, TaskSpaceController, Valves
 from ..io import Runner, RunReport, SimulatedRig, Trajectory
-from ..util import config_from, sigterm_as_interrupt
+from ..util import config_from, interrupt_once
 from . import add_config_argument
 
 STATES = ("run", "hold", "stopped", "fault")
@@ -117,9 +120,8 @@ def _run(
             bar.refresh()
 
     try:
-        with sigterm_as_interrupt():
-            # No progress callback without a bar: nothing in the loop calls Python.
-            report = runner.run(reference, duration_s, progress=tick if bar is not None else None)
+        # No progress callback without a bar: nothing in the loop calls Python.
+        report = runner.run(reference, duration_s, progress=tick if bar is not None else None)
     finally:
         if bar is not None:
             bar.close()
@@ -263,16 +265,19 @@ def _run_command(args: argparse.Namespace) -> int:
     if duration is None:
         duration = trajectory.duration_s if trajectory is not None else 8.0
     valves: dict[str, object] = {}
-    report = run(
-        config,
-        sim=args.sim,
-        target=target,
-        trajectory=trajectory,
-        duration_s=duration,
-        record=args.record,
-        valves_status=valves,
-    )
-    print(summary(report, args.record, valves))
+    # The first Ctrl-C stops the loop (which vents); a second one must not cut the closing
+    # vent or the summary.
+    with interrupt_once():
+        report = run(
+            config,
+            sim=args.sim,
+            target=target,
+            trajectory=trajectory,
+            duration_s=duration,
+            record=args.record,
+            valves_status=valves,
+        )
+        print(summary(report, args.record, valves), flush=True)
     return exit_code(report)
 
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from .._core import Config
 from ..drivers import valves as _valves
-from ..util import config_from, sigterm_as_interrupt
+from ..util import config_from, interrupt_once
 from . import add_config_argument
 
 _T = TypeVar("_T")
@@ -82,7 +82,7 @@ def _with_valves(args: argparse.Namespace, body: Callable[[Config, _valves.Valve
         raise ValueError(f"--rate {args.rate} must be a finite number > 0")
     config = config_from(args.config)
 
-    with sigterm_as_interrupt():
+    with interrupt_once():
         v = _device_errors(_valves.open, config)
         try:
             _device_errors(body, config, v)
