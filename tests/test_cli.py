@@ -1,5 +1,5 @@
-"""The ``puj`` command line as a whole: its exit statuses, and a run that a burst of Ctrl-C
-cannot upset.
+"""The ``puj`` command line as a whole: what ``import puj`` gives, the exit statuses, and a
+run that a burst of Ctrl-C cannot upset.
 
 Every command is a subprocess of this interpreter (``python -m puj.cli``), bounded in time.
 """
@@ -7,11 +7,28 @@ Every command is a subprocess of this interpreter (``python -m puj.cli``), bound
 from __future__ import annotations
 
 import signal
+import subprocess
+import sys
 import time
 
 import puj
 
 from conftest import long_sim_run, puj_cli
+
+
+def test_import_puj_alone_gives_the_submodules():
+    code = (
+        "import puj\n"
+        "puj.io.Runner, puj.io.Measurement, puj.recording.read, puj.drivers.open_source\n"
+        "puj.drivers.natnet.decode, puj.sim.SoftArmSim, puj.registration.register\n"
+        "assert 'io' in dir(puj)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run(
+        [sys.executable, "-c", "import puj; puj.nope"], capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode != 0 and "has no attribute 'nope'" in r.stderr, r.stderr
 
 
 def test_bad_input_exits_2_naming_it_without_a_traceback(tmp_path):

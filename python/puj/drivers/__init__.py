@@ -12,12 +12,23 @@ Either is a source of :class:`puj.io.Runner` with ``read()``, ``info()`` and ``c
 
 from __future__ import annotations
 
+import importlib
 import os
 from typing import Any, Protocol
 
 from .._core import Config, Measurement
 
 __all__ = ["MocapSource", "as_config", "open_source"]
+
+#: Submodules imported on first attribute access (PEP 562): ``puj.drivers.natnet.decode`` works
+#: after ``import puj`` alone.
+_LAZY = ("frames", "motioncapture", "natnet", "sources", "valves")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'puj.drivers' has no attribute {name!r}")
 
 
 class MocapSource(Protocol):
