@@ -249,6 +249,20 @@ def test_puj_valves_vent_on_the_emulators_modbus(emulator):
         client.close()
 
 
+def test_puj_run_with_an_unresolvable_terminal_names_it_without_a_traceback(emulator, tmp_path):
+    _, ports, _ = emulator
+    cfg = tmp_path / "bad-valves.toml"
+    cfg.write_text(
+        at_ports(ports).merged('[valves.modbus]\naddress = "no-such-host.invalid:502"\n').to_toml()
+    )
+    out = puj_cli(
+        "run", "--config", str(cfg), "--target", "0.05,0,0.58", "--duration", "1", timeout=60
+    )
+    assert out.returncode == 1, out.stdout + out.stderr
+    assert "Traceback" not in out.stderr, out.stderr
+    assert out.stderr.startswith("puj: ") and "no-such-host.invalid" in out.stderr, out.stderr
+
+
 def test_puj_run_without_sim_or_drivers_names_what_is_missing():
     out = puj_cli("run", "--target", "0.05,0,0.58", "--duration", "1", timeout=60)
     assert out.returncode == 2

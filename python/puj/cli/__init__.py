@@ -83,6 +83,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as e:
         print(f"puj: {e}", file=sys.stderr)
         return EXIT_FAILED
+    except RuntimeError as e:
+        # The valve drivers still raise a device's failure as a plain RuntimeError; remove
+        # this once the bindings raise every device error as an OSError (puj.DeviceError).
+        # Subclasses (puj.ConvergenceError, NotImplementedError, …) are not device errors.
+        if type(e) is not RuntimeError:
+            raise
+        print(f"puj: {e}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print("puj: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -13,7 +13,6 @@ import argparse
 import sys
 import time
 from collections.abc import Callable, Iterator
-from typing import TypeVar
 
 import numpy as np
 
@@ -21,8 +20,6 @@ from .._core import Config
 from ..drivers import valves as _valves
 from ..util import config_from, interrupt_once
 from . import add_config_argument
-
-_T = TypeVar("_T")
 
 
 def limit_pa(config: Config, v: _valves.Valves) -> float:
@@ -83,33 +80,19 @@ def _with_valves(args: argparse.Namespace, body: Callable[[Config, _valves.Valve
     config = config_from(args.config)
 
     with interrupt_once():
-        v = _device_errors(_valves.open, config)
+        v = _valves.open(config)
         try:
-            _device_errors(body, config, v)
+            body(config, v)
             return 0
         except KeyboardInterrupt:
             print("\npuj valves: interrupted")
             return 130
         finally:
             try:
-                _device_errors(v.close)  # vents and releases the device
+                v.close()  # vents and releases the device
                 print("puj valves: vented")
-            except OSError as e:
+            except (OSError, RuntimeError) as e:  # RuntimeError: see puj.cli.main
                 print(f"puj: vent failed: {e}", file=sys.stderr)
-
-
-def _device_errors(f: Callable[..., _T], *args: object) -> _T:
-    """``f(*args)`` with a device's ``RuntimeError`` raised as the ``OSError`` it is.
-
-    Remove once the bindings raise every device error as an ``OSError`` subclass
-    (``puj.DeviceError``); until then the valve drivers report a refusal as ``RuntimeError``.
-    """
-    try:
-        return f(*args)
-    except RuntimeError as e:
-        if isinstance(e, (NotImplementedError, RecursionError)):
-            raise
-        raise OSError(str(e)) from e
 
 
 def _set(args: argparse.Namespace) -> int:
