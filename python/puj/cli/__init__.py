@@ -31,8 +31,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-#: Exit statuses of ``puj`` (the README's "Command line").
-EXIT_OK = 0
+#: Exit statuses of ``puj`` (README.md, "The loop"; docs/architecture.md).
 EXIT_FAILED = 1  # a device or file error, a run that ended in a fault, a check that failed
 EXIT_INPUT = 2  # a bad argument, configuration or input file (argparse's usage errors too)
 EXIT_INTERRUPTED = 130
