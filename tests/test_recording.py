@@ -1,19 +1,23 @@
 """The recording format from Python: files written by the Rust recorder, read by the pure-Python
 reader ``puj.recording`` (the ``mcap`` package's non-seeking reader and numpy), checked value for
 value (bit for bit) against the synthetic generator re-implemented here from its documentation;
-files cut anywhere and a writer killed with SIGKILL."""
+files cut anywhere and a writer killed with SIGKILL. The files come from the test-only example
+``write_synthetic`` of puj-io (feature ``test-util``), built once per session with cargo."""
 
+import json
 import math
+import os
+import shutil
 import signal
 import struct
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from puj import _core
 from puj.recording import read
 
 MASK = (1 << 64) - 1
@@ -71,6 +75,50 @@ def synthetic(n: int, truth: bool, seed: int, i: int) -> dict:
     if e["has_truth"]:
         e["truth"] = floats((n + 1) * 12)
     return e
+
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session")
+def writer() -> str:
+    """Path of the ``write_synthetic`` example, built (release) once per session."""
+    cargo = shutil.which("cargo") or shutil.which("cargo", path=str(Path.home() / ".cargo" / "bin"))
+    if cargo is None:
+        pytest.skip("cargo is not installed: the synthetic recordings come from a puj-io example")
+    cmd = [cargo, "build", "-p", "puj-io", "--example", "write_synthetic", "--features",
+           "test-util", "--release", "--locked", "--message-format=json-render-diagnostics"]
+    out = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True, check=True).stdout
+    for line in out.splitlines():
+        msg = json.loads(line)
+        if msg.get("reason") == "compiler-artifact" and msg["target"]["name"] == "write_synthetic":
+            if msg.get("executable"):
+                return msg["executable"]
+    raise AssertionError("cargo built no write_synthetic executable")
+
+
+def write_test_recording(
+    writer: str,
+    path: os.PathLike[str] | str,
+    n_ticks: int,
+    seed: int,
+    *,
+    n_segments: int = 4,
+    truth: bool = True,
+    period_s: float = 0.0,
+    config_text: str = "",
+) -> None:
+    """Writes ``n_ticks`` ticks of the synthetic recording to ``path`` (finished file)."""
+    subprocess.run(
+        writer_args(writer, path, n_ticks, seed, n_segments, truth, period_s, config_text),
+        check=True,
+    )
+
+
+def writer_args(writer, path, n_ticks, seed, n_segments, truth, period_s, config_text=""):
+    args = [writer, str(path), str(n_ticks), str(seed), "--n-segments", str(n_segments)]
+    args += ["--period-s", repr(period_s), "--config-text", config_text]
+    return args + ([] if truth else ["--no-truth"])
 
 
 def bits(a) -> list[int]:
@@ -131,10 +179,10 @@ def check_events(rec, n_ticks: int, seed: int, truth: bool) -> None:
 
 
 @pytest.mark.parametrize(("n", "truth", "n_ticks"), [(4, True, 150), (1, False, 40), (3, True, 0)])
-def test_rust_written_file_reads_back_bit_exact(tmp_path, n, truth, n_ticks):
+def test_rust_written_file_reads_back_bit_exact(writer, tmp_path, n, truth, n_ticks):
     path = tmp_path / "synthetic.mcap"
     seed = 0x5EED + n
-    _core._write_test_recording(path, n_ticks, seed, n_segments=n, truth=truth, config_text=CONFIG)
+    write_test_recording(writer, path, n_ticks, seed, n_segments=n, truth=truth, config_text=CONFIG)
     rec = read(path)
     assert rec.complete and rec.stop_reason is None
     assert (rec.n_segments, rec.version, rec.config_text) == (n, 1, CONFIG)
@@ -147,10 +195,10 @@ def test_rust_written_file_reads_back_bit_exact(tmp_path, n, truth, n_ticks):
     assert len(rec.events) == len([i for i in range(n_ticks) if i % 7 == 3])
 
 
-def test_cut_files_read_back_a_prefix(tmp_path):
+def test_cut_files_read_back_a_prefix(writer, tmp_path):
     path = tmp_path / "full.mcap"
     n, seed, n_ticks = 2, 3, 60
-    _core._write_test_recording(path, n_ticks, seed, n_segments=n, truth=False, period_s=0.002)
+    write_test_recording(writer, path, n_ticks, seed, n_segments=n, truth=False, period_s=0.002)
     data = path.read_bytes()
     cut = tmp_path / "cut.mcap"
     counts = []
@@ -175,21 +223,12 @@ def test_cut_files_read_back_a_prefix(tmp_path):
         read(cut)
 
 
-WRITER = """
-import sys
-from puj import _core
-_core._write_test_recording(sys.argv[1], 10**7, 11, n_segments=2, truth=False, period_s=0.001,
-                            progress=lambda i: print(i, flush=True))
-"""
-
-
-def test_sigkilled_writer_leaves_a_file_read_back_to_its_last_flush(tmp_path):
+def test_sigkilled_writer_leaves_a_file_read_back_to_its_last_flush(writer, tmp_path):
     """Ticks are paced by >= 1 ms sleeps and flushed every 50 ms of wall time, so at most
     50 + 1 ticks recorded before the last one seen can be missing after SIGKILL."""
     path = tmp_path / "killed.mcap"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True
-    )
+    args = writer_args(writer, path, 10**7, 11, n_segments=2, truth=False, period_s=0.001)
+    proc = subprocess.Popen([*args, "--progress"], stdout=subprocess.PIPE, text=True)
     last = -1
     deadline = time.monotonic() + 60
     try:
@@ -211,3 +250,4 @@ def test_sigkilled_writer_leaves_a_file_read_back_to_its_last_flush(tmp_path):
     for k in range(len(rec)):
         check_tick(rec, k, synthetic(2, False, 11, k))
     check_events(rec, len(rec), 11, False)
+

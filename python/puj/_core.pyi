@@ -25,7 +25,6 @@ __all__ = [
     "Trajectory",
     "Valves",
     "__version__",
-    "_write_test_recording",
     "chambers_from_components",
     "monotonic_s",
     "natnet_decode",
@@ -410,18 +409,6 @@ class Runner:
         progress: Callable[[int, int], object] | None = None,
         progress_every: int = 10,
     ) -> RunReport: ...
-
-def _write_test_recording(
-    path: str | os.PathLike[str],
-    n_ticks: int,
-    seed: int,
-    *,
-    n_segments: int = 4,
-    truth: bool = True,
-    period_s: float = 0.0,
-    config_text: str = "",
-    progress: Callable[[int], object] | None = None,
-) -> None: ...
 
 # ---- Valves (crates/puj-py/src/valves.rs) --------------------------------------------------------
 

@@ -13,7 +13,6 @@ mod io;
 mod linalg;
 mod natnet;
 mod pcc;
-mod record;
 mod sim;
 mod valves;
 
@@ -36,7 +35,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(actuation::chambers_from_components, m)?)?;
     sim::register(m)?;
     io::register(m)?;
-    record::register(m)?;
     valves::register(m)?;
     natnet::register(m)?;
     emulate::register(m)?;

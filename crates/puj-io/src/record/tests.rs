@@ -1,6 +1,13 @@
 //! Tests of the recorder and reader: bit-exact round trips, the layout description against the
 //! bytes, files cut at every byte offset, and the flush interval on a real file.
 
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use nalgebra::{Matrix3, Rotation3, Translation3, Vector3};
+
 use super::*;
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
@@ -684,3 +691,4 @@ fn layout_matches_the_documented_table() {
     assert_eq!(TickLayout::new(4, false).size, 1008);
     assert_eq!(TickLayout::new(4, true).size, 1488);
 }
+
