@@ -11,7 +11,6 @@ import shutil
 import signal
 import struct
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -19,6 +18,8 @@ import numpy as np
 import pytest
 
 from puj.recording import read
+
+from conftest import puj_cli
 
 MASK = (1 << 64) - 1
 CONFIG = "# config text\n[arm]\nn = 4 # µ → ü\n"
@@ -86,8 +87,19 @@ def writer() -> str:
     cargo = shutil.which("cargo") or shutil.which("cargo", path=str(Path.home() / ".cargo" / "bin"))
     if cargo is None:
         pytest.skip("cargo is not installed: the synthetic recordings come from a puj-io example")
-    cmd = [cargo, "build", "-p", "puj-io", "--example", "write_synthetic", "--features",
-           "test-util", "--release", "--locked", "--message-format=json-render-diagnostics"]
+    cmd = [
+        cargo,
+        "build",
+        "-p",
+        "puj-io",
+        "--example",
+        "write_synthetic",
+        "--features",
+        "test-util",
+        "--release",
+        "--locked",
+        "--message-format=json-render-diagnostics",
+    ]
     out = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True, check=True).stdout
     for line in out.splitlines():
         msg = json.loads(line)
@@ -251,3 +263,26 @@ def test_sigkilled_writer_leaves_a_file_read_back_to_its_last_flush(writer, tmp_
         check_tick(rec, k, synthetic(2, False, 11, k))
     check_events(rec, len(rec), 11, False)
 
+
+def test_replay_check_refuses_a_finished_file_with_a_corrupt_chunk(writer, tmp_path):
+    """A file with its summary and footer is not cut: 64 flipped bytes in the middle make
+    ``puj replay --check`` fail with the chunk named, not replay the chunks before it."""
+    path = tmp_path / "corrupt.mcap"
+    write_test_recording(writer, path, 160, 21, n_segments=2, truth=False, period_s=0.001)
+    data = bytearray(path.read_bytes())
+    # The top-level records (opcode u8, length u64, body) after the magic; 0x06 is a chunk.
+    pos, chunks = 8, []
+    while pos + 9 <= len(data):
+        op, length = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
+        if op == 0x06:
+            chunks.append((pos, pos + 9 + length))
+        pos += 9 + length
+    index = next(i for i, (_, end) in enumerate(chunks) if end > len(data) // 2)
+    at = chunks[index][1] - 200  # inside the chunk's last message
+    data[at : at + 64] = bytes(b ^ 0xFF for b in data[at : at + 64])
+    path.write_bytes(bytes(data))
+    r = puj_cli("replay", str(path), "--check")
+    assert r.returncode != 0, r.stdout
+    start, end = chunks[index]
+    assert f"corrupt: chunk {index} (bytes {start}..{end})" in r.stderr, r.stderr
+    assert str(path) in r.stderr and "Traceback" not in r.stderr, r.stderr

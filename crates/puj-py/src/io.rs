@@ -33,9 +33,9 @@ pub fn io_err(e: puj_io::Error) -> PyErr {
     match e {
         puj_io::Error::Core(c) => err(c),
         puj_io::Error::Input { .. } => PyValueError::new_err(e.to_string()),
-        puj_io::Error::Device { .. } | puj_io::Error::Timeout { .. } => {
-            PyOSError::new_err(e.to_string())
-        }
+        puj_io::Error::Device { .. }
+        | puj_io::Error::Timeout { .. }
+        | puj_io::Error::Recording { .. } => PyOSError::new_err(e.to_string()),
         _ => PyRuntimeError::new_err(e.to_string()),
     }
 }

@@ -15,7 +15,9 @@ use crate::{Error, Result};
 
 /// A recording read back: the header, the configuration text, the ticks and events in file
 /// order. Reads complete files and files cut anywhere (killed writers): every chunk before the
-/// cut comes back; a chunk cut in the middle is lost whole.
+/// cut comes back; a chunk cut in the middle is lost whole. A file that ends with its summary
+/// and footer was finished, so it is not cut: every chunk's CRC must match, and a corrupt chunk
+/// is an error naming it (index and byte offset).
 ///
 /// The ticks are kept as their raw messages (one buffer, fixed stride) and decoded on access:
 /// [`Recording::tick_into`] decodes into a caller's [`TickRecord`] without allocating.
@@ -57,7 +59,7 @@ impl Recording {
         })
     }
 
-    /// Reads a recording from its bytes (possibly cut).
+    /// Reads a recording from its bytes (possibly cut; a file with its footer must be whole).
     pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
         let bad = |message: String| Error::Recording {
             path: "<bytes>".into(),
@@ -66,6 +68,8 @@ impl Recording {
         let mut reader = LinearReader::new_with_options(
             LinearReaderOptions::default()
                 .with_prevalidate_chunk_crcs(true)
+                .with_validate_data_section_crc(true)
+                .with_validate_summary_section_crc(true)
                 .with_record_length_limit(bytes.len().max(1 << 16)),
         );
         let mut pos = 0usize;
@@ -151,6 +155,15 @@ impl Recording {
                 }
             }
         }
+        if let Some(reason) = &stop_reason
+            && has_summary(bytes)
+        {
+            return Err(bad(format!(
+                "corrupt: {}, {reason}; the file has its summary and footer, so it was \
+                 finished, not cut",
+                where_in(bytes, pos)
+            )));
+        }
         let (Some(header), Some(layout)) = (header, layout) else {
             return Err(bad(format!(
                 "not a puj recording: no {HEADER_METADATA} metadata in {} bytes{}",
@@ -216,6 +229,52 @@ impl Recording {
     /// reuse one).
     pub fn ticks(&self) -> impl ExactSizeIterator<Item = TickRecord> + '_ {
         (0..self.len()).map(|i| self.tick(i))
+    }
+}
+
+/// The MCAP magic, at both ends of a file.
+const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+const OP_FOOTER: u8 = 0x02;
+const OP_CHUNK: u8 = 0x06;
+
+/// Whether `bytes` end with a footer record (opcode, length 20) and the end magic, and the
+/// footer points at a summary section: a file the recorder finished.
+fn has_summary(bytes: &[u8]) -> bool {
+    let footer = 1 + 8 + 20;
+    let Some(at) = bytes.len().checked_sub(footer + MAGIC.len()) else {
+        return false;
+    };
+    let u64_at = |i: usize| u64::from_le_bytes(bytes[i..i + 8].try_into().expect("8 bytes"));
+    bytes.len() >= 2 * MAGIC.len() + footer
+        && &bytes[bytes.len() - MAGIC.len()..] == MAGIC
+        && bytes[at] == OP_FOOTER
+        && u64_at(at + 1) == 20
+        && u64_at(at + 9) != 0
+}
+
+/// Names what holds byte `pos` (where reading stopped): the chunk whose records end there or
+/// around it (walking the top-level records from the start magic), else the byte offset.
+fn where_in(bytes: &[u8], pos: usize) -> String {
+    let mut at = MAGIC.len();
+    let mut index = 0usize;
+    let mut found = None;
+    while at + 9 <= bytes.len() && at < pos {
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().expect("8 bytes"));
+        let end = (at as u64 + 9).saturating_add(len);
+        if bytes[at] == OP_CHUNK {
+            found = Some((index, at, end));
+            index += 1;
+        }
+        if end > bytes.len() as u64 {
+            break;
+        }
+        at = end as usize;
+    }
+    match found {
+        Some((i, start, end)) if pos as u64 <= end => {
+            format!("chunk {i} (bytes {start}..{end})")
+        }
+        _ => format!("the record before byte {pos}"),
     }
 }
 

@@ -692,3 +692,80 @@ fn layout_matches_the_documented_table() {
     assert_eq!(TickLayout::new(4, true).size, 1488);
 }
 
+/// Each chunk's end offset and its numbers of tick and event messages ([`chunks_by_hand`]).
+type Chunks = Vec<(usize, usize, usize)>;
+
+/// A finished 160-tick recording (summary and footer) in at least eight chunks, its chunks, and
+/// the chunk in the middle of the file with an offset in the middle of its messages.
+fn finished_160_ticks() -> (Vec<u8>, Chunks, usize, usize) {
+    let mut rec = Recorder::new(Vec::new(), 2, CONFIG, RecorderOptions::default()).unwrap();
+    for i in 0..160u64 {
+        rec.record_tick(&synthetic_tick(2, false, 8, i)).unwrap();
+        if i % 20 == 19 {
+            rec.flush().unwrap();
+        }
+    }
+    let bytes = rec.finish().unwrap();
+    let (_, chunks) = chunks_by_hand(&bytes);
+    assert!(chunks.len() >= 8, "{chunks:?}");
+    let index = chunks.iter().position(|c| c.0 > bytes.len() / 2).unwrap();
+    assert!(chunks[index].1 >= 2, "{chunks:?}");
+    // The last message of the chunk ends its records; 200 bytes before is inside it.
+    (bytes, chunks.clone(), index, chunks[index].0 - 200)
+}
+
+fn flip_64(bytes: &mut [u8], at: usize) {
+    bytes[at..at + 64].iter_mut().for_each(|b| *b ^= 0xFF);
+}
+
+/// A finished file with 64 bytes flipped in the middle is corrupt, not cut: an error naming the
+/// chunk whose CRC fails, never the ticks before it.
+#[test]
+fn a_corrupt_chunk_in_a_finished_file_is_an_error_naming_it() {
+    let (mut bytes, chunks, index, at) = finished_160_ticks();
+    flip_64(&mut bytes, at);
+    let e = Recording::from_bytes(&bytes).unwrap_err();
+    let m = e.to_string();
+    assert!(matches!(e, Error::Recording { .. }), "{m}");
+    assert!(
+        m.contains(&format!("corrupt: chunk {index} (bytes ")),
+        "{m}"
+    );
+    assert!(m.contains(&format!("..{})", chunks[index].0)), "{m}");
+    assert!(m.to_lowercase().contains("crc"), "{m}");
+    // Through a file: the path is named too.
+    let path = temp_path("corrupt.mcap");
+    std::fs::write(&path, &bytes).unwrap();
+    let m = Recording::open(&path).unwrap_err().to_string();
+    assert!(
+        m.contains(&path.display().to_string()) && m.contains("corrupt: chunk"),
+        "{m}"
+    );
+    std::fs::remove_file(&path).unwrap();
+}
+
+/// The same corrupt file without its summary and footer (cut by a crash) reads up to its last
+/// complete chunk before the corrupt one; the intact file cut there reads every chunk.
+#[test]
+fn a_file_without_its_footer_reads_up_to_its_last_complete_chunk() {
+    let (bytes, chunks, index, at) = finished_160_ticks();
+    let data_end = chunks.last().unwrap().0;
+    let back = Recording::from_bytes(&bytes[..data_end]).unwrap();
+    assert!(!back.complete && back.stop_reason.is_some());
+    assert_eq!(back.len(), 160);
+    let mut corrupt = bytes[..data_end].to_vec();
+    flip_64(&mut corrupt, at);
+    let back = Recording::from_bytes(&corrupt).unwrap();
+    assert!(!back.complete && back.stop_reason.is_some());
+    assert_eq!(
+        back.len(),
+        chunks[..index].iter().map(|c| c.1).sum::<usize>()
+    );
+    assert!(back.len() >= 60, "{}", back.len());
+    for i in 0..back.len() {
+        assert_eq!(
+            flatten(&back.tick(i)),
+            flatten(&synthetic_tick(2, false, 8, i as u64))
+        );
+    }
+}
