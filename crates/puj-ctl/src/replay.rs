@@ -40,8 +40,7 @@ pub fn replay(path: &Path) -> Result<ReplayOutcome> {
     if let Some(p) = &rec.start_pressures {
         runner.start_from(p)?;
     }
-    let ticks: Vec<_> = rec.ticks().collect();
-    let (check, _) = puj_io::replay::check(&mut runner, ticks)?;
+    let (check, _) = puj_io::replay::check_recording(&mut runner, &rec)?;
     Ok(ReplayOutcome {
         check,
         complete: rec.complete,

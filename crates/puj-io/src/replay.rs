@@ -1,22 +1,28 @@
 //! Replay: re-runs the controller on recorded ticks and checks that every command comes out
 //! bit for bit as recorded (the same build of the core, the same config).
 //!
-//! [`Replay`] is source, clock and reference at once (use it through [`crate::Shared`]): the
-//! clock reads the recorded tick times (so lateness, skipped ticks and measured periods repeat),
-//! the source delivers the recorded measurement on the ticks where one was fresh, and the
-//! reference gives the recorded target. [`TickLog`] keeps the ticks of a run in memory.
+//! [`Replay`] is source, sink, clock and reference at once (use it through [`crate::Shared`]):
+//! the clock reads the recorded tick times (so lateness, skipped ticks and measured periods
+//! repeat), the source delivers the recorded measurement on the ticks where one was fresh, and
+//! the reference gives the recorded target. A device failure is an input of the run: the fault
+//! events of a recording say at which tick the source, the reference, the sink's write or its
+//! vent failed, and the replay fails there too ([`Replay::with_events`]), so a run that ended in
+//! a device fault replays exactly. [`TickLog`] keeps the ticks of a run in memory.
+
+use std::collections::BTreeMap;
 
 use nalgebra::Vector6;
 use puj_core::Pose;
 use puj_core::control::Target;
 
 use crate::clock::Clock;
-use crate::device::{NullSink, Shared, Source};
+use crate::device::{Shared, Sink, Source};
 use crate::error::{Error, Result};
 use crate::measurement::Measurement;
+use crate::record::{EventRecord, Recording};
 use crate::reference::Reference;
 use crate::runner::{Devices, Observer, RunOptions, Runner, TickRecord};
-use crate::safety::Event;
+use crate::safety::{Event, SafetyState};
 
 /// An observer that keeps every tick and event in memory.
 #[derive(Debug, Clone, Default)]
@@ -37,15 +43,36 @@ impl Observer for TickLog {
     }
 }
 
-/// Recorded ticks played back as source, clock and reference.
+/// The device calls of a tick, each of which a recorded run can have seen fail.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Call {
+    Source,
+    Reference,
+    Write,
+    Vent,
+}
+
+impl Call {
+    /// The cause the runner gives the fault of a failed call, up to the error's text.
+    const CAUSES: [(Call, &'static str); 4] = [
+        (Call::Source, "source failed: "),
+        (Call::Reference, "reference failed: "),
+        (Call::Write, "sink failed: "),
+        (Call::Vent, "vent failed: "),
+    ];
+}
+
+/// Recorded ticks played back as source, sink, clock and reference.
 #[derive(Debug, Clone)]
 pub struct Replay {
     ticks: Vec<TickRecord>,
     index: usize,
+    /// The failed call of a tick and the recorded error's text, by tick.
+    failures: BTreeMap<u64, (Call, String)>,
 }
 
 impl Replay {
-    /// Plays `ticks` (in recorded order; at least one).
+    /// Plays `ticks` (in recorded order; at least one), every device call succeeding.
     pub fn new(ticks: Vec<TickRecord>) -> Result<Self> {
         if ticks.is_empty() {
             return Err(Error::Input {
@@ -53,16 +80,47 @@ impl Replay {
                 message: "has no ticks to replay".into(),
             });
         }
-        Ok(Self { ticks, index: 0 })
+        Ok(Self {
+            ticks,
+            index: 0,
+            failures: BTreeMap::new(),
+        })
+    }
+
+    /// Fails the device calls that failed in the recorded run: a fault event (to state 3)
+    /// whose cause is a failed source, reference, sink write or vent fails that call at the
+    /// event's tick. Other events change nothing.
+    pub fn with_events(mut self, events: &[EventRecord]) -> Self {
+        for e in events.iter().filter(|e| e.to == SafetyState::Fault as u8) {
+            if let Some((call, rest)) = Call::CAUSES
+                .iter()
+                .find_map(|(c, p)| e.cause.strip_prefix(p).map(|r| (*c, r)))
+            {
+                self.failures.insert(e.tick, (call, rest.to_owned()));
+            }
+        }
+        self
     }
 
     fn current(&self) -> &TickRecord {
         &self.ticks[self.index.min(self.ticks.len() - 1)]
     }
+
+    /// The recorded failure of `call` at the current tick, if it failed there.
+    fn failure(&self, call: Call) -> Result<()> {
+        match self.failures.get(&self.current().tick) {
+            Some((c, message)) if *c == call => Err(Error::Device {
+                device: "replay".into(),
+                message: format!("as recorded: {message}"),
+            }),
+            _ => Ok(()),
+        }
+    }
 }
 
 impl Source for Replay {
     fn read(&mut self, out: &mut Measurement) -> Result<bool> {
+        self.failure(Call::Source)?;
         let t = self.current();
         if !t.fresh {
             return Ok(false);
@@ -83,6 +141,16 @@ impl Source for Replay {
     }
 }
 
+impl Sink for Replay {
+    fn write(&mut self, _pressures: &[[f64; 4]]) -> Result<()> {
+        self.failure(Call::Write)
+    }
+
+    fn vent(&mut self) -> Result<()> {
+        self.failure(Call::Vent)
+    }
+}
+
 impl Clock for Replay {
     fn now(&mut self) -> f64 {
         self.current().now_s
@@ -95,6 +163,7 @@ impl Clock for Replay {
 
 impl Reference for Replay {
     fn at(&mut self, _t_s: f64) -> Result<(Target, Option<Vector6<f64>>)> {
+        self.failure(Call::Reference)?;
         let t = self.current();
         let target = if t.target_is_pose {
             Target::Pose(t.target)
@@ -134,16 +203,33 @@ fn same(a: &[[f64; 4]], b: &[[f64; 4]]) -> bool {
 }
 
 /// Re-runs `runner` (built from the recording's config, started from the recorded start
-/// pressures) on the recorded `ticks` and compares each command bit for bit.
+/// pressures) on the recorded `ticks` and compares each command bit for bit; every device call
+/// succeeds (use [`check_recording`] for a run that can have ended in a device fault).
 pub fn check(runner: &mut Runner, ticks: Vec<TickRecord>) -> Result<(ReplayCheck, TickLog)> {
-    let n_ticks = ticks.len() as u64;
-    let (first, last) = match (ticks.first(), ticks.last()) {
-        (Some(a), Some(b)) => (a.now_s, b.now_s),
-        _ => (0.0, 0.0), // rejected by `Replay::new` below
-    };
-    let replay = Shared::new(Replay::new(ticks)?);
+    check_replay(runner, Replay::new(ticks)?)
+}
+
+/// Re-runs `runner` (built from the recording's config, started from the recorded start
+/// pressures) on the ticks of `recording`, the device calls failing where they failed in the
+/// recorded run ([`Replay::with_events`]), and compares each command bit for bit.
+pub fn check_recording(
+    runner: &mut Runner,
+    recording: &Recording,
+) -> Result<(ReplayCheck, TickLog)> {
+    let replay = Replay::new(recording.ticks().collect())?.with_events(&recording.events);
+    check_replay(runner, replay)
+}
+
+fn check_replay(runner: &mut Runner, replay: Replay) -> Result<(ReplayCheck, TickLog)> {
+    let n_ticks = replay.ticks.len() as u64;
+    // `Replay::new` refused an empty list.
+    let (first, last) = (
+        replay.ticks[0].now_s,
+        replay.ticks[n_ticks as usize - 1].now_s,
+    );
+    let replay = Shared::new(replay);
     let (mut source, mut clock, mut reference) = (replay.clone(), replay.clone(), replay.clone());
-    let mut sink = NullSink::default();
+    let mut sink = replay.clone();
     let mut log = TickLog::default();
     // Enough slots for every recorded tick (skipped slots included); stop at the last one.
     let duration_s = last - first + 2.0 * runner.period_s();

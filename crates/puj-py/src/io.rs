@@ -902,8 +902,7 @@ pub fn replay_recording(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
             if let Some(p) = &rec.start_pressures {
                 runner.start_from(p)?;
             }
-            let ticks: Vec<_> = rec.ticks().collect();
-            let (check, _) = puj_io::replay::check(&mut runner, ticks)?;
+            let (check, _) = puj_io::replay::check_recording(&mut runner, &rec)?;
             Ok((check, rec.complete))
         })
         .map_err(io_err)?;
