@@ -33,9 +33,9 @@ pub fn io_err(e: puj_io::Error) -> PyErr {
     match e {
         puj_io::Error::Core(c) => err(c),
         puj_io::Error::Input { .. } => PyValueError::new_err(e.to_string()),
-        puj_io::Error::Device { .. } | puj_io::Error::Timeout { .. } => {
-            PyOSError::new_err(e.to_string())
-        }
+        puj_io::Error::Device { .. }
+        | puj_io::Error::Timeout { .. }
+        | puj_io::Error::Recording { .. } => PyOSError::new_err(e.to_string()),
         _ => PyRuntimeError::new_err(e.to_string()),
     }
 }
@@ -902,8 +902,7 @@ pub fn replay_recording(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
             if let Some(p) = &rec.start_pressures {
                 runner.start_from(p)?;
             }
-            let ticks: Vec<_> = rec.ticks().collect();
-            let (check, _) = puj_io::replay::check(&mut runner, ticks)?;
+            let (check, _) = puj_io::replay::check_recording(&mut runner, &rec)?;
             Ok((check, rec.complete))
         })
         .map_err(io_err)?;
