@@ -8,7 +8,7 @@ use std::hint::black_box;
 use std::path::PathBuf;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use puj_io::natnet::{self, FrameOfData, LabeledMarker, Message, RigidBody, Version};
+use puj_drivers::natnet::{self, FrameOfData, LabeledMarker, Message, RigidBody, Version};
 
 fn real_frame() -> Vec<u8> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))

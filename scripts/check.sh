@@ -12,9 +12,9 @@ cargo fmt --all -- --check
 step "cargo clippy -D warnings"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 step "cargo doc -D warnings"
-RUSTDOCFLAGS="-D warnings" cargo doc -p puj-core -p puj-sim -p puj-io -p puj-ctl --no-deps --locked
-step "cargo test (puj-core, puj-sim, puj-io, puj-ctl; release)"
-cargo test -p puj-core -p puj-sim -p puj-io -p puj-ctl --release --locked
+RUSTDOCFLAGS="-D warnings" cargo doc -p puj-core -p puj-sim -p puj-io -p puj-drivers -p puj-emu -p puj-ctl --no-deps --locked
+step "cargo test (puj-core, puj-sim, puj-io, puj-drivers, puj-emu, puj-ctl; release)"
+cargo test -p puj-core -p puj-sim -p puj-io -p puj-drivers -p puj-emu -p puj-ctl --release --locked
 step "ruff"
 "$PY" -m ruff check python tests benches examples
 "$PY" -m ruff format --check python tests benches examples

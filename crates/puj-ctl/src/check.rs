@@ -8,7 +8,7 @@ use std::time::Duration;
 use puj_core::Config;
 use puj_core::config::mocap::MocapBackend;
 use puj_core::config::valves::ValveBackend;
-use puj_io::natnet::NatNetSource;
+use puj_drivers::natnet::NatNetSource;
 use puj_io::{Measurement, Source};
 
 use crate::error::{Error, Result};
@@ -111,14 +111,16 @@ fn check_valves(config: &Config) -> Result<String> {
             Ok("none configured ([valves] backend = \"none\"): commands go nowhere".into())
         }
         ValveBackend::ModbusTcp => {
-            let sink = puj_io::valves::modbus::ModbusSink::open(config).map_err(Error::from)?;
+            let sink =
+                puj_drivers::valves::modbus::ModbusSink::open(config).map_err(Error::from)?;
             Ok(format!(
                 "{}: connected; {n} segments on {channels} channels",
                 sink.device()
             ))
         }
         ValveBackend::Serial => {
-            let sink = puj_io::valves::serial::SerialSink::open(config).map_err(Error::from)?;
+            let sink =
+                puj_drivers::valves::serial::SerialSink::open(config).map_err(Error::from)?;
             Ok(format!(
                 "{}: opened; {n} segments on {channels} channels",
                 sink.device()

@@ -9,8 +9,8 @@ use std::sync::atomic::AtomicBool;
 
 use puj_core::Config;
 use puj_core::config::mocap::MocapBackend;
+use puj_drivers::natnet::NatNetSource;
 use puj_io::clock::WallClock;
-use puj_io::natnet::NatNetSource;
 use puj_io::record::{EventRecord, Recorder, RecorderOptions};
 use puj_io::runner::{Devices, Observer, RunOptions, RunReport, Runner};
 use puj_io::{Clock, Sink, Source};
@@ -53,7 +53,7 @@ pub fn open_drivers(config: &Config) -> Result<(Box<dyn Source + Send>, Box<dyn 
             },
         }));
     }
-    let sink = puj_io::valves::open(config).map_err(Error::Device)?;
+    let sink = puj_drivers::valves::open(config).map_err(Error::Device)?;
     let source = open_natnet(config)?;
     Ok((Box::new(source), sink))
 }

@@ -1,5 +1,5 @@
 //! The built binary on its real drivers over loopback, against the emulated arm
-//! (`puj_io::emulate::Emulator`: the simulated arm in real time behind puj-io's NatNet server
+//! (`puj_emu::emulate::Emulator`: the simulated arm in real time behind puj-io's NatNet server
 //! and Modbus TCP server, configured by `configs/emulated.toml`). `check` reports what it
 //! found; `run` commands the valves on the wall clock (the registers drive the simulated
 //! chambers), and SIGTERM leaves every valve register and the arm's command at zero (vented)
@@ -10,7 +10,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use puj_core::Config;
-use puj_io::emulate::{Emulator, EmulatorOptions};
+use puj_emu::emulate::{Emulator, EmulatorOptions};
 
 const BIN: &str = env!("CARGO_BIN_EXE_puj-ctl");
 const EMULATED_TOML: &str = include_str!("../../../configs/emulated.toml");

@@ -24,14 +24,6 @@ pub enum Error {
     /// Writing or reading a recording failed; `path` names the file.
     #[error("recording {path}: {message}")]
     Recording { path: String, message: String },
-    /// A NatNet packet that could not be decoded (offset and expectation inside).
-    #[cfg(feature = "natnet")]
-    #[error(transparent)]
-    NatNetDecode(#[from] crate::natnet::DecodeError),
-    /// A NatNet message that could not be encoded.
-    #[cfg(feature = "natnet")]
-    #[error(transparent)]
-    NatNetEncode(#[from] crate::natnet::EncodeError),
     /// A Python source or sink raised (the bindings put the exception's text here).
     #[error("{role} raised: {message}")]
     Callback { role: &'static str, message: String },

@@ -8,8 +8,6 @@
 //! * [`device`]: the [`Source`], [`Sink`] and [`Clock`] traits, a dummy of each, and
 //!   [`Shared`] (one device behind several roles, e.g. the simulated rig);
 //! * [`clock`]: the process-wide monotonic time base and the wall and manual clocks;
-//! * `emulate` (features `natnet` and `modbus`): the emulated arm, a simulated rig in real time
-//!   behind a NatNet server and a Modbus TCP server;
 //! * [`record`]: the MCAP recording of a run ([`record::Recorder`]) and its reader
 //!   ([`record::Recording`]).
 //!
@@ -19,19 +17,14 @@
 
 pub mod clock;
 pub mod device;
-#[cfg(all(feature = "natnet", feature = "modbus"))]
-pub mod emulate;
 pub mod error;
 pub mod measurement;
-#[cfg(feature = "natnet")]
-pub mod natnet;
 pub mod record;
 pub mod reference;
 pub mod replay;
 pub mod rig;
 pub mod runner;
 pub mod safety;
-pub mod valves;
 
 pub use clock::{Clock, ManualClock, WallClock};
 pub use device::{NullSink, ScriptedSource, Shared, Sink, Source};

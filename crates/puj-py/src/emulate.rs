@@ -8,8 +8,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use puj_core::Config;
-use puj_io::emulate::{Emulator, EmulatorOptions};
-use puj_io::natnet::Version;
+use puj_drivers::natnet::Version;
+use puj_emu::emulate::{Emulator, EmulatorOptions};
 use puj_sim::RigOptions;
 
 use crate::convert::{new_array, write_poses};

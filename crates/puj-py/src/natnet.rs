@@ -5,7 +5,7 @@ use pyo3::exceptions::{PyConnectionError, PyOSError, PyTimeoutError, PyValueErro
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList};
 
-use puj_io::natnet::{
+use puj_drivers::natnet::{
     self, Analog, DataDescription, FrameOfData, LabeledMarker, Message, NatNetSource, RigidBody,
     RigidBodyDescription, SenderInfo, Version,
 };
@@ -286,9 +286,7 @@ pub fn source_err(e: puj_io::Error) -> PyErr {
         puj_io::Error::Core(c) => crate::convert::err(c),
         puj_io::Error::Timeout { .. } => PyTimeoutError::new_err(msg),
         puj_io::Error::Disconnected { .. } => PyConnectionError::new_err(msg),
-        puj_io::Error::Input { .. }
-        | puj_io::Error::NatNetDecode(_)
-        | puj_io::Error::NatNetEncode(_) => PyValueError::new_err(msg),
+        puj_io::Error::Input { .. } => PyValueError::new_err(msg),
         _ => PyOSError::new_err(msg),
     }
 }

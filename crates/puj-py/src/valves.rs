@@ -7,8 +7,8 @@ use numpy::{PyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyConnectionError, PyRuntimeError, PyTimeoutError};
 use pyo3::prelude::*;
 
+use puj_emu::modbus_server::ModbusServer;
 use puj_io::Sink;
-use puj_io::valves::modbus_server::ModbusServer;
 
 use crate::config::PyConfig;
 use crate::convert::{array, new_array, shape_error, to_vec};
@@ -82,7 +82,9 @@ impl PyValves {
     #[staticmethod]
     fn open(py: Python<'_>, config: &PyConfig) -> PyResult<Self> {
         let c = config.inner.clone();
-        let sink = py.detach(|| puj_io::valves::open(&c)).map_err(io_err)?;
+        let sink = py
+            .detach(|| puj_drivers::valves::open(&c))
+            .map_err(io_err)?;
         Ok(Self {
             inner: ValveHandle(Arc::new(Mutex::new(Inner {
                 sink,

@@ -13,10 +13,10 @@ use puj_core::config::mocap::{BodyRef, MocapBackend, MocapConfig, TransformConfi
 
 use super::client::{NatNetClient, NatNetClientConfig, ReceivedFrame};
 use super::message::{ModelDefs, RigidBody};
-use crate::clock::monotonic_s;
-use crate::device::Source;
-use crate::error::{Error, Result};
-use crate::measurement::Measurement;
+use puj_io::clock::monotonic_s;
+use puj_io::device::Source;
+use puj_io::error::{Error, Result};
+use puj_io::measurement::Measurement;
 
 /// Where frames come from: the NatNet client, or a test double.
 pub trait FrameFeed {

@@ -2,14 +2,13 @@
 //! sink (the drivers `puj run` uses): the bodies and the registration round trip, the valve
 //! registers drive the simulated chambers, an untracked body and a paused stream reach the
 //! source as invalid and stale, and a stopped emulator is a typed error naming the device.
-#![cfg(all(feature = "natnet", feature = "modbus"))]
 
 use std::time::{Duration, Instant};
 
 use puj_core::Config;
 use puj_core::config::mocap::BodyRef;
-use puj_io::emulate::{Emulator, EmulatorOptions};
-use puj_io::natnet::{NatNetClient, NatNetClientConfig, NatNetSource, Version};
+use puj_drivers::natnet::{NatNetClient, NatNetClientConfig, NatNetSource, Version};
+use puj_emu::emulate::{Emulator, EmulatorOptions};
 use puj_io::{Error, Measurement, Source};
 use puj_sim::RigOptions;
 
@@ -123,7 +122,7 @@ fn client_sees_the_named_bodies_and_the_source_recovers_the_rigs_frames() {
 fn modbus_registers_drive_the_simulated_valves() {
     let emu = Emulator::start(&config(), quiet_rig()).unwrap();
     let cfg = client_config(&emu);
-    let mut sink = puj_io::valves::open(&cfg).unwrap();
+    let mut sink = puj_drivers::valves::open(&cfg).unwrap();
     // Segment 1, chamber 1 and 3 at 1 bar: the default map puts (s, c) on channel 4 s + c,
     // the default scaling is mbar.
     let mut p = vec![[0.0; 4]; 4];
@@ -203,7 +202,7 @@ fn stopped_emulator_is_a_typed_error_naming_the_device() {
     let emu = Emulator::start(&config(), quiet_rig()).unwrap();
     let cfg = client_config(&emu);
     let port = emu.ports().modbus;
-    let mut sink = puj_io::valves::open(&cfg).unwrap();
+    let mut sink = puj_drivers::valves::open(&cfg).unwrap();
     sink.write(&[[0.5e5; 4]; 4]).unwrap();
     emu.stop();
     let e = sink.write(&[[0.5e5; 4]; 4]).unwrap_err();
@@ -258,7 +257,7 @@ fn runner_closes_the_loop_over_loopback() {
     let cfg = client_config(&emu);
     let mut source = NatNetSource::from_config(&cfg.mocap).unwrap();
     source.wait_for_frame(2.0).unwrap();
-    let mut sink = puj_io::valves::open(&cfg).unwrap();
+    let mut sink = puj_drivers::valves::open(&cfg).unwrap();
     let mut runner = Runner::new(&cfg).unwrap();
     // A target the arm can reach: the tip at the static equilibrium of known pressures.
     let mut sim = puj_sim::SoftArmSim::from_config(&cfg).unwrap();

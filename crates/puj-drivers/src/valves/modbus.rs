@@ -21,8 +21,8 @@ use tokio_modbus::client::sync::{self, Reader, Writer};
 use tokio_modbus::{ExceptionCode, Slave};
 
 use super::ChannelMap;
-use crate::device::Sink;
-use crate::error::{Error, Result};
+use puj_io::device::Sink;
+use puj_io::error::{Error, Result};
 
 /// A Modbus TCP valve terminal.
 pub struct ModbusSink {

@@ -14,7 +14,7 @@
 //! 2. the rig is advanced to the elapsed wall time (its valves lag, its rod moves);
 //! 3. the newest capture at least `rig.latency_s` old (marker noise, Kabsch fit) becomes a
 //!    FRAMEOFDATA: body `i` is `T_w_b = registration⁻¹ · S_i · offset_i` with the `[mocap]`
-//!    registration and offsets, so that [`crate::natnet::NatNetSource`] recovers `S_i`; each
+//!    registration and offsets, so that [`puj_drivers::natnet::NatNetSource`] recovers `S_i`; each
 //!    body carries the expected marker residual as its mean error and the tracking-valid flag
 //!    (clearable per body, [`Emulator::set_tracked`]);
 //! 4. the actual (lagged) pressures go into the read-back input registers.
@@ -33,15 +33,15 @@ use puj_core::config::valves::RegisterMap;
 use puj_core::{Config, Pose};
 use puj_sim::{RigOptions, SimulatedRig};
 
-use crate::clock::monotonic_s;
-use crate::error::{Error, Result};
-use crate::natnet::source::transform_pose;
-use crate::natnet::{
-    DataDescription, FrameOfData, ModelDefs, NatNetServer, NatNetServerOptions, RigidBody,
-    RigidBodyDescription, Version,
+use crate::modbus_server::ModbusServer;
+use crate::natnet_server::{NatNetServer, NatNetServerOptions};
+use puj_drivers::natnet::source::transform_pose;
+use puj_drivers::natnet::{
+    DataDescription, FrameOfData, ModelDefs, RigidBody, RigidBodyDescription, Version,
 };
-use crate::valves::ChannelMap;
-use crate::valves::modbus_server::ModbusServer;
+use puj_drivers::valves::ChannelMap;
+use puj_io::clock::monotonic_s;
+use puj_io::error::{Error, Result};
 
 /// Markers per simulated rigid body (the rig fits four).
 const MARKERS: f64 = 4.0;
@@ -276,7 +276,9 @@ impl Emulator {
         let group = mocap
             .multicast_group
             .parse()
-            .unwrap_or(std::net::Ipv4Addr::from(crate::natnet::MULTICAST_GROUP));
+            .unwrap_or(std::net::Ipv4Addr::from(
+                puj_drivers::natnet::MULTICAST_GROUP,
+            ));
         let natnet = NatNetServer::start(
             NatNetServerOptions {
                 version: opts.natnet_version,

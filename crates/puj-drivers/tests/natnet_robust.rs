@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 
 use proptest::prelude::*;
-use puj_io::natnet::{self, DataDescription, DecodeError, FrameOfData, Message, Version};
+use puj_drivers::natnet::{self, DataDescription, DecodeError, FrameOfData, Message, Version};
 
 fn data(name: &str) -> Vec<u8> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -4,7 +4,7 @@
 #![cfg(feature = "natnet")]
 
 use natnet as peer;
-use puj_io::natnet::{self as ours, DataDescription, FrameOfData, Message, Version};
+use puj_drivers::natnet::{self as ours, DataDescription, FrameOfData, Message, Version};
 
 fn versions() -> [(Version, peer::Version); 3] {
     [

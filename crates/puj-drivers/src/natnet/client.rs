@@ -1,5 +1,5 @@
 //! The NatNet client: the command-port handshake, then frames received in a background
-//! thread, newest kept, stamped on arrival with [`crate::clock::monotonic_s`].
+//! thread, newest kept, stamped on arrival with [`puj_io::clock::monotonic_s`].
 //!
 //! Handshake: CONNECT → SERVERINFO (the server's NatNet version selects the decoder) →
 //! REQUEST_MODELDEF → MODELDEF (body names). Data: multicast (the data socket is bound to the
@@ -16,8 +16,8 @@ use std::time::Duration;
 use super::decode::{DecodeError, decode, decode_frame_into, message_id};
 use super::encode::encode;
 use super::message::*;
-use crate::clock::monotonic_s;
-use crate::error::{Error, Result};
+use puj_io::clock::monotonic_s;
+use puj_io::error::{Error, Result};
 
 /// Where and how to connect.
 #[derive(Debug, Clone, PartialEq)]

@@ -2,7 +2,6 @@
 //!
 //! * [`modbus`] (feature `modbus`): a Modbus TCP valve terminal, one FC16 write per tick,
 //!   optional FC4 read-back (`[valves.modbus]`, register maps in `configs/valves/`);
-//! * [`modbus_server`] (feature `modbus`): a Modbus TCP server on loopback for the emulated arm;
 //! * [`serial`] and [`frame`] (feature `serial`): puj's serial frame to a microcontroller
 //!   (`docs/serial-protocol.md`).
 //!
@@ -15,16 +14,14 @@
 pub mod frame;
 #[cfg(feature = "modbus")]
 pub mod modbus;
-#[cfg(feature = "modbus")]
-pub mod modbus_server;
 #[cfg(feature = "serial")]
 pub mod serial;
 
 use puj_core::Config;
 use puj_core::config::valves::{ValveBackend, ValveScaling};
 
-use crate::device::{NullSink, Sink};
-use crate::error::{Error, Result};
+use puj_io::device::{NullSink, Sink};
+use puj_io::error::{Error, Result};
 
 /// Chamber → device channel and Pa → device units, from `[valves]`.
 #[derive(Debug, Clone, PartialEq)]

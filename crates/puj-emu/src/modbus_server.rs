@@ -15,7 +15,7 @@ use tokio_modbus::server::Service;
 use tokio_modbus::server::tcp::{Server, accept_tcp_connection};
 use tokio_modbus::{ExceptionCode, Request, Response};
 
-use crate::error::{Error, Result};
+use puj_io::error::{Error, Result};
 
 #[derive(Debug, Default)]
 struct Banks {
@@ -212,9 +212,9 @@ impl Drop for ModbusServer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::device::Sink;
-    use crate::valves::modbus::ModbusSink;
     use puj_core::Config;
+    use puj_drivers::valves::modbus::ModbusSink;
+    use puj_io::device::Sink;
 
     fn config(port: u16, extra: &str) -> Config {
         Config::paper_arm()

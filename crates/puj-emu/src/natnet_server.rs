@@ -1,4 +1,4 @@
-//! A NatNet server made of the library's encoder: the peer of [`super::NatNetClient`] in the
+//! A NatNet server made of the library's encoder: the peer of [`puj_drivers::natnet::NatNetClient`] in the
 //! tests and the motion capture of the emulated arm (`crate::emulate`).
 //!
 //! Command port (a background thread): CONNECT → SERVERINFO at the chosen NatNet version,
@@ -18,11 +18,11 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use super::decode::decode;
-use super::encode::{encode, encode_frame_into};
-use super::message::*;
-use crate::clock::monotonic_s;
-use crate::error::{Error, Result};
+use puj_drivers::natnet::decode::decode;
+use puj_drivers::natnet::encode::{encode, encode_frame_into};
+use puj_drivers::natnet::message::*;
+use puj_io::clock::monotonic_s;
+use puj_io::error::{Error, Result};
 
 /// How a [`NatNetServer`] listens and what it says about itself.
 #[derive(Debug, Clone, PartialEq)]
@@ -59,7 +59,7 @@ impl Default for NatNetServerOptions {
             command_port: 0,
             data_port: 0,
             multicast: false,
-            multicast_group: Ipv4Addr::from(super::MULTICAST_GROUP),
+            multicast_group: Ipv4Addr::from(puj_drivers::natnet::MULTICAST_GROUP),
             clock_frequency_hz: 10_000_000,
             subscriber_timeout_s: 5.0,
         }
@@ -341,7 +341,7 @@ fn serve(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::natnet::decode::message_id;
+    use puj_drivers::natnet::decode::message_id;
 
     fn defs() -> ModelDefs {
         ModelDefs {

@@ -12,8 +12,8 @@ use serialport::{ClearBuffer, SerialPort};
 
 use super::ChannelMap;
 use super::frame::{self, Ack, Frame, status};
-use crate::device::Sink;
-use crate::error::{Error, Result};
+use puj_io::device::Sink;
+use puj_io::error::{Error, Result};
 
 /// The board behind a serial port.
 pub struct SerialSink {

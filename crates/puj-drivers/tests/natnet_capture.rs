@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use puj_io::natnet::{self, DataDescription, FrameOfData, Message, Version, decode, encode};
+use puj_drivers::natnet::{self, DataDescription, FrameOfData, Message, Version, decode, encode};
 
 fn data_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/natnet-3.0")

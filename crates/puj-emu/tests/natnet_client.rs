@@ -1,7 +1,6 @@
 //! The NatNet client and source over real sockets on 127.0.0.1, against the library's server
 //! ([`NatNetServer`], made of our encoder; unicast, and multicast on `lo`), and the source's
 //! frame mapping against a feed double. Every server here stops within a few seconds.
-#![cfg(feature = "natnet")]
 
 use std::net::{Ipv4Addr, UdpSocket};
 use std::sync::Arc;
@@ -12,8 +11,9 @@ use std::time::{Duration, Instant};
 use nalgebra::{Rotation3, Translation3, Vector3};
 use puj_core::Pose;
 use puj_core::config::mocap::{BodyRef, MocapBackend, MocapConfig, TransformConfig};
-use puj_io::natnet::source::FrameFeed;
-use puj_io::natnet::*;
+use puj_drivers::natnet::source::FrameFeed;
+use puj_drivers::natnet::*;
+use puj_emu::natnet_server::{NatNetServer, NatNetServerOptions};
 use puj_io::{Error, Measurement, Source};
 
 const GROUP: Ipv4Addr = Ipv4Addr::new(239, 255, 42, 199);
