@@ -11,6 +11,7 @@ __all__ = [
     "Arm",
     "Config",
     "ConvergenceError",
+    "DeviceError",
     "Emulator",
     "Measurement",
     "ModbusServer",
@@ -44,6 +45,9 @@ _Parametrization = Literal["paper", "torsion_free"]
 
 class ConvergenceError(RuntimeError):
     """An iterative solver stopped before meeting its tolerance."""
+
+class DeviceError(OSError):
+    """A device (motion capture, valves) failed; the message names it."""
 
 @final
 class Config:

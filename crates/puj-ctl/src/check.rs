@@ -96,7 +96,7 @@ fn check_mocap(config: &Config) -> Result<String> {
             Ok("none configured ([mocap] backend = \"none\"): only `run --sim` can run".into())
         }
         MocapBackend::Natnet => check_natnet(config),
-        MocapBackend::Motioncapture => Err(Error::Config(puj_io::Error::Input {
+        MocapBackend::Motioncapture => Err(Error::from(puj_io::Error::Input {
             argument: "mocap.backend".into(),
             message: "\"motioncapture\" is read by the Python package only (puj run); puj-ctl reads backend = \"natnet\"".into(),
         })),
@@ -111,16 +111,14 @@ fn check_valves(config: &Config) -> Result<String> {
             Ok("none configured ([valves] backend = \"none\"): commands go nowhere".into())
         }
         ValveBackend::ModbusTcp => {
-            let sink =
-                puj_drivers::valves::modbus::ModbusSink::open(config).map_err(Error::from)?;
+            let sink = puj_drivers::valves::modbus::ModbusSink::open(config)?;
             Ok(format!(
                 "{}: connected; {n} segments on {channels} channels",
                 sink.device()
             ))
         }
         ValveBackend::Serial => {
-            let sink =
-                puj_drivers::valves::serial::SerialSink::open(config).map_err(Error::from)?;
+            let sink = puj_drivers::valves::serial::SerialSink::open(config)?;
             Ok(format!(
                 "{}: opened; {n} segments on {channels} channels",
                 sink.device()

@@ -2,6 +2,8 @@
 
 use std::process::ExitCode;
 
+use puj_io::ErrorKind;
+
 /// Result alias of the crate.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
@@ -34,18 +36,12 @@ impl Exit {
     }
 }
 
-/// What can go wrong in `puj-ctl`, by cause; each cause has its exit code ([`Error::exit`]).
+/// What can go wrong in `puj-ctl`; each error has its exit code ([`Error::exit`]).
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    /// The configuration (or a file that goes with it: a trajectory) is invalid.
+    /// An error of the loop, its devices or its files; its [`ErrorKind`] sets the exit code.
     #[error("{0}")]
-    Config(puj_io::Error),
-    /// A device failed to open or to answer; the inner error names it.
-    #[error("{0}")]
-    Device(puj_io::Error),
-    /// A recording could not be written or read.
-    #[error("{0}")]
-    Recording(puj_io::Error),
+    Run(puj_io::Error),
     /// A bad argument combination that the argument parser cannot express.
     #[error("{argument}: {message}")]
     Usage { argument: String, message: String },
@@ -54,37 +50,84 @@ pub enum Error {
     Check { failed: usize, checked: usize },
 }
 
+impl Exit {
+    /// The exit code of an error of `kind`: bad input, configuration and non-convergence are
+    /// [`Exit::Config`], every device failure is [`Exit::Device`], recordings
+    /// [`Exit::Recording`] (the table in `docs/architecture.md`).
+    pub fn of(kind: ErrorKind) -> Self {
+        match kind {
+            ErrorKind::Input | ErrorKind::Config | ErrorKind::Convergence => Self::Config,
+            ErrorKind::Timeout
+            | ErrorKind::Disconnected
+            | ErrorKind::Device
+            | ErrorKind::Callback => Self::Device,
+            ErrorKind::Recording => Self::Recording,
+        }
+    }
+}
+
 impl Error {
     /// The exit code of this error.
     pub fn exit(&self) -> Exit {
         match self {
-            Self::Config(_) => Exit::Config,
-            Self::Device(_) | Self::Check { .. } => Exit::Device,
-            Self::Recording(_) => Exit::Recording,
+            Self::Run(e) => Exit::of(e.kind()),
+            Self::Check { .. } => Exit::Device,
             Self::Usage { .. } => Exit::Usage,
         }
     }
 
     /// A device error with a message.
     pub fn device(device: impl Into<String>, message: impl Into<String>) -> Self {
-        Self::Device(puj_io::Error::device(device, message))
+        Self::Run(puj_io::Error::device(device, message))
     }
 }
 
 impl From<puj_io::Error> for Error {
-    /// Sorts a loop error by cause: the core's errors and bad input are configuration errors,
-    /// recordings are recording errors, the rest are device errors.
     fn from(e: puj_io::Error) -> Self {
-        match e {
-            puj_io::Error::Core(_) | puj_io::Error::Input { .. } => Self::Config(e),
-            puj_io::Error::Recording { .. } => Self::Recording(e),
-            _ => Self::Device(e),
-        }
+        Self::Run(e)
     }
 }
 
 impl From<puj_core::Error> for Error {
     fn from(e: puj_core::Error) -> Self {
-        Self::Config(e.into())
+        Self::Run(e.into())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exit_codes_follow_the_kinds() {
+        let code = |e: puj_io::Error| Error::from(e).exit() as u8;
+        assert_eq!(
+            code(puj_core::Error::Config("arm.segments".into()).into()),
+            3
+        );
+        let input = puj_io::Error::Input {
+            argument: "trajectory".into(),
+            message: "x".into(),
+        };
+        assert_eq!(code(input), 3);
+        let d = || "modbus 127.0.0.1:502".to_string();
+        assert_eq!(
+            code(puj_io::Error::Timeout {
+                device: d(),
+                timeout_s: 0.1
+            }),
+            4
+        );
+        let lost = puj_io::Error::Disconnected {
+            device: d(),
+            message: "reset".into(),
+        };
+        assert_eq!(code(lost), 4);
+        assert_eq!(code(puj_io::Error::device(d(), "exception")), 4);
+        let rec = puj_io::Error::Recording {
+            path: "a.mcap".into(),
+            message: "x".into(),
+        };
+        assert_eq!(code(rec), 6);
     }
 }

@@ -8,7 +8,6 @@
 //! * [`session`]: one run — devices, recorder, `--realtime`, the loop ([`session::execute`]);
 //! * [`live`]: run-time targets over local UDP or stdin, as a [`puj_io::Reference`];
 //! * [`check`]: `puj-ctl check`, each configured device once;
-//! * [`replay`]: `puj-ctl replay`, the bit-exact re-run of a recording;
 //! * [`realtime`]: memory lock, `SCHED_FIFO`, CPU affinity;
 //! * [`summary`]: the deadline statistics printed and recorded on exit;
 //! * [`error`]: the error type and the exit codes.
@@ -19,7 +18,6 @@ pub mod check;
 pub mod error;
 pub mod live;
 pub mod realtime;
-pub mod replay;
 pub mod session;
 pub mod summary;
 

@@ -17,12 +17,13 @@
 
 use std::io::BufRead;
 use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 
 use nalgebra::{Quaternion, Translation3, UnitQuaternion, Vector3, Vector6};
 use puj_core::Pose;
 use puj_core::control::Target;
 use puj_io::Reference;
+use puj_io::thread::lock;
 
 use crate::error::{Error, Result};
 
@@ -173,10 +174,6 @@ impl Inbox {
             }
         }
     }
-}
-
-fn lock(m: &Mutex<Inbox>) -> MutexGuard<'_, Inbox> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// The reference of a `puj-ctl` run: the starting reference until the first good run-time

@@ -168,7 +168,7 @@ fn run(args: RunArgs) -> Result<Exit, Error> {
             (Some(p), _) => (Box::new(Target::Position(*p)), None),
             (None, Some(path)) => {
                 let bad = |e: &dyn std::fmt::Display| {
-                    Error::Config(puj_io::Error::Input {
+                    Error::from(puj_io::Error::Input {
                         argument: "--trajectory".into(),
                         message: format!("{}: {e}", path.display()),
                     })
@@ -272,7 +272,7 @@ fn run(args: RunArgs) -> Result<Exit, Error> {
     if let Some(path) = &args.summary_json {
         let text = puj_ctl::summary::json(&outcome).to_string();
         std::fs::write(path, text + "\n").map_err(|e| {
-            Error::Recording(puj_io::Error::Recording {
+            Error::from(puj_io::Error::Recording {
                 path: path.display().to_string(),
                 message: e.to_string(),
             })
@@ -323,7 +323,7 @@ fn check(args: CheckArgs) -> Result<Exit, Error> {
 }
 
 fn replay(args: ReplayArgs) -> Result<Exit, Error> {
-    let r = puj_ctl::replay::replay(&args.recording)?;
+    let r = puj_io::session::replay_file(&args.recording)?;
     let c = &r.check;
     let cut = if r.complete {
         String::new()

@@ -4,48 +4,29 @@
 //! everything it runs is here, so tests (and benchmarks) call the same code with devices of
 //! their own.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 
 use puj_core::Config;
 use puj_core::config::mocap::MocapBackend;
 use puj_drivers::natnet::NatNetSource;
 use puj_io::clock::WallClock;
-use puj_io::record::{EventRecord, Recorder, RecorderOptions};
+use puj_io::record::EventRecord;
 use puj_io::runner::{Devices, Observer, RunOptions, RunReport, Runner};
 use puj_io::{Clock, Sink, Source};
-use puj_sim::{RigOptions, SimulatedRig};
 
 use crate::error::{Error, Result};
 use crate::live::{LiveTarget, TargetStats};
 use crate::realtime::{RealtimeOptions, RealtimeReport};
 
-/// The rig options of `puj run --sim` (`python/puj/runs.py`): 0.2 mm marker noise, 10 ms
-/// latency, the default 50 ms valves, seed `seed`.
-pub fn sim_rig_options(seed: u64) -> RigOptions {
-    RigOptions {
-        noise_m: 0.2e-3,
-        latency_s: 0.01,
-        seed,
-        ..RigOptions::default()
-    }
-}
-
-/// The simulated rig of `--sim` for `config`, and a runner that starts from the pressures the
-/// rig holds (as `puj.io.Runner` does for a rig).
-pub fn sim_setup(config: &Config, seed: u64) -> Result<(SimulatedRig, Runner)> {
-    let rig = SimulatedRig::new(config, sim_rig_options(seed)).map_err(puj_io::Error::from)?;
-    let mut runner = Runner::new(config)?;
-    runner.start_from(rig.commanded())?;
-    Ok((rig, runner))
-}
+pub use puj_io::session::sim_setup;
 
 /// The drivers of `config`: the `[mocap]` source (NatNet) and the `[valves]` sink, connected.
 /// The valves open first; a source that then fails drops (and vents) them.
 pub fn open_drivers(config: &Config) -> Result<(Box<dyn Source + Send>, Box<dyn Sink + Send>)> {
     let backend = config.mocap.backend;
     if backend != MocapBackend::Natnet {
-        return Err(Error::Config(puj_io::Error::Input {
+        return Err(Error::from(puj_io::Error::Input {
             argument: "mocap.backend".into(),
             message: match backend {
                 MocapBackend::None => "\"none\": a run on the arm needs backend = \"natnet\" (or use --sim for the simulated arm)".into(),
@@ -53,18 +34,14 @@ pub fn open_drivers(config: &Config) -> Result<(Box<dyn Source + Send>, Box<dyn 
             },
         }));
     }
-    let sink = puj_drivers::valves::open(config).map_err(Error::Device)?;
-    let source = open_natnet(config)?;
-    Ok((Box::new(source), sink))
+    let sink = puj_drivers::open_sink(config)?;
+    let source = puj_drivers::open_source(config)?;
+    Ok((source, sink))
 }
 
-/// The NatNet source of `config`'s `[mocap]` section, connected: an invalid section is a
-/// configuration error, anything else a device error.
+/// The NatNet source of `config`'s `[mocap]` section, connected.
 pub(crate) fn open_natnet(config: &Config) -> Result<NatNetSource> {
-    NatNetSource::from_config(&config.mocap).map_err(|e| match e {
-        puj_io::Error::Core(_) => Error::from(e),
-        e => Error::Device(e),
-    })
+    Ok(NatNetSource::from_config(&config.mocap)?)
 }
 
 /// A clock that runs no faster than wall time: `wait_until` advances the inner (simulated)
@@ -149,21 +126,6 @@ pub struct Outcome {
 /// summary as JSON, see `docs/puj-ctl.md`).
 pub const SUMMARY_EVENT: &str = "puj-ctl summary ";
 
-fn create_recorder(path: &Path, truth: bool, runner: &Runner) -> Result<Recorder> {
-    let options = RecorderOptions {
-        truth,
-        start_pressures: Some(runner.state().pressures.clone()),
-        ..RecorderOptions::default()
-    };
-    Recorder::create(
-        path,
-        runner.controller().n_segments(),
-        &runner.config().to_toml(),
-        options,
-    )
-    .map_err(Error::Recording)
-}
-
 /// Runs `runner` on `devices` towards `reference` as `puj-ctl run` does: creates the
 /// recorder, applies `--realtime`, runs the shared loop until the duration is over, a fault
 /// latches or `stop` is set (every way out vents), then records the summary as the last event
@@ -176,7 +138,7 @@ pub fn execute(
     stop: Option<&AtomicBool>,
 ) -> Result<Outcome> {
     let mut recorder = match &options.record {
-        Some(r) => Some(create_recorder(&r.path, r.truth, runner)?),
+        Some(r) => Some(puj_io::session::create_recorder(&r.path, r.truth, runner)?),
         None => None,
     };
     let realtime = options.realtime.as_ref().map(crate::realtime::apply);
@@ -218,9 +180,8 @@ pub fn execute(
             from: state,
             to: state,
             cause: format!("{SUMMARY_EVENT}{}", crate::summary::json(&outcome)),
-        })
-        .map_err(Error::Recording)?;
-        r.finish().map_err(Error::Recording)?;
+        })?;
+        r.finish()?;
     }
     outcome.targets = reference.stats();
     Ok(outcome)

@@ -24,8 +24,7 @@
 //! `segment1` … `segmentN`.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
-use std::thread::JoinHandle;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use puj_core::config::mocap::BodyRef;
@@ -42,6 +41,7 @@ use puj_drivers::natnet::{
 use puj_drivers::valves::ChannelMap;
 use puj_io::clock::monotonic_s;
 use puj_io::error::{Error, Result};
+use puj_io::thread::{StoppableThread, lock};
 
 /// Markers per simulated rigid body (the rig fits four).
 const MARKERS: f64 = 4.0;
@@ -77,11 +77,7 @@ impl Default for EmulatorOptions {
             mocap_rate_hz: 120.0,
             natnet_version: Version::V4_1,
             multicast: false,
-            rig: RigOptions {
-                noise_m: 0.2e-3,
-                latency_s: 0.01,
-                ..RigOptions::default()
-            },
+            rig: puj_io::session::sim_rig_options(0),
         }
     }
 }
@@ -158,8 +154,7 @@ pub struct Emulator {
     shared: Arc<Mutex<Shared>>,
     modbus: Arc<ModbusServer>,
     natnet: Arc<NatNetServer>,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    thread: StoppableThread,
     names: Vec<String>,
     ids: Vec<i32>,
     channels: ChannelMap,
@@ -173,10 +168,6 @@ impl std::fmt::Debug for Emulator {
             .field("bodies", &self.names)
             .finish()
     }
-}
-
-fn lock(s: &Mutex<Shared>) -> MutexGuard<'_, Shared> {
-    s.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// Body names and streaming ids from `[mocap] bodies` (module docs).
@@ -310,27 +301,24 @@ impl Emulator {
             stats: EmulatorStats::default(),
         }));
         let (natnet, modbus) = (Arc::new(natnet), Arc::new(modbus));
-        let stop = Arc::new(AtomicBool::new(false));
         let thread = {
-            let (shared, natnet, modbus, stop) = (
+            let (shared, natnet, modbus) = (
                 Arc::clone(&shared),
                 Arc::clone(&natnet),
                 Arc::clone(&modbus),
-                Arc::clone(&stop),
             );
             let period = 1.0 / opts.mocap_rate_hz;
-            std::thread::Builder::new()
-                .name("puj-emulator".into())
-                .spawn(move || run(plan, period, shared, &natnet, &modbus, &stop))
-                .map_err(|e| Error::device("emulator", format!("starting its thread: {e}")))?
+            StoppableThread::spawn("puj-emulator", move |stop| {
+                run(plan, period, shared, &natnet, &modbus, stop)
+            })
+            .map_err(|e| Error::device("emulator", format!("starting its thread: {e}")))?
         };
         Ok(Self {
             ports,
             shared,
             modbus,
             natnet,
-            stop,
-            thread: Some(thread),
+            thread,
             names,
             ids,
             channels,
@@ -406,21 +394,7 @@ impl Emulator {
 
     /// Stops the thread, then both servers (their connections close).
     pub fn stop(mut self) {
-        self.shutdown();
-    }
-
-    fn shutdown(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for Emulator {
-    /// Stops the thread; the servers end when their last handle goes.
-    fn drop(&mut self) {
-        self.shutdown();
+        self.thread.stop();
     }
 }
 

@@ -9,13 +9,13 @@
 use std::future::{Ready, ready};
 use std::net::{Ipv4Addr, SocketAddr, TcpListener};
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::thread::JoinHandle;
 
 use tokio_modbus::server::Service;
 use tokio_modbus::server::tcp::{Server, accept_tcp_connection};
 use tokio_modbus::{ExceptionCode, Request, Response};
 
 use puj_io::error::{Error, Result};
+use puj_io::thread::{StoppableThread, lock};
 
 #[derive(Debug, Default)]
 struct Banks {
@@ -29,7 +29,7 @@ struct Registers(Arc<Mutex<Banks>>);
 
 impl Registers {
     fn lock(&self) -> MutexGuard<'_, Banks> {
-        self.0.lock().unwrap_or_else(|e| e.into_inner())
+        lock(&self.0)
     }
 }
 
@@ -98,8 +98,7 @@ impl Service for Registers {
 pub struct ModbusServer {
     addr: SocketAddr,
     registers: Registers,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    thread: Option<JoinHandle<()>>,
+    thread: StoppableThread,
 }
 
 impl ModbusServer {
@@ -122,10 +121,8 @@ impl ModbusServer {
         })));
         let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
         let service = registers.clone();
-        let thread = std::thread::Builder::new()
-            .name(format!("modbus-server-{}", addr.port()))
-            .spawn(move || {
-                runtime.block_on(async move {
+        let thread = StoppableThread::spawn(format!("modbus-server-{}", addr.port()), move |_| {
+            runtime.block_on(async move {
                         let Ok(listener) = tokio::net::TcpListener::from_std(listener) else {
                             return;
                         };
@@ -141,13 +138,15 @@ impl ModbusServer {
                             })
                             .await;
                     });
-            })
-            .map_err(fail)?;
+        })
+        .map_err(fail)?
+        .on_stop(move || {
+            let _ = stop.send(());
+        });
         Ok(Self {
             addr,
             registers,
-            stop: Some(stop),
-            thread: Some(thread),
+            thread,
         })
     }
 
@@ -190,22 +189,7 @@ impl ModbusServer {
 
     /// Stops listening, closes every connection and joins the thread.
     pub fn stop(mut self) {
-        self.shutdown();
-    }
-
-    fn shutdown(&mut self) {
-        if let Some(s) = self.stop.take() {
-            let _ = s.send(());
-        }
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for ModbusServer {
-    fn drop(&mut self) {
-        self.shutdown();
+        self.thread.stop();
     }
 }
 

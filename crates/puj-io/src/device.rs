@@ -124,7 +124,7 @@ impl<T> Shared<T> {
     /// Locks the device (a poisoned lock, left by a panic elsewhere, is taken over: the devices
     /// are plain data and venting must still work).
     pub fn lock(&self) -> MutexGuard<'_, T> {
-        self.0.lock().unwrap_or_else(|e| e.into_inner())
+        crate::thread::lock(&self.0)
     }
 }
 

@@ -8,6 +8,10 @@
 //! * [`device`]: the [`Source`], [`Sink`] and [`Clock`] traits, a dummy of each, and
 //!   [`Shared`] (one device behind several roles, e.g. the simulated rig);
 //! * [`clock`]: the process-wide monotonic time base and the wall and manual clocks;
+//! * [`thread`]: [`thread::StoppableThread`] (stop flag, joined on drop) and [`thread::lock`],
+//!   the poison-ignoring lock of the devices' shared state;
+//! * [`session`]: what both front ends assemble around a run (the `--sim` rig, the recorder,
+//!   replay from a file);
 //! * [`record`]: the MCAP recording of a run ([`record::Recorder`]) and its reader
 //!   ([`record::Recording`]).
 //!
@@ -25,10 +29,12 @@ pub mod replay;
 pub mod rig;
 pub mod runner;
 pub mod safety;
+pub mod session;
+pub mod thread;
 
 pub use clock::{Clock, ManualClock, WallClock};
 pub use device::{NullSink, ScriptedSource, Shared, Sink, Source};
-pub use error::{Error, Result};
+pub use error::{Error, ErrorKind, Result};
 pub use measurement::Measurement;
 pub use record::{Recorder, Recording, TickRecord};
 pub use reference::{Reference, Trajectory};

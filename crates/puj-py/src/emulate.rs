@@ -3,6 +3,7 @@
 use std::sync::Mutex;
 
 use numpy::PyArrayDyn;
+use puj_io::thread::lock;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -13,7 +14,7 @@ use puj_emu::emulate::{Emulator, EmulatorOptions};
 use puj_sim::RigOptions;
 
 use crate::convert::{new_array, write_poses};
-use crate::natnet::source_err;
+use crate::error::io_err;
 
 /// The simulated arm in real time behind a NatNet server and a Modbus TCP server on
 /// 127.0.0.1 (see `docs/emulate.md`). Ports 0 are ephemeral; `ports` says which were bound.
@@ -40,7 +41,7 @@ fn version(v: (i64, i64)) -> PyResult<Version> {
 
 impl PyEmulator {
     fn with<R>(&self, f: impl FnOnce(&Emulator) -> PyResult<R>) -> PyResult<R> {
-        let g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        let g = lock(&self.inner);
         match g.as_ref() {
             Some(e) => f(e),
             None => Err(PyRuntimeError::new_err("the emulator was stopped")),
@@ -100,9 +101,7 @@ impl PyEmulator {
                 ..RigOptions::default()
             },
         };
-        let emu = py
-            .detach(|| Emulator::start(&c, opts))
-            .map_err(source_err)?;
+        let emu = py.detach(|| Emulator::start(&c, opts)).map_err(io_err)?;
         Ok(Self {
             inner: Mutex::new(Some(emu)),
         })
@@ -170,7 +169,7 @@ impl PyEmulator {
 
     /// Sets body `index`'s tracking-valid flag (cleared: streamed untracked, zero pose).
     fn set_tracked(&self, index: usize, tracked: bool) -> PyResult<()> {
-        self.with(|e| e.set_tracked(index, tracked).map_err(source_err))
+        self.with(|e| e.set_tracked(index, tracked).map_err(io_err))
     }
 
     /// Pauses (False) or resumes the frame stream; the arm keeps moving.
@@ -183,7 +182,7 @@ impl PyEmulator {
 
     /// Stops the emulation and both servers (idempotent).
     fn stop(&self, py: Python<'_>) {
-        let e = self.inner.lock().unwrap_or_else(|e| e.into_inner()).take();
+        let e = lock(&self.inner).take();
         if let Some(e) = e {
             py.detach(|| e.stop());
         }

@@ -10,6 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use nalgebra::{Vector3, Vector6};
 use numpy::{PyArray1, PyArrayDyn, PyUntypedArrayMethods};
+use puj_io::thread::lock;
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
@@ -18,27 +19,13 @@ use puj_core::control::Target;
 use puj_core::so3::DEFAULT_ORTHONORMALITY_TOLERANCE;
 use puj_core::{Config, Pose};
 use puj_io::clock::WallClock;
-use puj_io::record::{Recorder, RecorderOptions, Recording};
 use puj_io::reference::Trajectory;
 use puj_io::runner::{Devices, Observer, RunOptions, RunReport, Runner, STAGES, TickRecord};
 use puj_io::{Clock, Event, Measurement, Reference, Shared, Sink, Source};
 use puj_sim::{RigOptions, SimulatedRig, TipSpring};
 
-use crate::convert::{
-    IntoPy, array, err, new_array, read_pose, shape_error, with_slice, write_poses,
-};
-
-/// Converts a loop error: bad input → `ValueError`, device failures → `OSError`.
-pub fn io_err(e: puj_io::Error) -> PyErr {
-    match e {
-        puj_io::Error::Core(c) => err(c),
-        puj_io::Error::Input { .. } => PyValueError::new_err(e.to_string()),
-        puj_io::Error::Device { .. } | puj_io::Error::Timeout { .. } => {
-            PyOSError::new_err(e.to_string())
-        }
-        _ => PyRuntimeError::new_err(e.to_string()),
-    }
-}
+use crate::convert::{IntoPy, array, new_array, read_pose, shape_error, with_slice, write_poses};
+use crate::error::io_err;
 
 fn vec3(obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<Vector3<f64>> {
     let a = array(obj, argument)?;
@@ -710,24 +697,13 @@ impl PyRunner {
         let is_rig = matches!(device(self.source.bind(py)), Device::Rig(_));
         let mut recorder = match &self.record {
             Some(path) => {
-                let runner = self.runner.lock().unwrap_or_else(|e| e.into_inner());
-                let options = RecorderOptions {
-                    truth: is_rig,
-                    start_pressures: Some(runner.state().pressures.clone()),
-                    ..RecorderOptions::default()
-                };
-                let r = Recorder::create(
-                    path,
-                    runner.controller().n_segments(),
-                    &runner.config().to_toml(),
-                    options,
-                )
-                .map_err(io_err)?;
+                let runner = lock(&self.runner);
+                let r = puj_io::session::create_recorder(path, is_rig, &runner).map_err(io_err)?;
                 Some(r)
             }
             None => None,
         };
-        let mut runner = self.runner.lock().unwrap_or_else(|e| e.into_inner());
+        let mut runner = lock(&self.runner);
         let total = (duration_s * runner.controller().config().rate_hz)
             .round()
             .max(0.0) as u64;
@@ -894,19 +870,10 @@ impl PyRunReport {
 /// "mismatches", "first_mismatch", "exact", "complete"}`.
 #[pyfunction]
 pub fn replay_recording(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
-    let (check, complete) = py
-        .detach(|| -> puj_io::Result<_> {
-            let rec = Recording::open(&path)?;
-            let config = Config::from_toml(&rec.config_text)?;
-            let mut runner = Runner::new(&config)?;
-            if let Some(p) = &rec.start_pressures {
-                runner.start_from(p)?;
-            }
-            let ticks: Vec<_> = rec.ticks().collect();
-            let (check, _) = puj_io::replay::check(&mut runner, ticks)?;
-            Ok((check, rec.complete))
-        })
+    let r = py
+        .detach(|| puj_io::session::replay_file(&path))
         .map_err(io_err)?;
+    let (check, complete) = (r.check, r.complete);
     let d = PyDict::new(py);
     d.set_item("recorded", check.recorded)?;
     d.set_item("replayed", check.replayed)?;

@@ -9,6 +9,7 @@ mod config;
 mod control;
 mod convert;
 mod emulate;
+mod error;
 mod io;
 mod linalg;
 mod natnet;
@@ -24,6 +25,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         "ConvergenceError",
         m.py().get_type::<convert::ConvergenceError>(),
     )?;
+    error::register(m)?;
     m.add_class::<config::PyConfig>()?;
     m.add_class::<arm::PyArm>()?;
     m.add_class::<pcc::PyPccArm>()?;

@@ -1,7 +1,7 @@
 //! `puj.drivers.natnet.decode`: the Rust NatNet decoder from Python (messages as dicts), and
 //! `puj.io.NatNetSource`, the Rust NatNet source (a native device of the runner).
 
-use pyo3::exceptions::{PyConnectionError, PyOSError, PyTimeoutError, PyValueError};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList};
 
@@ -11,6 +11,7 @@ use puj_drivers::natnet::{
 };
 use puj_io::{Measurement, Shared, Source};
 
+use crate::error::io_err;
 use crate::io::PyMeasurement;
 
 type D<'py> = Bound<'py, PyDict>;
@@ -278,19 +279,6 @@ fn natnet_decode<'py>(
     message(py, &m)
 }
 
-/// A driver error: no answer → `TimeoutError`, lost connection → `ConnectionError`, a bad
-/// packet or argument → `ValueError`, any other device failure → `OSError`.
-pub fn source_err(e: puj_io::Error) -> PyErr {
-    let msg = e.to_string();
-    match e {
-        puj_io::Error::Core(c) => crate::convert::err(c),
-        puj_io::Error::Timeout { .. } => PyTimeoutError::new_err(msg),
-        puj_io::Error::Disconnected { .. } => PyConnectionError::new_err(msg),
-        puj_io::Error::Input { .. } => PyValueError::new_err(msg),
-        _ => PyOSError::new_err(msg),
-    }
-}
-
 /// The segment-end frames from a NatNet server (`[mocap]`, `backend = "natnet"`): connects,
 /// resolves `mocap.bodies`, then receives in a Rust thread. A native source of `Runner`: the
 /// loop reads it without Python.
@@ -310,7 +298,7 @@ impl PyNatNetSource {
         let mocap = c.mocap.clone();
         let source = py
             .detach(|| NatNetSource::from_config(&mocap))
-            .map_err(source_err)?;
+            .map_err(io_err)?;
         Ok(Self {
             frames: source.bodies().len(),
             source: Shared::new(source),
@@ -323,7 +311,7 @@ impl PyNatNetSource {
     /// Raises `TimeoutError` once no frame came for `mocap.stale_after_s`.
     fn read(&self) -> PyResult<Option<PyMeasurement>> {
         let mut m = Measurement::empty(self.frames);
-        match self.source.lock().read(&mut m).map_err(source_err)? {
+        match self.source.lock().read(&mut m).map_err(io_err)? {
             true => Ok(Some(PyMeasurement::from_inner(m))),
             false => Ok(None),
         }
@@ -340,7 +328,7 @@ impl PyNatNetSource {
         }
         let source = self.source.clone();
         py.detach(move || source.lock().wait_for_frame(timeout_s))
-            .map_err(source_err)
+            .map_err(io_err)
     }
 
     /// The server and the stream: `backend`, `device`, `server` (application name),

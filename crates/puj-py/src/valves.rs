@@ -4,7 +4,8 @@
 use std::sync::{Arc, Mutex};
 
 use numpy::{PyArrayDyn, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyConnectionError, PyRuntimeError, PyTimeoutError};
+use puj_io::thread::lock;
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 
 use puj_emu::modbus_server::ModbusServer;
@@ -12,18 +13,7 @@ use puj_io::Sink;
 
 use crate::config::PyConfig;
 use crate::convert::{array, new_array, shape_error, to_vec};
-
-/// Converts an I/O error: lost connection → `ConnectionError`, no answer → `TimeoutError`,
-/// other device failures → `RuntimeError`, bad input → the core's mapping (`ValueError`).
-pub fn io_err(e: puj_io::Error) -> PyErr {
-    let msg = e.to_string();
-    match e {
-        puj_io::Error::Core(c) => crate::convert::err(c),
-        puj_io::Error::Disconnected { .. } => PyConnectionError::new_err(msg),
-        puj_io::Error::Timeout { .. } => PyTimeoutError::new_err(msg),
-        _ => PyRuntimeError::new_err(msg),
-    }
-}
+use crate::error::io_err;
 
 struct Inner {
     sink: Box<dyn Sink + Send>,
@@ -38,7 +28,7 @@ pub struct ValveHandle(Arc<Mutex<Inner>>);
 
 impl ValveHandle {
     fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
-        self.0.lock().unwrap_or_else(|e| e.into_inner())
+        lock(&self.0)
     }
 }
 
@@ -82,9 +72,7 @@ impl PyValves {
     #[staticmethod]
     fn open(py: Python<'_>, config: &PyConfig) -> PyResult<Self> {
         let c = config.inner.clone();
-        let sink = py
-            .detach(|| puj_drivers::valves::open(&c))
-            .map_err(io_err)?;
+        let sink = py.detach(|| puj_drivers::open_sink(&c)).map_err(io_err)?;
         Ok(Self {
             inner: ValveHandle(Arc::new(Mutex::new(Inner {
                 sink,
@@ -185,7 +173,7 @@ pub struct PyModbusServer {
 
 impl PyModbusServer {
     fn with<R>(&self, f: impl FnOnce(&ModbusServer) -> PyResult<R>) -> PyResult<R> {
-        let g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        let g = lock(&self.inner);
         match g.as_ref() {
             Some(s) => f(s),
             None => Err(PyRuntimeError::new_err("the Modbus server was stopped")),
@@ -241,7 +229,7 @@ impl PyModbusServer {
 
     /// Stops the server and closes its connections (idempotent).
     fn stop(&self, py: Python<'_>) {
-        let s = self.inner.lock().unwrap_or_else(|e| e.into_inner()).take();
+        let s = lock(&self.inner).take();
         if let Some(s) = s {
             py.detach(|| s.stop());
         }
