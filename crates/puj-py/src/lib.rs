@@ -8,14 +8,18 @@ mod arm;
 mod config;
 mod control;
 mod convert;
+mod devices;
 mod emulate;
 mod error;
-mod io;
 mod linalg;
+mod measurement;
 mod natnet;
 mod pcc;
 mod record;
+mod rig;
+mod runner;
 mod sim;
+mod trajectory;
 mod valves;
 
 #[pymodule]
@@ -37,7 +41,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(linalg::pinv, m)?)?;
     m.add_function(wrap_pyfunction!(actuation::chambers_from_components, m)?)?;
     sim::register(m)?;
-    io::register(m)?;
+    runner::register(m)?;
     record::register(m)?;
     valves::register(m)?;
     natnet::register(m)?;

@@ -12,7 +12,7 @@ use puj_drivers::natnet::{
 use puj_io::{Measurement, Shared, Source};
 
 use crate::error::io_err;
-use crate::io::PyMeasurement;
+use crate::measurement::PyMeasurement;
 
 type D<'py> = Bound<'py, PyDict>;
 

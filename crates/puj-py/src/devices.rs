@@ -1,0 +1,249 @@
+//! The devices of a `Runner`: Python objects with `read()` / `write()` / `vent()` (and
+//! `now()` / `wait_until()`), called back with the GIL held only for those calls, and the native
+//! devices (the rig, `NatNetSource`, `Valves`) the loop runs without Python.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use nalgebra::{Vector3, Vector6};
+use numpy::PyUntypedArrayMethods;
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyTuple;
+
+use puj_core::control::Target;
+use puj_core::so3::DEFAULT_ORTHONORMALITY_TOLERANCE;
+use puj_io::runner::{Observer, TickRecord};
+use puj_io::{Clock, Event, Measurement, Reference, Shared, Sink, Source};
+use puj_sim::SimulatedRig;
+
+use crate::convert::{IntoPy, array, read_pose, shape_error, with_slice};
+
+use crate::measurement::{PyMeasurement, pressures_array};
+use crate::rig::PySimulatedRig;
+
+// ---- Python objects as devices ------------------------------------------------------------
+
+pub(crate) fn callback_error(role: &'static str, e: PyErr) -> puj_io::Error {
+    puj_io::Error::Callback {
+        role,
+        // `PyErr`'s text starts with the exception's type: "ConnectionError: …".
+        message: e.to_string(),
+    }
+}
+
+pub(crate) struct PySource(pub(crate) Py<PyAny>);
+
+impl Source for PySource {
+    fn read(&mut self, out: &mut Measurement) -> puj_io::Result<bool> {
+        Python::attach(|py| {
+            let r = self.0.bind(py).call_method0("read")?;
+            if r.is_none() {
+                return Ok(false);
+            }
+            let m = r.cast::<PyMeasurement>().map_err(|_| {
+                PyTypeError::new_err(format!(
+                    "read() must return a puj.io.Measurement or None, got {}",
+                    r.get_type()
+                        .name()
+                        .map(|n| n.to_string())
+                        .unwrap_or_default()
+                ))
+            })?;
+            let m = &m.get().inner;
+            if m.frames.len() != out.frames.len() {
+                return Err(PyValueError::new_err(format!(
+                    "read() gave {} frames; the arm has {}",
+                    m.frames.len(),
+                    out.frames.len()
+                )));
+            }
+            out.copy_from(m);
+            Ok(true)
+        })
+        .map_err(|e| callback_error("source.read()", e))
+    }
+}
+
+pub(crate) struct PySink(pub(crate) Py<PyAny>);
+
+impl Sink for PySink {
+    fn write(&mut self, pressures: &[[f64; 4]]) -> puj_io::Result<()> {
+        Python::attach(|py| {
+            let a = pressures_array(py, pressures)?;
+            self.0.bind(py).call_method1("write", (a,))?;
+            Ok(())
+        })
+        .map_err(|e| callback_error("sink.write()", e))
+    }
+
+    fn vent(&mut self) -> puj_io::Result<()> {
+        Python::attach(|py| {
+            self.0.bind(py).call_method0("vent")?;
+            Ok(())
+        })
+        .map_err(|e| callback_error("sink.vent()", e))
+    }
+}
+
+pub(crate) struct PyClock(pub(crate) Py<PyAny>);
+
+impl Clock for PyClock {
+    fn now(&mut self) -> f64 {
+        Python::attach(|py| {
+            self.0
+                .bind(py)
+                .call_method0("now")
+                .and_then(|t| t.extract::<f64>())
+                .unwrap_or(f64::NAN)
+        })
+    }
+
+    fn wait_until(&mut self, deadline_s: f64) {
+        Python::attach(|py| {
+            let _ = self.0.bind(py).call_method1("wait_until", (deadline_s,));
+        });
+    }
+}
+
+/// Wraps the run's clock: after every wait, lets Python run its signal handlers; a
+/// `KeyboardInterrupt` (Ctrl-C, or SIGTERM turned into one by the CLI) requests a stop, and the
+/// runner vents. A second Ctrl-C cannot skip the vent: it happens in Rust.
+pub(crate) struct SignalClock<'a> {
+    pub(crate) inner: &'a mut dyn Clock,
+    pub(crate) stop: &'a AtomicBool,
+    pub(crate) interrupt: Option<PyErr>,
+}
+
+impl Clock for SignalClock<'_> {
+    fn now(&mut self) -> f64 {
+        self.inner.now()
+    }
+
+    fn wait_until(&mut self, deadline_s: f64) {
+        self.inner.wait_until(deadline_s);
+        if self.interrupt.is_none()
+            && let Err(e) = Python::attach(|py| py.check_signals())
+        {
+            self.interrupt = Some(e);
+            self.stop.store(true, Ordering::Relaxed);
+        }
+    }
+}
+
+pub(crate) struct PyReference(pub(crate) Py<PyAny>);
+
+pub(crate) fn read_target(obj: &Bound<'_, PyAny>) -> PyResult<Target> {
+    let a = array(obj, "target")?;
+    match a.shape() {
+        [3] => with_slice(&a, |s| Target::Position(Vector3::new(s[0], s[1], s[2]))),
+        [4, 4] => Ok(Target::Pose(
+            with_slice(&a, |s| {
+                read_pose(s, DEFAULT_ORTHONORMALITY_TOLERANCE, "target", 0)
+            })?
+            .py()?,
+        )),
+        other => Err(shape_error("target", "(3,) or (4, 4)", other)),
+    }
+}
+
+impl Reference for PyReference {
+    fn at(&mut self, t_s: f64) -> puj_io::Result<(Target, Option<Vector6<f64>>)> {
+        Python::attach(|py| {
+            let r = self.0.bind(py).call1((t_s,))?;
+            let (t, v) = match r.cast::<PyTuple>() {
+                Ok(tup) if tup.len() == 2 => (tup.get_item(0)?, Some(tup.get_item(1)?)),
+                _ => (r, None),
+            };
+            let target = read_target(&t)?;
+            let velocity = match v {
+                Some(v) if !v.is_none() => {
+                    let a = array(&v, "target_velocity")?;
+                    Some(match a.shape() {
+                        [3] => with_slice(&a, |s| Vector6::new(s[0], s[1], s[2], 0.0, 0.0, 0.0))?,
+                        [6] => with_slice(&a, Vector6::from_column_slice)?,
+                        other => return Err(shape_error("target_velocity", "(3,) or (6,)", other)),
+                    })
+                }
+                _ => None,
+            };
+            Ok((target, velocity))
+        })
+        .map_err(|e| callback_error("reference(t)", e))
+    }
+}
+
+/// Calls a Python `progress(tick, total)` every `every` ticks.
+pub(crate) struct Progress {
+    pub(crate) callback: Py<PyAny>,
+    pub(crate) total: u64,
+    pub(crate) every: u64,
+}
+
+impl Observer for Progress {
+    fn tick(&mut self, record: &TickRecord) -> puj_io::Result<()> {
+        if record.tick % self.every == 0 {
+            Python::attach(|py| {
+                self.callback
+                    .bind(py)
+                    .call1((record.tick, self.total))
+                    .map(|_| ())
+            })
+            .map_err(|e| callback_error("progress", e))?;
+        }
+        Ok(())
+    }
+
+    fn event(&mut self, _event: &Event) -> puj_io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Several observers as one.
+pub(crate) struct Observers<'a>(pub(crate) Vec<&'a mut dyn Observer>);
+
+impl Observer for Observers<'_> {
+    fn tick(&mut self, record: &TickRecord) -> puj_io::Result<()> {
+        self.0.iter_mut().try_for_each(|o| o.tick(record))
+    }
+
+    fn event(&mut self, event: &Event) -> puj_io::Result<()> {
+        self.0.iter_mut().try_for_each(|o| o.event(event))
+    }
+}
+
+pub(crate) enum Device {
+    Rig(Shared<SimulatedRig>),
+    Py(Py<PyAny>),
+}
+
+pub(crate) fn device(obj: &Bound<'_, PyAny>) -> Device {
+    match obj.cast::<PySimulatedRig>() {
+        Ok(r) => Device::Rig(r.get().rig.clone()),
+        Err(_) => Device::Py(obj.clone().unbind()),
+    }
+}
+
+/// A source the loop reads without Python: the rig, or the NatNet source.
+pub(crate) fn native_source(obj: &Bound<'_, PyAny>) -> Option<Box<dyn Source + Send>> {
+    if let Ok(r) = obj.cast::<PySimulatedRig>() {
+        return Some(Box::new(r.get().rig.clone()));
+    }
+    if let Ok(s) = obj.cast::<crate::natnet::PyNatNetSource>() {
+        return Some(Box::new(s.get().source.clone()));
+    }
+    None
+}
+
+/// A sink the loop writes without Python: the rig, or valves opened from `[valves]` (also
+/// behind the `puj.drivers.valves.Valves` facade, whose `_inner` they are).
+pub(crate) fn native_sink(obj: &Bound<'_, PyAny>) -> Option<Box<dyn Sink + Send>> {
+    if let Ok(r) = obj.cast::<PySimulatedRig>() {
+        return Some(Box::new(r.get().rig.clone()));
+    }
+    let valves = |o: &Bound<'_, PyAny>| {
+        o.cast::<crate::valves::PyValves>()
+            .ok()
+            .map(|v| Box::new(v.get().handle()) as Box<dyn Sink + Send>)
+    };
+    valves(obj).or_else(|| obj.getattr("_inner").ok().and_then(|i| valves(&i)))
+}

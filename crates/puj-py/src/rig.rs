@@ -1,0 +1,150 @@
+//! `puj.io.SimulatedRig`: the simulated arm as source, sink and clock of a `Runner`.
+
+use numpy::PyArrayDyn;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+use puj_core::Config;
+use puj_io::{Measurement, Shared, Source};
+use puj_sim::{RigOptions, SimulatedRig, TipSpring};
+
+use crate::convert::IntoPy;
+use crate::error::io_err;
+
+use crate::measurement::{PyMeasurement, frames_array, pressures_array, read_pressures, vec3};
+
+/// The simulated arm behind simulated motion capture and valves, on simulated time: source,
+/// sink and clock of a `Runner` at once. Loads are unknown to the controller.
+#[pyclass(name = "SimulatedRig", module = "puj._core", frozen)]
+pub struct PySimulatedRig {
+    pub(crate) rig: Shared<SimulatedRig>,
+}
+
+fn tip_spring(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<TipSpring>> {
+    let Some(s) = obj else { return Ok(None) };
+    if s.is_none() {
+        return Ok(None);
+    }
+    let (anchor, k): (Bound<'_, PyAny>, f64) = s.extract().map_err(|_| {
+        PyValueError::new_err("tip_spring: expected (anchor (3,) in m, stiffness in N/m) or None")
+    })?;
+    Ok(Some(TipSpring {
+        anchor_m: vec3(&anchor, "tip_spring.anchor")?,
+        stiffness_n_m: k,
+    }))
+}
+
+#[pymethods]
+impl PySimulatedRig {
+    #[new]
+    #[pyo3(signature = (config=None, *, tip_mass_kg=0.0, tip_spring=None, pivot_offset_m=0.0,
+        marker_radius_m=0.05, noise_m=0.0, latency_s=0.0, valve_time_constant_s=0.05,
+        start_pressures=None, seed=0))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        config: Option<&Bound<'_, PyAny>>,
+        tip_mass_kg: f64,
+        tip_spring: Option<&Bound<'_, PyAny>>,
+        pivot_offset_m: f64,
+        marker_radius_m: f64,
+        noise_m: f64,
+        latency_s: f64,
+        valve_time_constant_s: f64,
+        start_pressures: Option<&Bound<'_, PyAny>>,
+        seed: u64,
+    ) -> PyResult<Self> {
+        let c = match config {
+            None => Config::paper_arm(),
+            Some(_) => crate::config::resolve(config, None, None)?,
+        };
+        let options = RigOptions {
+            tip_mass_kg,
+            tip_spring: self::tip_spring(tip_spring)?,
+            pivot_offset_m,
+            marker_radius_m,
+            noise_m,
+            latency_s,
+            valve_time_constant_s,
+            start_pressures: start_pressures
+                .map(|p| read_pressures(p, Some(c.arm.segments)))
+                .transpose()?,
+            seed,
+        };
+        let rig = py.detach(|| SimulatedRig::new(&c, options)).py()?;
+        Ok(Self {
+            rig: Shared::new(rig),
+        })
+    }
+
+    /// Number of segments n.
+    #[getter]
+    fn n_segments(&self) -> usize {
+        self.rig.lock().n_segments()
+    }
+
+    /// Simulated time (s).
+    fn now(&self) -> f64 {
+        self.rig.lock().time()
+    }
+
+    /// Advances the simulation to `deadline_s` (s).
+    fn wait_until(&self, py: Python<'_>, deadline_s: f64) -> PyResult<()> {
+        let rig = self.rig.clone();
+        py.detach(|| rig.lock().advance_to(deadline_s)).py()
+    }
+
+    /// The newest measurement at least `latency_s` old, or None if it was read already.
+    fn read(&self) -> PyResult<Option<PyMeasurement>> {
+        let mut rig = self.rig.lock();
+        let mut m = Measurement::empty(rig.n_segments() + 1);
+        m.seq = u64::MAX;
+        match rig.read(&mut m).map_err(io_err)? {
+            true => Ok(Some(PyMeasurement { inner: m })),
+            false => Ok(None),
+        }
+    }
+
+    /// Commands pressures (n, 4) Pa; non-finite or out-of-range values raise `ValueError`.
+    fn write(&self, pressures: &Bound<'_, PyAny>) -> PyResult<()> {
+        let mut rig = self.rig.lock();
+        let p = read_pressures(pressures, Some(rig.n_segments()))?;
+        rig.command(&p).py()
+    }
+
+    /// Commands zero gauge pressure on every chamber.
+    fn vent(&self) {
+        self.rig.lock().vent();
+    }
+
+    /// True segment-end frames now (n+1, 4, 4).
+    fn true_frames<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        frames_array(py, self.rig.lock().true_frames())
+    }
+
+    /// The commanded pressures (n, 4) Pa.
+    #[getter]
+    fn commanded<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        pressures_array(py, self.rig.lock().commanded())
+    }
+
+    /// The valves' actual pressures (n, 4) Pa.
+    #[getter]
+    fn actual<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        pressures_array(py, self.rig.lock().actual())
+    }
+
+    /// Changes the loads mid-run: a tip mass (kg; None keeps it) and a tip spring
+    /// `(anchor (3,) m, stiffness N/m)` or None.
+    #[pyo3(signature = (tip_mass_kg=None, tip_spring=None))]
+    fn set_loads(
+        &self,
+        tip_mass_kg: Option<f64>,
+        tip_spring: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
+        let spring = self::tip_spring(tip_spring)?;
+        let mut rig = self.rig.lock();
+        let m = tip_mass_kg.unwrap_or(rig.options().tip_mass_kg);
+        rig.set_loads(m, spring).py()
+    }
+}

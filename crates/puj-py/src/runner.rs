@@ -1,0 +1,340 @@
+//! `puj.io.Runner` and its `RunReport`: the shared Rust loop from Python, and the replay of a
+//! recording.
+
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::sync::atomic::AtomicBool;
+
+use numpy::PyArray1;
+use puj_io::thread::lock;
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+use puj_io::clock::WallClock;
+use puj_io::runner::{Devices, Observer, RunOptions, RunReport, Runner, STAGES};
+use puj_io::{Clock, Reference, Sink, Source};
+
+use crate::convert::new_array;
+use crate::error::io_err;
+
+use crate::devices::*;
+use crate::measurement::PyMeasurement;
+use crate::rig::PySimulatedRig;
+use crate::trajectory::PyTrajectory;
+
+/// The loop: read → check → update → limit → write → record at the controller's rate, with the
+/// safety supervisor between the controller and the sink (see `docs/architecture.md`).
+#[pyclass(name = "Runner", module = "puj._core")]
+pub struct PyRunner {
+    runner: Mutex<Runner>,
+    source: Py<PyAny>,
+    sink: Py<PyAny>,
+    clock: Option<Py<PyAny>>,
+    record: Option<PathBuf>,
+}
+
+#[pymethods]
+impl PyRunner {
+    /// `config`: a `Config` or TOML path; `source`: an object with `read() -> Measurement |
+    /// None`; `sink`: with `write(pressures (n, 4) Pa)` and `vent()`; `clock`: with `now()` and
+    /// `wait_until(t)` (default: the source when it is a `SimulatedRig`, else the monotonic
+    /// wall clock); `controller`: a `TaskSpaceController` (for the same arm) whose config and
+    /// state the run uses (default: a new one from `config`, starting from the pressures the
+    /// rig holds); `record`: an MCAP path.
+    #[new]
+    #[pyo3(signature = (config, source, sink, *, clock=None, controller=None, record=None))]
+    fn new(
+        config: &Bound<'_, PyAny>,
+        source: &Bound<'_, PyAny>,
+        sink: &Bound<'_, PyAny>,
+        clock: Option<&Bound<'_, PyAny>>,
+        controller: Option<&Bound<'_, crate::control::PyTaskSpaceController>>,
+        record: Option<PathBuf>,
+    ) -> PyResult<Self> {
+        let c = crate::config::resolve(Some(config), None, None)?;
+        let runner = match controller {
+            Some(ctl) => {
+                let (ctl_config, state) = ctl.get().snapshot();
+                if ctl_config.arm != c.arm {
+                    return Err(PyValueError::new_err(
+                        "controller: built for another arm ([arm] differs from config's)",
+                    ));
+                }
+                // The controller's own config is the run's (and the recording's).
+                let mut r = Runner::new(&ctl_config).map_err(io_err)?;
+                r.set_state(state).map_err(io_err)?;
+                r
+            }
+            None => {
+                let mut r = Runner::new(&c).map_err(io_err)?;
+                if let Ok(rig) = sink.cast::<PySimulatedRig>() {
+                    let p = rig.get().rig.lock().commanded().to_vec();
+                    r.start_from(&p).map_err(io_err)?;
+                }
+                r
+            }
+        };
+        for (role, obj, methods) in [
+            ("source", source, &["read"][..]),
+            ("sink", sink, &["write", "vent"][..]),
+        ] {
+            for m in methods {
+                if !obj.hasattr(*m)? {
+                    return Err(PyTypeError::new_err(format!(
+                        "{role}: {} has no {m}() method",
+                        obj.get_type().name()?
+                    )));
+                }
+            }
+        }
+        Ok(Self {
+            runner: Mutex::new(runner),
+            source: source.clone().unbind(),
+            sink: sink.clone().unbind(),
+            clock: clock.map(|c| c.clone().unbind()),
+            record,
+        })
+    }
+
+    /// Runs for `duration_s` towards `reference`: a position (3,), a pose (4, 4), a
+    /// `Trajectory`, or a callable `t -> target` or `t -> (target, velocity | None)` (t in s
+    /// since the start). `progress(tick, total)` is called every `progress_every` ticks.
+    /// Every way out vents the sink; Ctrl-C stops the run (vented) and the report says
+    /// `interrupted`.
+    #[pyo3(signature = (reference, duration_s, *, progress=None, progress_every=10))]
+    fn run(
+        &self,
+        py: Python<'_>,
+        reference: &Bound<'_, PyAny>,
+        duration_s: f64,
+        progress: Option<Py<PyAny>>,
+        progress_every: u64,
+    ) -> PyResult<PyRunReport> {
+        let mut reference: Box<dyn Reference + Send> =
+            if let Ok(t) = reference.cast::<PyTrajectory>() {
+                Box::new(t.get().inner.clone())
+            } else if reference.is_callable() {
+                Box::new(PyReference(reference.clone().unbind()))
+            } else {
+                Box::new(read_target(reference)?)
+            };
+        let mut source: Box<dyn Source + Send> = native_source(self.source.bind(py))
+            .unwrap_or_else(|| Box::new(PySource(self.source.clone_ref(py))));
+        let mut sink: Box<dyn Sink + Send> = native_sink(self.sink.bind(py))
+            .unwrap_or_else(|| Box::new(PySink(self.sink.clone_ref(py))));
+        let mut clock: Box<dyn Clock + Send> = match (&self.clock, device(self.source.bind(py))) {
+            (Some(c), _) => match device(c.bind(py)) {
+                Device::Rig(r) => Box::new(r),
+                Device::Py(o) => Box::new(PyClock(o)),
+            },
+            (None, Device::Rig(r)) => Box::new(r),
+            (None, Device::Py(_)) => Box::new(WallClock::default()),
+        };
+        let is_rig = matches!(device(self.source.bind(py)), Device::Rig(_));
+        let mut recorder = match &self.record {
+            Some(path) => {
+                let runner = lock(&self.runner);
+                let r = puj_io::session::create_recorder(path, is_rig, &runner).map_err(io_err)?;
+                Some(r)
+            }
+            None => None,
+        };
+        let mut runner = lock(&self.runner);
+        let total = (duration_s * runner.controller().config().rate_hz)
+            .round()
+            .max(0.0) as u64;
+        let mut progress = progress.map(|callback| Progress {
+            callback,
+            total,
+            every: progress_every.max(1),
+        });
+        let stop = AtomicBool::new(false);
+        let runner: &mut Runner = &mut runner;
+        let (result, interrupt) = py.detach(|| {
+            let mut clock = SignalClock {
+                inner: clock.as_mut(),
+                stop: &stop,
+                interrupt: None,
+            };
+            let mut observers = Vec::<&mut dyn Observer>::new();
+            if let Some(r) = recorder.as_mut() {
+                observers.push(r);
+            }
+            if let Some(p) = progress.as_mut() {
+                observers.push(p);
+            }
+            let mut observers = Observers(observers);
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                runner.run(
+                    Devices {
+                        source: source.as_mut(),
+                        sink: sink.as_mut(),
+                        clock: &mut clock,
+                    },
+                    reference.as_mut(),
+                    RunOptions::for_duration(duration_s),
+                    Some(&mut observers),
+                    Some(&stop),
+                )
+            }));
+            (r, clock.interrupt.take())
+        });
+        if let Some(r) = recorder.take() {
+            r.finish().map_err(io_err)?;
+        }
+        let report = match result {
+            Ok(r) => r.map_err(io_err)?,
+            Err(_) => {
+                return Err(PyRuntimeError::new_err(
+                    "internal error in the loop (a panic); the sink was vented",
+                ));
+            }
+        };
+        let _ = interrupt; // Reported as `interrupted`; the run already vented.
+        PyRunReport::from_report(py, report)
+    }
+}
+
+/// What a run did: `ticks`, `overruns`, `max_lateness_s`, `events`, `final_error_m`
+/// (measured), `final_true_error_m` (simulation), `fault`, `interrupted`, `final_state`,
+/// `stages`, `jitter` and `input_to_write` percentiles (ns), and the per-tick `trace`.
+#[pyclass(name = "RunReport", module = "puj._core", frozen, get_all)]
+pub struct PyRunReport {
+    ticks: u64,
+    overruns: u64,
+    max_lateness_s: f64,
+    final_error_m: f64,
+    final_true_error_m: Option<f64>,
+    fault: Option<String>,
+    interrupted: bool,
+    final_state: String,
+    events: Py<PyList>,
+    stages: Py<PyDict>,
+    jitter: Py<PyDict>,
+    input_to_write: Py<PyDict>,
+    trace: Py<PyDict>,
+}
+
+/// `{"p50_ns", "p99_ns", "p999_ns", "max_ns", "count"}` of a histogram.
+fn percentiles<'py>(
+    py: Python<'py>,
+    h: &puj_io::runner::Histogram<u64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (k, q) in [("p50_ns", 0.5), ("p99_ns", 0.99), ("p999_ns", 0.999)] {
+        d.set_item(k, h.value_at_quantile(q))?;
+    }
+    d.set_item("max_ns", h.max())?;
+    d.set_item("count", h.len())?;
+    Ok(d)
+}
+
+impl PyRunReport {
+    fn from_report(py: Python<'_>, r: RunReport) -> PyResult<Self> {
+        let events = PyList::empty(py);
+        for e in &r.events {
+            let d = PyDict::new(py);
+            d.set_item("tick", e.tick)?;
+            d.set_item("time_s", e.now_s)?;
+            d.set_item("from", e.from.name())?;
+            d.set_item("to", e.to.name())?;
+            d.set_item("cause", &e.cause)?;
+            events.append(d)?;
+        }
+        let stages = PyDict::new(py);
+        for (name, s) in STAGES.iter().zip(&r.stages) {
+            let d = PyDict::new(py);
+            d.set_item("p50_ns", s.p50_ns)?;
+            d.set_item("p99_ns", s.p99_ns)?;
+            d.set_item("max_ns", s.max_ns)?;
+            stages.set_item(*name, d)?;
+        }
+        let jitter = percentiles(py, &r.jitter_ns)?;
+        let input_to_write = percentiles(py, &r.input_to_write_ns)?;
+        let tr = &r.trace;
+        let t = tr.time_s.len();
+        let trace = PyDict::new(py);
+        trace.set_item("time_s", PyArray1::from_slice(py, &tr.time_s))?;
+        let xyz =
+            |v: &[[f64; 3]]| new_array(py, &[v.len(), 3], |o| o.copy_from_slice(v.as_flattened()));
+        trace.set_item("tip_m", xyz(&tr.tip_m)?)?;
+        trace.set_item("target_m", xyz(&tr.target_m)?)?;
+        if !tr.true_tip_m.is_empty() {
+            trace.set_item("true_tip_m", xyz(&tr.true_tip_m)?)?;
+        }
+        let n = tr.pressures_pa.first().map_or(0, Vec::len);
+        trace.set_item(
+            "pressures_pa",
+            new_array(py, &[t, n, 4], |o| {
+                for (k, p) in tr.pressures_pa.iter().enumerate() {
+                    o[k * 4 * n..(k + 1) * 4 * n].copy_from_slice(p.as_flattened());
+                }
+            })?,
+        )?;
+        let states: Vec<u8> = tr.state.iter().map(|s| *s as u8).collect();
+        trace.set_item("state", PyArray1::from_slice(py, &states))?;
+        Ok(Self {
+            ticks: r.ticks,
+            overruns: r.overruns,
+            max_lateness_s: r.max_lateness_s,
+            final_error_m: r.final_error_m,
+            final_true_error_m: r.final_true_error_m,
+            fault: r.fault,
+            interrupted: r.interrupted,
+            final_state: r.final_state.name().to_owned(),
+            events: events.unbind(),
+            stages: stages.unbind(),
+            jitter: jitter.unbind(),
+            input_to_write: input_to_write.unbind(),
+            trace: trace.unbind(),
+        })
+    }
+}
+
+#[pymethods]
+impl PyRunReport {
+    fn __repr__(&self) -> String {
+        format!(
+            "RunReport(ticks={}, overruns={}, final_state={:?}, final_error_m={:.3e}, fault={:?})",
+            self.ticks, self.overruns, self.final_state, self.final_error_m, self.fault
+        )
+    }
+}
+
+/// Re-runs the controller of the recording at `path` (its config, its start pressures) on its
+/// recorded ticks and compares every command bit for bit. Returns `{"recorded", "replayed",
+/// "mismatches", "first_mismatch", "exact", "complete"}`.
+#[pyfunction]
+pub fn replay_recording(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
+    let r = py
+        .detach(|| puj_io::session::replay_file(&path))
+        .map_err(io_err)?;
+    let (check, complete) = (r.check, r.complete);
+    let d = PyDict::new(py);
+    d.set_item("recorded", check.recorded)?;
+    d.set_item("replayed", check.replayed)?;
+    d.set_item("mismatches", check.mismatches)?;
+    d.set_item("first_mismatch", check.first_mismatch.clone())?;
+    d.set_item("exact", check.exact())?;
+    d.set_item("complete", complete)?;
+    Ok(d.unbind())
+}
+
+/// Seconds on the loop's monotonic time base (`puj_io::clock::monotonic_s`): what the drivers
+/// stamp received data with and the runner's wall clock reads. Python sources stamp with it.
+#[pyfunction]
+fn monotonic_s() -> f64 {
+    puj_io::clock::monotonic_s()
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(replay_recording, m)?)?;
+    m.add_function(wrap_pyfunction!(monotonic_s, m)?)?;
+    m.add_class::<PyMeasurement>()?;
+    m.add_class::<PySimulatedRig>()?;
+    m.add_class::<PyTrajectory>()?;
+    m.add_class::<PyRunner>()?;
+    m.add_class::<PyRunReport>()?;
+    Ok(())
+}
