@@ -16,6 +16,7 @@ __all__ = [
     "Measurement",
     "ModbusServer",
     "NatNetSource",
+    "NativeDevice",
     "PccArm",
     "RunReport",
     "Runner",
@@ -48,6 +49,9 @@ class ConvergenceError(RuntimeError):
 
 class DeviceError(OSError):
     """A device (motion capture, valves) failed; the message names it."""
+
+class NativeDevice:
+    """The base class of the devices the runner drives without Python."""
 
 @final
 class Config:
@@ -311,7 +315,7 @@ class Measurement:
     def valid(self) -> NDArray[np.bool_]: ...
 
 @final
-class SimulatedRig:
+class SimulatedRig(NativeDevice):
     """The simulated arm with simulated motion capture and valves: source, sink and clock."""
 
     def __new__(
@@ -430,7 +434,7 @@ def _write_test_recording(
 # ---- Valves (crates/puj-py/src/valves.rs) --------------------------------------------------------
 
 @final
-class Valves:
+class Valves(NativeDevice):
     """The valves of a configuration's ``[valves]`` section."""
 
     @staticmethod
@@ -469,7 +473,7 @@ class ModbusServer:
 def natnet_decode(packet: bytes, version: tuple[int, int] = ...) -> dict[str, Any]: ...
 
 @final
-class NatNetSource:
+class NatNetSource(NativeDevice):
     """Segment-end frames from the NatNet server of ``[mocap]`` (a native source of Runner)."""
 
     def __new__(cls, config: Config | str | os.PathLike[str]) -> NatNetSource: ...

@@ -223,27 +223,60 @@ pub(crate) fn device(obj: &Bound<'_, PyAny>) -> Device {
     }
 }
 
-/// A source the loop reads without Python: the rig, or the NatNet source.
-pub(crate) fn native_source(obj: &Bound<'_, PyAny>) -> Option<Box<dyn Source + Send>> {
-    if let Ok(r) = obj.cast::<PySimulatedRig>() {
-        return Some(Box::new(r.get().rig.clone()));
-    }
-    if let Ok(s) = obj.cast::<crate::natnet::PyNatNetSource>() {
-        return Some(Box::new(s.get().source.clone()));
-    }
-    None
+type SourceOf = Box<dyn Fn() -> Box<dyn Source + Send> + Send + Sync>;
+type SinkOf = Box<dyn Fn() -> Box<dyn Sink + Send> + Send + Sync>;
+
+/// `puj._core.NativeDevice`, the base class of the devices the loop runs without Python (the
+/// simulated rig, `NatNetSource`, `Valves`): each extends it with the Rust source and/or sink
+/// it is, and the runner finds them through it.
+#[pyclass(name = "NativeDevice", module = "puj._core", subclass, frozen)]
+pub struct PyNativeDevice {
+    source: Option<SourceOf>,
+    sink: Option<SinkOf>,
 }
 
-/// A sink the loop writes without Python: the rig, or valves opened from `[valves]` (also
-/// behind the `puj.drivers.valves.Valves` facade, whose `_inner` they are).
-pub(crate) fn native_sink(obj: &Bound<'_, PyAny>) -> Option<Box<dyn Sink + Send>> {
-    if let Ok(r) = obj.cast::<PySimulatedRig>() {
-        return Some(Box::new(r.get().rig.clone()));
+impl PyNativeDevice {
+    /// A native source.
+    pub fn source<S: Source + Clone + Send + Sync + 'static>(s: S) -> Self {
+        Self {
+            source: Some(Box::new(move || Box::new(s.clone()))),
+            sink: None,
+        }
     }
-    let valves = |o: &Bound<'_, PyAny>| {
-        o.cast::<crate::valves::PyValves>()
-            .ok()
-            .map(|v| Box::new(v.get().handle()) as Box<dyn Sink + Send>)
-    };
-    valves(obj).or_else(|| obj.getattr("_inner").ok().and_then(|i| valves(&i)))
+
+    /// A native sink.
+    pub fn sink<S: Sink + Clone + Send + Sync + 'static>(s: S) -> Self {
+        Self {
+            source: None,
+            sink: Some(Box::new(move || Box::new(s.clone()))),
+        }
+    }
+
+    /// One device in both roles (handles to it are clones).
+    pub fn both<D: Source + Sink + Clone + Send + Sync + 'static>(d: D) -> Self {
+        let e = d.clone();
+        Self {
+            source: Some(Box::new(move || Box::new(d.clone()))),
+            sink: Some(Box::new(move || Box::new(e.clone()))),
+        }
+    }
+}
+
+/// The native device `obj` is, or whose `_inner` it is (a Python facade such as
+/// `puj.drivers.valves.Valves`).
+fn native<'py>(obj: &Bound<'py, PyAny>) -> Option<Bound<'py, PyNativeDevice>> {
+    obj.cast::<PyNativeDevice>().ok().cloned().or_else(|| {
+        let inner = obj.getattr("_inner").ok()?;
+        inner.cast::<PyNativeDevice>().ok().cloned()
+    })
+}
+
+/// A source the loop reads without Python.
+pub(crate) fn native_source(obj: &Bound<'_, PyAny>) -> Option<Box<dyn Source + Send>> {
+    native(obj)?.get().source.as_ref().map(|f| f())
+}
+
+/// A sink the loop writes without Python.
+pub(crate) fn native_sink(obj: &Bound<'_, PyAny>) -> Option<Box<dyn Sink + Send>> {
+    native(obj)?.get().sink.as_ref().map(|f| f())
 }

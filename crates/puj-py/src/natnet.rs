@@ -11,6 +11,7 @@ use puj_drivers::natnet::{
 };
 use puj_io::{Measurement, Shared, Source};
 
+use crate::devices::PyNativeDevice;
 use crate::error::io_err;
 use crate::measurement::PyMeasurement;
 
@@ -282,7 +283,7 @@ fn natnet_decode<'py>(
 /// The segment-end frames from a NatNet server (`[mocap]`, `backend = "natnet"`): connects,
 /// resolves `mocap.bodies`, then receives in a Rust thread. A native source of `Runner`: the
 /// loop reads it without Python.
-#[pyclass(name = "NatNetSource", module = "puj._core", frozen)]
+#[pyclass(name = "NatNetSource", module = "puj._core", frozen, extends = PyNativeDevice)]
 pub struct PyNatNetSource {
     pub(crate) source: Shared<NatNetSource>,
     frames: usize,
@@ -293,16 +294,18 @@ impl PyNatNetSource {
     /// Connects to the server of `config` (a `Config` or a TOML path). Errors name the server
     /// (`TimeoutError` when it does not answer) or the body that it does not have.
     #[new]
-    fn new(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<Self> {
+    fn new(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<PyClassInitializer<Self>> {
         let c = crate::config::resolve(Some(config), None, None)?;
         let mocap = c.mocap.clone();
         let source = py
             .detach(|| NatNetSource::from_config(&mocap))
             .map_err(io_err)?;
-        Ok(Self {
-            frames: source.bodies().len(),
-            source: Shared::new(source),
-        })
+        let frames = source.bodies().len();
+        let source = Shared::new(source);
+        Ok(
+            PyClassInitializer::from(PyNativeDevice::source(source.clone()))
+                .add_subclass(Self { frames, source }),
+        )
     }
 
     /// The newest measurement since the previous call (frames `(n+1, 4, 4)` in the arm's base

@@ -11,11 +11,12 @@ use puj_sim::{RigOptions, SimulatedRig, TipSpring};
 use crate::convert::IntoPy;
 use crate::error::io_err;
 
+use crate::devices::PyNativeDevice;
 use crate::measurement::{PyMeasurement, frames_array, pressures_array, read_pressures, vec3};
 
 /// The simulated arm behind simulated motion capture and valves, on simulated time: source,
 /// sink and clock of a `Runner` at once. Loads are unknown to the controller.
-#[pyclass(name = "SimulatedRig", module = "puj._core", frozen)]
+#[pyclass(name = "SimulatedRig", module = "puj._core", frozen, extends = PyNativeDevice)]
 pub struct PySimulatedRig {
     pub(crate) rig: Shared<SimulatedRig>,
 }
@@ -53,7 +54,7 @@ impl PySimulatedRig {
         valve_time_constant_s: f64,
         start_pressures: Option<&Bound<'_, PyAny>>,
         seed: u64,
-    ) -> PyResult<Self> {
+    ) -> PyResult<PyClassInitializer<Self>> {
         let c = match config {
             None => Config::paper_arm(),
             Some(_) => crate::config::resolve(config, None, None)?,
@@ -71,10 +72,8 @@ impl PySimulatedRig {
                 .transpose()?,
             seed,
         };
-        let rig = py.detach(|| SimulatedRig::new(&c, options)).py()?;
-        Ok(Self {
-            rig: Shared::new(rig),
-        })
+        let rig = Shared::new(py.detach(|| SimulatedRig::new(&c, options)).py()?);
+        Ok(PyClassInitializer::from(PyNativeDevice::both(rig.clone())).add_subclass(Self { rig }))
     }
 
     /// Number of segments n.

@@ -331,6 +331,7 @@ fn monotonic_s() -> f64 {
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(replay_recording, m)?)?;
     m.add_function(wrap_pyfunction!(monotonic_s, m)?)?;
+    m.add_class::<crate::devices::PyNativeDevice>()?;
     m.add_class::<PyMeasurement>()?;
     m.add_class::<PySimulatedRig>()?;
     m.add_class::<PyTrajectory>()?;

@@ -13,6 +13,7 @@ use puj_io::Sink;
 
 use crate::config::PyConfig;
 use crate::convert::{array, new_array, shape_error, to_vec};
+use crate::devices::PyNativeDevice;
 use crate::error::io_err;
 
 struct Inner {
@@ -47,7 +48,7 @@ impl Sink for ValveHandle {
 }
 
 /// The valves of a configuration; see `puj.drivers.valves`.
-#[pyclass(name = "Valves", module = "puj._core", frozen)]
+#[pyclass(name = "Valves", module = "puj._core", frozen, extends = PyNativeDevice)]
 pub struct PyValves {
     inner: ValveHandle,
     segments: usize,
@@ -70,22 +71,27 @@ impl PyValves {
 impl PyValves {
     /// Connects to the valves `config.valves` describes (a no-op sink for backend "none").
     #[staticmethod]
-    fn open(py: Python<'_>, config: &PyConfig) -> PyResult<Self> {
+    fn open(py: Python<'_>, config: &PyConfig) -> PyResult<Py<Self>> {
         let c = config.inner.clone();
         let sink = py.detach(|| puj_drivers::open_sink(&c)).map_err(io_err)?;
-        Ok(Self {
-            inner: ValveHandle(Arc::new(Mutex::new(Inner {
-                sink,
-                vents: 0,
-                last_vent_error: None,
-            }))),
+        let inner = ValveHandle(Arc::new(Mutex::new(Inner {
+            sink,
+            vents: 0,
+            last_vent_error: None,
+        })));
+        let valves = Self {
+            inner: inner.clone(),
             segments: c.arm.segments,
             backend: c.valves.backend.name(),
             limit_pa: c
                 .valves
                 .limit_pa(c.actuation.max_pressure_pa)
                 .min(c.actuation.max_pressure_pa),
-        })
+        };
+        Py::new(
+            py,
+            PyClassInitializer::from(PyNativeDevice::sink(inner)).add_subclass(valves),
+        )
     }
 
     /// `"modbus_tcp"`, `"serial"` or `"none"`.
