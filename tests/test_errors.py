@@ -181,3 +181,12 @@ def test_crash_prone_inputs_do_not_abort_the_interpreter():
     assert r.returncode == 0, r.stderr
     assert "survived" in r.stdout
     assert "panicked" not in r.stderr
+
+
+def test_device_and_file_errors_are_os_errors_and_bad_input_value_errors():
+    # The taxonomy the CLI relies on: it catches (ValueError, OSError) at its one entry point.
+    assert issubclass(puj.DeviceError, OSError)
+    assert not issubclass(puj.DeviceError, RuntimeError)
+    assert issubclass(puj.ConvergenceError, RuntimeError)
+    for name in ("NatNetSource", "SimulatedRig", "Valves"):
+        assert issubclass(getattr(puj._core, name), puj._core.NativeDevice), name

@@ -196,7 +196,7 @@ def test_puj_modbus_server_against_pymodbus_client() -> None:
         # And puj's own sink on it: the VTEM preset's control words.
         c = modbus_config(server.port).merged('[valves.modbus]\npreset = "festo_vtem"\n')
         c = c.merged("[valves]\nchannels = [[0,1,2,3],[4,5,6,7],[8,9,10,11],[12,13,14,15]]\n")
-        with pytest.raises(RuntimeError, match="IllegalDataAddress"):
+        with pytest.raises(puj.DeviceError, match="IllegalDataAddress"):
             valves.open(c).write(np.zeros((4, 4)))  # read-back needs 24 input registers
     finally:
         server.stop()
@@ -343,11 +343,11 @@ def test_serial_frames_carry_crc_sequence_and_scaled_values(pty_pair) -> None:
             v.write(np.zeros((4, 4)))
         board.mute = False
         board.corrupt_ack = True
-        with pytest.raises(RuntimeError, match="bad CRC"):
+        with pytest.raises(puj.DeviceError, match="bad CRC"):
             v.write(np.zeros((4, 4)))
         board.corrupt_ack = False
         board.wrong_seq = True
-        with pytest.raises(RuntimeError, match=r"acknowledgement for frame \d+ while waiting"):
+        with pytest.raises(puj.DeviceError, match=r"acknowledgement for frame \d+ while waiting"):
             v.write(np.zeros((4, 4)))
         board.wrong_seq = False
         v.write(np.zeros((4, 4)))
@@ -362,7 +362,7 @@ def test_serial_board_with_other_channel_count_rejects(pty_pair) -> None:
     board = Board(fd, channels=8)
     try:
         v = valves.open(serial_config(path))
-        with pytest.raises(RuntimeError, match="did not apply frame 1.*channel count"):
+        with pytest.raises(puj.DeviceError, match="did not apply frame 1.*channel count"):
             v.write(np.zeros((4, 4)))
     finally:
         board.stop.set()

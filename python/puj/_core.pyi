@@ -6,6 +6,7 @@ from typing import Any, Literal, final, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from typing_extensions import disjoint_base
 
 __all__ = [
     "Arm",
@@ -50,6 +51,7 @@ class ConvergenceError(RuntimeError):
 class DeviceError(OSError):
     """A device (motion capture, valves) failed; the message names it."""
 
+@disjoint_base
 class NativeDevice:
     """The base class of the devices the runner drives without Python."""
 

@@ -10,7 +10,8 @@ and sent in one request. Non-finite pressures raise ``ValueError`` and never rea
 ...     v.actual()                                   # read back, where the device has it
 
 Errors: ``ConnectionError`` (connection lost), ``TimeoutError`` (no answer in
-``valves.timeout_s``), ``RuntimeError`` (the device refused), each naming the device.
+``valves.timeout_s``), ``puj.DeviceError`` (an ``OSError``: the device refused), each naming
+the device.
 """
 
 from __future__ import annotations
