@@ -6,15 +6,18 @@ from typing import Any, Literal, final, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from typing_extensions import disjoint_base
 
 __all__ = [
     "Arm",
     "Config",
     "ConvergenceError",
+    "DeviceError",
     "Emulator",
     "Measurement",
     "ModbusServer",
     "NatNetSource",
+    "NativeDevice",
     "PccArm",
     "RunReport",
     "Runner",
@@ -43,6 +46,13 @@ _Parametrization = Literal["paper", "torsion_free"]
 
 class ConvergenceError(RuntimeError):
     """An iterative solver stopped before meeting its tolerance."""
+
+class DeviceError(OSError):
+    """A device (motion capture, valves) failed; the message names it."""
+
+@disjoint_base
+class NativeDevice:
+    """The base class of the devices the runner drives without Python."""
 
 @final
 class Config:
@@ -307,7 +317,7 @@ class Measurement:
     def valid(self) -> NDArray[np.bool_]: ...
 
 @final
-class SimulatedRig:
+class SimulatedRig(NativeDevice):
     """The simulated arm with simulated motion capture and valves: source, sink and clock."""
 
     def __new__(
@@ -414,7 +424,7 @@ class Runner:
 # ---- Valves (crates/puj-py/src/valves.rs) --------------------------------------------------------
 
 @final
-class Valves:
+class Valves(NativeDevice):
     """The valves of a configuration's ``[valves]`` section."""
 
     @staticmethod
@@ -453,7 +463,7 @@ class ModbusServer:
 def natnet_decode(packet: bytes, version: tuple[int, int] = ...) -> dict[str, Any]: ...
 
 @final
-class NatNetSource:
+class NatNetSource(NativeDevice):
     """Segment-end frames from the NatNet server of ``[mocap]`` (a native source of Runner)."""
 
     def __new__(cls, config: Config | str | os.PathLike[str]) -> NatNetSource: ...

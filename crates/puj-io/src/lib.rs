@@ -8,8 +8,10 @@
 //! * [`device`]: the [`Source`], [`Sink`] and [`Clock`] traits, a dummy of each, and
 //!   [`Shared`] (one device behind several roles, e.g. the simulated rig);
 //! * [`clock`]: the process-wide monotonic time base and the wall and manual clocks;
-//! * `emulate` (features `natnet` and `modbus`): the emulated arm, a simulated rig in real time
-//!   behind a NatNet server and a Modbus TCP server;
+//! * [`thread`]: [`thread::StoppableThread`] (stop flag, joined on drop) and [`thread::lock`],
+//!   the poison-ignoring lock of the devices' shared state;
+//! * [`session`]: what both front ends assemble around a run (the `--sim` rig, the recorder,
+//!   replay from a file);
 //! * [`record`]: the MCAP recording of a run ([`record::Recorder`]) and its reader
 //!   ([`record::Recording`]).
 //!
@@ -19,23 +21,20 @@
 
 pub mod clock;
 pub mod device;
-#[cfg(all(feature = "natnet", feature = "modbus"))]
-pub mod emulate;
 pub mod error;
 pub mod measurement;
-#[cfg(feature = "natnet")]
-pub mod natnet;
 pub mod record;
 pub mod reference;
 pub mod replay;
 pub mod rig;
 pub mod runner;
 pub mod safety;
-pub mod valves;
+pub mod session;
+pub mod thread;
 
 pub use clock::{Clock, ManualClock, WallClock};
 pub use device::{NullSink, ScriptedSource, Shared, Sink, Source};
-pub use error::{Error, Result};
+pub use error::{Error, ErrorKind, Result};
 pub use measurement::Measurement;
 pub use record::{Recorder, Recording, TickRecord};
 pub use reference::{Reference, Trajectory};

@@ -8,12 +8,17 @@ mod arm;
 mod config;
 mod control;
 mod convert;
+mod devices;
 mod emulate;
-mod io;
+mod error;
 mod linalg;
+mod measurement;
 mod natnet;
 mod pcc;
+mod rig;
+mod runner;
 mod sim;
+mod trajectory;
 mod valves;
 
 #[pymodule]
@@ -23,6 +28,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         "ConvergenceError",
         m.py().get_type::<convert::ConvergenceError>(),
     )?;
+    error::register(m)?;
     m.add_class::<config::PyConfig>()?;
     m.add_class::<arm::PyArm>()?;
     m.add_class::<pcc::PyPccArm>()?;
@@ -34,7 +40,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(linalg::pinv, m)?)?;
     m.add_function(wrap_pyfunction!(actuation::chambers_from_components, m)?)?;
     sim::register(m)?;
-    io::register(m)?;
+    runner::register(m)?;
     valves::register(m)?;
     natnet::register(m)?;
     emulate::register(m)?;

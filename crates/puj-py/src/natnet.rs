@@ -1,17 +1,19 @@
 //! `puj.drivers.natnet.decode`: the Rust NatNet decoder from Python (messages as dicts), and
 //! `puj.io.NatNetSource`, the Rust NatNet source (a native device of the runner).
 
-use pyo3::exceptions::{PyConnectionError, PyOSError, PyTimeoutError, PyValueError};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList};
 
-use puj_io::natnet::{
+use puj_drivers::natnet::{
     self, Analog, DataDescription, FrameOfData, LabeledMarker, Message, NatNetSource, RigidBody,
     RigidBodyDescription, SenderInfo, Version,
 };
 use puj_io::{Measurement, Shared, Source};
 
-use crate::io::PyMeasurement;
+use crate::devices::PyNativeDevice;
+use crate::error::io_err;
+use crate::measurement::PyMeasurement;
 
 type D<'py> = Bound<'py, PyDict>;
 
@@ -278,25 +280,10 @@ fn natnet_decode<'py>(
     message(py, &m)
 }
 
-/// A driver error: no answer → `TimeoutError`, lost connection → `ConnectionError`, a bad
-/// packet or argument → `ValueError`, any other device failure → `OSError`.
-pub fn source_err(e: puj_io::Error) -> PyErr {
-    let msg = e.to_string();
-    match e {
-        puj_io::Error::Core(c) => crate::convert::err(c),
-        puj_io::Error::Timeout { .. } => PyTimeoutError::new_err(msg),
-        puj_io::Error::Disconnected { .. } => PyConnectionError::new_err(msg),
-        puj_io::Error::Input { .. }
-        | puj_io::Error::NatNetDecode(_)
-        | puj_io::Error::NatNetEncode(_) => PyValueError::new_err(msg),
-        _ => PyOSError::new_err(msg),
-    }
-}
-
 /// The segment-end frames from a NatNet server (`[mocap]`, `backend = "natnet"`): connects,
 /// resolves `mocap.bodies`, then receives in a Rust thread. A native source of `Runner`: the
 /// loop reads it without Python.
-#[pyclass(name = "NatNetSource", module = "puj._core", frozen)]
+#[pyclass(name = "NatNetSource", module = "puj._core", frozen, extends = PyNativeDevice)]
 pub struct PyNatNetSource {
     pub(crate) source: Shared<NatNetSource>,
     frames: usize,
@@ -307,16 +294,18 @@ impl PyNatNetSource {
     /// Connects to the server of `config` (a `Config` or a TOML path). Errors name the server
     /// (`TimeoutError` when it does not answer) or the body that it does not have.
     #[new]
-    fn new(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<Self> {
+    fn new(py: Python<'_>, config: &Bound<'_, PyAny>) -> PyResult<PyClassInitializer<Self>> {
         let c = crate::config::resolve(Some(config), None, None)?;
         let mocap = c.mocap.clone();
         let source = py
             .detach(|| NatNetSource::from_config(&mocap))
-            .map_err(source_err)?;
-        Ok(Self {
-            frames: source.bodies().len(),
-            source: Shared::new(source),
-        })
+            .map_err(io_err)?;
+        let frames = source.bodies().len();
+        let source = Shared::new(source);
+        Ok(
+            PyClassInitializer::from(PyNativeDevice::source(source.clone()))
+                .add_subclass(Self { frames, source }),
+        )
     }
 
     /// The newest measurement since the previous call (frames `(n+1, 4, 4)` in the arm's base
@@ -325,7 +314,7 @@ impl PyNatNetSource {
     /// Raises `TimeoutError` once no frame came for `mocap.stale_after_s`.
     fn read(&self) -> PyResult<Option<PyMeasurement>> {
         let mut m = Measurement::empty(self.frames);
-        match self.source.lock().read(&mut m).map_err(source_err)? {
+        match self.source.lock().read(&mut m).map_err(io_err)? {
             true => Ok(Some(PyMeasurement::from_inner(m))),
             false => Ok(None),
         }
@@ -342,7 +331,7 @@ impl PyNatNetSource {
         }
         let source = self.source.clone();
         py.detach(move || source.lock().wait_for_frame(timeout_s))
-            .map_err(source_err)
+            .map_err(io_err)
     }
 
     /// Releases the connection: the receiving thread stops and its socket is closed

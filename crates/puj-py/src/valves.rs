@@ -4,26 +4,17 @@
 use std::sync::{Arc, Mutex};
 
 use numpy::{PyArrayDyn, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyConnectionError, PyRuntimeError, PyTimeoutError};
+use puj_io::thread::lock;
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 
+use puj_emu::modbus_server::ModbusServer;
 use puj_io::Sink;
-use puj_io::valves::modbus_server::ModbusServer;
 
 use crate::config::PyConfig;
 use crate::convert::{array, new_array, shape_error, to_vec};
-
-/// Converts an I/O error: lost connection → `ConnectionError`, no answer → `TimeoutError`,
-/// other device failures → `RuntimeError`, bad input → the core's mapping (`ValueError`).
-pub fn io_err(e: puj_io::Error) -> PyErr {
-    let msg = e.to_string();
-    match e {
-        puj_io::Error::Core(c) => crate::convert::err(c),
-        puj_io::Error::Disconnected { .. } => PyConnectionError::new_err(msg),
-        puj_io::Error::Timeout { .. } => PyTimeoutError::new_err(msg),
-        _ => PyRuntimeError::new_err(msg),
-    }
-}
+use crate::devices::PyNativeDevice;
+use crate::error::io_err;
 
 struct Inner {
     sink: Box<dyn Sink + Send>,
@@ -38,7 +29,7 @@ pub struct ValveHandle(Arc<Mutex<Inner>>);
 
 impl ValveHandle {
     fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
-        self.0.lock().unwrap_or_else(|e| e.into_inner())
+        lock(&self.0)
     }
 }
 
@@ -57,7 +48,7 @@ impl Sink for ValveHandle {
 }
 
 /// The valves of a configuration; see `puj.drivers.valves`.
-#[pyclass(name = "Valves", module = "puj._core", frozen)]
+#[pyclass(name = "Valves", module = "puj._core", frozen, extends = PyNativeDevice)]
 pub struct PyValves {
     inner: ValveHandle,
     segments: usize,
@@ -80,22 +71,27 @@ impl PyValves {
 impl PyValves {
     /// Connects to the valves `config.valves` describes (a no-op sink for backend "none").
     #[staticmethod]
-    fn open(py: Python<'_>, config: &PyConfig) -> PyResult<Self> {
+    fn open(py: Python<'_>, config: &PyConfig) -> PyResult<Py<Self>> {
         let c = config.inner.clone();
-        let sink = py.detach(|| puj_io::valves::open(&c)).map_err(io_err)?;
-        Ok(Self {
-            inner: ValveHandle(Arc::new(Mutex::new(Inner {
-                sink,
-                vents: 0,
-                last_vent_error: None,
-            }))),
+        let sink = py.detach(|| puj_drivers::open_sink(&c)).map_err(io_err)?;
+        let inner = ValveHandle(Arc::new(Mutex::new(Inner {
+            sink,
+            vents: 0,
+            last_vent_error: None,
+        })));
+        let valves = Self {
+            inner: inner.clone(),
             segments: c.arm.segments,
             backend: c.valves.backend.name(),
             limit_pa: c
                 .valves
                 .limit_pa(c.actuation.max_pressure_pa)
                 .min(c.actuation.max_pressure_pa),
-        })
+        };
+        Py::new(
+            py,
+            PyClassInitializer::from(PyNativeDevice::sink(inner)).add_subclass(valves),
+        )
     }
 
     /// `"modbus_tcp"`, `"serial"` or `"none"`.
@@ -183,7 +179,7 @@ pub struct PyModbusServer {
 
 impl PyModbusServer {
     fn with<R>(&self, f: impl FnOnce(&ModbusServer) -> PyResult<R>) -> PyResult<R> {
-        let g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        let g = lock(&self.inner);
         match g.as_ref() {
             Some(s) => f(s),
             None => Err(PyRuntimeError::new_err("the Modbus server was stopped")),
@@ -239,7 +235,7 @@ impl PyModbusServer {
 
     /// Stops the server and closes its connections (idempotent).
     fn stop(&self, py: Python<'_>) {
-        let s = self.inner.lock().unwrap_or_else(|e| e.into_inner()).take();
+        let s = lock(&self.inner).take();
         if let Some(s) = s {
             py.detach(|| s.stop());
         }

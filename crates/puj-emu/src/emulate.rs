@@ -14,7 +14,7 @@
 //! 2. the rig is advanced to the elapsed wall time (its valves lag, its rod moves);
 //! 3. the newest capture at least `rig.latency_s` old (marker noise, Kabsch fit) becomes a
 //!    FRAMEOFDATA: body `i` is `T_w_b = registration⁻¹ · S_i · offset_i` with the `[mocap]`
-//!    registration and offsets, so that [`crate::natnet::NatNetSource`] recovers `S_i`; each
+//!    registration and offsets, so that [`puj_drivers::natnet::NatNetSource`] recovers `S_i`; each
 //!    body carries the expected marker residual as its mean error and the tracking-valid flag
 //!    (clearable per body, [`Emulator::set_tracked`]);
 //! 4. the actual (lagged) pressures go into the read-back input registers.
@@ -24,8 +24,7 @@
 //! `segment1` … `segmentN`.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
-use std::thread::JoinHandle;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use puj_core::config::mocap::BodyRef;
@@ -33,15 +32,16 @@ use puj_core::config::valves::RegisterMap;
 use puj_core::{Config, Pose};
 use puj_sim::{RigOptions, SimulatedRig};
 
-use crate::clock::monotonic_s;
-use crate::error::{Error, Result};
-use crate::natnet::source::transform_pose;
-use crate::natnet::{
-    DataDescription, FrameOfData, ModelDefs, NatNetServer, NatNetServerOptions, RigidBody,
-    RigidBodyDescription, Version,
+use crate::modbus_server::ModbusServer;
+use crate::natnet_server::{NatNetServer, NatNetServerOptions};
+use puj_drivers::natnet::source::transform_pose;
+use puj_drivers::natnet::{
+    DataDescription, FrameOfData, ModelDefs, RigidBody, RigidBodyDescription, Version,
 };
-use crate::valves::ChannelMap;
-use crate::valves::modbus_server::ModbusServer;
+use puj_drivers::valves::ChannelMap;
+use puj_io::clock::monotonic_s;
+use puj_io::error::{Error, Result};
+use puj_io::thread::{StoppableThread, lock};
 
 /// Markers per simulated rigid body (the rig fits four).
 const MARKERS: f64 = 4.0;
@@ -77,11 +77,7 @@ impl Default for EmulatorOptions {
             mocap_rate_hz: 120.0,
             natnet_version: Version::V4_1,
             multicast: false,
-            rig: RigOptions {
-                noise_m: 0.2e-3,
-                latency_s: 0.01,
-                ..RigOptions::default()
-            },
+            rig: puj_io::session::sim_rig_options(0),
         }
     }
 }
@@ -158,8 +154,7 @@ pub struct Emulator {
     shared: Arc<Mutex<Shared>>,
     modbus: Arc<ModbusServer>,
     natnet: Arc<NatNetServer>,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    thread: StoppableThread,
     names: Vec<String>,
     ids: Vec<i32>,
     channels: ChannelMap,
@@ -173,10 +168,6 @@ impl std::fmt::Debug for Emulator {
             .field("bodies", &self.names)
             .finish()
     }
-}
-
-fn lock(s: &Mutex<Shared>) -> MutexGuard<'_, Shared> {
-    s.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// Body names and streaming ids from `[mocap] bodies` (module docs).
@@ -276,7 +267,9 @@ impl Emulator {
         let group = mocap
             .multicast_group
             .parse()
-            .unwrap_or(std::net::Ipv4Addr::from(crate::natnet::MULTICAST_GROUP));
+            .unwrap_or(std::net::Ipv4Addr::from(
+                puj_drivers::natnet::MULTICAST_GROUP,
+            ));
         let natnet = NatNetServer::start(
             NatNetServerOptions {
                 version: opts.natnet_version,
@@ -308,27 +301,24 @@ impl Emulator {
             stats: EmulatorStats::default(),
         }));
         let (natnet, modbus) = (Arc::new(natnet), Arc::new(modbus));
-        let stop = Arc::new(AtomicBool::new(false));
         let thread = {
-            let (shared, natnet, modbus, stop) = (
+            let (shared, natnet, modbus) = (
                 Arc::clone(&shared),
                 Arc::clone(&natnet),
                 Arc::clone(&modbus),
-                Arc::clone(&stop),
             );
             let period = 1.0 / opts.mocap_rate_hz;
-            std::thread::Builder::new()
-                .name("puj-emulator".into())
-                .spawn(move || run(plan, period, shared, &natnet, &modbus, &stop))
-                .map_err(|e| Error::device("emulator", format!("starting its thread: {e}")))?
+            StoppableThread::spawn("puj-emulator", move |stop| {
+                run(plan, period, shared, &natnet, &modbus, stop)
+            })
+            .map_err(|e| Error::device("emulator", format!("starting its thread: {e}")))?
         };
         Ok(Self {
             ports,
             shared,
             modbus,
             natnet,
-            stop,
-            thread: Some(thread),
+            thread,
             names,
             ids,
             channels,
@@ -404,21 +394,7 @@ impl Emulator {
 
     /// Stops the thread, then both servers (their connections close).
     pub fn stop(mut self) {
-        self.shutdown();
-    }
-
-    fn shutdown(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for Emulator {
-    /// Stops the thread; the servers end when their last handle goes.
-    fn drop(&mut self) {
-        self.shutdown();
+        self.thread.stop();
     }
 }
 
