@@ -52,7 +52,7 @@ pub enum DecodeError {
         expected: &'static str,
         end: usize,
     },
-    /// The header's byte count disagrees with the packet's length.
+    /// The header declares more payload bytes than the packet has.
     #[error(
         "NatNet packet byte 2: header declares {declared} payload bytes, the packet has {actual}"
     )]
@@ -287,16 +287,19 @@ pub fn message_id(packet: &[u8]) -> Option<u16> {
     Some(u16::from_le_bytes([*packet.first()?, *packet.get(1)?]))
 }
 
-/// Checks the 4-byte header against the packet's length; returns the message id.
-fn header(packet: &[u8]) -> Result<u16> {
+/// Checks the 4-byte header against the packet's length; returns the message id and the
+/// packet cut to the declared length. A datagram longer than declared is accepted, its rest
+/// ignored, as Motive does (NaturalPoint's SDK clients send their KEEPALIVE as the header with
+/// size 0 and a NUL); one shorter than declared is an error.
+fn header(packet: &[u8]) -> Result<(u16, &[u8])> {
     let mut c = Cursor::new(packet, 0);
     let id = c.u16("message id")?;
     let declared = usize::from(c.u16("payload byte count")?);
     let actual = packet.len() - 4;
-    if declared != actual {
+    if declared > actual {
         return Err(DecodeError::Length { declared, actual });
     }
-    Ok(id)
+    Ok((id, &packet[..4 + declared]))
 }
 
 /// Decodes one packet (header included) sent by a server or client speaking `version`.
@@ -304,7 +307,7 @@ fn header(packet: &[u8]) -> Result<u16> {
 /// `version` matters for frames and model definitions only (SERVERINFO carries its own); it
 /// is the server's NatNet version from the handshake.
 pub fn decode(packet: &[u8], version: Version) -> Result<Message> {
-    let id = header(packet)?;
+    let (id, packet) = header(packet)?;
     let mut c = Cursor::new(packet, 4);
     Ok(match id {
         id::CONNECT => Message::Connect(sender_info(&mut c)?),
@@ -350,7 +353,7 @@ pub fn decode(packet: &[u8], version: Version) -> Result<Message> {
 /// allocation once they have grown to the scene's size. Other message kinds are an error
 /// naming byte 0. On error `out` holds a partial frame.
 pub fn decode_frame_into(packet: &[u8], version: Version, out: &mut FrameOfData) -> Result<()> {
-    let id = header(packet)?;
+    let (id, packet) = header(packet)?;
     if id != id::FRAMEOFDATA {
         return Err(DecodeError::WrongMessage {
             id,
@@ -672,4 +675,75 @@ fn model_defs(c: &mut Cursor, version: Version) -> Result<ModelDefs> {
     }
     c.finish("model definitions")?;
     Ok(ModelDefs { descriptions })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::natnet::encode::encode;
+
+    /// A datagram longer than its header declares is read up to the declared size, as Motive
+    /// does: NaturalPoint's SDK clients send KEEPALIVE as the header with size 0 and a NUL.
+    #[test]
+    fn bytes_after_the_declared_size_are_ignored() {
+        assert_eq!(
+            decode(&[10, 0, 0, 0, 0], Version::V3_0),
+            Ok(Message::KeepAlive)
+        );
+        let f = FrameOfData {
+            frame_number: 5,
+            rigid_bodies: vec![RigidBody {
+                id: 3,
+                position: [0.1, 0.2, 0.3],
+                rotation: [0.0, 0.0, 0.0, 1.0],
+                ..Default::default()
+            }],
+            ..Default::default()
+        };
+        let mut p = encode(&Message::FrameOfData(Box::new(f.clone())), Version::V4_1).unwrap();
+        p.extend_from_slice(&[0, 0xff, 7]);
+        assert_eq!(
+            decode(&p, Version::V4_1),
+            Ok(Message::FrameOfData(Box::new(f.clone())))
+        );
+        let mut out = FrameOfData::default();
+        decode_frame_into(&p, Version::V4_1, &mut out).unwrap();
+        assert_eq!(out, f);
+    }
+
+    /// A declared size beyond the datagram is an error naming both sizes; a frame that ends
+    /// before its declared payload does is still one (the trailing bytes are inside it).
+    #[test]
+    fn a_declared_size_beyond_the_datagram_is_an_error() {
+        assert_eq!(
+            decode(&[10, 0, 1, 0], Version::V3_0),
+            Err(DecodeError::Length {
+                declared: 1,
+                actual: 0
+            })
+        );
+        let f = Message::FrameOfData(Box::default());
+        let p = encode(&f, Version::V4_1).unwrap();
+        let e = decode(&p[..p.len() - 1], Version::V4_1).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "NatNet packet byte 2: header declares {} payload bytes, the packet has {}",
+                p.len() - 4,
+                p.len() - 5
+            )
+        );
+        let mut padded = p.clone();
+        padded.push(0);
+        let n = (padded.len() - 4) as u16;
+        padded[2..4].copy_from_slice(&n.to_le_bytes());
+        assert!(
+            matches!(
+                decode(&padded, Version::V4_1),
+                Err(DecodeError::Trailing { extra: 1, .. })
+            ),
+            "{:?}",
+            decode(&padded, Version::V4_1)
+        );
+    }
 }

@@ -426,6 +426,42 @@ mod tests {
         }
     }
 
+    fn wait_for(server: &NatNetServer, done: impl Fn(ServerStats) -> bool) -> ServerStats {
+        let t0 = monotonic_s();
+        while !done(server.stats()) && monotonic_s() - t0 < 2.0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        server.stats()
+    }
+
+    /// NaturalPoint's SDK clients send KEEPALIVE as the header with size 0 plus a NUL: it
+    /// subscribes like any keep-alive. A declared size beyond the datagram is still refused.
+    #[test]
+    fn keepalive_with_a_trailing_nul_subscribes_a_declared_size_beyond_the_datagram_does_not() {
+        let server = NatNetServer::start(NatNetServerOptions::default(), &defs()).unwrap();
+        let to = ("127.0.0.1", server.command_port());
+        let liar = UdpSocket::bind("127.0.0.1:0").unwrap();
+        liar.send_to(&[10, 0, 2, 0, 0], to).unwrap();
+        let s = wait_for(&server, |s| s.bad_packets == 1);
+        assert_eq!((s.bad_packets, s.keepalives, s.subscribers), (1, 0, 0));
+        let sdk = UdpSocket::bind("127.0.0.1:0").unwrap();
+        sdk.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+        sdk.send_to(&[10, 0, 0, 0, 0], to).unwrap();
+        let s = wait_for(&server, |s| s.subscribers == 1);
+        assert_eq!((s.bad_packets, s.keepalives, s.subscribers), (1, 1, 1));
+        let f = FrameOfData {
+            frame_number: 9,
+            ..Default::default()
+        };
+        assert_eq!(server.send_frame(&f).unwrap(), 1);
+        let mut buf = vec![0u8; 65536];
+        let (n, _) = sdk.recv_from(&mut buf).unwrap();
+        assert_eq!(
+            decode(&buf[..n], server.version()).unwrap(),
+            Message::FrameOfData(Box::new(f))
+        );
+    }
+
     #[test]
     fn a_taken_port_is_an_error_naming_it() {
         let a = NatNetServer::start(NatNetServerOptions::default(), &defs()).unwrap();
