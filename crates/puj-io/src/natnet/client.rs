@@ -13,7 +13,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use super::decode::{DecodeError, decode, decode_frame_into, message_id};
+use super::decode::{DecodeError, decode, decode_frame_into, header, message_id};
 use super::encode::encode;
 use super::message::*;
 use crate::clock::monotonic_s;
@@ -101,39 +101,104 @@ fn connect_message() -> Message {
     })
 }
 
-/// Sends `request` to `to` and waits up to `timeout_s` for a packet with id `want`.
+/// How often a request still unanswered is sent again within its timeout (s): a server that
+/// comes up after the client, or a datagram lost on the way, still gets an answer in time.
+const RESEND_S: f64 = 0.25;
+
+/// How many leading bytes of an undecodable reply an error shows.
+const SHOWN_BYTES: usize = 16;
+
+/// The error of a reply that is no NatNet message: its length, first bytes in hex, and why.
+fn undecodable(device: &str, what: &str, packet: &[u8], why: &str) -> Error {
+    let hex: Vec<String> = packet
+        .iter()
+        .take(SHOWN_BYTES)
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    let more = if packet.len() > SHOWN_BYTES {
+        " …"
+    } else {
+        ""
+    };
+    Error::device(
+        device,
+        format!(
+            "undecodable reply to {what} ({} bytes, first bytes {}{more}): {why}",
+            packet.len(),
+            hex.join(" ")
+        ),
+    )
+}
+
+/// Sends `request` (named `what` in errors) to `to`, again every [`RESEND_S`] while no answer
+/// came, and waits up to `timeout_s` for the message with id `want`, decoded at `version`.
+///
+/// Other NatNet messages (a late answer to an earlier request) are skipped. A reply that is no
+/// NatNet message (a bad header, an unknown id, or the wanted message not decoding) fails at
+/// once with [`undecodable`]: the peer answers, but not in NatNet.
+#[allow(clippy::too_many_arguments)]
 fn ask(
     sock: &UdpSocket,
     to: SocketAddr,
     request: &Message,
+    what: &str,
     want: u16,
+    version: Version,
     timeout_s: f64,
     device: &str,
-) -> Result<Vec<u8>> {
+) -> Result<Message> {
     let bytes = encode(request, Version::V4_2)?;
-    sock.send_to(&bytes, to)
-        .map_err(|e| io_error(device, "sending to the command port", e))?;
-    let deadline = monotonic_s() + timeout_s;
+    let start = monotonic_s();
+    let deadline = start + timeout_s;
+    let mut next_send = start;
     let mut buf = vec![0u8; 65536];
     loop {
-        let left = deadline - monotonic_s();
-        if left <= 0.0 {
+        let now = monotonic_s();
+        if now >= deadline {
             return Err(Error::Timeout {
                 device: device.to_owned(),
                 timeout_s,
             });
         }
-        sock.set_read_timeout(Some(Duration::from_secs_f64(left.max(1e-3))))
+        if now >= next_send {
+            match sock.send_to(&bytes, to) {
+                Ok(_) => {}
+                // The ICMP port-unreachable of an earlier send: no server there yet.
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
+                Err(e) => return Err(io_error(device, "sending to the command port", e)),
+            }
+            next_send = now + RESEND_S;
+        }
+        let wait = deadline.min(next_send) - now;
+        sock.set_read_timeout(Some(Duration::from_secs_f64(wait.max(1e-3))))
             .map_err(|e| io_error(device, "setting a timeout", e))?;
-        match sock.recv_from(&mut buf) {
-            Ok((n, _)) if message_id(&buf[..n]) == Some(want) => return Ok(buf[..n].to_vec()),
-            Ok(_) => {}
+        let n = match sock.recv_from(&mut buf) {
+            Ok((n, _)) => n,
             Err(e)
                 if matches!(
                     e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) => {}
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                        | std::io::ErrorKind::ConnectionRefused
+                ) =>
+            {
+                continue;
+            }
             Err(e) => return Err(io_error(device, "receiving on the command port", e)),
+        };
+        let packet = &buf[..n];
+        let bad = |why: &str| undecodable(device, what, packet, why);
+        match header(packet) {
+            Err(e) => return Err(bad(&e.to_string())),
+            Ok((id, _)) if id == want => {
+                return decode(packet, version).map_err(|e| bad(&e.to_string()));
+            }
+            Ok(_) => {
+                if let Ok(Message::Unknown { id, .. }) = decode(packet, version) {
+                    return Err(bad(&format!("message id {id} is not a NatNet message")));
+                }
+            }
         }
     }
 }
@@ -182,32 +247,32 @@ impl NatNetClient {
             &command,
             server_command,
             &connect_message(),
+            "CONNECT",
             id::SERVERINFO,
+            Version::V3_0,
             t,
             &name,
         )?;
-        let server_info = match decode(&info, Version::V3_0)? {
-            Message::ServerInfo(s) => s,
-            other => {
-                return Err(Error::device(
-                    &name,
-                    format!("expected SERVERINFO, got {other:?}"),
-                ));
-            }
+        let Message::ServerInfo(server_info) = info else {
+            return Err(Error::device(
+                &name,
+                format!("expected SERVERINFO, got {info:?}"),
+            ));
         };
         let version = server_info.sender.natnet_version;
         if !version.is_supported() {
             return Err(DecodeError::UnsupportedVersion { version }.into());
         }
-        let defs = ask(
+        let model_defs = match ask(
             &command,
             server_command,
             &Message::RequestModelDef,
+            "REQUEST_MODELDEF",
             id::MODELDEF,
+            version,
             t,
             &name,
-        )?;
-        let model_defs = match decode(&defs, version)? {
+        )? {
             Message::ModelDefs(m) => m,
             other => {
                 return Err(Error::device(
@@ -268,15 +333,16 @@ impl NatNetClient {
     /// Requests the model definitions again (after a frame with `models_changed`). Blocks up
     /// to `timeout_s`.
     pub fn refresh_model_defs(&mut self, timeout_s: f64) -> Result<&ModelDefs> {
-        let defs = ask(
+        if let Message::ModelDefs(m) = ask(
             &self.command,
             self.server_command,
             &Message::RequestModelDef,
+            "REQUEST_MODELDEF",
             id::MODELDEF,
+            self.version,
             timeout_s,
             &self.name,
-        )?;
-        if let Message::ModelDefs(m) = decode(&defs, self.version)? {
+        )? {
             self.model_defs = m;
         }
         Ok(&self.model_defs)
@@ -373,5 +439,108 @@ fn receive(
                 s.last_error = Some(e);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A peer on the command port that answers the first packet it receives with `reply`.
+    fn peer_answering(reply: Vec<u8>) -> (u16, JoinHandle<()>) {
+        let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+        sock.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        let port = sock.local_addr().unwrap().port();
+        let t = std::thread::spawn(move || {
+            let mut buf = [0u8; 2048];
+            if let Ok((_, from)) = sock.recv_from(&mut buf) {
+                sock.send_to(&reply, from).unwrap();
+            }
+        });
+        (port, t)
+    }
+
+    fn config(port: u16) -> NatNetClientConfig {
+        NatNetClientConfig {
+            command_port: port,
+            multicast: false,
+            handshake_timeout_s: 2.0,
+            ..Default::default()
+        }
+    }
+
+    /// A peer that answers CONNECT with bytes that are no NatNet message is reported as such,
+    /// at once and with the bytes it sent, not as a peer that did not answer.
+    #[test]
+    fn garbage_reply_to_connect_is_an_undecodable_reply_with_its_first_bytes() {
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let garbage: Vec<u8> = (0..64)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                x as u8
+            })
+            .collect();
+        assert!(header(&garbage).is_err(), "the garbage has a NatNet header");
+        let (port, peer) = peer_answering(garbage.clone());
+        let t0 = monotonic_s();
+        let e = NatNetClient::connect(&config(port)).unwrap_err();
+        let elapsed = monotonic_s() - t0;
+        peer.join().unwrap();
+        let first: Vec<String> = garbage[..16].iter().map(|b| format!("{b:02x}")).collect();
+        let text = e.to_string();
+        assert!(
+            text.starts_with(&format!(
+                "natnet 127.0.0.1:{port}: undecodable reply to CONNECT"
+            )),
+            "{text}"
+        );
+        assert!(
+            text.contains(&format!("64 bytes, first bytes {} …", first.join(" "))),
+            "{text}"
+        );
+        assert!(elapsed < 1.0, "failed after {elapsed} s, not at once");
+    }
+
+    /// A packet with a NatNet header but an id NatNet does not have is no answer either.
+    #[test]
+    fn unknown_message_id_in_reply_is_undecodable() {
+        let (port, peer) = peer_answering(vec![0x34, 0x12, 0, 0]);
+        let e = NatNetClient::connect(&config(port)).unwrap_err();
+        peer.join().unwrap();
+        assert!(
+            e.to_string().contains(
+                "undecodable reply to CONNECT (4 bytes, first bytes 34 12 00 00): message id 4660 \
+                 is not a NatNet message"
+            ),
+            "{e}"
+        );
+    }
+
+    /// A peer that never answers is a timeout naming the server and the seconds waited, after
+    /// CONNECT was sent more than once.
+    #[test]
+    fn silent_peer_is_a_timeout_after_resends() {
+        let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let port = sock.local_addr().unwrap().port();
+        let e = NatNetClient::connect(&NatNetClientConfig {
+            handshake_timeout_s: 0.6,
+            ..config(port)
+        })
+        .unwrap_err();
+        assert!(
+            matches!(&e, Error::Timeout { device, timeout_s }
+                if device == &format!("natnet 127.0.0.1:{port}") && *timeout_s == 0.6),
+            "{e:?}"
+        );
+        sock.set_nonblocking(true).unwrap();
+        let mut buf = [0u8; 2048];
+        let mut connects = 0;
+        while let Ok((n, _)) = sock.recv_from(&mut buf) {
+            assert_eq!(message_id(&buf[..n]), Some(id::CONNECT));
+            connects += 1;
+        }
+        assert!((2..=4).contains(&connects), "{connects} CONNECTs in 0.6 s");
     }
 }

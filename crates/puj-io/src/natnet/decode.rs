@@ -291,7 +291,7 @@ pub fn message_id(packet: &[u8]) -> Option<u16> {
 /// packet cut to the declared length. A datagram longer than declared is accepted, its rest
 /// ignored, as Motive does (NaturalPoint's SDK clients send their KEEPALIVE as the header with
 /// size 0 and a NUL); one shorter than declared is an error.
-fn header(packet: &[u8]) -> Result<(u16, &[u8])> {
+pub(super) fn header(packet: &[u8]) -> Result<(u16, &[u8])> {
     let mut c = Cursor::new(packet, 0);
     let id = c.u16("message id")?;
     let declared = usize::from(c.u16("payload byte count")?);

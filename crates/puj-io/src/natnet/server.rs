@@ -462,6 +462,39 @@ mod tests {
         );
     }
 
+    /// A client started before its server connects once the server comes up within the
+    /// handshake timeout (its CONNECT is sent again until answered).
+    #[test]
+    fn client_connects_to_a_server_that_comes_up_after_it() {
+        use crate::natnet::client::{NatNetClient, NatNetClientConfig};
+        let port = UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let late = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(300));
+            let options = NatNetServerOptions {
+                command_port: port,
+                ..Default::default()
+            };
+            NatNetServer::start(options, &defs()).unwrap()
+        });
+        let t0 = monotonic_s();
+        let client = NatNetClient::connect(&NatNetClientConfig {
+            command_port: port,
+            multicast: false,
+            handshake_timeout_s: 2.0,
+            ..Default::default()
+        });
+        let elapsed = monotonic_s() - t0;
+        let server = late.join().unwrap();
+        let client = client.unwrap();
+        assert_eq!(client.model_defs(), &defs());
+        assert!((0.3..1.5).contains(&elapsed), "connected after {elapsed} s");
+        assert!(server.stats().connects >= 1);
+    }
+
     #[test]
     fn a_taken_port_is_an_error_naming_it() {
         let a = NatNetServer::start(NatNetServerOptions::default(), &defs()).unwrap();
