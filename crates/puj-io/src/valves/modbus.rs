@@ -8,9 +8,10 @@
 //! the slot's error bits. Dropping the sink vents and then deactivates the slots (control
 //! words 0).
 //!
-//! A lost connection (refused, reset, timed out) makes `write` fail with
-//! [`Error::Disconnected`] or [`Error::Timeout`] naming the device; the next `vent` reconnects
-//! once to write the zeros.
+//! A lost connection makes `write` fail naming the device and what happened:
+//! [`Error::Disconnected`] "refused", "reset by the peer" or "closed by the peer",
+//! [`Error::Timeout`] with the seconds waited, or a reply that is no Modbus TCP frame; the next
+//! `vent` reconnects once to write the zeros.
 
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::time::Duration;
@@ -54,17 +55,42 @@ impl std::fmt::Debug for ModbusSink {
     }
 }
 
-fn io_error(device: &str, timeout: Duration, e: std::io::Error) -> Error {
-    if e.kind() == std::io::ErrorKind::TimedOut {
-        Error::Timeout {
+/// What went wrong with a connection, from an I/O error of connecting (`request` `None`) or
+/// of the request named `request`, said as what happened: refused, reset or closed by the
+/// peer (`Error::Disconnected`), no answer within `timeout` (`Error::Timeout`), or a reply that
+/// is no Modbus TCP frame.
+///
+/// `tokio-modbus` reports the end of the stream (the peer closed, e.g. a killed server) with
+/// `io::Error::last_os_error()`, the calling thread's stale errno, whatever that is
+/// ("Inappropriate ioctl for device", "Operation now in progress", even EAGAIN): a raw OS error
+/// of a request whose kind is none of a lost connection's is that end of the stream.
+fn io_error(device: &str, timeout: Duration, request: Option<&str>, e: std::io::Error) -> Error {
+    use std::io::ErrorKind as K;
+    let disconnected = |message: String| Error::Disconnected {
+        device: device.to_owned(),
+        message,
+    };
+    let raw = e.raw_os_error().is_some();
+    match (e.kind(), request) {
+        (K::TimedOut, _) => Error::Timeout {
             device: device.to_owned(),
             timeout_s: timeout.as_secs_f64(),
+        },
+        (K::ConnectionRefused, _) => disconnected("refused".into()),
+        (K::ConnectionReset | K::ConnectionAborted, _) => disconnected("reset by the peer".into()),
+        (K::BrokenPipe | K::UnexpectedEof | K::NotConnected, _) => {
+            disconnected("closed by the peer".into())
         }
-    } else {
-        Error::Disconnected {
-            device: device.to_owned(),
-            message: e.to_string(),
+        (K::HostUnreachable | K::NetworkUnreachable | K::NetworkDown, _) => {
+            disconnected(e.to_string())
         }
+        (K::InvalidData, Some(what)) => Error::device(
+            device,
+            format!("undecodable reply to the {what} (not Modbus TCP): {e}"),
+        ),
+        (_, Some(_)) if raw => disconnected("closed by the peer".into()),
+        (_, Some(what)) => disconnected(format!("{what}: {e}")),
+        (_, None) => disconnected(format!("connecting: {e}")),
     }
 }
 
@@ -126,7 +152,7 @@ impl ModbusSink {
             Slave(self.unit),
             Some(self.connect_timeout),
         )
-        .map_err(|e| io_error(&self.device, self.connect_timeout, e))?;
+        .map_err(|e| io_error(&self.device, self.connect_timeout, None, e))?;
         ctx.set_timeout(self.timeout);
         self.ctx = Some(ctx);
         // A fresh connection acknowledges pending slot errors once.
@@ -139,6 +165,18 @@ impl ModbusSink {
             &self.device,
             format!("{what} answered with exception {e:?}"),
         )
+    }
+
+    /// The error of a request (`what`) that failed in transport or protocol.
+    fn transport(&self, what: &str, e: tokio_modbus::Error) -> Error {
+        match e {
+            tokio_modbus::Error::Transport(io) => {
+                io_error(&self.device, self.timeout, Some(what), io)
+            }
+            tokio_modbus::Error::Protocol(p) => {
+                Error::device(&self.device, format!("unexpected reply to the {what}: {p}"))
+            }
+        }
     }
 
     /// Fills the output block from `self.values`, with control words `enabled` or 0.
@@ -176,10 +214,7 @@ impl ModbusSink {
             Ok(Err(code)) => Err(self.exception("FC16 write", code)),
             Err(e) => {
                 self.ctx = None;
-                Err(match e {
-                    tokio_modbus::Error::Transport(io) => io_error(&self.device, self.timeout, io),
-                    other => Error::device(&self.device, other.to_string()),
-                })
+                Err(self.transport("FC16 write", e))
             }
         }
     }
@@ -195,10 +230,7 @@ impl ModbusSink {
             Ok(Err(code)) => return Err(self.exception("FC4 read", code)),
             Err(e) => {
                 self.ctx = None;
-                return Err(match e {
-                    tokio_modbus::Error::Transport(io) => io_error(&self.device, self.timeout, io),
-                    other => Error::device(&self.device, other.to_string()),
-                });
+                return Err(self.transport("FC4 read", e));
             }
         };
         if regs.len() != usize::from(count) {
@@ -263,5 +295,135 @@ impl Drop for ModbusSink {
         if self.ctx.is_some() && self.write_zeros(true).is_ok() && self.map.slots.is_some() {
             let _ = self.write_zeros(false);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::io::Read;
+    use std::net::TcpListener;
+    use std::thread::JoinHandle;
+
+    use super::*;
+
+    fn config(port: u16) -> Config {
+        Config::paper_arm()
+            .merged(&format!(
+                "[valves]\nbackend = \"modbus_tcp\"\ntimeout_s = 0.3\nconnect_timeout_s = 0.5\n\
+                 [valves.modbus]\nport = {port}\n"
+            ))
+            .unwrap()
+    }
+
+    /// A listener on 127.0.0.1 whose one connection `serve` handles.
+    fn peer(serve: impl FnOnce(std::net::TcpStream) + Send + 'static) -> (u16, JoinHandle<()>) {
+        let l = TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = l.local_addr().unwrap().port();
+        let t = std::thread::spawn(move || {
+            if let Ok((s, _)) = l.accept() {
+                serve(s);
+            }
+        });
+        (port, t)
+    }
+
+    /// Reads one Modbus TCP request (the MBAP header's length says how much follows it).
+    fn read_request(s: &mut std::net::TcpStream) {
+        let mut head = [0u8; 6];
+        s.read_exact(&mut head).unwrap();
+        let mut rest = vec![0u8; usize::from(u16::from_be_bytes([head[4], head[5]]))];
+        s.read_exact(&mut rest).unwrap();
+    }
+
+    fn write_error(port: u16) -> Error {
+        let mut sink = ModbusSink::open(&config(port)).unwrap();
+        sink.write(&[[1.0e5; 4]; 4]).unwrap_err()
+    }
+
+    #[test]
+    fn no_listener_is_refused() {
+        let port = TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let e = ModbusSink::open(&config(port)).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!("modbus 127.0.0.1:{port}: connection lost: refused")
+        );
+        assert!(matches!(e, Error::Disconnected { .. }), "{e:?}");
+    }
+
+    /// A peer that reads the request and closes: the end of the stream is "closed by the
+    /// peer", not the stale errno `tokio-modbus` hands over for it.
+    #[test]
+    fn peer_that_closes_after_the_request_is_closed_by_the_peer() {
+        let (port, t) = peer(|mut s| read_request(&mut s));
+        let e = write_error(port);
+        t.join().unwrap();
+        assert_eq!(
+            e.to_string(),
+            format!("modbus 127.0.0.1:{port}: connection lost: closed by the peer")
+        );
+    }
+
+    /// A peer that accepts and closes at once (the request unread: a reset, or the end of the
+    /// stream first) is reset or closed, never an OS error text.
+    #[test]
+    fn peer_that_accepts_and_closes_is_reset_or_closed() {
+        let (port, t) = peer(drop);
+        let mut sink = ModbusSink::open(&config(port)).unwrap();
+        t.join().unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+        let e = sink.write(&[[1.0e5; 4]; 4]).unwrap_err();
+        let text = e.to_string();
+        let prefix = format!("modbus 127.0.0.1:{port}: connection lost: ");
+        assert!(
+            text == prefix.clone() + "reset by the peer" || text == prefix + "closed by the peer",
+            "{text}"
+        );
+        // The vent reconnects, and is refused: nothing listens any more.
+        let e = sink.vent().unwrap_err();
+        assert!(e.to_string().ends_with("connection lost: refused"), "{e}");
+    }
+
+    /// A peer that accepts and never answers is a timeout after `valves.timeout_s`.
+    #[test]
+    fn peer_that_never_answers_is_a_timeout_with_the_seconds() {
+        let (done, wait) = std::sync::mpsc::channel::<()>();
+        let (port, t) = peer(move |_s| {
+            let _ = wait.recv_timeout(Duration::from_secs(5));
+        });
+        let t0 = std::time::Instant::now();
+        let e = write_error(port);
+        let elapsed = t0.elapsed().as_secs_f64();
+        done.send(()).unwrap();
+        t.join().unwrap();
+        assert_eq!(
+            e.to_string(),
+            format!("modbus 127.0.0.1:{port}: no answer within 0.3 s")
+        );
+        assert!((0.25..2.0).contains(&elapsed), "{elapsed} s");
+    }
+
+    /// A peer that answers with bytes that are no Modbus TCP frame is named so.
+    #[test]
+    fn garbage_reply_is_undecodable() {
+        let (port, t) = peer(|mut s| {
+            read_request(&mut s);
+            use std::io::Write;
+            s.write_all(&[0xde, 0xad, 0xbe, 0xef, 0, 6, 1, 16, 0, 0, 0, 16])
+                .unwrap();
+            std::thread::sleep(Duration::from_millis(200));
+        });
+        let e = write_error(port);
+        t.join().unwrap();
+        assert!(
+            e.to_string().starts_with(&format!(
+                "modbus 127.0.0.1:{port}: undecodable reply to the FC16 write (not Modbus TCP): "
+            )),
+            "{e}"
+        );
     }
 }
