@@ -510,6 +510,59 @@ fn realtime_is_applied_or_refused_with_a_reason_and_the_run_continues() {
     assert_eq!(s["ticks"], 10);
 }
 
+/// The uid and gid of `nobody`.
+const NOBODY: u32 = 65534;
+
+/// A copy of the binary that `nobody` can execute, in a fresh 0755 directory (removed on drop):
+/// the build's own may sit under a directory only root can enter (a clone in `/root` or in a
+/// 0700 `mktemp -d`).
+struct NobodysCopy {
+    dir: PathBuf,
+    bin: PathBuf,
+}
+
+impl NobodysCopy {
+    /// The first of the temporary directory and `/tmp` under which `nobody` can run the copy,
+    /// or why neither does.
+    fn new() -> Result<Self, String> {
+        use std::os::unix::fs::PermissionsExt;
+        use std::os::unix::process::CommandExt;
+        let mut tried = Vec::new();
+        for base in [std::env::temp_dir(), PathBuf::from("/tmp")] {
+            let dir = base.join(format!("puj-ctl-nobody-{}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&dir);
+            let copy = Self {
+                bin: dir.join("puj-ctl"),
+                dir,
+            };
+            std::fs::create_dir_all(&copy.dir).unwrap();
+            let mode =
+                |p: &Path| std::fs::set_permissions(p, std::fs::Permissions::from_mode(0o755));
+            mode(&copy.dir).unwrap();
+            std::fs::copy(BIN, &copy.bin).unwrap();
+            mode(&copy.bin).unwrap();
+            let probe = Command::new(&copy.bin)
+                .arg("--help")
+                .uid(NOBODY)
+                .gid(NOBODY)
+                .current_dir(&copy.dir)
+                .output();
+            match probe {
+                Ok(out) if out.status.success() => return Ok(copy),
+                Ok(out) => tried.push(format!("{}: {}", copy.bin.display(), out.status)),
+                Err(e) => tried.push(format!("{}: {e}", copy.bin.display())),
+            }
+        }
+        Err(tried.join("; "))
+    }
+}
+
+impl Drop for NobodysCopy {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
 #[test]
 fn realtime_refused_without_privileges_says_why_and_continues() {
     use std::os::unix::process::CommandExt;
@@ -521,7 +574,14 @@ fn realtime_refused_without_privileges_says_why_and_continues() {
     }
     // As root, run the binary as `nobody`: no CAP_SYS_NICE and RLIMIT_RTPRIO 0 unless the
     // system raised it for everyone.
-    let out = Command::new(BIN)
+    let copy = match NobodysCopy::new() {
+        Ok(c) => c,
+        Err(why) => {
+            eprintln!("skipped: no copy of {BIN} is executable by nobody: {why}");
+            return;
+        }
+    };
+    let out = Command::new(&copy.bin)
         .args([
             "run",
             "--sim",
@@ -531,9 +591,9 @@ fn realtime_refused_without_privileges_says_why_and_continues() {
             "0.5",
             "--realtime",
         ])
-        .uid(65534)
-        .gid(65534)
-        .current_dir(std::env::temp_dir())
+        .uid(NOBODY)
+        .gid(NOBODY)
+        .current_dir(&copy.dir)
         .output()
         .unwrap();
     let stderr = text(&out.stderr);
