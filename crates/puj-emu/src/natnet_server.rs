@@ -466,7 +466,7 @@ mod tests {
     /// handshake timeout (its CONNECT is sent again until answered).
     #[test]
     fn client_connects_to_a_server_that_comes_up_after_it() {
-        use crate::natnet::client::{NatNetClient, NatNetClientConfig};
+        use puj_drivers::natnet::{NatNetClient, NatNetClientConfig};
         let port = UdpSocket::bind("127.0.0.1:0")
             .unwrap()
             .local_addr()
