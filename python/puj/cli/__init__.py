@@ -31,6 +31,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from puj._core import ConvergenceError
+
 #: Exit statuses of ``puj`` (README.md, "The loop"; docs/architecture.md).
 EXIT_FAILED = 1  # a device or file error, a run that ended in a fault, a check that failed
 EXIT_INPUT = 2  # a bad argument, configuration or input file (argparse's usage errors too)
@@ -72,7 +74,8 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs one command; the one place where its errors become a message and an exit status:
     a bad argument, configuration or input (``ValueError``) exits 2, a device or file failure
-    (``OSError``: ``TimeoutError``, ``ConnectionError``, ``puj.DeviceError``) exits 1."""
+    (``OSError``: ``TimeoutError``, ``ConnectionError``, ``puj.DeviceError``) and a solver that
+    did not converge (``puj.ConvergenceError``) exit 1."""
     args = parser().parse_args(argv)
     try:
         return int(args.func(args))
@@ -82,12 +85,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as e:
         print(f"puj: {e}", file=sys.stderr)
         return EXIT_FAILED
-    except RuntimeError as e:
-        # The valve drivers still raise a device's failure as a plain RuntimeError; remove
-        # this once the bindings raise every device error as an OSError (puj.DeviceError).
-        # Subclasses (puj.ConvergenceError, NotImplementedError, …) are not device errors.
-        if type(e) is not RuntimeError:
-            raise
+    except ConvergenceError as e:
         print(f"puj: {e}", file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:

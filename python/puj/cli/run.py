@@ -77,7 +77,7 @@ def run(
     finally:
         try:
             valves.close()  # vents (again) and releases the device
-        except (OSError, RuntimeError):  # RuntimeError: see puj.cli.main
+        except OSError:
             pass  # counted: last_vent_error below
         if valves_status is not None:
             valves_status["vent_attempts"] = valves.vent_attempts

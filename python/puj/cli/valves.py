@@ -91,7 +91,7 @@ def _with_valves(args: argparse.Namespace, body: Callable[[Config, _valves.Valve
             try:
                 v.close()  # vents and releases the device
                 print("puj valves: vented")
-            except (OSError, RuntimeError) as e:  # RuntimeError: see puj.cli.main
+            except OSError as e:
                 print(f"puj: vent failed: {e}", file=sys.stderr)
 
 
