@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -182,3 +183,13 @@ def test_kill_9_mid_run_leaves_a_file_readable_up_to_the_last_flush(tmp_path):
     assert np.array_equal(r.ticks["tick"], np.arange(len(r)))
     out = puj_cli("replay", str(rec), "--check")
     assert out.returncode == 0 and "cut" in out.stdout, out.stdout + out.stderr
+
+
+def test_monotonic_s_is_time_monotonic():
+    """Stamps agree across languages: a Python source may stamp with ``time.monotonic()``."""
+    from puj.io import monotonic_s
+
+    a = time.monotonic()
+    b = monotonic_s()
+    c = time.monotonic()
+    assert a - 0.01 < b < c + 0.01, (a, b, c)

@@ -2,12 +2,13 @@
 //! clock and a manual (mock) clock.
 //!
 //! Every time in a run is in seconds on one time base. Real devices stamp what they receive with
-//! [`monotonic_s`], and [`WallClock`] reads the same base, so stamps and the loop's `now` compare
-//! directly. A simulated rig is its own clock (simulated time); a replay's clock is the recorded
+//! [`monotonic_s`] (`CLOCK_MONOTONIC`, what Python's `time.monotonic()` reads), and [`WallClock`]
+//! reads the same base, so stamps and the loop's `now` compare directly, across processes too. A simulated rig is its own clock (simulated time); a replay's clock is the recorded
 //! time.
 
-use std::sync::OnceLock;
-use std::time::{Duration, Instant};
+use std::time::Duration;
+#[cfg(not(unix))]
+use std::time::Instant;
 
 /// The loop's time source: `now` and an absolute `wait_until`.
 pub trait Clock {
@@ -18,15 +19,28 @@ pub trait Clock {
     fn wait_until(&mut self, deadline_s: f64);
 }
 
-fn epoch() -> Instant {
-    static EPOCH: OnceLock<Instant> = OnceLock::new();
-    *EPOCH.get_or_init(Instant::now)
+/// Seconds on `CLOCK_MONOTONIC` itself, the clock Python's `time.monotonic()` reads on Linux:
+/// stamps of every process and language on the machine compare directly. Drivers stamp received
+/// data with it.
+#[cfg(unix)]
+pub fn monotonic_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on unix.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    debug_assert_eq!(rc, 0);
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
-/// Seconds on the process-wide monotonic time base (`CLOCK_MONOTONIC` since the first call in
-/// this process). Drivers stamp received data with it.
+/// Seconds on the process-wide monotonic time base (since the first call in this process):
+/// without `CLOCK_MONOTONIC`, stamps compare within one process only.
+#[cfg(not(unix))]
 pub fn monotonic_s() -> f64 {
-    epoch().elapsed().as_secs_f64()
+    use std::sync::OnceLock;
+    static EPOCH: OnceLock<Instant> = OnceLock::new();
+    EPOCH.get_or_init(Instant::now).elapsed().as_secs_f64()
 }
 
 /// The monotonic clock of real runs: sleeps until absolute deadlines (no drift). The last
@@ -101,6 +115,24 @@ impl Clock for ManualClock {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `CLOCK_MONOTONIC` itself, not a process-local base that starts near 0.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn monotonic_s_is_clock_monotonic() {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        let a = monotonic_s();
+        // SAFETY: a valid, writable timespec.
+        assert_eq!(
+            unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) },
+            0
+        );
+        let b = ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9;
+        assert!((0.0..0.01).contains(&(b - a)), "{a} vs {b}");
+    }
 
     #[test]
     fn monotonic_base_never_goes_back() {
