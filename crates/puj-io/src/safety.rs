@@ -8,13 +8,20 @@
 //! * every command that reaches a sink is finite, within `[0, max_pressure_pa]` and changes by
 //!   at most `max_pressure_rate_pa_s · Δt` per chamber since the previous write — whatever the
 //!   controller produced; a non-finite command vents and latches;
-//! * a measurement older than `stale_after_periods` control periods, or with any frame not
-//!   valid → [`SafetyState::Hold`]: the last good command is written again and the controller
-//!   does not run (its integrators freeze); a valid, fresh measurement within `hold_s` resumes
-//!   without a pressure jump; after `hold_s` the valves vent and the fault latches;
+//! * a measurement older than `stale_after_periods` periods, or stamped more than
+//!   [`FUTURE_TOLERANCE_S`] in the future, or with any frame not valid → [`SafetyState::Hold`]:
+//!   the last good command is written again and the controller does not run (its integrators
+//!   freeze); a valid, fresh measurement within `hold_s` resumes without a pressure jump; after
+//!   `hold_s` the valves vent and the fault latches. The period that staleness counts is the
+//!   longer of the control period and the source's own frame interval ([`FrameInterval`],
+//!   measured from the stamps of new frames, at most `hold_s`), so a source slower than the
+//!   loop is not stale between two of its frames;
 //! * an estimator rejection, a source or sink error, or `max_overrun_streak` overruns in a row →
 //!   vent at once and latch ([`SafetyState::Fault`]); only [`Supervisor::reset`] leaves it;
-//! * every transition is an [`Event`] with its cause.
+//! * every transition is an [`Event`] with its cause, except brief holds in a burst: a hold
+//!   that starts within [`HOLD_EVENT_GAP_S`] of the last logged recovery, and its recovery, are
+//!   not logged one by one; the next logged event says how many there were. A hold that does
+//!   not recover is always logged (at its start) before the fault it becomes.
 
 use puj_core::Config;
 
@@ -70,6 +77,15 @@ pub struct Event {
     pub cause: String,
 }
 
+/// How far in the future a measurement's stamp may be (s) before it is invalid: stamps of other
+/// processes on the same `CLOCK_MONOTONIC` differ from the loop's `now` by scheduling and
+/// rounding only.
+pub const FUTURE_TOLERANCE_S: f64 = 0.05;
+
+/// Holds starting within this long (s) of the last logged recovery are coalesced in the event
+/// log (see the module documentation).
+pub const HOLD_EVENT_GAP_S: f64 = 1.0;
+
 /// The numbers the supervisor enforces, resolved from a [`Config`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Limits {
@@ -77,8 +93,14 @@ pub struct Limits {
     pub max_pressure_pa: f64,
     /// Largest change per chamber per second (Pa/s).
     pub max_pressure_rate_pa_s: f64,
-    /// Age of a measurement beyond which it is stale (s).
+    /// Age of a measurement beyond which it is stale (s), at the control period; a slower
+    /// source stretches it to `stale_after_periods` of its frame interval.
     pub stale_after_s: f64,
+    /// Periods (of the control loop or of the source, the longer) after which a measurement is
+    /// stale.
+    pub stale_after_periods: f64,
+    /// How far in the future a stamp may be (s); see [`FUTURE_TOLERANCE_S`].
+    pub future_tolerance_s: f64,
     /// Hold before venting (s).
     pub hold_s: f64,
     /// Overruns in a row that latch a fault.
@@ -97,9 +119,64 @@ impl Limits {
                 .max_pressure_rate_pa_s
                 .unwrap_or(config.controller.max_pressure_rate_pa_s),
             stale_after_s: s.stale_after_periods * period_s,
+            stale_after_periods: s.stale_after_periods,
+            future_tolerance_s: FUTURE_TOLERANCE_S,
             hold_s: s.hold_s,
             max_overrun_streak: s.max_overrun_streak,
         }
+    }
+}
+
+/// A robust running estimate of the interval between a source's new frames (s), from their
+/// stamps: the mean of the first [`FrameInterval::WARM_UP`] intervals, then each new interval
+/// moves the estimate by a quarter of its difference but by at most 1/16 of the estimate, so
+/// single long gaps (or bursts) barely move it while a changed rate is followed within a few
+/// dozen frames. O(1), no allocation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameInterval {
+    last_stamp_s: f64,
+    estimate_s: f64,
+    intervals: u32,
+}
+
+impl Default for FrameInterval {
+    fn default() -> Self {
+        Self {
+            last_stamp_s: f64::NAN,
+            estimate_s: f64::NAN,
+            intervals: 0,
+        }
+    }
+}
+
+impl FrameInterval {
+    /// Intervals averaged before the estimate turns robust.
+    pub const WARM_UP: u32 = 8;
+
+    /// Takes the stamp of the newest measurement (a repeated stamp is no new frame).
+    pub fn observe(&mut self, stamp_s: f64) {
+        if !stamp_s.is_finite() || stamp_s == self.last_stamp_s {
+            return;
+        }
+        let dt = stamp_s - self.last_stamp_s;
+        self.last_stamp_s = stamp_s;
+        if dt.is_nan() || dt <= 0.0 {
+            return;
+        }
+        self.intervals = self.intervals.saturating_add(1);
+        let e = self.estimate_s;
+        self.estimate_s = if self.intervals == 1 {
+            dt
+        } else if self.intervals <= Self::WARM_UP {
+            e + (dt - e) / f64::from(self.intervals)
+        } else {
+            e + (0.25 * (dt - e)).clamp(-e / 16.0, e / 16.0)
+        };
+    }
+
+    /// The estimate (s); NaN before two frames.
+    pub fn estimate_s(&self) -> f64 {
+        self.estimate_s
     }
 }
 
@@ -107,6 +184,14 @@ impl Limits {
 #[derive(Debug, Clone)]
 pub struct Supervisor {
     limits: Limits,
+    frame_interval: FrameInterval,
+    stale_after_s: f64,
+    /// Start (tick, s) of a hold that is not logged (coalesced), until it recovers or faults.
+    unlogged_hold: Option<(u64, f64)>,
+    /// Holds not logged since the last logged event.
+    unlogged_holds: u32,
+    /// Time of the last logged recovery (s).
+    last_recovery_s: f64,
     state: SafetyState,
     tick: u64,
     hold_since_s: f64,
@@ -125,6 +210,11 @@ impl Supervisor {
     pub fn new(limits: Limits, initial: &[[f64; 4]], now_s: f64) -> Self {
         Self {
             limits,
+            frame_interval: FrameInterval::default(),
+            stale_after_s: limits.stale_after_s,
+            unlogged_hold: None,
+            unlogged_holds: 0,
+            last_recovery_s: f64::NEG_INFINITY,
             state: SafetyState::Run,
             tick: 0,
             hold_since_s: f64::NAN,
@@ -160,9 +250,29 @@ impl Supervisor {
         self.tick = tick;
     }
 
-    fn go(&mut self, now_s: f64, to: SafetyState, cause: String) {
+    /// The age beyond which a measurement is stale now (s): see the module documentation.
+    pub fn stale_after_s(&self) -> f64 {
+        self.stale_after_s
+    }
+
+    /// The source's frame interval as estimated so far (s; NaN before two frames).
+    pub fn frame_interval_s(&self) -> f64 {
+        self.frame_interval.estimate_s()
+    }
+
+    fn go(&mut self, now_s: f64, to: SafetyState, mut cause: String) {
         if self.state == to {
             return;
+        }
+        if self.unlogged_holds > 0 {
+            use std::fmt::Write;
+            let n = self.unlogged_holds;
+            let _ = write!(
+                cause,
+                " ({n} brief hold{} before not logged one by one)",
+                if n == 1 { "" } else { "s" }
+            );
+            self.unlogged_holds = 0;
         }
         self.events.push(Event {
             tick: self.tick,
@@ -179,17 +289,36 @@ impl Supervisor {
         if matches!(self.state, SafetyState::Fault | SafetyState::Stopped) {
             return Verdict::Vent;
         }
+        if m.stamp_s.is_finite() && m.stamp_s != self.frame_interval.last_stamp_s {
+            self.frame_interval.observe(m.stamp_s);
+            let interval = self.frame_interval.estimate_s();
+            self.stale_after_s = if interval.is_nan() {
+                self.limits.stale_after_s
+            } else {
+                let interval = interval.min(self.limits.hold_s);
+                self.limits
+                    .stale_after_s
+                    .max(self.limits.stale_after_periods * interval)
+            };
+        }
         let age = now_s - m.stamp_s;
-        let stale_after_s = self.limits.stale_after_s;
+        let stale_after_s = self.stale_after_s;
         let stale = age.is_nan() || age > stale_after_s + TIME_SLACK_S;
-        let invalid = if stale {
+        let tolerance_s = self.limits.future_tolerance_s;
+        let future = age < -(tolerance_s + TIME_SLACK_S);
+        let invalid = if stale || future {
             None
         } else {
             m.valid.iter().position(|v| !v)
         };
         // The cause text, built only for a transition (a hold tick would discard it).
         let cause = || {
-            if !stale {
+            if future {
+                format!(
+                    "measurement stamped {:.3} s in the future (> {:.3} s tolerance)",
+                    -age, tolerance_s
+                )
+            } else if !stale {
                 let i = invalid.unwrap_or_default();
                 format!("frame {i} not valid (not tracked)")
             } else if m.stamp_s.is_finite() {
@@ -202,25 +331,37 @@ impl Supervisor {
                 "no measurement yet".to_owned()
             }
         };
-        let problem = stale || invalid.is_some();
+        let problem = stale || future || invalid.is_some();
         match (problem, self.state) {
             (false, SafetyState::Hold) => {
-                let held = now_s - self.hold_since_s;
-                self.go(
-                    now_s,
-                    SafetyState::Run,
-                    format!("recovered after {:.1} ms", held * 1e3),
-                );
+                if self.unlogged_hold.take().is_some() {
+                    self.state = SafetyState::Run;
+                } else {
+                    let held = now_s - self.hold_since_s;
+                    self.go(
+                        now_s,
+                        SafetyState::Run,
+                        format!("recovered after {:.1} ms", held * 1e3),
+                    );
+                    self.last_recovery_s = now_s;
+                }
                 Verdict::Control
             }
             (false, _) => Verdict::Control,
             (true, SafetyState::Run) => {
                 self.hold_since_s = now_s;
-                self.go(now_s, SafetyState::Hold, cause());
+                if now_s - self.last_recovery_s < HOLD_EVENT_GAP_S && self.limits.hold_s > 0.0 {
+                    self.unlogged_hold = Some((self.tick, now_s));
+                    self.unlogged_holds = self.unlogged_holds.saturating_add(1);
+                    self.state = SafetyState::Hold;
+                } else {
+                    self.go(now_s, SafetyState::Hold, cause());
+                }
                 self.hold_or_vent(now_s)
             }
             (true, _) => {
                 if self.hold_or_vent(now_s) == Verdict::Vent {
+                    self.log_unlogged_hold(cause());
                     self.fault(
                         now_s,
                         format!(
@@ -233,6 +374,18 @@ impl Supervisor {
                 }
                 Verdict::Hold
             }
+        }
+    }
+
+    /// Logs the hold in progress that was coalesced, at its start: it did not stay brief.
+    fn log_unlogged_hold(&mut self, cause: String) {
+        if let Some((tick, now_s)) = self.unlogged_hold.take() {
+            self.unlogged_holds -= 1;
+            self.state = SafetyState::Run;
+            let t = self.tick;
+            self.tick = tick;
+            self.go(now_s, SafetyState::Hold, cause);
+            self.tick = t;
         }
     }
 
@@ -250,6 +403,9 @@ impl Supervisor {
     /// Latches a fault with `cause` (the runner vents).
     pub fn fault(&mut self, now_s: f64, cause: String) {
         if self.state != SafetyState::Fault {
+            if self.unlogged_hold.is_some() {
+                self.log_unlogged_hold("a brief hold".to_owned());
+            }
             self.go(now_s, SafetyState::Fault, cause);
         }
     }
@@ -266,6 +422,9 @@ impl Supervisor {
     /// Ends the run normally (the runner vents).
     pub fn stop(&mut self, now_s: f64, cause: &str) {
         if self.state != SafetyState::Fault {
+            if self.unlogged_hold.is_some() {
+                self.log_unlogged_hold("a brief hold".to_owned());
+            }
             self.go(now_s, SafetyState::Stopped, cause.to_owned());
         }
     }
@@ -350,6 +509,8 @@ mod tests {
             max_pressure_pa: 2.0e5,
             max_pressure_rate_pa_s: 1.0e5,
             stale_after_s: 2.0 * PERIOD,
+            stale_after_periods: 2.0,
+            future_tolerance_s: FUTURE_TOLERANCE_S,
             hold_s: 0.25,
             max_overrun_streak: 3,
         }
@@ -528,6 +689,162 @@ mod tests {
         assert_eq!(s.assess(0.0, &m), Verdict::Hold);
         assert!(s.events()[0].cause.contains("no measurement yet"));
         assert_eq!(s.assess(0.3, &m), Verdict::Vent);
+    }
+
+    #[test]
+    fn frame_interval_follows_the_rate_and_shrugs_off_single_gaps() {
+        let mut f = FrameInterval::default();
+        assert!(f.estimate_s().is_nan());
+        let mut t = 0.0;
+        for _ in 0..50 {
+            f.observe(t);
+            f.observe(t); // a repeated stamp is no new frame
+            t += 1.0 / 240.0;
+        }
+        assert!(
+            (f.estimate_s() - 1.0 / 240.0).abs() < 1e-9,
+            "{}",
+            f.estimate_s()
+        );
+        // A 100 ms gap, then the stream again: the estimate moves by at most 1/16.
+        t += 0.1;
+        f.observe(t);
+        assert!(f.estimate_s() <= 1.0 / 240.0 * (1.0 + 1.0 / 16.0) + 1e-12);
+        for _ in 0..100 {
+            t += 1.0 / 240.0;
+            f.observe(t);
+        }
+        assert!(
+            (f.estimate_s() - 1.0 / 240.0).abs() < 1e-6,
+            "{}",
+            f.estimate_s()
+        );
+        // A slower rate is followed.
+        for _ in 0..100 {
+            t += 0.01;
+            f.observe(t);
+        }
+        assert!((f.estimate_s() - 0.01).abs() < 1e-4, "{}", f.estimate_s());
+    }
+
+    /// A source slower than the loop (3 control periods per frame) is stale only after
+    /// `stale_after_periods` of its own frames.
+    #[test]
+    fn staleness_counts_the_source_s_frame_interval() {
+        let mut s = supervisor(0.0);
+        let frame = 3.0 * PERIOD;
+        for k in 0..20 {
+            let m = measurement(f64::from(k / 3) * frame);
+            assert_eq!(
+                s.assess(f64::from(k) * PERIOD, &m),
+                Verdict::Control,
+                "tick {k}"
+            );
+        }
+        assert!((s.frame_interval_s() - frame).abs() < 1e-12);
+        assert!((s.stale_after_s() - 2.0 * frame).abs() < 1e-12);
+        let last = 6.0 * frame;
+        assert_eq!(
+            s.assess(last + 2.0 * frame, &measurement(last)),
+            Verdict::Control
+        );
+        assert_eq!(
+            s.assess(last + 2.0 * frame + 1e-6, &measurement(last)),
+            Verdict::Hold
+        );
+        assert!(s.events()[0].cause.contains("stale"), "{:?}", s.events());
+    }
+
+    /// The frame interval counts up to `hold_s`: a source that sends a frame a second does not
+    /// stretch staleness to seconds.
+    #[test]
+    fn the_frame_interval_counts_up_to_hold_s() {
+        let mut s = supervisor(0.0);
+        for k in 0..4 {
+            s.assess(f64::from(k), &measurement(f64::from(k)));
+        }
+        assert!(
+            (s.stale_after_s() - 2.0 * 0.25).abs() < 1e-12,
+            "{}",
+            s.stale_after_s()
+        );
+    }
+
+    #[test]
+    fn a_stamp_in_the_future_holds_then_vents_saying_so() {
+        let mut s = supervisor(0.0);
+        let m = measurement(FUTURE_TOLERANCE_S);
+        assert_eq!(s.assess(0.0, &m), Verdict::Control, "within the tolerance");
+        let m = measurement(2.5);
+        assert_eq!(s.assess(0.0, &m), Verdict::Hold);
+        assert_eq!(s.assess(0.25, &m), Verdict::Vent);
+        let causes: Vec<_> = s.events().iter().map(|e| e.cause.as_str()).collect();
+        assert_eq!(
+            causes,
+            [
+                "measurement stamped 2.500 s in the future (> 0.050 s tolerance)",
+                "no good measurement for 250.0 ms ≥ hold_s: measurement stamped 2.250 s in the \
+                 future (> 0.050 s tolerance)",
+            ]
+        );
+    }
+
+    /// Brief holds in a burst are coalesced: one logged hold and recovery per
+    /// `HOLD_EVENT_GAP_S`, the next logged event counts the others; a hold that does not
+    /// recover is logged at its start before its fault.
+    #[test]
+    fn brief_holds_in_a_burst_do_not_flood_the_event_log() {
+        let mut s = supervisor(0.0);
+        let mut m = measurement(0.0);
+        // 4 s at the control period; every 5th tick a frame is not valid.
+        for k in 0..81 {
+            let now = f64::from(k) * PERIOD;
+            m.stamp_s = now;
+            m.valid[1] = k % 5 != 4;
+            let v = s.assess(now, &m);
+            assert_eq!(v == Verdict::Hold, k % 5 == 4, "tick {k}");
+        }
+        let holds = s
+            .events()
+            .iter()
+            .filter(|e| e.to == SafetyState::Hold)
+            .count();
+        assert!(
+            (3..=5).contains(&holds),
+            "{holds} holds logged: {:?}",
+            s.events()
+        );
+        assert_eq!(s.events().len(), 2 * holds);
+        let counted: Vec<_> = s
+            .events()
+            .iter()
+            .filter(|e| e.cause.contains("brief hold"))
+            .collect();
+        assert!(!counted.is_empty(), "{:?}", s.events());
+        assert!(
+            counted[0].cause.contains("brief holds before not logged"),
+            "{:?}",
+            counted
+        );
+        // Now a coalesced hold that lasts: logged at its start, then the fault.
+        let start = 81.0 * PERIOD;
+        m.stamp_s = start;
+        m.valid[1] = false;
+        let n = s.events().len();
+        assert_eq!(s.assess(start, &m), Verdict::Hold);
+        assert_eq!(s.events().len(), n, "coalesced while it may still be brief");
+        assert_eq!(s.assess(start + 0.25, &m), Verdict::Vent);
+        let tail: Vec<_> = s.events()[n..]
+            .iter()
+            .map(|e| (e.from, e.to, e.now_s))
+            .collect();
+        assert_eq!(
+            tail,
+            [
+                (SafetyState::Run, SafetyState::Hold, start),
+                (SafetyState::Hold, SafetyState::Fault, start + 0.25),
+            ]
+        );
     }
 
     fn any_value() -> impl Strategy<Value = f64> {

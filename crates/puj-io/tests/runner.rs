@@ -409,3 +409,192 @@ fn a_recorded_run_replays_bit_for_bit() {
     let (check, _) = puj_io::replay::check(&mut other, log.ticks).unwrap();
     assert!(!check.exact() && check.mismatches > 50, "{check:?}");
 }
+
+/// Rest-pose frames at `rate_hz` on the clock, as a motion-capture stream delivers them: frame
+/// 0 arrives at `t0`, frame k at `t0 + 0.1 ms + k / rate_hz` plus a delay of up to 1 ms (pseudo-random, the
+/// network and the camera's own phase), stamped with its arrival time (`ahead_s` in the future),
+/// until `stop_after_s`. A read returns the newest frame that has arrived.
+struct PeriodicSource {
+    clock: Shared<ManualClock>,
+    frames: Vec<Pose>,
+    interval_s: f64,
+    next_s: f64,
+    stop_after_s: f64,
+    ahead_s: f64,
+    seq: u64,
+    /// State of the delay generator (an LCG).
+    lcg: u64,
+    /// Arrival time of the next frame (s).
+    arrival_s: f64,
+    /// Arrival time of the newest frame delivered (s).
+    delivered_s: f64,
+}
+
+impl PeriodicSource {
+    fn new(config: &Config, clock: &Shared<ManualClock>, rate_hz: f64, stop_after_s: f64) -> Self {
+        let t0 = clock.lock().now_s;
+        Self {
+            clock: clock.clone(),
+            frames: rest_frames(config),
+            interval_s: 1.0 / rate_hz,
+            next_s: t0 + 1e-4,
+            stop_after_s: t0 + stop_after_s,
+            ahead_s: 0.0,
+            seq: 0,
+            lcg: 7,
+            arrival_s: t0,
+            delivered_s: f64::NAN,
+        }
+    }
+
+    /// Moves to the next frame: its nominal time and its arrival.
+    fn advance(&mut self) {
+        self.next_s += self.interval_s;
+        self.lcg = self
+            .lcg
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        self.arrival_s = self.next_s + (self.lcg >> 11) as f64 / (1u64 << 53) as f64 * 1e-3;
+    }
+}
+
+impl Source for PeriodicSource {
+    fn read(&mut self, out: &mut Measurement) -> Result<bool> {
+        let now = self.clock.lock().now_s;
+        let mut newest = None;
+        while self.arrival_s <= now && self.next_s <= self.stop_after_s {
+            newest = Some(self.arrival_s);
+            self.advance();
+        }
+        let Some(arrival_s) = newest else {
+            return Ok(false);
+        };
+        self.seq += 1;
+        self.delivered_s = arrival_s;
+        out.stamp_s = arrival_s + self.ahead_s;
+        out.seq = self.seq;
+        out.frames.copy_from_slice(&self.frames);
+        out.valid.iter_mut().for_each(|v| *v = true);
+        Ok(true)
+    }
+}
+
+fn run_periodic(config: &Config, source: &mut PeriodicSource, duration_s: f64) -> RunReport {
+    let mut clock = source.clock.clone();
+    let mut sink = NullSink::default();
+    let mut runner = Runner::new(config).unwrap();
+    let mut target = Target::Position(Vector3::new(0.0, 0.0, 0.6));
+    run_for(
+        &mut runner,
+        source,
+        &mut sink,
+        &mut clock,
+        &mut target,
+        duration_s,
+    )
+    .unwrap()
+}
+
+fn config_at_500_hz() -> Config {
+    Config::paper_arm()
+        .merged("[controller]\nrate_hz = 500.0\n")
+        .unwrap()
+}
+
+/// A healthy 240 Hz motion capture under a 500 Hz loop: a measurement up to one frame interval
+/// (4.2 ms, more than two control periods) old between frames is no fault.
+#[test]
+fn a_240_hz_source_under_a_500_hz_loop_never_holds() {
+    let config = config_at_500_hz();
+    let clock = Shared::new(ManualClock::at(100.0));
+    let mut source = PeriodicSource::new(&config, &clock, 240.0, f64::INFINITY);
+    let report = run_periodic(&config, &mut source, 4.0);
+    assert_eq!(report.ticks, 2000);
+    let to: Vec<_> = report.events.iter().map(|e| e.to).collect();
+    assert_eq!(to, [SafetyState::Stopped], "{:?}", report.events);
+    assert!(report.trace.state.iter().all(|s| *s == SafetyState::Run));
+}
+
+/// The same stream stopping: hold within two frame intervals (plus a control period) of the
+/// last frame, vent `hold_s` later.
+#[test]
+fn a_240_hz_source_that_stops_holds_then_vents_on_time() {
+    let config = config_at_500_hz();
+    let clock = Shared::new(ManualClock::at(100.0));
+    let mut source = PeriodicSource::new(&config, &clock, 240.0, 1.5);
+    let last_frame = {
+        let report = run_periodic(&config, &mut source, 3.0);
+        let to: Vec<_> = report.events.iter().map(|e| e.to).collect();
+        assert_eq!(
+            to,
+            [SafetyState::Hold, SafetyState::Fault],
+            "{:?}",
+            report.events
+        );
+        let last = source.delivered_s;
+        let (hold, vent) = (report.events[0].now_s, report.events[1].now_s);
+        let period = 1.0 / 500.0;
+        // Stale after two frame intervals (+1 ms of arrival jitter), seen on the next tick.
+        assert!(
+            hold - last <= 2.0 / 240.0 + 1e-3 + period + 1e-9,
+            "held {:.4} s after the last frame",
+            hold - last
+        );
+        assert!(
+            hold - last > 2.0 / 240.0,
+            "held {:.4} s after it",
+            hold - last
+        );
+        assert!(
+            vent - hold <= config.safety.hold_s + period + 1e-9,
+            "vented {:.4} s after the hold",
+            vent - hold
+        );
+        assert!(report.fault.unwrap().contains("stale"));
+        last
+    };
+    assert!((101.49..101.5 + 1e-3).contains(&last_frame), "{last_frame}");
+}
+
+/// A measurement stamped in the future (another time base, a wrong clock) is not fresh
+/// forever: it holds, then vents, and the cause says so.
+#[test]
+fn a_measurement_stamped_in_the_future_holds_then_vents() {
+    let config = Config::paper_arm();
+    let clock = Shared::new(ManualClock::at(100.0));
+    let mut source = PeriodicSource::new(&config, &clock, config.controller.rate_hz, 0.2);
+    source.ahead_s = 10.0;
+    let report = run_periodic(&config, &mut source, 2.0);
+    let to: Vec<_> = report.events.iter().map(|e| e.to).collect();
+    assert_eq!(
+        to,
+        [SafetyState::Hold, SafetyState::Fault],
+        "{:?}",
+        report.events
+    );
+    assert_eq!(report.events[0].now_s, 100.0, "held on the first tick");
+    assert_eq!(report.events[0].tick, 0);
+    assert!(
+        report.events[0]
+            .cause
+            .contains("stamped 10.000 s in the future"),
+        "{:?}",
+        report.events
+    );
+    let fault = report.fault.unwrap();
+    assert!(fault.contains("in the future"), "{fault}");
+    assert!((report.events[1].now_s - 100.0 - config.safety.hold_s).abs() < 1e-9);
+}
+
+/// Stamps a little ahead of the loop's clock (another process, rounding) are within the
+/// tolerance.
+#[test]
+fn a_stamp_within_the_future_tolerance_is_fresh() {
+    let config = Config::paper_arm();
+    let clock = Shared::new(ManualClock::at(100.0));
+    let mut source = PeriodicSource::new(&config, &clock, config.controller.rate_hz, 10.0);
+    source.ahead_s = 0.9 * puj_io::safety::FUTURE_TOLERANCE_S;
+    let report = run_periodic(&config, &mut source, 1.0);
+    let to: Vec<_> = report.events.iter().map(|e| e.to).collect();
+    assert_eq!(to, [SafetyState::Stopped], "{:?}", report.events);
+}
