@@ -15,7 +15,8 @@ use std::time::{Duration, Instant};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::io::Write;
 
-use puj_io::record::{Recorder, RecorderOptions, TickRecord, synthetic_tick};
+use puj_io::record::{Recorder, RecorderOptions, synthetic_tick};
+use puj_io::runner::TickRecord;
 
 const N: usize = 4;
 const FLUSH_EVERY: u64 = 50;

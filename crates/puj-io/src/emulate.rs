@@ -40,6 +40,7 @@ use crate::natnet::{
     DataDescription, FrameOfData, ModelDefs, NatNetServer, NatNetServerOptions, RigidBody,
     RigidBodyDescription, Version,
 };
+use crate::runner::{Schedule, Slot};
 use crate::valves::ChannelMap;
 use crate::valves::modbus_server::ModbusServer;
 
@@ -475,23 +476,20 @@ fn run(
     let mut actual_regs = vec![0u16; plan.map.read_back_count()];
     let mut frame_number: i32 = 0;
     let t0 = monotonic_s();
-    let mut slot: u64 = 0;
+    let mut schedule = Schedule::new(t0, period);
     while !stop.load(Ordering::Relaxed) {
-        let deadline = t0 + slot as f64 * period;
-        let left = deadline - monotonic_s();
+        let left = schedule.next_deadline_s() - monotonic_s();
         if left > 0.0 {
             // Short sleeps so that a stop request is seen within a few ms.
             std::thread::sleep(Duration::from_secs_f64(left.min(0.005)));
             continue;
         }
         let now = monotonic_s();
-        let late = now - deadline;
-        let skipped = if late >= period {
-            (late / period).floor() as u64
-        } else {
-            0
-        };
-        slot += skipped + 1;
+        let Slot {
+            skipped,
+            late_s: late,
+            ..
+        } = schedule.start(now);
 
         // 1. registers → rig command.
         modbus.holding_into(&mut holding);

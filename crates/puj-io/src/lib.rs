@@ -37,9 +37,9 @@ pub use clock::{Clock, ManualClock, WallClock};
 pub use device::{NullSink, ScriptedSource, Shared, Sink, Source};
 pub use error::{Error, Result};
 pub use measurement::Measurement;
-pub use record::{Recorder, Recording, TickRecord};
+pub use record::{Recorder, Recording};
 pub use reference::{Reference, Trajectory};
-pub use runner::{Devices, Observer, RunOptions, RunReport, Runner};
+pub use runner::{Devices, Observer, RunOptions, RunReport, Runner, TickRecord};
 pub use safety::{Event, SafetyState, Supervisor};
 
 /// Shared helpers of the unit tests.

@@ -31,10 +31,10 @@ use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use mcap::write::NoSeek;
 use nalgebra::{Matrix3, Rotation3, Translation3, Vector3};
 use puj_core::Pose;
-use puj_core::control::StepInfo;
 use serde::Serialize;
 
-use crate::{Error, Measurement, Result};
+use crate::runner::{EventRecord, TickRecord};
+use crate::{Error, Result};
 
 /// Version of the tick and event layouts; the first field of every tick and event message.
 pub const LAYOUT_VERSION: u32 = 1;
@@ -59,92 +59,6 @@ pub const FORMAT_NAME: &str = "puj-recording";
 /// Bytes of an event message before its cause text: version u32, from u8, to u8, reserved u16,
 /// tick u64, now_s f64, cause length u32.
 pub const EVENT_HEADER_SIZE: usize = 28;
-
-/// One control tick, everything replay needs. Times are seconds on the run's clock (see
-/// [`crate::clock`]); pressures are gauge pressures in Pa, `n × [p1, p2, p3, p4]`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct TickRecord {
-    /// Index of the tick since the run started.
-    pub tick: u64,
-    /// Start of the tick on the run's clock (s).
-    pub now_s: f64,
-    /// Measured period handed to the controller (s).
-    pub dt_s: f64,
-    /// `now_s` minus the tick's deadline (s); ≥ 0 for a late tick.
-    pub lateness_s: f64,
-    /// Whether `read()` delivered a new measurement this tick.
-    pub fresh: bool,
-    /// The measurement the tick used: stamps (s), sequence number, `n + 1` frames, `n + 1`
-    /// validity flags.
-    pub measurement: Measurement,
-    /// Target pose in the measurement's world frame (identity rotation for a position target).
-    pub target: Pose,
-    /// Whether the target is a full pose (else only its translation counts).
-    pub target_is_pose: bool,
-    /// Target velocity `[v; ω]` (m/s, rad/s, world frame), if the reference gives one.
-    pub target_velocity: Option<[f64; 6]>,
-    /// Whether the controller step ran this tick.
-    pub controller_ran: bool,
-    /// The controller's output before the safety limits (`n × 4` Pa; NaN where it did not run).
-    pub command_raw: Vec<[f64; 4]>,
-    /// What was written to the sink after the limits (`n × 4` Pa; zeros when vented).
-    pub command: Vec<[f64; 4]>,
-    /// Safety state after the tick: 0 run, 1 hold, 2 vented, 3 fault (latched).
-    pub safety_state: u8,
-    /// The controller's diagnostics (position error m, orientation error rad, damping λ,
-    /// pressure- and rate-limit flags).
-    pub step: StepInfo,
-    /// Wall time of the stages read, check, update, limit, write, record (ns).
-    pub timings_ns: [u32; 6],
-    /// True frames `{S0..Sn}` (`n + 1` poses) where the source knows them (simulation).
-    pub truth: Option<Vec<Pose>>,
-}
-
-impl TickRecord {
-    /// A record for `n_segments` segments with every value zero / identity / false (the
-    /// measurement as [`Measurement::empty`]), true frames allocated when `truth`: the buffer
-    /// a runner fills every tick without allocating.
-    pub fn new(n_segments: usize, truth: bool) -> Self {
-        Self {
-            tick: 0,
-            now_s: 0.0,
-            dt_s: 0.0,
-            lateness_s: 0.0,
-            fresh: false,
-            measurement: Measurement::empty(n_segments + 1),
-            target: Pose::identity(),
-            target_is_pose: false,
-            target_velocity: None,
-            controller_ran: false,
-            command_raw: vec![[0.0; 4]; n_segments],
-            command: vec![[0.0; 4]; n_segments],
-            safety_state: 0,
-            step: StepInfo::default(),
-            timings_ns: [0; 6],
-            truth: truth.then(|| vec![Pose::identity(); n_segments + 1]),
-        }
-    }
-
-    /// Number of segments `n` (the length of `command`).
-    pub fn n_segments(&self) -> usize {
-        self.command.len()
-    }
-}
-
-/// A safety-state transition or another notable event.
-#[derive(Debug, Clone, PartialEq)]
-pub struct EventRecord {
-    /// Tick at which it happened.
-    pub tick: u64,
-    /// Time on the run's clock (s).
-    pub now_s: f64,
-    /// Safety state before (0 run, 1 hold, 2 vented, 3 fault).
-    pub from: u8,
-    /// Safety state after.
-    pub to: u8,
-    /// What caused it, in words.
-    pub cause: String,
-}
 
 // ------------------------------------------------------------------------------------------
 // Layout

@@ -598,3 +598,76 @@ fn a_stamp_within_the_future_tolerance_is_fresh() {
     let to: Vec<_> = report.events.iter().map(|e| e.to).collect();
     assert_eq!(to, [SafetyState::Stopped], "{:?}", report.events);
 }
+
+/// A sink whose every vent fails.
+struct UnventableSink(NullSink);
+
+impl Sink for UnventableSink {
+    fn write(&mut self, pressures: &[[f64; 4]]) -> Result<()> {
+        self.0.write(pressures)
+    }
+
+    fn vent(&mut self) -> Result<()> {
+        self.0.vents += 1;
+        Err(Error::device(
+            "valves 10.0.0.7:502",
+            "no answer within 0.1 s",
+        ))
+    }
+}
+
+/// The report says what the last vent returned: never "vented" when every attempt failed.
+#[test]
+fn the_report_says_when_venting_failed() {
+    let config = Config::paper_arm();
+    let (mut source, clock) = scripted(&config, f64::INFINITY, f64::INFINITY);
+    let mut clk = clock.clone();
+    let mut sink = UnventableSink(NullSink::default());
+    let mut runner = Runner::new(&config).unwrap();
+    let mut target = Target::Position(Vector3::new(0.0, 0.0, 0.6));
+    let report = run_for(
+        &mut runner,
+        &mut source,
+        &mut sink,
+        &mut clk,
+        &mut target,
+        0.5,
+    )
+    .unwrap();
+    assert_eq!(report.vent.attempts, 2, "the end vent and its retry");
+    assert_eq!(u64::from(report.vent.attempts), sink.0.vents);
+    let error = report.vent.error.as_deref().unwrap();
+    assert!(
+        error.contains("valves 10.0.0.7:502") && error.contains("no answer"),
+        "{error}"
+    );
+    assert!(!report.vent.ok());
+    assert!(
+        report
+            .vent
+            .summary()
+            .starts_with("venting FAILED after 2 attempts")
+    );
+    assert!(report.fault.unwrap().contains("vent at the end failed"));
+
+    // A sink that vents reports it.
+    let (mut source, clock) = scripted(&config, f64::INFINITY, f64::INFINITY);
+    let mut clk = clock.clone();
+    let mut sink = NullSink::default();
+    let report = run_for(
+        &mut runner,
+        &mut source,
+        &mut sink,
+        &mut clk,
+        &mut target,
+        0.5,
+    )
+    .unwrap();
+    assert_eq!(
+        report.vent,
+        puj_io::runner::VentStatus {
+            attempts: 1,
+            error: None
+        }
+    );
+}

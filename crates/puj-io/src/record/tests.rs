@@ -2,8 +2,10 @@
 //! bytes, files cut at every byte offset, and the flush interval on a real file.
 
 use super::*;
+use crate::Measurement;
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
+use puj_core::control::StepInfo;
 use std::sync::atomic::AtomicUsize;
 use std::time::Instant;
 

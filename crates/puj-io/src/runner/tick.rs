@@ -1,0 +1,336 @@
+//! One tick as named stages — read → check → update → limit → write → record — on the
+//! runner's parts, and the loop's own records: the [`TickRecord`] every tick fills, the
+//! [`EventRecord`] of a transition, and the [`Observer`] that receives both.
+
+use nalgebra::Vector6;
+use puj_core::Pose;
+use puj_core::control::{ControllerState, Scratch, StepInfo, Target, TaskSpaceController};
+
+use crate::device::{Sink, Source};
+use crate::error::{Error, Result};
+use crate::measurement::Measurement;
+use crate::reference::Reference;
+use crate::safety::{Event, SafetyState, Supervisor, Verdict};
+
+use super::report::VentStatus;
+
+/// Receives every tick and every event of a run (the recorder, a progress display).
+pub trait Observer {
+    /// Called once per tick after the write.
+    fn tick(&mut self, record: &TickRecord) -> Result<()>;
+    /// Called once per safety transition.
+    fn event(&mut self, event: &Event) -> Result<()>;
+}
+
+/// One control tick, everything replay needs. Times are seconds on the run's clock (see
+/// [`crate::clock`]); pressures are gauge pressures in Pa, `n × [p1, p2, p3, p4]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TickRecord {
+    /// Index of the tick since the run started.
+    pub tick: u64,
+    /// Start of the tick on the run's clock (s).
+    pub now_s: f64,
+    /// Measured period handed to the controller (s).
+    pub dt_s: f64,
+    /// `now_s` minus the tick's deadline (s); ≥ 0 for a late tick.
+    pub lateness_s: f64,
+    /// Whether `read()` delivered a new measurement this tick.
+    pub fresh: bool,
+    /// The measurement the tick used: stamps (s), sequence number, `n + 1` frames, `n + 1`
+    /// validity flags.
+    pub measurement: Measurement,
+    /// Target pose in the measurement's world frame (identity rotation for a position target).
+    pub target: Pose,
+    /// Whether the target is a full pose (else only its translation counts).
+    pub target_is_pose: bool,
+    /// Target velocity `[v; ω]` (m/s, rad/s, world frame), if the reference gives one.
+    pub target_velocity: Option<[f64; 6]>,
+    /// Whether the controller step ran this tick.
+    pub controller_ran: bool,
+    /// The controller's output before the safety limits (`n × 4` Pa; NaN where it did not run).
+    pub command_raw: Vec<[f64; 4]>,
+    /// What was written to the sink after the limits (`n × 4` Pa; zeros when vented).
+    pub command: Vec<[f64; 4]>,
+    /// Safety state after the tick: 0 run, 1 hold, 2 vented, 3 fault (latched).
+    pub safety_state: u8,
+    /// The controller's diagnostics (position error m, orientation error rad, damping λ,
+    /// pressure- and rate-limit flags).
+    pub step: StepInfo,
+    /// Wall time of the stages read, check, update, limit, write, record (ns).
+    pub timings_ns: [u32; 6],
+    /// True frames `{S0..Sn}` (`n + 1` poses) where the source knows them (simulation).
+    pub truth: Option<Vec<Pose>>,
+}
+
+impl TickRecord {
+    /// A record for `n_segments` segments with every value zero / identity / false (the
+    /// measurement as [`Measurement::empty`]), true frames allocated when `truth`: the buffer
+    /// a runner fills every tick without allocating.
+    pub fn new(n_segments: usize, truth: bool) -> Self {
+        Self {
+            tick: 0,
+            now_s: 0.0,
+            dt_s: 0.0,
+            lateness_s: 0.0,
+            fresh: false,
+            measurement: Measurement::empty(n_segments + 1),
+            target: Pose::identity(),
+            target_is_pose: false,
+            target_velocity: None,
+            controller_ran: false,
+            command_raw: vec![[0.0; 4]; n_segments],
+            command: vec![[0.0; 4]; n_segments],
+            safety_state: 0,
+            step: StepInfo::default(),
+            timings_ns: [0; 6],
+            truth: truth.then(|| vec![Pose::identity(); n_segments + 1]),
+        }
+    }
+
+    /// Number of segments `n` (the length of `command`).
+    pub fn n_segments(&self) -> usize {
+        self.command.len()
+    }
+}
+
+/// A safety-state transition or another notable event.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EventRecord {
+    /// Tick at which it happened.
+    pub tick: u64,
+    /// Time on the run's clock (s).
+    pub now_s: f64,
+    /// Safety state before (0 run, 1 hold, 2 vented, 3 fault).
+    pub from: u8,
+    /// Safety state after.
+    pub to: u8,
+    /// What caused it, in words.
+    pub cause: String,
+}
+
+/// Vents `sink`, counting the attempt and keeping its result in `status`.
+pub(super) fn vent(sink: &mut dyn Sink, status: &mut VentStatus) -> Result<()> {
+    status.attempts = status.attempts.saturating_add(1);
+    let r = sink.vent();
+    status.error = r.as_ref().err().map(ToString::to_string);
+    r
+}
+
+/// One tick's work on the runner's parts; the stages run in order, each a method, and the
+/// runner times them.
+pub(super) struct Tick<'a> {
+    pub controller: &'a TaskSpaceController,
+    pub state: &'a mut ControllerState,
+    pub scratch: &'a mut Scratch,
+    pub supervisor: &'a mut Supervisor,
+    pub rec: &'a mut TickRecord,
+    /// Start of the tick (s).
+    pub now: f64,
+    /// What the tick does; each stage may make it stricter.
+    pub verdict: Verdict,
+    /// The reference's target and velocity (set by `check`).
+    pub target: Target,
+    pub velocity: Option<Vector6<f64>>,
+}
+
+impl Tick<'_> {
+    /// read: the newest measurement; a source error latches a fault.
+    pub fn read(&mut self, source: &mut dyn Source) {
+        self.rec.fresh = match source.read(&mut self.rec.measurement) {
+            Ok(f) => f,
+            Err(e) => {
+                self.supervisor
+                    .fault(self.now, format!("source failed: {e}"));
+                false
+            }
+        };
+    }
+
+    /// check: the supervisor's verdict on the measurement (vent after an overrun fault) and the
+    /// reference's target at `elapsed_s` since the start.
+    pub fn check(&mut self, overrun_fault: bool, reference: &mut dyn Reference, elapsed_s: f64) {
+        self.verdict = if overrun_fault {
+            Verdict::Vent
+        } else {
+            self.supervisor.assess(self.now, &self.rec.measurement)
+        };
+        (self.target, self.velocity) = match reference.at(elapsed_s) {
+            Ok(r) => r,
+            Err(e) => {
+                self.supervisor
+                    .fault(self.now, format!("reference failed: {e}"));
+                self.verdict = Verdict::Vent;
+                (Target::Position(self.rec.target.translation.vector), None)
+            }
+        };
+    }
+
+    /// update: the controller step on the measurement when the verdict allows it; returns the
+    /// position error it reached.
+    pub fn update(&mut self, dt: f64) -> Option<f64> {
+        self.rec.controller_ran = false;
+        self.rec.step = StepInfo::default();
+        let faulted = self.supervisor.state() == SafetyState::Fault;
+        if faulted {
+            self.verdict = Verdict::Vent;
+            return None;
+        }
+        if self.verdict != Verdict::Control {
+            return None;
+        }
+        match self.controller.update(
+            self.state,
+            self.scratch,
+            &self.rec.measurement.frames,
+            &self.target,
+            self.velocity.as_ref(),
+            dt,
+        ) {
+            Ok(info) => {
+                self.rec.controller_ran = true;
+                self.rec.step = info;
+                Some(info.position_error_m)
+            }
+            Err(e) => {
+                self.supervisor
+                    .fault(self.now, format!("controller rejected the tick: {e}"));
+                self.verdict = Verdict::Vent;
+                None
+            }
+        }
+    }
+
+    /// limit: the controller's command through the supervisor's limits.
+    pub fn limit(&mut self) {
+        if self.rec.controller_ran {
+            self.rec.command_raw.copy_from_slice(&self.state.pressures);
+            let (v, _) =
+                self.supervisor
+                    .limit(self.now, &self.state.pressures, &mut self.rec.command);
+            self.verdict = v;
+        } else {
+            self.rec
+                .command_raw
+                .iter_mut()
+                .for_each(|p| *p = [f64::NAN; 4]);
+        }
+    }
+
+    /// write: the command (or the held one) to the sink, or a vent; a failed write latches a
+    /// fault and vents, a failed vent is retried once.
+    pub fn write(&mut self, sink: &mut dyn Sink, vent_status: &mut VentStatus) {
+        let now = self.now;
+        if matches!(self.verdict, Verdict::Control | Verdict::Hold) {
+            if self.verdict == Verdict::Hold {
+                self.rec
+                    .command
+                    .copy_from_slice(self.supervisor.last_command());
+                self.supervisor.held(now);
+            }
+            if let Err(e) = sink.write(&self.rec.command) {
+                self.supervisor.fault(now, format!("sink failed: {e}"));
+                self.verdict = Verdict::Vent;
+            }
+        }
+        if self.verdict == Verdict::Vent {
+            self.rec.command.iter_mut().for_each(|p| *p = [0.0; 4]);
+            if let Err(e) = vent(sink, vent_status) {
+                // Try once more; the fault is latched either way.
+                self.supervisor.fault(now, format!("vent failed: {e}"));
+                let _ = vent(sink, vent_status);
+            }
+            self.supervisor.vented(now);
+        }
+    }
+
+    /// record: completes the tick record (times, target, state, stage times, the true frames
+    /// where the source knows them) and hands the new events and the record to `observing`.
+    /// One true-frames buffer moves between the record and `spare_truth`: no allocation.
+    pub fn record(
+        &mut self,
+        timing: &TickTiming,
+        source: &mut dyn Source,
+        spare_truth: &mut Vec<Pose>,
+        observing: &mut Observing<'_>,
+    ) {
+        let rec = &mut *self.rec;
+        rec.tick = timing.tick;
+        rec.now_s = self.now;
+        rec.dt_s = timing.dt_s;
+        rec.lateness_s = timing.lateness_s;
+        let (target_pose, is_pose) = match self.target {
+            Target::Position(p) => (Pose::from_parts(p.into(), Default::default()), false),
+            Target::Pose(p) => (p, true),
+        };
+        rec.target = target_pose;
+        rec.target_is_pose = is_pose;
+        rec.target_velocity = self
+            .velocity
+            .map(|v: Vector6<f64>| [v[0], v[1], v[2], v[3], v[4], v[5]]);
+        rec.safety_state = self.supervisor.state() as u8;
+        rec.timings_ns = timing.stages_ns;
+        let mut buf = rec
+            .truth
+            .take()
+            .unwrap_or_else(|| std::mem::take(spare_truth));
+        if source.truth(&mut buf) {
+            rec.truth = Some(buf);
+        } else {
+            *spare_truth = buf;
+        }
+        observing.events(self.supervisor);
+        observing.tick(rec);
+    }
+}
+
+/// When a tick ran and how long its stages took.
+pub(super) struct TickTiming {
+    /// Index of the tick since the start.
+    pub tick: u64,
+    /// Measured period handed to the controller (s).
+    pub dt_s: f64,
+    /// Start minus deadline (s).
+    pub lateness_s: f64,
+    /// Wall time of the stages, in the order of [`super::STAGES`] (the record stage's is the
+    /// previous tick's).
+    pub stages_ns: [u32; 6],
+}
+
+/// The run's observer, the events it has been told, and its first error (which ends the run).
+pub(super) struct Observing<'o> {
+    observer: Option<&'o mut dyn Observer>,
+    events_seen: usize,
+    /// The observer's first error.
+    pub error: Option<Error>,
+}
+
+impl<'o> Observing<'o> {
+    pub fn new(observer: Option<&'o mut dyn Observer>) -> Self {
+        Self {
+            observer,
+            events_seen: 0,
+            error: None,
+        }
+    }
+
+    /// Hands the supervisor's events since the last call to the observer.
+    pub fn events(&mut self, supervisor: &Supervisor) {
+        if let Some(obs) = self.observer.as_deref_mut() {
+            for e in &supervisor.events()[self.events_seen..] {
+                if let Err(err) = obs.event(e) {
+                    self.error.get_or_insert(err);
+                }
+            }
+        }
+        self.events_seen = supervisor.events().len();
+    }
+
+    /// Hands a tick's record to the observer.
+    pub fn tick(&mut self, rec: &TickRecord) {
+        if let Some(obs) = self.observer.as_deref_mut()
+            && let Err(err) = obs.tick(rec)
+        {
+            self.error.get_or_insert(err);
+        }
+    }
+}
