@@ -381,10 +381,13 @@ class RunReport:
     @property
     def input_to_write(self) -> dict[str, int]: ...
     @property
+    def vent(self) -> dict[str, Any]: ...
+    @property
     def trace(self) -> dict[str, Any]: ...
 
 def monotonic_s() -> float:
-    """Seconds on the loop's monotonic time base (what drivers stamp measurements with)."""
+    """Seconds on ``CLOCK_MONOTONIC``, equal to ``time.monotonic()`` (what drivers stamp
+    measurements with)."""
 
 def replay_recording(path: str | os.PathLike[str]) -> dict[str, Any]: ...
 

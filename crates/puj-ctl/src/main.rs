@@ -278,7 +278,12 @@ fn run(args: RunArgs) -> Result<Exit, Error> {
             })
         })?;
     }
-    Ok(if outcome.report.fault.is_some() {
+    let vent = &outcome.report.vent;
+    Ok(if !vent.ok() {
+        // Never a clean exit while the valves may hold pressure; the error names the device.
+        eprintln!("puj-ctl: the valves may not be vented: {}", vent.summary());
+        Exit::Device
+    } else if outcome.report.fault.is_some() {
         Exit::Fault
     } else {
         Exit::Ok

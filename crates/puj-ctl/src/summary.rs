@@ -78,6 +78,7 @@ pub fn json(o: &Outcome) -> Value {
         "final_state": r.final_state.name(),
         "fault": r.fault,
         "interrupted": r.interrupted,
+        "vent": {"ok": r.vent.ok(), "attempts": r.vent.attempts, "error": r.vent.error},
         "final_error_m": finite(r.final_error_m),
         "final_true_error_m": r.final_true_error_m.map(finite),
         "targets": {
@@ -183,13 +184,101 @@ pub fn text(o: &Outcome) -> String {
         ));
     }
     if r.interrupted {
-        lines.push("interrupted: the valves were vented".into());
+        lines.push(format!("interrupted: {}", r.vent.summary()));
     }
     if let Some(f) = &r.fault {
-        lines.push(format!("FAULT: {f} (the valves were vented)"));
+        lines.push(format!("FAULT: {f} ({})", r.vent.summary()));
+    } else if !r.vent.ok() && !r.interrupted {
+        lines.push(format!("VENT: {}", r.vent.summary()));
     }
     if let Some(p) = &o.recorded {
         lines.push(format!("recorded to {}", p.display()));
     }
     lines.join("\n")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::live::TargetStats;
+    use nalgebra::Vector3;
+    use puj_core::Config;
+    use puj_core::control::Target;
+    use puj_io::runner::{Devices, RunOptions, Runner};
+    use puj_io::{ManualClock, Measurement, Sink, Source};
+
+    /// Fresh frames of the arm at rest.
+    struct Rest(Vec<puj_core::Pose>);
+
+    impl Source for Rest {
+        fn read(&mut self, out: &mut Measurement) -> puj_io::Result<bool> {
+            out.frames.copy_from_slice(&self.0);
+            out.valid.iter_mut().for_each(|v| *v = true);
+            Ok(true)
+        }
+    }
+
+    /// Valves whose vent never answers.
+    struct Unventable;
+
+    impl Sink for Unventable {
+        fn write(&mut self, _pressures: &[[f64; 4]]) -> puj_io::Result<()> {
+            Ok(())
+        }
+
+        fn vent(&mut self) -> puj_io::Result<()> {
+            Err(puj_io::Error::device(
+                "modbus 10.0.0.7:502",
+                "no answer within 0.1 s",
+            ))
+        }
+    }
+
+    /// Never "vented" when every vent failed: the summary and its JSON say what the last attempt
+    /// returned, naming the device.
+    #[test]
+    fn a_failed_vent_is_reported_not_called_vented() {
+        let config = Config::paper_arm();
+        let arm = puj_core::Arm::from_config(&config).unwrap();
+        let mut frames = vec![puj_core::Pose::identity(); 5];
+        arm.forward_into(&arm.rest_configuration(), &mut frames)
+            .unwrap();
+        let mut runner = Runner::new(&config).unwrap();
+        let report = runner
+            .run(
+                Devices {
+                    source: &mut Rest(frames),
+                    sink: &mut Unventable,
+                    clock: &mut ManualClock::at(0.0),
+                },
+                &mut Target::Position(Vector3::new(0.0, 0.0, 0.6)),
+                RunOptions::for_duration(0.2),
+                None,
+                None,
+            )
+            .unwrap();
+        let outcome = Outcome {
+            report,
+            targets: TargetStats::default(),
+            realtime: None,
+            rate_hz: 20.0,
+            recorded: None,
+            end_s: 0.2,
+        };
+        let t = text(&outcome);
+        assert!(!t.contains("were vented"), "{t}");
+        assert!(
+            t.contains("(venting FAILED after 2 attempts: modbus 10.0.0.7:502"),
+            "{t}"
+        );
+        let j = json(&outcome);
+        assert_eq!(j["vent"]["ok"], false);
+        assert_eq!(j["vent"]["attempts"], 2);
+        assert!(
+            j["vent"]["error"]
+                .as_str()
+                .unwrap()
+                .contains("modbus 10.0.0.7:502")
+        );
+    }
 }

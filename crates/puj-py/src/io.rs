@@ -785,7 +785,8 @@ impl PyRunner {
 
 /// What a run did: `ticks`, `overruns`, `max_lateness_s`, `events`, `final_error_m`
 /// (measured), `final_true_error_m` (simulation), `fault`, `interrupted`, `final_state`,
-/// `stages`, `jitter` and `input_to_write` percentiles (ns), and the per-tick `trace`.
+/// `stages`, `jitter` and `input_to_write` percentiles (ns), `vent` (what the last vent
+/// returned: `{"ok", "attempts", "error", "summary"}`), and the per-tick `trace`.
 #[pyclass(name = "RunReport", module = "puj._core", frozen, get_all)]
 pub struct PyRunReport {
     ticks: u64,
@@ -800,6 +801,7 @@ pub struct PyRunReport {
     stages: Py<PyDict>,
     jitter: Py<PyDict>,
     input_to_write: Py<PyDict>,
+    vent: Py<PyDict>,
     trace: Py<PyDict>,
 }
 
@@ -839,6 +841,11 @@ impl PyRunReport {
         }
         let jitter = percentiles(py, &r.jitter_ns)?;
         let input_to_write = percentiles(py, &r.input_to_write_ns)?;
+        let vent = PyDict::new(py);
+        vent.set_item("ok", r.vent.ok())?;
+        vent.set_item("attempts", r.vent.attempts)?;
+        vent.set_item("error", &r.vent.error)?;
+        vent.set_item("summary", r.vent.summary())?;
         let tr = &r.trace;
         let t = tr.time_s.len();
         let trace = PyDict::new(py);
@@ -874,6 +881,7 @@ impl PyRunReport {
             stages: stages.unbind(),
             jitter: jitter.unbind(),
             input_to_write: input_to_write.unbind(),
+            vent: vent.unbind(),
             trace: trace.unbind(),
         })
     }
@@ -917,8 +925,9 @@ pub fn replay_recording(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
     Ok(d.unbind())
 }
 
-/// Seconds on the loop's monotonic time base (`puj_io::clock::monotonic_s`): what the drivers
-/// stamp received data with and the runner's wall clock reads. Python sources stamp with it.
+/// Seconds on `CLOCK_MONOTONIC` (`puj_io::clock::monotonic_s`), equal to `time.monotonic()`:
+/// what the drivers stamp received data with and the runner's wall clock reads. Python sources
+/// stamp with either.
 #[pyfunction]
 fn monotonic_s() -> f64 {
     puj_io::clock::monotonic_s()
