@@ -193,3 +193,32 @@ def test_monotonic_s_is_time_monotonic():
     b = monotonic_s()
     c = time.monotonic()
     assert a - 0.01 < b < c + 0.01, (a, b, c)
+
+
+class UnventableSink:
+    """Writes reach the rig; every vent fails the way a silent valve terminal does."""
+
+    def __init__(self, rig: SimulatedRig):
+        self.rig = rig
+
+    def write(self, pressures: np.ndarray) -> None:
+        self.rig.write(pressures)
+
+    def vent(self) -> None:
+        raise TimeoutError("valves 10.0.0.7:502: no answer within 0.1 s")
+
+
+def test_the_report_says_what_the_last_vent_returned():
+    rig = SimulatedRig(CFG)
+    ok = Runner(CFG, rig, rig).run(np.array([0.03, 0.0, 0.6]), 0.5)
+    assert ok.vent == {
+        "ok": True,
+        "attempts": 1,
+        "error": None,
+        "summary": "the valves were vented",
+    }
+    rig = SimulatedRig(CFG)
+    failed = Runner(CFG, rig, UnventableSink(rig), clock=rig).run(np.array([0.03, 0.0, 0.6]), 0.5)
+    assert not failed.vent["ok"] and failed.vent["attempts"] == 2, failed.vent
+    assert "valves 10.0.0.7:502" in failed.vent["error"], failed.vent
+    assert failed.vent["summary"].startswith("venting FAILED after 2 attempts"), failed.vent
