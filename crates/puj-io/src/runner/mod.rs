@@ -1,10 +1,10 @@
 //! The runner: read → check → update → limit → write → record at a fixed rate.
 //!
-//! The loop's parts, one file each: [`schedule`] the deadlines and the overrun (skip) policy —
+//! The loop's parts, one file each: `schedule.rs` the deadlines and the overrun (skip) policy —
 //! tick k is due at `t0 + k·period`, a tick that starts a whole period or more late skips the
-//! ticks it missed (counted as overruns, never caught up in a burst); [`tick`] one tick as
-//! named, timed stages, the [`TickRecord`] it fills and the [`Observer`] it tells; [`report`]
-//! the [`RunReport`] (stage timings, histograms, vent status, trace); this module the
+//! ticks it missed (counted as overruns, never caught up in a burst); `tick.rs` one tick as
+//! named, timed stages, the [`TickRecord`] it fills and the [`Observer`] it tells; `report.rs`
+//! the [`RunReport`] (stage timings, histograms, vent status, trace); `mod.rs` the
 //! [`Runner`] tying them together. The controller always gets the measured period since the
 //! previous tick. Between the controller and the sink sits the [`Supervisor`]; every way out of
 //! [`Runner::run`] vents the sink — normal end, an error, a stop request, and a panic (a guard
