@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -170,3 +171,42 @@ def test_kill_9_mid_run_leaves_a_file_readable_up_to_the_last_flush(tmp_path):
     assert np.array_equal(r.ticks["tick"], np.arange(len(r)))
     out = puj_cli("replay", str(rec), "--check")
     assert out.returncode == 0 and "cut" in out.stdout, out.stdout + out.stderr
+
+
+def test_monotonic_s_is_time_monotonic():
+    """Stamps agree across languages: a Python source may stamp with ``time.monotonic()``."""
+    from puj.io import monotonic_s
+
+    a = time.monotonic()
+    b = monotonic_s()
+    c = time.monotonic()
+    assert a - 0.01 < b < c + 0.01, (a, b, c)
+
+
+class UnventableSink:
+    """Writes reach the rig; every vent fails the way a silent valve terminal does."""
+
+    def __init__(self, rig: SimulatedRig):
+        self.rig = rig
+
+    def write(self, pressures: np.ndarray) -> None:
+        self.rig.write(pressures)
+
+    def vent(self) -> None:
+        raise TimeoutError("valves 10.0.0.7:502: no answer within 0.1 s")
+
+
+def test_the_report_says_what_the_last_vent_returned():
+    rig = SimulatedRig(CFG)
+    ok = Runner(CFG, rig, rig).run(np.array([0.03, 0.0, 0.6]), 0.5)
+    assert ok.vent == {
+        "ok": True,
+        "attempts": 1,
+        "error": None,
+        "summary": "the valves were vented",
+    }
+    rig = SimulatedRig(CFG)
+    failed = Runner(CFG, rig, UnventableSink(rig), clock=rig).run(np.array([0.03, 0.0, 0.6]), 0.5)
+    assert not failed.vent["ok"] and failed.vent["attempts"] == 2, failed.vent
+    assert "valves 10.0.0.7:502" in failed.vent["error"], failed.vent
+    assert failed.vent["summary"].startswith("venting FAILED after 2 attempts"), failed.vent
