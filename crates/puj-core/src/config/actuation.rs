@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::section::{Section, positive, within};
+use super::section::{Section, ValidationContext, positive, pressure_limit, within};
 use crate::error::{Error, Result};
 
 /// `[actuation]`: chamber geometry (`docs/conventions.md`, "Chambers") and pressure limits.
@@ -54,7 +54,7 @@ impl ActuationConfig {
 }
 
 impl Section for ActuationConfig {
-    fn validate(&self, _segments: usize) -> Result<()> {
+    fn validate(&self, _ctx: &ValidationContext) -> Result<()> {
         positive("actuation.a1_m", self.a1_m)?;
         positive("actuation.a2_m", self.a2_m)?;
         if self.a2_m <= self.a1_m && self.chamber_centroids_m.is_none() {
@@ -75,7 +75,7 @@ impl Section for ActuationConfig {
                 }
             }
         }
-        positive("actuation.max_pressure_pa", self.max_pressure_pa)?;
+        pressure_limit("actuation.max_pressure_pa", self.max_pressure_pa)?;
         within(
             "actuation.min_pressure_pa",
             self.min_pressure_pa,

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::section::{Section, satisfies};
+use super::section::{Section, ValidationContext, satisfies};
 use crate::error::{Error, Result};
 
 /// What the controller regulates.
@@ -179,8 +179,9 @@ impl ControllerConfig {
 }
 
 impl Section for ControllerConfig {
-    /// Checks every value; errors name the key (`controller.kp`, …). `segments` is the arm's.
-    fn validate(&self, segments: usize) -> Result<()> {
+    /// Checks every value; errors name the key (`controller.kp`, …).
+    fn validate(&self, ctx: &ValidationContext) -> Result<()> {
+        let segments = ctx.segments;
         satisfies(
             "controller.rate_hz",
             self.rate_hz,

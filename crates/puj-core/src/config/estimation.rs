@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::section::{Section, within};
+use super::section::{Section, ValidationContext, within};
 use crate::error::{Error, Result};
 
 /// Default tolerance on `max |RᵀR − I|` and `|det R − 1|` for measured rotations.
@@ -75,7 +75,7 @@ impl Default for EstimationConfig {
 }
 
 impl Section for EstimationConfig {
-    fn validate(&self, _segments: usize) -> Result<()> {
+    fn validate(&self, _ctx: &ValidationContext) -> Result<()> {
         within("estimation.epsilon_rad", self.epsilon_rad, 0.0, 1.0)?;
         within(
             "estimation.position_noise_m",

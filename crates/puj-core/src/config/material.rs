@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::section::{Section, positive, within};
+use super::section::{Section, ValidationContext, positive, within};
 use crate::error::{Error, Result};
 
 /// Shape of the cross-section.
@@ -47,7 +47,7 @@ impl Default for MaterialConfig {
 }
 
 impl Section for MaterialConfig {
-    fn validate(&self, _segments: usize) -> Result<()> {
+    fn validate(&self, _ctx: &ValidationContext) -> Result<()> {
         match self.cross_section {
             CrossSection::Square => match self.width_m {
                 Some(w) => positive("material.width_m", w)?,

@@ -327,7 +327,8 @@ impl MocapConfig {
 impl super::section::Section for MocapConfig {
     /// The keys are checked when the section is parsed; here only what needs the arm: one
     /// body per frame (n + 1) when bodies are given.
-    fn validate(&self, segments: usize) -> crate::error::Result<()> {
+    fn validate(&self, ctx: &super::section::ValidationContext) -> crate::error::Result<()> {
+        let segments = ctx.segments;
         self.validate().map_err(crate::error::Error::Config)?;
         if !self.bodies.is_empty() && self.bodies.len() != segments + 1 {
             return Err(crate::error::Error::Config(format!(

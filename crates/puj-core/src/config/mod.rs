@@ -41,12 +41,13 @@ pub use estimation::{EstimationConfig, EstimationMethod};
 pub use material::{CrossSection, MaterialConfig};
 pub use mocap::MocapConfig;
 pub use safety::SafetyConfig;
-pub use section::Section;
+pub use section::{MAX_GAUGE_PRESSURE_PA, Section, ValidationContext};
 pub use sim::SimConfig;
 pub use valves::ValvesConfig;
 
 /// Declares [`Config`]: the required `[arm]` and the optional sections, in validation order,
-/// each field named after its TOML table and typed by its leaf's [`Section`].
+/// each field named after its TOML table and typed by its leaf's [`Section`]. A section that
+/// supplies a value of the [`ValidationContext`] comes before the sections that read it.
 macro_rules! sections {
     ($($name:ident: $ty:ty),* $(,)?) => {
         /// The whole configuration. Only `[arm]` is required.
@@ -63,13 +64,17 @@ macro_rules! sections {
         }
 
         impl Config {
-            /// Checks every value against its bounds, each section once; errors name the key.
+            /// Checks every value against its bounds, each section once in the arm's
+            /// [`ValidationContext`]; errors name the key.
             pub fn validate(&self) -> Result<()> {
                 self.arm.validate()?;
-                let n = self.arm.segments;
-                $( Section::validate(&self.$name, n)?; )*
-                self.validate_across()
+                let ctx = self.validation_context();
+                $( Section::validate(&self.$name, &ctx)?; )*
+                Ok(())
             }
+
+            /// The TOML names of the optional sections, in validation order.
+            pub const SECTIONS: &'static [&'static str] = &[$(stringify!($name)),*];
         }
     };
 }
@@ -86,9 +91,33 @@ sections! {
 }
 
 impl Config {
-    /// The checks that relate keys of different sections.
-    fn validate_across(&self) -> Result<()> {
-        self.safety.validate_against(self.actuation.max_pressure_pa)
+    /// What the sections are checked against: the arm's segment count, `controller.rate_hz`
+    /// and `actuation.max_pressure_pa`.
+    pub fn validation_context(&self) -> ValidationContext {
+        ValidationContext {
+            segments: self.arm.segments,
+            rate_hz: self.controller.rate_hz,
+            actuation_max_pressure_pa: self.actuation.max_pressure_pa,
+        }
+    }
+
+    /// The hard cap on every chamber command (Pa): the smallest pressure limit any section
+    /// declares. The limits are
+    ///
+    /// * `actuation.max_pressure_pa`: what the chambers are built for; the controller's own
+    ///   pressure mapping saturates at it;
+    /// * `safety.max_pressure_pa` (optional): what the safety supervisor lets through to the
+    ///   valves (at most `actuation.max_pressure_pa`);
+    /// * `valves.max_pressure_pa` (optional): the valve driver's clamp before scaling to
+    ///   device units (e.g. the regulators' range).
+    ///
+    /// The supervisor clamps every command to this cap, so no section can raise another's
+    /// limit. Each is at most [`MAX_GAUGE_PRESSURE_PA`].
+    pub fn pressure_cap_pa(&self) -> f64 {
+        [self.safety.max_pressure_pa, self.valves.max_pressure_pa]
+            .into_iter()
+            .flatten()
+            .fold(self.actuation.max_pressure_pa, f64::min)
     }
 }
 
@@ -170,73 +199,4 @@ impl Config {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn minimal_config_gets_defaults() {
-        let c = Config::from_toml("[arm]\nsegments = 3\n").unwrap();
-        assert_eq!(c.segment_lengths(), vec![0.15; 3]);
-        assert_eq!(c.estimation.epsilon_rad, 0.05);
-    }
-
-    #[test]
-    fn per_segment_lengths() {
-        let c = Config::from_toml("[arm]\nsegments = 2\nsegment_length_m = [0.1, 0.2]\n").unwrap();
-        assert_eq!(c.segment_lengths(), vec![0.1, 0.2]);
-        let e = Config::from_toml("[arm]\nsegments = 3\nsegment_length_m = [0.1, 0.2]\n");
-        assert!(e.unwrap_err().to_string().contains("arm.segment_length_m"));
-    }
-
-    #[test]
-    fn unknown_keys_are_named() {
-        let e = Config::from_toml("[arm]\nsegments = 3\nsegmnets = 4\n").unwrap_err();
-        assert!(e.to_string().contains("segmnets"), "{e}");
-        let e = Config::from_toml("[arm]\nsegments = 3\n[estimaton]\n").unwrap_err();
-        assert!(e.to_string().contains("estimaton"), "{e}");
-    }
-
-    #[test]
-    fn wrong_types_are_named() {
-        let e = Config::from_toml("[arm]\nsegments = \"four\"\n").unwrap_err();
-        assert!(e.to_string().contains("segments"), "{e}");
-        let e = Config::from_toml("[arm]\nsegments = 4\nparametrization = \"pcc\"\n").unwrap_err();
-        assert!(e.to_string().contains("parametrization"), "{e}");
-    }
-
-    #[test]
-    fn bounds_are_named() {
-        let e = Config::from_toml("[arm]\nsegments = 0\n").unwrap_err();
-        assert!(e.to_string().contains("arm.segments = 0"), "{e}");
-        let e =
-            Config::from_toml("[arm]\nsegments = 2\nsegment_length_m = [0.1, -1]\n").unwrap_err();
-        assert!(
-            e.to_string().contains("arm.segment_length_m[1] = -1"),
-            "{e}"
-        );
-    }
-
-    #[test]
-    fn shipped_paper_arm_parses() {
-        let c = Config::from_toml(PAPER_ARM_TOML).unwrap();
-        assert_eq!(c, Config::paper_arm());
-        assert_eq!(c.segment_lengths(), vec![0.15; 4]);
-    }
-
-    #[test]
-    fn merged_overrides_only_the_given_keys() {
-        let c = Config::paper_arm();
-        let m = c.merged("[estimation]\nepsilon_rad = 0.01\n").unwrap();
-        assert_eq!(m.estimation.epsilon_rad, 0.01);
-        assert_eq!(m.estimation.method, c.estimation.method);
-        assert_eq!(m.material, c.material);
-        let e = c.merged("[estimation]\nepsilonrad = 0.01\n").unwrap_err();
-        assert!(e.to_string().contains("epsilonrad"), "{e}");
-    }
-
-    #[test]
-    fn round_trips_through_toml() {
-        let c = Config::with_segments(4, Parametrization::TorsionFree).unwrap();
-        assert_eq!(Config::from_toml(&c.to_toml()).unwrap(), c);
-    }
-}
+mod tests;

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::section::Section;
+use super::section::{Section, ValidationContext, pressure_limit};
 use crate::error::{Error, Result};
 
 /// `[safety]`: what the supervisor lets through to the valves, and when it holds or vents.
@@ -38,24 +38,9 @@ impl Default for SafetyConfig {
     }
 }
 
-impl SafetyConfig {
-    /// Checks the keys that depend on another section: `actuation_max_pa` is
-    /// `actuation.max_pressure_pa`.
-    pub fn validate_against(&self, actuation_max_pa: f64) -> Result<()> {
-        if let Some(p) = self.max_pressure_pa {
-            if !(p.is_finite() && p > 0.0 && p <= actuation_max_pa) {
-                return Err(Error::Config(format!(
-                    "safety.max_pressure_pa = {p} must be in (0, actuation.max_pressure_pa = \
-                     {actuation_max_pa}]"
-                )));
-            }
-        }
-        Ok(())
-    }
-}
-
 impl Section for SafetyConfig {
-    fn validate(&self, _segments: usize) -> Result<()> {
+    /// Also checks `safety.max_pressure_pa` against `actuation.max_pressure_pa` (from `ctx`).
+    fn validate(&self, ctx: &ValidationContext) -> Result<()> {
         let bad = |key: &str, v: f64, bound: &str| {
             Err(Error::Config(format!("safety.{key} = {v} must be {bound}")))
         };
@@ -70,6 +55,17 @@ impl Section for SafetyConfig {
             return Err(Error::Config(
                 "safety.max_overrun_streak = 0 must be ≥ 1".to_owned(),
             ));
+        }
+        if let Some(p) = self.max_pressure_pa {
+            pressure_limit("safety.max_pressure_pa", p)?;
+            let a = ctx.actuation_max_pressure_pa;
+            if p > a {
+                return bad(
+                    "max_pressure_pa",
+                    p,
+                    &format!("in (0, actuation.max_pressure_pa = {a}]"),
+                );
+            }
         }
         if let Some(r) = self.max_pressure_rate_pa_s {
             if !(r.is_finite() && r > 0.0) {
@@ -86,19 +82,19 @@ mod tests {
 
     #[test]
     fn defaults_are_valid_and_bounds_are_named() {
-        SafetyConfig::default().validate(4).unwrap();
-        SafetyConfig::default().validate_against(2.5e5).unwrap();
+        let ctx = ValidationContext::with_segments(4);
+        SafetyConfig::default().validate(&ctx).unwrap();
         let c = SafetyConfig {
             max_pressure_pa: Some(3.0e5),
             ..SafetyConfig::default()
         };
-        let e = c.validate_against(2.5e5).unwrap_err().to_string();
+        let e = c.validate(&ctx).unwrap_err().to_string();
         assert!(e.contains("safety.max_pressure_pa = 300000"), "{e}");
         let c = SafetyConfig {
             stale_after_periods: 0.5,
             ..SafetyConfig::default()
         };
-        let e = c.validate(4).unwrap_err().to_string();
+        let e = c.validate(&ctx).unwrap_err().to_string();
         assert!(e.contains("safety.stale_after_periods = 0.5"), "{e}");
     }
 }

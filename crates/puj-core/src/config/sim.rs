@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::section::{Section, within};
+use super::section::{Section, ValidationContext, within};
 use crate::error::{Error, Result};
 
 /// `[sim]`: discretisation and environment of the Cosserat-rod simulator.
@@ -38,7 +38,7 @@ impl Default for SimConfig {
 }
 
 impl Section for SimConfig {
-    fn validate(&self, _segments: usize) -> Result<()> {
+    fn validate(&self, _ctx: &ValidationContext) -> Result<()> {
         if self.elements_per_segment == 0 || self.elements_per_segment > 1000 {
             return Err(Error::Config(format!(
                 "sim.elements_per_segment = {} must lie in [1, 1000]",

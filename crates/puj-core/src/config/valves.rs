@@ -21,6 +21,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::section::{Section, ValidationContext, pressure_limit};
 use crate::error::{Error, Result};
 
 /// Which driver commands the valves.
@@ -461,10 +462,15 @@ impl ValvesConfig {
     pub fn limit_pa(&self, actuation_max_pa: f64) -> f64 {
         self.max_pressure_pa.unwrap_or(actuation_max_pa)
     }
+}
 
-    /// Checks every value against its bounds for an arm of `segments` segments controlled at
-    /// `rate_hz`; errors name the key.
-    pub fn validate(&self, segments: usize, rate_hz: f64) -> Result<()> {
+/// `[valves]` needs the arm's context: its segment count (one channel row per segment) and
+/// `controller.rate_hz` (the serial vent timeout must exceed one control period).
+impl Section for ValvesConfig {
+    /// Checks every value against its bounds; errors name the key. Every channel must lie
+    /// below the backend's channel count and be used once.
+    fn validate(&self, ctx: &ValidationContext) -> Result<()> {
+        let (segments, rate_hz) = (ctx.segments, ctx.rate_hz);
         let sc = &self.scaling;
         if !(sc.scale.is_finite() && sc.scale > 0.0) {
             return Err(Error::Config(format!(
@@ -484,12 +490,8 @@ impl ValvesConfig {
                 sc.device_min, sc.device_max
             )));
         }
-        if let Some(p) = self.max_pressure_pa
-            && !(p.is_finite() && p > 0.0)
-        {
-            return Err(Error::Config(format!(
-                "valves.max_pressure_pa = {p} must be a finite number > 0"
-            )));
+        if let Some(p) = self.max_pressure_pa {
+            pressure_limit("valves.max_pressure_pa", p)?;
         }
         for (key, v) in [
             ("valves.timeout_s", self.timeout_s),
@@ -567,21 +569,13 @@ impl ValvesConfig {
     }
 }
 
-/// `[valves]` is checked by [`crate::config::Config::validate`] after the other sections, since
-/// its vent timeout depends on `controller.rate_hz` (see [`ValvesConfig::validate`]).
-impl super::section::Section for ValvesConfig {
-    fn validate(&self, _segments: usize) -> Result<()> {
-        Ok(())
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn parse(text: &str) -> Result<ValvesConfig> {
         let v: ValvesConfig = toml::from_str(text).map_err(|e| Error::Config(e.to_string()))?;
-        v.validate(4, 20.0)?;
+        v.validate(&ValidationContext::with_segments(4))?;
         Ok(v)
     }
 
