@@ -90,9 +90,7 @@ impl Limits {
     pub fn from_config(config: &Config, period_s: f64) -> Self {
         let s = &config.safety;
         Self {
-            max_pressure_pa: s
-                .max_pressure_pa
-                .unwrap_or(config.actuation.max_pressure_pa),
+            max_pressure_pa: config.pressure_cap_pa(),
             max_pressure_rate_pa_s: s
                 .max_pressure_rate_pa_s
                 .unwrap_or(config.controller.max_pressure_rate_pa_s),
