@@ -3,51 +3,15 @@
 //! [`TaskSpaceController::update`] for both models and both tasks, in steady state and while the
 //! pressure and slew limits are active. Counting is per thread, so the tests may run in parallel.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use nalgebra::{MatrixXx6, Vector3, Vector6};
 use puj_core::control::{ControlModel, Target, Task, TaskSpaceController};
+use puj_core::testing::{CountingAllocator, allocations};
 use puj_core::{
     Arm, Config, DampedLeastSquares, Estimator, Parametrization, Pose, SegmentDiagnostics,
 };
 
-struct Counting;
-
-thread_local! {
-    /// `Some(count)` while this thread counts.
-    static ALLOCATIONS: Cell<Option<usize>> = const { Cell::new(None) };
-}
-
-fn count_one() {
-    // `try_with`: the thread-local may already be gone while a thread shuts down.
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get().map(|n| n + 1)));
-}
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_one();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count_one();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-
-/// Counts the allocations this thread makes in `f`.
-fn allocations(f: impl FnOnce()) -> usize {
-    ALLOCATIONS.with(|c| c.set(Some(0)));
-    f();
-    ALLOCATIONS.with(|c| c.replace(None)).unwrap_or(0)
-}
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn kinematics_paths_do_not_allocate() {

@@ -4,52 +4,21 @@
 //! marks the allocation count at every wait, so each tick's allocations are counted on their
 //! own. Counting is per thread (the sender's and the recorder's threads are not the loop).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::net::UdpSocket;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use nalgebra::Vector3;
 use puj_core::control::Target;
+use puj_core::testing::{CountingAllocator, allocations, count_now, start_counting, stop_counting};
 use puj_core::{Arm, Config, Pose};
 use puj_ctl::{LiveTarget, LoopOptions, RecordTo};
 use puj_io::clock::{WallClock, monotonic_s};
 use puj_io::runner::Devices;
 use puj_io::{Clock, Measurement, NullSink, Shared, Source};
 
-struct Counting;
-
-thread_local! {
-    /// `Some(count)` while this thread counts.
-    static ALLOCATIONS: Cell<Option<usize>> = const { Cell::new(None) };
-}
-
-fn count_one() {
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get().map(|n| n + 1)));
-}
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_one();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count_one();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn count_now() -> usize {
-    ALLOCATIONS.with(|c| c.get().unwrap_or(0))
-}
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 /// Marks this thread's allocation count at every wait: `marks[k + 1] - marks[k]` is what tick
 /// k + 1 allocated (its wait included).
@@ -126,9 +95,9 @@ fn counted_run(
         }),
         realtime: None,
     };
-    ALLOCATIONS.with(|c| c.set(Some(0)));
+    start_counting();
     let outcome = puj_ctl::execute(runner, devices, live, &options, None).unwrap();
-    ALLOCATIONS.with(|c| c.set(None));
+    stop_counting();
     done.store(true, Ordering::Relaxed);
     let sent = sender.join().unwrap();
     let _ = std::fs::remove_file(&path);
@@ -138,11 +107,7 @@ fn counted_run(
 #[test]
 fn the_run_on_the_simulated_rig_allocates_nothing_per_tick() {
     assert!(
-        {
-            ALLOCATIONS.with(|c| c.set(Some(0)));
-            drop(std::hint::black_box(vec![0u8; 16]));
-            ALLOCATIONS.with(|c| c.replace(None)).unwrap_or(0)
-        } >= 1,
+        allocations(|| drop(std::hint::black_box(vec![0u8; 16]))) >= 1,
         "the counter counts"
     );
     let config = Config::paper_arm()

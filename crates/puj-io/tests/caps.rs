@@ -111,7 +111,7 @@ fn the_supervisor_clamps_commands_to_the_smallest_declared_limit() {
 
 #[test]
 fn an_absurd_pressure_limit_is_refused() {
-    let e = Config::from_toml("[arm]\nsegments = 4\n[actuation]\nmax_pressure_pa = 1e9\n")
-        .unwrap_err();
+    let e =
+        Config::from_toml("[arm]\nsegments = 4\n[actuation]\nmax_pressure_pa = 1e9\n").unwrap_err();
     assert!(e.to_string().contains("actuation.max_pressure_pa"), "{e}");
 }
