@@ -10,7 +10,7 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
-use puj_core::control::{ControlModel, Target, Task, TaskSpaceController};
+use puj_core::control::{ControlModel, Target, Task, TaskSpaceController, TickInput};
 use puj_core::{Arm, Config, Parametrization, Pose};
 
 /// A bent configuration of the 4-segment paper arm (fixed, so runs are comparable).
@@ -129,10 +129,12 @@ fn tick(c: &mut Criterion) {
                         black_box(&state),
                         &mut next,
                         &mut scratch,
-                        black_box(&frames),
-                        black_box(&target),
-                        None,
-                        0.05,
+                        &TickInput {
+                            frames: black_box(&frames),
+                            target: black_box(&target),
+                            target_velocity: None,
+                            dt: 0.05,
+                        },
                     )
                     .unwrap(),
                 );

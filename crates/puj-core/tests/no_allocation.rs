@@ -4,7 +4,7 @@
 //! pressure and slew limits are active. Counting is per thread, so the tests may run in parallel.
 
 use nalgebra::{MatrixXx6, Vector3, Vector6};
-use puj_core::control::{ControlModel, Target, Task, TaskSpaceController};
+use puj_core::control::{ControlModel, Target, Task, TaskSpaceController, TickInput};
 use puj_core::testing::{CountingAllocator, allocations};
 use puj_core::{
     Arm, Config, DampedLeastSquares, Estimator, Parametrization, Pose, SegmentDiagnostics,
@@ -125,8 +125,21 @@ fn controller_tick_does_not_allocate() {
                 let target = if k % 50 < 25 { &far } else { &near };
                 let vel = if k % 3 == 0 { Some(&v) } else { None };
                 let dt = [0.05, 0.01, 0.2][k % 3];
-                ctl.update(&mut state, &mut scratch, &frames, target, vel, dt)
-                    .unwrap();
+                if k % 2 == 0 {
+                    ctl.update(&mut state, &mut scratch, &frames, target, vel, dt)
+                        .unwrap();
+                } else {
+                    // The estimate stage on its own, then the rest of the tick.
+                    ctl.estimate(&mut scratch, &frames).unwrap();
+                    let input = TickInput {
+                        frames: &frames,
+                        target,
+                        target_velocity: vel,
+                        dt,
+                    };
+                    ctl.update_estimated(&mut state, &mut scratch, &input)
+                        .unwrap();
+                }
             }
         });
         assert_eq!(

@@ -1,0 +1,93 @@
+//! Stages 5 and 6 of a tick: `Δτ = K Δq` per segment, pressures by the eq. (6)–(7) mapping
+//! (limits `[0, max_pressure_pa]`), the slew-rate limit `|Δp| ≤ max_pressure_rate_pa_s · dt`,
+//! and back-calculation: the stored `τ` is what the commanded pressures produce.
+
+use super::model::ControlKinematics;
+use super::{ControllerState, Scratch, TaskSpaceController};
+use crate::error::{Error, Result};
+
+/// Which limits the command of one tick hit.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Saturation {
+    /// A pressure limit was active (in the solve or in the mapping), before the slew limit.
+    pub pressure_limited: bool,
+    /// The slew-rate limit was active.
+    pub rate_limited: bool,
+}
+
+impl TaskSpaceController {
+    /// Writes the pressures and torques of `next` from `Δq` in `scratch` and the previous
+    /// `state`, at period `dt` (s).
+    #[inline]
+    pub(super) fn command<M: ControlKinematics>(
+        &self,
+        model: &M,
+        state: &ControllerState,
+        next: &mut ControllerState,
+        scratch: &Scratch,
+        dt: f64,
+    ) -> Result<Saturation> {
+        let c = &self.config;
+        let rate = c.max_pressure_rate_pa_s * dt;
+        let (p_lo, p_hi) = self.actuation.limits();
+        let mut pressure_limited = false;
+        let mut rate_limited = false;
+        // Every field of `next` is written below, so nothing is copied from `state`.
+        for i in 0..self.n {
+            let wanted = self.wanted_torque(model, i, state, &scratch.q, &scratch.dq);
+            if !wanted.iter().all(|v| v.is_finite()) {
+                return Err(Error::NonFinite {
+                    argument: "τ",
+                    index: format!("[{i}]"),
+                    value: wanted
+                        .iter()
+                        .copied()
+                        .find(|v| !v.is_finite())
+                        .unwrap_or(0.0),
+                });
+            }
+            let (mut p, limited) = self.actuation.pressures(wanted);
+            pressure_limited |= limited || scratch.limits[i].is_active();
+            // Slew limit: scale the whole change of this segment, which keeps p1 + p4 = p2 + p3
+            // and the bounds (a convex combination of two admissible commands).
+            let last = state.pressures[i];
+            let mut biggest = 0.0_f64;
+            for k in 0..4 {
+                biggest = biggest.max((p[k] - last[k]).abs());
+            }
+            if biggest > rate {
+                let a = rate / biggest;
+                for k in 0..4 {
+                    p[k] = last[k] + a * (p[k] - last[k]);
+                }
+                rate_limited = true;
+            }
+            for v in &mut p {
+                *v = v.clamp(p_lo, p_hi);
+            }
+            next.pressures[i] = p;
+            // Back-calculation: τ is what the commanded pressures produce.
+            next.torques[i] = self.actuation.torque(p);
+        }
+        Ok(Saturation {
+            pressure_limited,
+            rate_limited,
+        })
+    }
+
+    /// `τ + K Δq` of segment i, with the model's `(Δθ1, Δθ2, Δ(d1 + d2))`.
+    #[inline]
+    pub(super) fn wanted_torque<M: ControlKinematics>(
+        &self,
+        model: &M,
+        i: usize,
+        state: &ControllerState,
+        q: &[f64],
+        dq: &[f64],
+    ) -> [f64; 3] {
+        let [k1, k2, kd] = self.stiffness[i];
+        let [dt1, dt2, dl] = model.actuation_rates(i, q, dq);
+        let t = state.torques[i];
+        [t[0] + k1 * dt1, t[1] + k2 * dt2, t[2] + kd * dl]
+    }
+}

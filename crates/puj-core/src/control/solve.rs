@@ -1,0 +1,251 @@
+//! Stage 4 of a tick: `Δq = J†(u dt)` by a weighted, damped least squares (the orientation rows
+//! scaled by `controller.orientation_weight`, m/rad), with the pressure-polytope faces inside the
+//! solve (`limits.rs`: a segment the step would carry across a face is put onto it and the task
+//! re-solved on the rest) and, when `controller.bending_relaxation` > 0, the bends the task
+//! leaves free relaxed toward straight in the exact null space of the task rows.
+
+use nalgebra::{Matrix6, Matrix6xX, Vector3, Vector6};
+
+use super::limits::{self, Face, MAX_COLUMNS};
+use super::model::ControlKinematics;
+use super::task::TaskError;
+use super::{ControllerState, Scratch, TaskSpaceController};
+use crate::error::{Result, check_finite};
+
+impl TaskSpaceController {
+    /// Writes `Δq` into `scratch.dq` for the task command `u` (base frame, m/s and rad/s) of the
+    /// error `err`, at the estimate in `scratch`; returns the damping λ of the last solve.
+    #[inline]
+    pub(super) fn solve<M: ControlKinematics>(
+        &self,
+        model: &M,
+        state: &ControllerState,
+        scratch: &mut Scratch,
+        err: &TaskError,
+        u: &Vector6<f64>,
+        dt: f64,
+    ) -> Result<f64> {
+        let c = &self.config;
+        let (orientation, active) = (err.orientation, err.active);
+        let w = self.orientation_scale;
+        let mut uw = u * dt;
+        // Inactive rows are ignored by the solve, so only active orientation rows are scaled.
+        weigh(
+            &scratch.data.jacobian,
+            orientation,
+            w,
+            &mut scratch.weighted,
+        );
+        if orientation {
+            for r in 3..6 {
+                uw[r] *= w;
+            }
+        }
+        // Bending relaxation: r scales every segment's bending torques by
+        // exp(−bending_relaxation dt); its part in the exact null space of the task rows is
+        // added to the step, so the task sees none of it whatever the damping.
+        let relaxing = c.bending_relaxation > 0.0;
+        if relaxing {
+            let a = -(-c.bending_relaxation * dt).exp_m1();
+            for i in 0..self.n {
+                let r = self.relax_step(model, i, a, state, &scratch.q, &mut scratch.unit);
+                let (start, len) = model.segment_columns(i);
+                scratch.relax[start..start + len].copy_from_slice(&r[..len]);
+            }
+            check_finite("bending relaxation", &scratch.relax)?;
+        }
+        for l in &mut scratch.limits {
+            l.clear();
+        }
+        let mut lambda = self
+            .dls
+            .solve(&scratch.weighted, &active, &uw, &mut scratch.dq)?;
+        if relaxing {
+            add_relaxation(scratch, &active);
+        }
+        check_finite("Δq", &scratch.dq)?;
+
+        // ---- pressure limits inside the solve (limits.rs) -------------------------------
+        // A segment the step would carry across a face of its admissible polytope is sent
+        // exactly onto the face, and the solve is repeated over the directions tangent to it,
+        // so the other joints take over; each pass adds at least one face, at most two per
+        // segment.
+        let bounds = self.actuation.limits();
+        for _pass in 0..2 * self.n {
+            let mut added = false;
+            for i in 0..self.n {
+                let wanted = self.wanted_torque(model, i, state, &scratch.q, &scratch.dq);
+                let want = self.actuation.components_from_torque(wanted);
+                if !want.iter().all(|v| v.is_finite()) {
+                    continue; // reported below as a non-finite τ
+                }
+                for face in limits::crossed(want, bounds).into_iter().flatten() {
+                    if scratch.limits[i].has(face) {
+                        continue;
+                    }
+                    let now = self.actuation.components_from_torque(state.torques[i]);
+                    let g = self.face_gradient(model, i, face, &scratch.q, &mut scratch.unit);
+                    let len = scratch.limits[i].len;
+                    added |= scratch.limits[i].add(face, &g[..len], -face.excess(now, bounds));
+                }
+            }
+            if !added {
+                break;
+            }
+            weigh(
+                &scratch.data.jacobian,
+                orientation,
+                w,
+                &mut scratch.weighted,
+            );
+            let mut rhs = uw;
+            for l in scratch.limits.iter().filter(|l| l.is_active()) {
+                l.apply(&mut scratch.weighted, &mut rhs);
+            }
+            lambda = self
+                .dls
+                .solve(&scratch.weighted, &active, &rhs, &mut scratch.dq)?;
+            if relaxing {
+                add_relaxation(scratch, &active);
+            }
+            for l in scratch.limits.iter().filter(|l| l.is_active()) {
+                l.expand(&mut scratch.dq);
+            }
+            check_finite("Δq", &scratch.dq)?;
+        }
+        Ok(lambda)
+    }
+
+    /// The model's `(Δθ1, Δθ2, Δ(d1 + d2))` per unit step of each of segment i's columns (the
+    /// rates are linear in `Δq`); `unit` is a zero vector of `q`'s length, left zero.
+    #[inline]
+    fn rate_columns<M: ControlKinematics>(
+        model: &M,
+        i: usize,
+        q: &[f64],
+        unit: &mut [f64],
+    ) -> [Vector3<f64>; MAX_COLUMNS] {
+        let (start, len) = model.segment_columns(i);
+        let mut r = [Vector3::zeros(); MAX_COLUMNS];
+        for (c, rc) in r.iter_mut().enumerate().take(len) {
+            unit[start + c] = 1.0;
+            *rc = Vector3::from(model.actuation_rates(i, q, unit));
+            unit[start + c] = 0.0;
+        }
+        r
+    }
+
+    /// `∂(normal · Δc)/∂Δq_j` of segment i over its columns: how each column moves the
+    /// segment's components across `face` (Pa per unit of `q`).
+    #[inline]
+    fn face_gradient<M: ControlKinematics>(
+        &self,
+        model: &M,
+        i: usize,
+        face: Face,
+        q: &[f64],
+        unit: &mut [f64],
+    ) -> [f64; MAX_COLUMNS] {
+        let (_, len) = model.segment_columns(i);
+        let [k1, k2, kd] = self.stiffness[i];
+        let n = face.normal();
+        let mut g = [0.0; MAX_COLUMNS];
+        for (gc, r) in g
+            .iter_mut()
+            .zip(Self::rate_columns(model, i, q, unit))
+            .take(len)
+        {
+            let dc = self
+                .actuation
+                .components_from_torque([k1 * r[0], k2 * r[1], kd * r[2]]);
+            *gc = n[0] * dc[0] + n[1] * dc[1] + n[2] * dc[2];
+        }
+        g
+    }
+
+    /// The minimum-norm step of segment i's columns that scales its bending torques
+    /// `(τ_y, τ_x)` by `1 − a` and leaves its axial force (`K·rates(Δq) = −a (τ_y, τ_x, 0)`),
+    /// over its columns; zero where the rates cannot realise it (the PCC model's straight
+    /// segment, whose bending plane is undefined).
+    fn relax_step<M: ControlKinematics>(
+        &self,
+        model: &M,
+        i: usize,
+        a: f64,
+        state: &ControllerState,
+        q: &[f64],
+        unit: &mut [f64],
+    ) -> [f64; MAX_COLUMNS] {
+        let (_, len) = model.segment_columns(i);
+        let [k1, k2, _] = self.stiffness[i];
+        let t = state.torques[i];
+        let want = Vector3::new(-a * t[0] / k1, -a * t[1] / k2, 0.0);
+        let r = Self::rate_columns(model, i, q, unit); // R (3 × len), column by column
+        let mut rrt = nalgebra::Matrix3::zeros();
+        for rc in &r[..len] {
+            rrt += rc * rc.transpose();
+        }
+        let mut out = [0.0; MAX_COLUMNS];
+        if let Some(inv) = rrt
+            .try_inverse()
+            .filter(|_| rrt.determinant().abs() > 1e-12)
+        {
+            let y = inv * want;
+            for (o, rc) in out.iter_mut().zip(&r[..len]) {
+                *o = rc.dot(&y);
+            }
+        }
+        out
+    }
+}
+
+/// `out` = the Jacobian `j` with its orientation rows scaled by `w` (when `orientation`).
+fn weigh(j: &Matrix6xX<f64>, orientation: bool, w: f64, out: &mut Matrix6xX<f64>) {
+    out.copy_from(j);
+    if orientation {
+        for r in 3..6 {
+            out.row_mut(r).scale_mut(w);
+        }
+    }
+}
+
+/// `Δq += (I − J⁺J) r` with the solve's (weighted, reduced) Jacobian. Segments on a face do
+/// not relax (relaxing along a face fights the clamp at its kinks): their part of `r` is
+/// zero, and the others' relaxation is projected onto the null space of the reduced task, so a
+/// segment on a face may slide along it to make room.
+fn add_relaxation(scratch: &mut Scratch, active: &[bool; 6]) {
+    scratch.projected.copy_from_slice(&scratch.relax);
+    for l in scratch.limits.iter().filter(|l| l.is_active()) {
+        scratch.projected[l.start..l.start + l.len].fill(0.0);
+    }
+    relax_in_null_space(&scratch.weighted, active, &mut scratch.projected);
+    for (d, r) in scratch.dq.iter_mut().zip(&scratch.projected) {
+        *d += r;
+    }
+}
+
+/// `r ← (I − Jᵀ(J Jᵀ)⁻¹J) r` over the active rows of `j`: the part of `r` that moves no
+/// active task row. Where `J Jᵀ` is not positive definite (a rank-deficient task), `r` is set to
+/// zero: no relaxation that tick. No allocation.
+fn relax_in_null_space(j: &Matrix6xX<f64>, active: &[bool; 6], r: &mut [f64]) {
+    let mut g = Matrix6::identity();
+    let mut jr = Vector6::zeros();
+    for a in (0..6).filter(|&a| active[a]) {
+        jr[a] = j.row(a).iter().zip(r.iter()).map(|(x, y)| x * y).sum();
+        for b in (0..6).filter(|&b| active[b]) {
+            g[(a, b)] = j.row(a).dot(&j.row(b));
+        }
+    }
+    match g.cholesky() {
+        Some(ch) => {
+            let y = ch.solve(&jr);
+            for (c, rc) in r.iter_mut().enumerate() {
+                *rc -= (0..6)
+                    .filter(|&a| active[a])
+                    .map(|a| j[(a, c)] * y[a])
+                    .sum::<f64>();
+            }
+        }
+        None => r.fill(0.0),
+    }
+}
