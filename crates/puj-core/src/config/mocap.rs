@@ -48,6 +48,9 @@ pub const MOTIONCAPTURE_KINDS: [&str; 9] = [
     "mock",
 ];
 
+/// Longest `mocap.stale_after_s` (s): a source silent for a minute has failed.
+pub const MAX_STALE_AFTER_S: f64 = 60.0;
+
 /// Which motion-capture backend feeds the loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -246,9 +249,12 @@ impl MocapConfig {
                 return Err(format!("mocap.{key} = 0 must be a port in [1, 65535]"));
             }
         }
-        if !(self.stale_after_s.is_finite() && self.stale_after_s > 0.0) {
+        if !(self.stale_after_s.is_finite()
+            && self.stale_after_s > 0.0
+            && self.stale_after_s <= MAX_STALE_AFTER_S)
+        {
             return Err(format!(
-                "mocap.stale_after_s = {} must be a finite number > 0",
+                "mocap.stale_after_s = {} must be a finite number in (0, {MAX_STALE_AFTER_S}] s",
                 self.stale_after_s
             ));
         }

@@ -200,6 +200,12 @@ fn safety_refuses_bad_values() {
 fn mocap_refuses_bad_values() {
     refused("[mocap]\nbodies = [0, 1, 2]", "mocap.bodies has 3 entries");
     refused("[mocap]\nstale_after_s = 0", "mocap.stale_after_s");
+    for v in ["-1", "nan", "inf", "1e9"] {
+        refused(
+            &format!("[mocap]\nstale_after_s = {v}"),
+            "mocap.stale_after_s",
+        );
+    }
 }
 
 /// `[valves]` is checked by `Config`: a channel used twice or out of range, a timeout that is
