@@ -65,7 +65,9 @@ fn damped_svd(j: &DMatrix<f64>, damping: f64, rtol: f64) -> Result<DMatrix<f64>>
         if s <= rtol * smax || s == 0.0 {
             continue;
         }
-        let w = s / (s * s + l2);
+        // σ / (σ² + λ²), written so that σ² cannot underflow: a matrix of tiny entries
+        // (σ ≈ 1e-183) has a finite pseudo-inverse.
+        let w = 1.0 / (s + l2 / s);
         // out += w · v_k u_kᵀ
         out.ger(w, &vt.row(k).transpose(), &u.column(k), 1.0);
     }
@@ -80,6 +82,18 @@ mod tests {
         DMatrix::from_fn(6, 9, |r, c| {
             ((r * 7 + c * 3) % 11) as f64 * 0.1 - 0.4 + (r == c) as u8 as f64
         })
+    }
+
+    #[test]
+    fn tiny_entries_have_a_finite_pseudo_inverse() {
+        // σ² underflows for σ ≈ 1e-183; the inverse is the scaled inverse of the scaled matrix.
+        let scale = 3.3e-183;
+        let p = pinv_svd(&(sample() * scale), None).unwrap();
+        let want = pinv_svd(&sample(), None).unwrap() / scale;
+        assert!(p.iter().all(|v| v.is_finite()));
+        assert!((p - &want).norm() <= 1e-12 * want.norm());
+        let d = pinv_damped(&(sample() * scale), 1e-190).unwrap();
+        assert!(d.iter().all(|v| v.is_finite()));
     }
 
     #[test]
