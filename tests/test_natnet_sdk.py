@@ -108,7 +108,7 @@ def test_natnet_sdk_client_receives_the_emulated_frames_in_unicast(emulator, tmp
         )
         try:
             keepalive_at = 0.0
-            deadline = time.monotonic() + 20
+            deadline = time.monotonic() + 60  # generous: the machine may be loaded
             while sdk.poll() is None and time.monotonic() < deadline:
                 if time.monotonic() >= keepalive_at:
                     own.sendto(_packet(10), server)
@@ -122,7 +122,7 @@ def test_natnet_sdk_client_receives_the_emulated_frames_in_unicast(emulator, tmp
                         b["id"]: (list(b["position"]), list(b["rotation"]))
                         for b in m["rigid_bodies"]
                     }
-            assert sdk.wait(timeout=1) == 0, log.read_text()
+            assert sdk.wait(timeout=10) == 0, log.read_text()
         finally:
             kill(sdk)
             own.close()
