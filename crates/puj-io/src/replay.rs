@@ -21,8 +21,7 @@ use crate::error::{Error, Result};
 use crate::measurement::Measurement;
 use crate::record::Recording;
 use crate::reference::Reference;
-use crate::runner::EventRecord;
-use crate::runner::{Devices, Observer, RunOptions, Runner, TickRecord};
+use crate::runner::{Devices, EventRecord, Observer, RunOptions, Runner, TickRecord, cause};
 use crate::safety::{Event, SafetyState};
 
 /// An observer that keeps every tick and event in memory.
@@ -56,10 +55,10 @@ enum Call {
 impl Call {
     /// The cause the runner gives the fault of a failed call, up to the error's text.
     const CAUSES: [(Call, &'static str); 4] = [
-        (Call::Source, "source failed: "),
-        (Call::Reference, "reference failed: "),
-        (Call::Write, "sink failed: "),
-        (Call::Vent, "vent failed: "),
+        (Call::Source, cause::SOURCE),
+        (Call::Reference, cause::REFERENCE),
+        (Call::Write, cause::SINK),
+        (Call::Vent, cause::VENT),
     ];
 }
 

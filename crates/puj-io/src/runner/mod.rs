@@ -15,6 +15,8 @@ mod report;
 mod schedule;
 mod tick;
 
+pub(crate) use tick::cause;
+
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 

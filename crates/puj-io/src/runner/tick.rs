@@ -14,6 +14,15 @@ use crate::safety::{Event, SafetyState, Supervisor, Verdict};
 
 use super::report::VentStatus;
 
+/// The fault causes of a failed device call, up to the error's text: replay reads them back to
+/// fail the same call at the same tick ([`crate::replay`]).
+pub(crate) mod cause {
+    pub const SOURCE: &str = "source failed: ";
+    pub const REFERENCE: &str = "reference failed: ";
+    pub const SINK: &str = "sink failed: ";
+    pub const VENT: &str = "vent failed: ";
+}
+
 /// Receives every tick and every event of a run (the recorder, a progress display).
 pub trait Observer {
     /// Called once per tick after the write.
@@ -140,7 +149,7 @@ impl Tick<'_> {
             Ok(f) => f,
             Err(e) => {
                 self.supervisor
-                    .fault(self.now, format!("source failed: {e}"));
+                    .fault(self.now, format!("{}{e}", cause::SOURCE));
                 false
             }
         };
@@ -158,7 +167,7 @@ impl Tick<'_> {
             Ok(r) => r,
             Err(e) => {
                 self.supervisor
-                    .fault(self.now, format!("reference failed: {e}"));
+                    .fault(self.now, format!("{}{e}", cause::REFERENCE));
                 self.verdict = Verdict::Vent;
                 (Target::Position(self.rec.target.translation.vector), None)
             }
@@ -228,7 +237,7 @@ impl Tick<'_> {
                 self.supervisor.held(now);
             }
             if let Err(e) = sink.write(&self.rec.command) {
-                self.supervisor.fault(now, format!("sink failed: {e}"));
+                self.supervisor.fault(now, format!("{}{e}", cause::SINK));
                 self.verdict = Verdict::Vent;
             }
         }
@@ -236,7 +245,7 @@ impl Tick<'_> {
             self.rec.command.iter_mut().for_each(|p| *p = [0.0; 4]);
             if let Err(e) = vent(sink, vent_status) {
                 // Try once more; the fault is latched either way.
-                self.supervisor.fault(now, format!("vent failed: {e}"));
+                self.supervisor.fault(now, format!("{}{e}", cause::VENT));
                 let _ = vent(sink, vent_status);
             }
             self.supervisor.vented(now);
