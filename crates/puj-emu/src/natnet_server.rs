@@ -14,8 +14,7 @@
 
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
-use std::thread::JoinHandle;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use puj_drivers::natnet::decode::decode;
@@ -23,6 +22,7 @@ use puj_drivers::natnet::encode::{encode, encode_frame_into};
 use puj_drivers::natnet::message::*;
 use puj_io::clock::monotonic_s;
 use puj_io::error::{Error, Result};
+use puj_io::thread::{StoppableThread, lock};
 
 /// How a [`NatNetServer`] listens and what it says about itself.
 #[derive(Debug, Clone, PartialEq)]
@@ -99,12 +99,7 @@ pub struct NatNetServer {
     data_port: u16,
     data: UdpSocket,
     state: Arc<Mutex<State>>,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
-}
-
-fn lock(s: &Mutex<State>) -> MutexGuard<'_, State> {
-    s.lock().unwrap_or_else(|e| e.into_inner())
+    command: StoppableThread,
 }
 
 impl NatNetServer {
@@ -152,7 +147,6 @@ impl NatNetServer {
             stats: ServerStats::default(),
             frame_buf: Vec::new(),
         }));
-        let stop = Arc::new(AtomicBool::new(false));
         let mut resolved = options;
         resolved.command_port = command_port;
         resolved.data_port = data_port;
@@ -172,13 +166,13 @@ impl NatNetServer {
             }),
             resolved.version,
         )?;
-        let thread = {
-            let (state, stop) = (Arc::clone(&state), Arc::clone(&stop));
+        let command = {
+            let state = Arc::clone(&state);
             let version = resolved.version;
-            std::thread::Builder::new()
-                .name(format!("natnet-server-{command_port}"))
-                .spawn(move || serve(command, version, info, state, stop))
-                .map_err(|e| fail("starting the command thread", e))?
+            StoppableThread::spawn(format!("natnet-server-{command_port}"), move |stop| {
+                serve(command, version, info, &state, stop)
+            })
+            .map_err(|e| fail("starting the command thread", e))?
         };
         Ok(Self {
             options: resolved,
@@ -186,8 +180,7 @@ impl NatNetServer {
             data_port,
             data,
             state,
-            stop,
-            thread: Some(thread),
+            command,
         })
     }
 
@@ -257,20 +250,7 @@ impl NatNetServer {
 
     /// Stops the command thread (idempotent through drop).
     pub fn stop(mut self) {
-        self.shutdown();
-    }
-
-    fn shutdown(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for NatNetServer {
-    fn drop(&mut self) {
-        self.shutdown();
+        self.command.stop();
     }
 }
 
@@ -279,8 +259,8 @@ fn serve(
     sock: UdpSocket,
     version: Version,
     server_info: Vec<u8>,
-    state: Arc<Mutex<State>>,
-    stop: Arc<AtomicBool>,
+    state: &Mutex<State>,
+    stop: &AtomicBool,
 ) {
     let mut buf = vec![0u8; 65536];
     let unrecognized = encode(&Message::UnrecognizedRequest, version).unwrap_or_default();
@@ -292,17 +272,17 @@ fn serve(
         };
         let reply: Option<Vec<u8>> = match decode(&buf[..n], version) {
             Ok(Message::Connect(_)) => {
-                lock(&state).stats.connects += 1;
+                lock(state).stats.connects += 1;
                 Some(server_info.clone())
             }
             Ok(Message::RequestModelDef) => {
-                let mut s = lock(&state);
+                let mut s = lock(state);
                 s.stats.model_requests += 1;
                 Some(s.model_defs.clone())
             }
             Ok(Message::KeepAlive) => {
                 let now = monotonic_s();
-                let mut s = lock(&state);
+                let mut s = lock(state);
                 s.stats.keepalives += 1;
                 match s.subscribers.iter_mut().find(|(a, _)| *a == from) {
                     Some(e) => e.1 = now,
@@ -320,7 +300,7 @@ fn serve(
             )
             .ok(),
             Ok(Message::Disconnect) => {
-                let mut s = lock(&state);
+                let mut s = lock(state);
                 s.subscribers.retain(|(a, _)| *a != from);
                 s.stats.subscribers = s.subscribers.len();
                 None
@@ -328,7 +308,7 @@ fn serve(
             Ok(Message::Request(_) | Message::RequestFrameOfData) => Some(unrecognized.clone()),
             Ok(_) => None,
             Err(_) => {
-                lock(&state).stats.bad_packets += 1;
+                lock(state).stats.bad_packets += 1;
                 None
             }
         };

@@ -3,9 +3,7 @@
 //! frame mapping against a feed double. Every server here stops within a few seconds.
 
 use std::net::{Ipv4Addr, UdpSocket};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::thread::JoinHandle;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use nalgebra::{Rotation3, Translation3, Vector3};
@@ -14,6 +12,7 @@ use puj_core::config::mocap::{BodyRef, MocapBackend, MocapConfig, TransformConfi
 use puj_drivers::natnet::source::FrameFeed;
 use puj_drivers::natnet::*;
 use puj_emu::natnet_server::{NatNetServer, NatNetServerOptions};
+use puj_io::thread::StoppableThread;
 use puj_io::{Error, Measurement, Source};
 
 const GROUP: Ipv4Addr = Ipv4Addr::new(239, 255, 42, 199);
@@ -65,8 +64,8 @@ fn frame(n: i32) -> FrameOfData {
 struct TestServer {
     command_port: u16,
     data_port: u16,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    // Dropping it stops the streaming thread.
+    _streaming: StoppableThread,
 }
 
 impl TestServer {
@@ -84,32 +83,21 @@ impl TestServer {
         )
         .unwrap();
         let (command_port, data_port) = (server.command_port(), server.data_port());
-        let stop = Arc::new(AtomicBool::new(false));
-        let stop2 = Arc::clone(&stop);
-        let thread = std::thread::spawn(move || {
+        let streaming = StoppableThread::spawn("test-natnet-stream", move |stop| {
             let started = Instant::now();
             let mut n = 0;
-            while !stop2.load(Ordering::Relaxed) && started.elapsed().as_secs_f64() < for_s {
+            while !stop.load(Ordering::Relaxed) && started.elapsed().as_secs_f64() < for_s {
                 n += 1;
                 server.send_frame(&frame(n)).unwrap();
                 std::thread::sleep(Duration::from_millis(2));
             }
             server.stop();
-        });
+        })
+        .unwrap();
         Self {
             command_port,
             data_port,
-            stop,
-            thread: Some(thread),
-        }
-    }
-}
-
-impl Drop for TestServer {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
+            _streaming: streaming,
         }
     }
 }

@@ -10,7 +10,6 @@
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use super::decode::{DecodeError, decode, decode_frame_into, header, message_id};
@@ -18,6 +17,7 @@ use super::encode::encode;
 use super::message::*;
 use puj_io::clock::monotonic_s;
 use puj_io::error::{Error, Result};
+use puj_io::thread::{StoppableThread, lock};
 
 /// Where and how to connect.
 #[derive(Debug, Clone, PartialEq)]
@@ -82,14 +82,26 @@ pub struct NatNetClient {
     version: Version,
     model_defs: ModelDefs,
     slot: Arc<Mutex<Slot>>,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    receiver: StoppableThread,
     command: UdpSocket,
     server_command: SocketAddr,
 }
 
 fn io_error(device: &str, what: &str, e: std::io::Error) -> Error {
     Error::device(device, format!("{what}: {e}"))
+}
+
+/// Whether a receive error only means "nothing yet": a timeout, an interrupted call, or the
+/// ECONNREFUSED that an ICMP port-unreachable of an earlier send (no server there yet, or a
+/// unicast reply to a closed port) leaves on the socket.
+fn is_transient(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::WouldBlock
+            | std::io::ErrorKind::TimedOut
+            | std::io::ErrorKind::Interrupted
+            | std::io::ErrorKind::ConnectionRefused
+    )
 }
 
 /// The CONNECT a puj client sends (it speaks up to NatNet 4.2).
@@ -174,17 +186,7 @@ fn ask(
             .map_err(|e| io_error(device, "setting a timeout", e))?;
         let n = match sock.recv_from(&mut buf) {
             Ok((n, _)) => n,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock
-                        | std::io::ErrorKind::TimedOut
-                        | std::io::ErrorKind::Interrupted
-                        | std::io::ErrorKind::ConnectionRefused
-                ) =>
-            {
-                continue;
-            }
+            Err(e) if is_transient(&e) => continue,
             Err(e) => return Err(io_error(device, "receiving on the command port", e)),
         };
         let packet = &buf[..n];
@@ -283,19 +285,18 @@ impl NatNetClient {
         };
         let data = data_socket(cfg, &name)?;
         let slot = Arc::new(Mutex::new(Slot::default()));
-        let stop = Arc::new(AtomicBool::new(false));
         let keepalive = (!cfg.multicast).then_some((server_command, cfg.keepalive_s));
         if let Some((to, _)) = keepalive {
             let ka = encode(&Message::KeepAlive, version)?;
             data.send_to(&ka, to)
                 .map_err(|e| io_error(&name, "sending KEEPALIVE", e))?;
         }
-        let thread = {
-            let (slot, stop) = (Arc::clone(&slot), Arc::clone(&stop));
-            std::thread::Builder::new()
-                .name("puj-natnet".into())
-                .spawn(move || receive(data, version, keepalive, slot, stop))
-                .map_err(|e| io_error(&name, "starting the receiver thread", e))?
+        let receiver = {
+            let slot = Arc::clone(&slot);
+            StoppableThread::spawn("puj-natnet", move |stop| {
+                receive(data, version, keepalive, &slot, stop)
+            })
+            .map_err(|e| io_error(&name, "starting the receiver thread", e))?
         };
         Ok(Self {
             name,
@@ -303,8 +304,7 @@ impl NatNetClient {
             version,
             model_defs,
             slot,
-            stop,
-            thread: Some(thread),
+            receiver,
             command,
             server_command,
         })
@@ -313,10 +313,7 @@ impl NatNetClient {
     /// Stops the receiver thread and releases its socket (idempotent); no frame arrives
     /// after it.
     pub fn close(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        self.receiver.stop();
     }
 
     /// The device name used in errors (`"natnet 10.0.0.2:1510"`).
@@ -361,7 +358,7 @@ impl NatNetClient {
     /// no allocation) and returns `true`; `false` when nothing new arrived. Never blocks for
     /// longer than the receiver holds its lock (a swap). Fails if the receiver thread died.
     pub fn latest(&mut self, out: &mut ReceivedFrame) -> Result<bool> {
-        let mut s = self.slot.lock().unwrap_or_else(|e| e.into_inner());
+        let mut s = lock(&self.slot);
         if let Some(f) = &s.fatal {
             return Err(Error::device(&self.name, f.clone()));
         }
@@ -375,14 +372,8 @@ impl NatNetClient {
 
     /// Frames received, packets that failed to decode, and the last decode error.
     pub fn stats(&self) -> (u64, u64, Option<DecodeError>) {
-        let s = self.slot.lock().unwrap_or_else(|e| e.into_inner());
+        let s = lock(&self.slot);
         (s.frames, s.bad_packets, s.last_error.clone())
-    }
-}
-
-impl Drop for NatNetClient {
-    fn drop(&mut self) {
-        self.close();
     }
 }
 
@@ -391,8 +382,8 @@ fn receive(
     sock: UdpSocket,
     version: Version,
     keepalive: Option<(SocketAddr, f64)>,
-    slot: Arc<Mutex<Slot>>,
-    stop: Arc<AtomicBool>,
+    slot: &Mutex<Slot>,
+    stop: &AtomicBool,
 ) {
     let mut buf = vec![0u8; 65536];
     let mut spare = ReceivedFrame::default();
@@ -408,20 +399,9 @@ fn receive(
         }
         let n = match sock.recv_from(&mut buf) {
             Ok((n, _)) => n,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock
-                        | std::io::ErrorKind::TimedOut
-                        | std::io::ErrorKind::Interrupted
-                ) =>
-            {
-                continue;
-            }
-            // A unicast reply to a closed port comes back as ECONNREFUSED: not fatal.
-            Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => continue,
+            Err(e) if is_transient(&e) => continue,
             Err(e) => {
-                let mut s = slot.lock().unwrap_or_else(|e| e.into_inner());
+                let mut s = lock(slot);
                 s.fatal = Some(format!("receiving frames: {e}"));
                 return;
             }
@@ -432,7 +412,7 @@ fn receive(
             continue;
         }
         let result = decode_frame_into(packet, version, &mut spare.frame);
-        let mut s = slot.lock().unwrap_or_else(|e| e.into_inner());
+        let mut s = lock(slot);
         match result {
             Ok(()) => {
                 spare.received_s = received_s;
@@ -451,6 +431,7 @@ fn receive(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::thread::JoinHandle;
 
     /// A peer on the command port that answers the first packet it receives with `reply`.
     fn peer_answering(reply: Vec<u8>) -> (u16, JoinHandle<()>) {

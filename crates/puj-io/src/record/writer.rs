@@ -19,6 +19,7 @@ use super::{
     LAYOUT_VERSION, MESSAGE_ENCODING, SCHEMA_ENCODING, TICK_SCHEMA, TICK_TOPIC, TickLayout,
     TickRecord, mcap_error,
 };
+use crate::thread::lock;
 use crate::{Error, Result};
 
 /// Options of a [`Recorder`].
@@ -63,10 +64,6 @@ struct Shared {
     /// Set by the writer thread when a write failed; the message is in `error`.
     failed: AtomicBool,
     error: Mutex<Option<String>>,
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 enum Command {
