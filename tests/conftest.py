@@ -136,9 +136,9 @@ def long_sim_run(
 
 
 def in_process_run(duration_s: float) -> RunReport:
-    """The run to ``GOAL`` in-process on the emulator's rig (0.2 mm noise, 10 ms latency, 50 ms
-    valves) on simulated time: what a front end against ``puj emulate`` is compared with."""
-    rig = SimulatedRig(EMULATED_CONFIG, noise_m=0.2e-3, latency_s=0.01, seed=0)
+    """The run to ``GOAL`` in-process on the emulator's rig (that of ``puj run --sim``, seed 0)
+    on simulated time: what a front end against ``puj emulate`` is compared with."""
+    rig = SimulatedRig.for_sim_run(EMULATED_CONFIG, seed=0)
     return Runner(EMULATED_CONFIG, rig, rig).run(GOAL, duration_s)
 
 

@@ -269,6 +269,13 @@ def test_puj_run_without_sim_or_drivers_names_what_is_missing():
     assert '[mocap] backend is "none"' in out.stderr and "[valves]" in out.stderr, out.stderr
 
 
+def test_options_left_out_are_the_emulators_defaults():
+    with Emulator(CFG, seed=1) as emu:
+        assert emu.mocap_rate_hz == 120.0
+    with Emulator(CFG, mocap_rate_hz=60.0) as emu:
+        assert emu.mocap_rate_hz == 60.0
+
+
 def test_unreachable_emulator_fails_puj_run_naming_the_server(tmp_path):
     with Emulator(CFG) as emu:
         ports = emu.ports

@@ -210,3 +210,28 @@ def test_the_report_says_what_the_last_vent_returned():
     assert not failed.vent["ok"] and failed.vent["attempts"] == 2, failed.vent
     assert "valves 10.0.0.7:502" in failed.vent["error"], failed.vent
     assert failed.vent["summary"].startswith("venting FAILED after 2 attempts"), failed.vent
+
+
+def _frames_at(rig: SimulatedRig, t_s: float) -> np.ndarray:
+    rig.wait_until(t_s)
+    m = rig.read()
+    assert m is not None
+    return m.frames
+
+
+def test_the_sim_run_rig_is_the_documented_one_and_the_defaults_are_an_ideal_capture():
+    """``SimulatedRig.for_sim_run`` is the rig of ``puj run --sim`` (0.2 mm noise, 10 ms
+    latency, 50 ms valves); options left out of ``SimulatedRig`` are the simulator's own
+    defaults: no noise, no latency."""
+    sim_run = _frames_at(SimulatedRig.for_sim_run(CFG, seed=3), 0.1)
+    spelled = _frames_at(
+        SimulatedRig(CFG, noise_m=0.2e-3, latency_s=0.01, valve_time_constant_s=0.05, seed=3), 0.1
+    )
+    np.testing.assert_array_equal(sim_run, spelled)
+    ideal = SimulatedRig(CFG, seed=3)
+    np.testing.assert_allclose(_frames_at(ideal, 0.1), ideal.true_frames(), atol=1e-12)
+    assert np.abs(sim_run - ideal.true_frames()).max() > 1e-5, "the sim-run rig is noisy"
+    from puj.cli.run import sim_rig
+
+    np.testing.assert_array_equal(_frames_at(sim_rig(CFG, seed=3), 0.1), sim_run)
+

@@ -324,15 +324,19 @@ class SimulatedRig(NativeDevice):
         cls,
         config: Config | str | os.PathLike[str] | None = None,
         *,
-        tip_mass_kg: float = 0.0,
+        tip_mass_kg: float | None = None,
         tip_spring: tuple[ArrayLike, float] | None = None,
-        pivot_offset_m: float = 0.0,
-        marker_radius_m: float = 0.05,
-        noise_m: float = 0.0,
-        latency_s: float = 0.0,
-        valve_time_constant_s: float = 0.05,
+        pivot_offset_m: float | None = None,
+        marker_radius_m: float | None = None,
+        noise_m: float | None = None,
+        latency_s: float | None = None,
+        valve_time_constant_s: float | None = None,
         start_pressures: ArrayLike | None = None,
         seed: int = 0,
+    ) -> SimulatedRig: ...
+    @staticmethod
+    def for_sim_run(
+        config: Config | str | os.PathLike[str] | None = None, *, seed: int = 0
     ) -> SimulatedRig: ...
     @property
     def n_segments(self) -> int: ...
@@ -489,16 +493,18 @@ class Emulator:
         command_port: int = 0,
         data_port: int = 0,
         modbus_port: int = 0,
-        mocap_rate_hz: float = 120.0,
-        natnet_version: tuple[int, int] = ...,
+        mocap_rate_hz: float | None = None,
+        natnet_version: tuple[int, int] | None = None,
         multicast: bool = False,
-        noise_m: float = 0.2e-3,
-        latency_s: float = 0.01,
-        valve_time_constant_s: float = 0.05,
-        pivot_offset_m: float = 0.0,
-        tip_mass_kg: float = 0.0,
+        noise_m: float | None = None,
+        latency_s: float | None = None,
+        valve_time_constant_s: float | None = None,
+        pivot_offset_m: float | None = None,
+        tip_mass_kg: float | None = None,
         seed: int = 0,
     ) -> Emulator: ...
+    @property
+    def mocap_rate_hz(self) -> float: ...
     @property
     def ports(self) -> dict[str, int]: ...
     @property

@@ -21,6 +21,7 @@ use crate::error::io_err;
 #[pyclass(name = "Emulator", module = "puj._core", frozen)]
 pub struct PyEmulator {
     inner: Mutex<Option<Emulator>>,
+    mocap_rate_hz: f64,
 }
 
 fn version(v: (i64, i64)) -> PyResult<Version> {
@@ -57,11 +58,13 @@ fn pressures<'py>(py: Python<'py>, p: &[[f64; 4]]) -> PyResult<Bound<'py, PyArra
 impl PyEmulator {
     /// Starts the emulated arm of `config` (a `Config`, a TOML path, or None for the paper
     /// arm): bodies named as `[mocap] bodies`, valves decoded through `[valves]`. The rig's
-    /// options are those of `SimulatedRig`.
+    /// options are those of `SimulatedRig`; each one left `None` is that of
+    /// `EmulatorOptions::default()` (the rig of `puj run --sim`,
+    /// `puj_io::session::sim_rig_options`).
     #[new]
     #[pyo3(signature = (config=None, *, command_port=0, data_port=0, modbus_port=0,
-        mocap_rate_hz=120.0, natnet_version=(4, 1), multicast=false, noise_m=0.2e-3,
-        latency_s=0.01, valve_time_constant_s=0.05, pivot_offset_m=0.0, tip_mass_kg=0.0,
+        mocap_rate_hz=None, natnet_version=None, multicast=false, noise_m=None,
+        latency_s=None, valve_time_constant_s=None, pivot_offset_m=None, tip_mass_kg=None,
         seed=0))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -70,41 +73,50 @@ impl PyEmulator {
         command_port: u16,
         data_port: u16,
         modbus_port: u16,
-        mocap_rate_hz: f64,
-        natnet_version: (i64, i64),
+        mocap_rate_hz: Option<f64>,
+        natnet_version: Option<(i64, i64)>,
         multicast: bool,
-        noise_m: f64,
-        latency_s: f64,
-        valve_time_constant_s: f64,
-        pivot_offset_m: f64,
-        tip_mass_kg: f64,
+        noise_m: Option<f64>,
+        latency_s: Option<f64>,
+        valve_time_constant_s: Option<f64>,
+        pivot_offset_m: Option<f64>,
+        tip_mass_kg: Option<f64>,
         seed: u64,
     ) -> PyResult<Self> {
         let c = match config {
             None => Config::paper_arm(),
             Some(_) => crate::config::resolve(config, None, None)?,
         };
+        let d = EmulatorOptions::default();
         let opts = EmulatorOptions {
             command_port,
             data_port,
             modbus_port,
-            mocap_rate_hz,
-            natnet_version: version(natnet_version)?,
+            mocap_rate_hz: mocap_rate_hz.unwrap_or(d.mocap_rate_hz),
+            natnet_version: natnet_version.map_or(Ok(d.natnet_version), version)?,
             multicast,
             rig: RigOptions {
-                noise_m,
-                latency_s,
-                valve_time_constant_s,
-                pivot_offset_m,
-                tip_mass_kg,
+                noise_m: noise_m.unwrap_or(d.rig.noise_m),
+                latency_s: latency_s.unwrap_or(d.rig.latency_s),
+                valve_time_constant_s: valve_time_constant_s.unwrap_or(d.rig.valve_time_constant_s),
+                pivot_offset_m: pivot_offset_m.unwrap_or(d.rig.pivot_offset_m),
+                tip_mass_kg: tip_mass_kg.unwrap_or(d.rig.tip_mass_kg),
                 seed,
-                ..RigOptions::default()
+                ..d.rig
             },
         };
+        let mocap_rate_hz = opts.mocap_rate_hz;
         let emu = py.detach(|| Emulator::start(&c, opts)).map_err(io_err)?;
         Ok(Self {
             inner: Mutex::new(Some(emu)),
+            mocap_rate_hz,
         })
+    }
+
+    /// The rate the frames are streamed at (Hz).
+    #[getter]
+    fn mocap_rate_hz(&self) -> f64 {
+        self.mocap_rate_hz
     }
 
     /// `{"command": …, "data": …, "modbus": …}`: the bound ports (NatNet command and data,

@@ -35,45 +35,79 @@ fn tip_spring(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<TipSpring>> {
     }))
 }
 
+/// `config` as a `Config` (None: the paper arm).
+fn resolve(config: Option<&Bound<'_, PyAny>>) -> PyResult<Config> {
+    match config {
+        None => Ok(Config::paper_arm()),
+        Some(_) => crate::config::resolve(config, None, None),
+    }
+}
+
+impl PySimulatedRig {
+    fn start(
+        py: Python<'_>,
+        config: &Config,
+        options: RigOptions,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let rig = Shared::new(py.detach(|| SimulatedRig::new(config, options)).py()?);
+        Ok(PyClassInitializer::from(PyNativeDevice::both(rig.clone())).add_subclass(Self { rig }))
+    }
+}
+
 #[pymethods]
 impl PySimulatedRig {
+    /// The rig of `config` (a `Config`, a TOML path, or None for the paper arm). Each option
+    /// left `None` is that of `RigOptions::default()`: an ideal capture (no noise, no
+    /// latency), 5 cm marker rings on the segment centres, 50 ms valves, no load.
     #[new]
-    #[pyo3(signature = (config=None, *, tip_mass_kg=0.0, tip_spring=None, pivot_offset_m=0.0,
-        marker_radius_m=0.05, noise_m=0.0, latency_s=0.0, valve_time_constant_s=0.05,
+    #[pyo3(signature = (config=None, *, tip_mass_kg=None, tip_spring=None, pivot_offset_m=None,
+        marker_radius_m=None, noise_m=None, latency_s=None, valve_time_constant_s=None,
         start_pressures=None, seed=0))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         config: Option<&Bound<'_, PyAny>>,
-        tip_mass_kg: f64,
+        tip_mass_kg: Option<f64>,
         tip_spring: Option<&Bound<'_, PyAny>>,
-        pivot_offset_m: f64,
-        marker_radius_m: f64,
-        noise_m: f64,
-        latency_s: f64,
-        valve_time_constant_s: f64,
+        pivot_offset_m: Option<f64>,
+        marker_radius_m: Option<f64>,
+        noise_m: Option<f64>,
+        latency_s: Option<f64>,
+        valve_time_constant_s: Option<f64>,
         start_pressures: Option<&Bound<'_, PyAny>>,
         seed: u64,
     ) -> PyResult<PyClassInitializer<Self>> {
-        let c = match config {
-            None => Config::paper_arm(),
-            Some(_) => crate::config::resolve(config, None, None)?,
-        };
+        let c = resolve(config)?;
+        let d = RigOptions::default();
         let options = RigOptions {
-            tip_mass_kg,
+            tip_mass_kg: tip_mass_kg.unwrap_or(d.tip_mass_kg),
             tip_spring: self::tip_spring(tip_spring)?,
-            pivot_offset_m,
-            marker_radius_m,
-            noise_m,
-            latency_s,
-            valve_time_constant_s,
+            pivot_offset_m: pivot_offset_m.unwrap_or(d.pivot_offset_m),
+            marker_radius_m: marker_radius_m.unwrap_or(d.marker_radius_m),
+            noise_m: noise_m.unwrap_or(d.noise_m),
+            latency_s: latency_s.unwrap_or(d.latency_s),
+            valve_time_constant_s: valve_time_constant_s.unwrap_or(d.valve_time_constant_s),
             start_pressures: start_pressures
                 .map(|p| read_pressures(p, Some(c.arm.segments)))
                 .transpose()?,
             seed,
         };
-        let rig = Shared::new(py.detach(|| SimulatedRig::new(&c, options)).py()?);
-        Ok(PyClassInitializer::from(PyNativeDevice::both(rig.clone())).add_subclass(Self { rig }))
+        Self::start(py, &c, options)
+    }
+
+    /// The rig of `puj run --sim` and `puj-ctl run --sim` for `config`
+    /// (`puj_io::session::sim_rig_options`): 0.2 mm marker noise, 10 ms latency, 50 ms
+    /// valves, seed `seed`.
+    #[staticmethod]
+    #[pyo3(signature = (config=None, *, seed=0))]
+    fn for_sim_run(
+        py: Python<'_>,
+        config: Option<&Bound<'_, PyAny>>,
+        seed: u64,
+    ) -> PyResult<Py<Self>> {
+        let c = resolve(config)?;
+        let init = Self::start(py, &c, puj_io::session::sim_rig_options(seed))?;
+        Py::new(py, init)
     }
 
     /// Number of segments n.

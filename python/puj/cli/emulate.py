@@ -59,7 +59,8 @@ def _emulate(args: argparse.Namespace) -> int:
             print(f"puj emulate: {config.segments}-segment arm on 127.0.0.1")
             print(
                 f"  natnet: command port {p['command']}, data port {p['data']} "
-                f"({'multicast' if multicast else 'unicast'}, {args.rate:g} Hz); bodies {names}"
+                f"({'multicast' if multicast else 'unicast'}, {emu.mocap_rate_hz:g} Hz); "
+                f"bodies {names}"
             )
             print(f"  modbus: port {p['modbus']}")
             print("ports: " + json.dumps(p), flush=True)
@@ -103,8 +104,14 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         "--modbus-port", type=int, default=None, help="Modbus TCP port (default [valves.modbus])"
     )
     e.add_argument("--duration", type=float, default=None, help="seconds (default: until Ctrl-C)")
-    e.add_argument("--rate", type=float, default=120.0, help="mocap frames per second (120)")
-    e.add_argument("--noise", type=float, default=0.2e-3, help="marker noise (m, default 0.2e-3)")
-    e.add_argument("--latency", type=float, default=0.01, help="mocap latency (s, default 0.01)")
+    e.add_argument(
+        "--rate", type=float, default=None, help="mocap frames per second (default: the emulator's)"
+    )
+    e.add_argument(
+        "--noise", type=float, default=None, help="marker noise (m; default: as puj run --sim)"
+    )
+    e.add_argument(
+        "--latency", type=float, default=None, help="mocap latency (s; default: as puj run --sim)"
+    )
     e.add_argument("--seed", type=int, default=0, help="seed of the noise (default 0)")
     e.set_defaults(func=_emulate)

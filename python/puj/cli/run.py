@@ -39,8 +39,8 @@ def parse_target(text: str) -> np.ndarray:
 
 
 def sim_rig(config: Config, seed: int = 0) -> SimulatedRig:
-    """The rig of ``puj run --sim``: 0.2 mm marker noise, 10 ms latency, 50 ms valves."""
-    return SimulatedRig(config, noise_m=0.2e-3, latency_s=0.01, seed=seed)
+    """The rig of ``puj run --sim`` (:meth:`SimulatedRig.for_sim_run`)."""
+    return SimulatedRig.for_sim_run(config, seed=seed)
 
 
 def run(
