@@ -235,3 +235,20 @@ def test_the_sim_run_rig_is_the_documented_one_and_the_defaults_are_an_ideal_cap
 
     np.testing.assert_array_equal(_frames_at(sim_rig(CFG, seed=3), 0.1), sim_run)
 
+
+class Stop(Exception):
+    """Raised by a progress callback."""
+
+
+def test_an_exception_raised_by_the_progress_callback_is_raised_as_it_was():
+    rig = SimulatedRig(CFG)
+    raised = Stop("enough")
+
+    def progress(tick: int, total: int) -> None:
+        if tick >= 10:
+            raise raised
+
+    with pytest.raises(Stop) as e:
+        Runner(CFG, rig, rig).run(np.array([0.03, 0.0, 0.6]), 2.0, progress=progress)
+    assert e.value is raised
+    assert np.all(rig.commanded == 0.0), "vented"

@@ -23,7 +23,7 @@ use crate::rig::PySimulatedRig;
 
 // ---- Python objects as devices ------------------------------------------------------------
 
-pub(crate) fn callback_error(role: &'static str, e: PyErr) -> puj_io::Error {
+pub(crate) fn callback_error(role: &'static str, e: &PyErr) -> puj_io::Error {
     puj_io::Error::Callback {
         role,
         // `PyErr`'s text starts with the exception's type: "ConnectionError: …".
@@ -60,7 +60,7 @@ impl Source for PySource {
             out.copy_from(m);
             Ok(true)
         })
-        .map_err(|e| callback_error("source.read()", e))
+        .map_err(|e| callback_error("source.read()", &e))
     }
 }
 
@@ -73,7 +73,7 @@ impl Sink for PySink {
             self.0.bind(py).call_method1("write", (a,))?;
             Ok(())
         })
-        .map_err(|e| callback_error("sink.write()", e))
+        .map_err(|e| callback_error("sink.write()", &e))
     }
 
     fn vent(&mut self) -> puj_io::Result<()> {
@@ -81,7 +81,7 @@ impl Sink for PySink {
             self.0.bind(py).call_method0("vent")?;
             Ok(())
         })
-        .map_err(|e| callback_error("sink.vent()", e))
+        .map_err(|e| callback_error("sink.vent()", &e))
     }
 }
 
@@ -168,27 +168,33 @@ impl Reference for PyReference {
             };
             Ok((target, velocity))
         })
-        .map_err(|e| callback_error("reference(t)", e))
+        .map_err(|e| callback_error("reference(t)", &e))
     }
 }
 
-/// Calls a Python `progress(tick, total)` every `every` ticks.
+/// Calls a Python `progress(tick, total)` every `every` ticks. The exception it raises ends
+/// the run and is kept in `raised`, for the run to re-raise it as it was.
 pub(crate) struct Progress {
     pub(crate) callback: Py<PyAny>,
     pub(crate) total: u64,
     pub(crate) every: u64,
+    pub(crate) raised: Option<PyErr>,
 }
 
 impl Observer for Progress {
     fn tick(&mut self, record: &TickRecord) -> puj_io::Result<()> {
         if record.tick % self.every == 0 {
-            Python::attach(|py| {
+            let called = Python::attach(|py| {
                 self.callback
                     .bind(py)
                     .call1((record.tick, self.total))
                     .map(|_| ())
-            })
-            .map_err(|e| callback_error("progress", e))?;
+            });
+            if let Err(e) = called {
+                let error = callback_error("progress", &e);
+                self.raised = Some(e);
+                return Err(error);
+            }
         }
         Ok(())
     }

@@ -31,7 +31,8 @@ pub fn io_err(e: puj_io::Error) -> PyErr {
         (ErrorKind::Disconnected, _) => PyConnectionError::new_err(msg),
         (ErrorKind::Device, _) => DeviceError::new_err(msg),
         (ErrorKind::Recording, _) => PyOSError::new_err(msg),
-        // The exception's type and text are in the message ("ConnectionError: …").
+        // Where the exception itself was kept (`Runner.run`'s progress callback) it is raised
+        // instead; here only its type and text are left ("ConnectionError: …").
         (ErrorKind::Callback, _) => PyRuntimeError::new_err(msg),
     }
 }

@@ -13,7 +13,7 @@ use pyo3::types::{PyDict, PyList};
 
 use puj_io::clock::WallClock;
 use puj_io::runner::{Devices, Observer, RunOptions, RunReport, Runner, STAGES};
-use puj_io::{Clock, Reference, Sink, Source};
+use puj_io::{Clock, ErrorKind, Reference, Sink, Source};
 
 use crate::convert::new_array;
 use crate::error::io_err;
@@ -99,7 +99,8 @@ impl PyRunner {
 
     /// Runs for `duration_s` towards `reference`: a position (3,), a pose (4, 4), a
     /// `Trajectory`, or a callable `t -> target` or `t -> (target, velocity | None)` (t in s
-    /// since the start). `progress(tick, total)` is called every `progress_every` ticks.
+    /// since the start). `progress(tick, total)` is called every `progress_every` ticks; an
+    /// exception it raises ends the run (vented) and is raised from here as it was.
     /// Every way out vents the sink; Ctrl-C stops the run (vented) and the report says
     /// `interrupted`.
     #[pyo3(signature = (reference, duration_s, *, progress=None, progress_every=10))]
@@ -148,6 +149,7 @@ impl PyRunner {
             callback,
             total,
             every: progress_every.max(1),
+            raised: None,
         });
         let stop = AtomicBool::new(false);
         let runner: &mut Runner = &mut runner;
@@ -184,7 +186,15 @@ impl PyRunner {
             r.finish().map_err(io_err)?;
         }
         let report = match result {
-            Ok(r) => r.map_err(io_err)?,
+            Ok(Ok(r)) => r,
+            // The progress callback raised: its own exception, not its text.
+            Ok(Err(e)) => {
+                let raised = progress.as_mut().and_then(|p| p.raised.take());
+                return Err(match raised {
+                    Some(original) if e.kind() == ErrorKind::Callback => original,
+                    _ => io_err(e),
+                });
+            }
             Err(_) => {
                 return Err(PyRuntimeError::new_err(
                     "internal error in the loop (a panic); the sink was vented",
