@@ -264,10 +264,10 @@ def test_sigkilled_writer_leaves_a_file_read_back_to_its_last_flush(writer, tmp_
     check_events(rec, len(rec), 11, False)
 
 
-def test_replay_check_refuses_a_finished_file_with_a_corrupt_chunk(writer, tmp_path):
-    """A file with its summary and footer is not cut: 64 flipped bytes in the middle make
-    ``puj replay --check`` fail with the chunk named, not replay the chunks before it."""
-    path = tmp_path / "corrupt.mcap"
+def corrupt_finished_file(writer, path) -> str:
+    """Writes a finished 160-tick file to ``path`` and flips 64 bytes inside the chunk in the
+    middle of the file (as the Rust reader's test does); returns what an error must name:
+    ``corrupt: chunk I (bytes START..END)``."""
     write_test_recording(writer, path, 160, 21, n_segments=2, truth=False, period_s=0.001)
     data = bytearray(path.read_bytes())
     # The top-level records (opcode u8, length u64, body) after the magic; 0x06 is a chunk.
@@ -281,8 +281,37 @@ def test_replay_check_refuses_a_finished_file_with_a_corrupt_chunk(writer, tmp_p
     at = chunks[index][1] - 200  # inside the chunk's last message
     data[at : at + 64] = bytes(b ^ 0xFF for b in data[at : at + 64])
     path.write_bytes(bytes(data))
+    start, end = chunks[index]
+    return f"corrupt: chunk {index} (bytes {start}..{end})"
+
+
+def test_replay_check_refuses_a_finished_file_with_a_corrupt_chunk(writer, tmp_path):
+    """A file with its summary and footer is not cut: 64 flipped bytes in the middle make
+    ``puj replay --check`` fail with the chunk named, not replay the chunks before it."""
+    path = tmp_path / "corrupt.mcap"
+    named = corrupt_finished_file(writer, path)
     r = puj_cli("replay", str(path), "--check")
     assert r.returncode != 0, r.stdout
-    start, end = chunks[index]
-    assert f"corrupt: chunk {index} (bytes {start}..{end})" in r.stderr, r.stderr
+    assert named in r.stderr, r.stderr
     assert str(path) in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_read_refuses_a_finished_file_with_a_corrupt_chunk_like_the_rust_reader(writer, tmp_path):
+    """The Python reader agrees with the Rust one: the same corrupt finished file is an error
+    naming the chunk, not a cut file read up to it; without its summary and footer the same
+    bytes read as cut, up to the chunk before the corrupt one."""
+    path = tmp_path / "corrupt.mcap"
+    named = corrupt_finished_file(writer, path)
+    with pytest.raises(OSError, match="crc|CRC") as e:
+        read(path)
+    assert named in str(e.value) and str(path) in str(e.value), e.value
+    assert "finished, not cut" in str(e.value)
+    data = path.read_bytes()
+    end = int(named.rsplit("..", 1)[1].rstrip(")"))
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:end])
+    rec = read(cut)
+    assert not rec.complete and rec.stop_reason
+    assert 0 < len(rec) < 160
+    for k in range(len(rec)):
+        check_tick(rec, k, synthetic(2, False, 21, k))

@@ -4,7 +4,9 @@ A pure-Python reader on the ``mcap`` package's non-seeking :class:`~mcap.stream_
 and numpy, independent of the Rust reader: it decodes the ticks from the layout the file
 describes (the tick schema's JSON: field names, dtypes, shapes, offsets). It reads complete
 files and files cut anywhere (a killed writer): every chunk before the cut comes back, a chunk
-cut in the middle is lost whole. The format is documented in ``docs/recording.md``.
+cut in the middle is lost whole. A file that ends with its summary and footer was finished, not
+cut: a chunk of it that does not read back (a CRC mismatch) is an error naming the chunk, as in
+the Rust reader. The format is documented in ``docs/recording.md``.
 
 >>> rec = read("run.mcap")                                  # doctest: +SKIP
 >>> rec.ticks["command"].shape                              # doctest: +SKIP
@@ -22,7 +24,7 @@ from typing import Any
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.records import Channel, Footer, Message, Metadata
-from mcap.stream_reader import StreamReader
+from mcap.stream_reader import CRCValidationError, StreamReader
 from numpy.typing import NDArray
 
 __all__ = ["LAYOUT_VERSION", "Event", "Recording", "read", "SAFETY_STATES"]
@@ -131,7 +133,9 @@ def _check_header(header: dict[str, str]) -> dict[str, Any]:
 
 def read(path: str | os.PathLike[str]) -> Recording:
     """Read the recording at ``path`` (complete or cut). Raises ``ValueError`` for a file that is
-    not a puj recording or has no header and configuration (cut inside its first records)."""
+    not a puj recording or has no header and configuration (cut inside its first records), and
+    ``OSError`` naming the chunk for a finished file (summary and footer) that does not read
+    back whole."""
     header: dict[str, str] | None = None
     layout: dict[str, Any] | None = None
     config_text: str | None = None
@@ -167,8 +171,16 @@ def read(path: str | os.PathLike[str]) -> Recording:
                         events.append(_event(record.data, len(events)))
                 elif isinstance(record, Footer):
                     footer = True
-        except (McapError, struct.error, EOFError) as e:
+        except (McapError, CRCValidationError, struct.error, EOFError) as e:
             stop_reason = f"{type(e).__name__}: {e}"
+            stopped_at = f.tell()
+            f.seek(0)
+            data = f.read()
+            if _has_summary(data):
+                raise OSError(
+                    f"{path}: corrupt: {_where_in(data, stopped_at)}, {stop_reason}; the file "
+                    "has its summary and footer, so it was finished, not cut"
+                ) from e
     complete = footer and stop_reason is None
     if header is None or layout is None:
         raise ValueError(f"{path}: not a puj recording (no {HEADER_METADATA} metadata)")
@@ -200,6 +212,42 @@ def read(path: str | os.PathLike[str]) -> Recording:
         complete=complete,
         stop_reason=None if complete else stop_reason,
     )
+
+
+_MAGIC = b"\x89MCAP0\r\n"
+_OP_FOOTER = 0x02
+_OP_CHUNK = 0x06
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
+
+
+def _has_summary(data: bytes) -> bool:
+    """Whether ``data`` ends with a footer record and the end magic, and the footer points at a
+    summary section: a file the recorder finished."""
+    at = len(data) - _RECORD_HEAD.size - 20 - len(_MAGIC)
+    if at < len(_MAGIC) or data[-len(_MAGIC) :] != _MAGIC:
+        return False
+    op, length = _RECORD_HEAD.unpack_from(data, at)
+    (summary_start,) = struct.unpack_from("<Q", data, at + _RECORD_HEAD.size)
+    return op == _OP_FOOTER and length == 20 and summary_start != 0
+
+
+def _where_in(data: bytes, pos: int) -> str:
+    """Names what holds byte ``pos`` (where reading stopped): the chunk whose records end there or
+    around it (walking the top-level records from the start magic), else the byte offset."""
+    at, index = len(_MAGIC), 0
+    found: tuple[int, int, int] | None = None
+    while at + _RECORD_HEAD.size <= len(data) and at < pos:
+        op, length = _RECORD_HEAD.unpack_from(data, at)
+        end = at + _RECORD_HEAD.size + length
+        if op == _OP_CHUNK:
+            found = (index, at, end)
+            index += 1
+        if end > len(data):
+            break
+        at = end
+    if found is not None and pos <= found[2]:
+        return f"chunk {found[0]} (bytes {found[1]}..{found[2]})"
+    return f"the record before byte {pos}"
 
 
 def _event(data: bytes, index: int) -> Event:
