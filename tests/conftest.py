@@ -6,6 +6,7 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -140,6 +141,38 @@ def in_process_run(duration_s: float) -> RunReport:
     on simulated time: what a front end against ``puj emulate`` is compared with."""
     rig = SimulatedRig.for_sim_run(EMULATED_CONFIG, seed=0)
     return Runner(EMULATED_CONFIG, rig, rig).run(GOAL, duration_s)
+
+
+def check_converges_like_in_process(name: str, record: Path, stdout: str, capsys: Any) -> Any:
+    """The checks of a front end's 8 s driver run to ``GOAL`` against ``puj emulate``,
+    recorded to ``record``: it printed its measured final error and no simulated one; its last
+    measured tip is within 3 mm of ``GOAL``, the in-process run's (:func:`in_process_run`)
+    within 2 mm, the two within 4 mm of each other; every tick but the first (which may come
+    before the first frame) was controlled on a valid, fresh measurement, and at least 150 of
+    the 160 slots ran (a loaded machine may make the loop skip some). Returns the recording."""
+    from puj.recording import read
+
+    assert "final error (simulated" not in stdout, "a driver run knows no truth"
+    printed = re.search(r"final error \(measured\): ([0-9.]+) mm", stdout)
+    assert printed is not None, stdout
+    r = read(record)
+    tip = r.ticks["frames"][-1, -1, :3, 3]
+    error = float(np.linalg.norm(tip - GOAL))
+    report = in_process_run(8.0)
+    sim_tip = report.trace["tip_m"][-1]
+    sim_error = float(np.linalg.norm(sim_tip - GOAL))
+    with capsys.disabled():
+        print(
+            f"\nfinal tip error: {name} {error * 1e3:.2f} mm (printed {printed.group(1)} mm), "
+            f"in-process {sim_error * 1e3:.2f} mm (true {report.final_true_error_m * 1e3:.2f} "
+            f"mm); tips {np.linalg.norm(tip - sim_tip) * 1e3:.2f} mm apart"
+        )
+    assert sim_error < 2e-3
+    assert error < 3e-3
+    assert np.linalg.norm(tip - sim_tip) < 4e-3
+    assert r.complete and len(r) >= 150
+    assert np.all(r.ticks["safety_state"][1:] == 0), r.events
+    return r
 
 
 def at_ports(ports: dict[str, int]) -> puj.Config:

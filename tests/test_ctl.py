@@ -27,8 +27,8 @@ from conftest import (
     GOAL,
     ROOT,
     at_ports,
+    check_converges_like_in_process,
     holding,
-    in_process_run,
     pressurized,
     require,
 )
@@ -134,33 +134,15 @@ def test_puj_ctl_on_the_emulated_arm_converges_like_the_in_process_run(emulator,
     )  # fmt: skip
     assert out.returncode == 0, out.stdout + out.stderr
     assert "running on the configured drivers" in out.stderr, out.stderr
-    assert "final error (simulated" not in out.stdout, "a driver run knows no truth"
-    printed = re.search(r"final error \(measured\): ([0-9.]+) mm", out.stdout)
-    assert printed is not None, out.stdout
-    r = read(rec)
-    ctl_tip = r.ticks["frames"][-1, -1, :3, 3]
-    ctl_error = float(np.linalg.norm(ctl_tip - GOAL))
-
-    # The same run in-process: the same config, the rig of the emulator on simulated time.
-    report = in_process_run(8.0)
-    sim_tip = report.trace["tip_m"][-1]
-    sim_error = float(np.linalg.norm(sim_tip - GOAL))
+    r = check_converges_like_in_process("puj-ctl on the emulator", rec, out.stdout, capsys)
     s = json.loads(summary.read_text())
     w = s["histograms_ns"]["input_to_write"]
     with capsys.disabled():
         print(
-            f"\nfinal tip error: puj-ctl on the emulator {ctl_error * 1e3:.2f} mm (printed "
-            f"{printed.group(1)} mm), in-process {sim_error * 1e3:.2f} mm; tips "
-            f"{np.linalg.norm(ctl_tip - sim_tip) * 1e3:.2f} mm apart; input to write p50 "
-            f"{w['p50_ns'] / 1e3:.1f} µs, p99 {w['p99_ns'] / 1e3:.1f} µs ({w['count']} writes)"
+            f"input to write p50 {w['p50_ns'] / 1e3:.1f} µs, p99 {w['p99_ns'] / 1e3:.1f} µs "
+            f"({w['count']} writes)"
         )
-    assert sim_error < 2e-3
-    assert ctl_error < 3e-3
-    assert np.linalg.norm(ctl_tip - sim_tip) < 4e-3
-    # Controlled on valid, fresh measurements throughout (the first tick may precede the first
-    # frame): 8 s at 20 Hz, a slot a loaded machine made the loop skip aside.
-    assert r.complete and len(r) >= 150 and s["ticks"] == len(r)
-    assert np.all(r.ticks["safety_state"][1:] == 0), r.events
+    assert s["ticks"] == len(r)
     assert s["final_state"] == "stopped" and s["fault"] is None
     # Fresh NatNet frames reached the valves: their age at the write is measured, and it is the
     # age of a received packet (at least the loop's own compute, well under a period).

@@ -31,8 +31,8 @@ from conftest import (
     GOAL,
     PUJ,
     at_ports,
+    check_converges_like_in_process,
     holding,
-    in_process_run,
     pressurized,
     puj_cli,
     require,
@@ -61,35 +61,7 @@ def test_emulated_run_converges_like_the_in_process_run(emulator, tmp_path, caps
         "run", "--config", str(cfg), "--target", target, "--duration", "8", "--record", str(rec)
     )
     assert out.returncode == 0, out.stdout + out.stderr
-    assert "final error (simulated" not in out.stdout, "a driver run knows no truth"
-    from puj.recording import read
-
-    r = read(rec)
-    emulated_tip = r.ticks["frames"][-1, -1, :3, 3]
-    emulated_error = float(np.linalg.norm(emulated_tip - GOAL))
-    printed = re.search(r"final error \(measured\): ([0-9.]+) mm", out.stdout)
-    assert printed is not None, out.stdout
-
-    # The same run in-process: the same config, the rig of the emulator (0.2 mm noise, 10 ms
-    # latency, 50 ms valves) on simulated time.
-    report = in_process_run(8.0)
-    sim_tip = report.trace["tip_m"][-1]
-    sim_error = float(np.linalg.norm(sim_tip - GOAL))
-    with capsys.disabled():
-        print(
-            f"\nfinal tip error: emulated {emulated_error * 1e3:.2f} mm (printed "
-            f"{printed.group(1)} mm), in-process {sim_error * 1e3:.2f} mm (true "
-            f"{report.final_true_error_m * 1e3:.2f} mm); tips "
-            f"{np.linalg.norm(emulated_tip - sim_tip) * 1e3:.2f} mm apart"
-        )
-    assert sim_error < 2e-3
-    assert emulated_error < 3e-3
-    assert np.linalg.norm(emulated_tip - sim_tip) < 4e-3
-    # Every tick of the emulated run was controlled on a valid, fresh measurement (but the
-    # first, which may come before the first frame): 8 s at 20 Hz, a slot the loaded machine
-    # made the loop skip aside.
-    assert r.complete and len(r) >= 150
-    assert np.all(r.ticks["safety_state"][1:] == 0), r.events
+    check_converges_like_in_process("emulated", rec, out.stdout, capsys)
     # A wall-clock run replays bit for bit like a simulated one.
     out = puj_cli("replay", str(rec), "--check")
     assert out.returncode == 0 and "reproduced exactly" in out.stdout, out.stdout + out.stderr
