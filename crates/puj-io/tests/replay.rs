@@ -64,8 +64,8 @@ impl<S: Source> Source for FailingSource<S> {
     }
 }
 
-/// Runs the paper arm on the simulated rig for 4 s through `source` and `sink` (wrapping the
-/// rig), recording to memory; returns the recording read back.
+/// Runs the paper arm on the simulated rig (0.5 mm noise, 10 ms latency) for 4 s through
+/// `source` and `sink` (wrapping the rig), recording to memory; returns the recording read back.
 fn record_run(
     source: impl FnOnce(Shared<SimulatedRig>) -> Box<dyn Source>,
     sink: impl FnOnce(Shared<SimulatedRig>) -> Box<dyn Sink>,
@@ -103,8 +103,25 @@ fn record_run(
             None,
         )
         .unwrap();
-    assert_eq!(report.final_state, SafetyState::Fault, "{report:?}");
-    Recording::from_bytes(&recorder.finish().unwrap()).unwrap()
+    let rec = Recording::from_bytes(&recorder.finish().unwrap()).unwrap();
+    assert_eq!(rec.len() as u64, report.ticks);
+    rec
+}
+
+#[test]
+fn a_recorded_run_replays_bit_for_bit() {
+    let rec = record_run(|rig| Box::new(rig), |rig| Box::new(rig));
+    assert_eq!(rec.len(), 80);
+    let config = Config::paper_arm();
+    let (replayed, _) = check_recording(&mut Runner::new(&config).unwrap(), &rec).unwrap();
+    assert!(replayed.exact(), "{replayed:?}");
+    // A different controller does not reproduce the commands: the check can fail.
+    let other = config.merged("[controller]\nkp = 0.7\n").unwrap();
+    let (replayed, _) = check_recording(&mut Runner::new(&other).unwrap(), &rec).unwrap();
+    assert!(
+        !replayed.exact() && replayed.mismatches > 50,
+        "{replayed:?}"
+    );
 }
 
 /// The recording replays exactly, and would not without its fault event.
@@ -134,36 +151,31 @@ fn assert_replays_exactly(rec: &Recording, faulted_tick: u64) {
     assert_eq!(blind.first_mismatch.unwrap().0, faulted_tick);
 }
 
-#[test]
-fn a_run_whose_sink_fails_replays_exactly() {
+/// Records a run whose sink fails from write `fail_at` on (and cannot vent, when
+/// `vent_fails`), and checks that it replays exactly.
+fn sink_failure_replays_exactly(fail_at: usize, vent_fails: bool) {
     let rec = record_run(
         |rig| Box::new(rig),
         |rig| {
             Box::new(FailingSink {
                 inner: rig,
                 writes: 0,
-                fail_at: 40,
-                vent_fails: false,
+                fail_at,
+                vent_fails,
             })
         },
     );
-    assert_replays_exactly(&rec, 40);
+    assert_replays_exactly(&rec, fail_at as u64);
+}
+
+#[test]
+fn a_run_whose_sink_fails_replays_exactly() {
+    sink_failure_replays_exactly(40, false);
 }
 
 #[test]
 fn a_run_whose_sink_fails_and_cannot_vent_replays_exactly() {
-    let rec = record_run(
-        |rig| Box::new(rig),
-        |rig| {
-            Box::new(FailingSink {
-                inner: rig,
-                writes: 0,
-                fail_at: 25,
-                vent_fails: true,
-            })
-        },
-    );
-    assert_replays_exactly(&rec, 25);
+    sink_failure_replays_exactly(25, true);
 }
 
 #[test]

@@ -367,49 +367,6 @@ fn bad_duration_is_an_error_naming_it() {
     );
 }
 
-#[test]
-fn a_recorded_run_replays_bit_for_bit() {
-    let config = Config::paper_arm();
-    let rig = Shared::new(
-        SimulatedRig::new(
-            &config,
-            RigOptions {
-                noise_m: 0.5e-3,
-                latency_s: 0.01,
-                seed: 9,
-                ..RigOptions::default()
-            },
-        )
-        .unwrap(),
-    );
-    let (mut source, mut sink, mut clock) = (rig.clone(), rig.clone(), rig.clone());
-    let mut runner = Runner::new(&config).unwrap();
-    let mut log = puj_io::replay::TickLog::default();
-    let mut target = Target::Position(Vector3::new(0.03, -0.02, 0.595));
-    runner
-        .run(
-            Devices {
-                source: &mut source,
-                sink: &mut sink,
-                clock: &mut clock,
-            },
-            &mut target,
-            RunOptions::for_duration(3.0),
-            Some(&mut log),
-            None,
-        )
-        .unwrap();
-    assert_eq!(log.ticks.len(), 60);
-    let mut again = Runner::new(&config).unwrap();
-    let (check, _) = puj_io::replay::check(&mut again, log.ticks.clone()).unwrap();
-    assert!(check.exact(), "{check:?}");
-    // A different controller does not reproduce the commands: the check can fail.
-    let other = config.merged("[controller]\nkp = 0.7\n").unwrap();
-    let mut other = Runner::new(&other).unwrap();
-    let (check, _) = puj_io::replay::check(&mut other, log.ticks).unwrap();
-    assert!(!check.exact() && check.mismatches > 50, "{check:?}");
-}
-
 /// Rest-pose frames at `rate_hz` on the clock, as a motion-capture stream delivers them: frame
 /// 0 arrives at `t0`, frame k at `t0 + 0.1 ms + k / rate_hz` plus a delay of up to 1 ms (pseudo-random, the
 /// network and the camera's own phase), stamped with its arrival time (`ahead_s` in the future),
