@@ -4,7 +4,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use puj_io::natnet::{self, DecodeError, FrameOfData, Version};
+use puj_drivers::natnet::{self, FrameOfData, Version};
 
 const VERSIONS: [Version; 5] = [
     Version::V3_0,
@@ -13,18 +13,6 @@ const VERSIONS: [Version; 5] = [
     Version::V4_1,
     Version::V4_2,
 ];
-
-fn offset(e: &DecodeError) -> usize {
-    match e {
-        DecodeError::Truncated { offset, .. }
-        | DecodeError::BadCount { offset, .. }
-        | DecodeError::BadSize { offset, .. }
-        | DecodeError::Unterminated { offset, .. }
-        | DecodeError::Trailing { offset, .. }
-        | DecodeError::UnknownDescription { offset, .. } => *offset,
-        _ => 0,
-    }
-}
 
 fuzz_target!(|data: &[u8]| {
     let mut frame = FrameOfData::default();
@@ -37,10 +25,10 @@ fuzz_target!(|data: &[u8]| {
                     assert_eq!(bytes, bytes2, "re-encoding is a fixed point");
                 }
             }
-            Err(e) => assert!(offset(&e) <= data.len(), "{e}"),
+            Err(e) => assert!(e.offset() <= data.len(), "{e}"),
         }
         if let Err(e) = natnet::decode_frame_into(data, v, &mut frame) {
-            assert!(offset(&e) <= data.len(), "{e}");
+            assert!(e.offset() <= data.len(), "{e}");
         }
     }
 });

@@ -283,18 +283,6 @@ fn mutate(rng: &mut XorShift, p: &mut Vec<u8>) {
     }
 }
 
-fn error_offset(e: &DecodeError) -> usize {
-    match e {
-        DecodeError::Truncated { offset, .. }
-        | DecodeError::BadCount { offset, .. }
-        | DecodeError::BadSize { offset, .. }
-        | DecodeError::Unterminated { offset, .. }
-        | DecodeError::Trailing { offset, .. }
-        | DecodeError::UnknownDescription { offset, .. } => *offset,
-        _ => 0,
-    }
-}
-
 #[test]
 fn a_million_seeded_mutations_never_panic() {
     let mut seeds: Vec<(Vec<u8>, Version)> = [
@@ -360,7 +348,7 @@ fn a_million_seeded_mutations_never_panic() {
             Ok(()) => ok += 1,
             Err(e) => {
                 assert!(
-                    error_offset(&e) <= packet.len(),
+                    e.offset() <= packet.len(),
                     "{e} for a {}-byte packet",
                     packet.len()
                 );

@@ -83,6 +83,24 @@ pub enum DecodeError {
     UnsupportedVersion { version: Version },
 }
 
+impl DecodeError {
+    /// The byte of the packet the error names: the field that failed, 2 (the header's length)
+    /// for [`DecodeError::Length`], 0 (the message id) for [`DecodeError::WrongMessage`], and 0
+    /// for [`DecodeError::UnsupportedVersion`], which names none.
+    pub fn offset(&self) -> usize {
+        match self {
+            Self::Truncated { offset, .. }
+            | Self::BadCount { offset, .. }
+            | Self::BadSize { offset, .. }
+            | Self::Unterminated { offset, .. }
+            | Self::Trailing { offset, .. }
+            | Self::UnknownDescription { offset, .. } => *offset,
+            Self::Length { .. } => 2,
+            Self::WrongMessage { .. } | Self::UnsupportedVersion { .. } => 0,
+        }
+    }
+}
+
 type Result<T> = std::result::Result<T, DecodeError>;
 
 /// A bounds-checked little-endian reader over a packet, with a movable end (the end of the
