@@ -351,6 +351,17 @@ fn a_recording_made_by_puj_ctl_replays_bit_for_bit() {
         .expect("the start pressures in the file");
     let mut edited = bytes.clone();
     edited[at..at + to.len()].copy_from_slice(to);
+    // The data section's CRC (in the DataEnd record just before the summary) no longer
+    // matches, and the reader refuses a finished file that fails it; 0 means "not computed"
+    // (MCAP spec), so the edited file is still a valid recording whose replay must differ.
+    let n = edited.len();
+    let summary_start = u64::from_le_bytes(edited[n - 28..n - 20].try_into().unwrap()) as usize;
+    let data_end = if summary_start > 0 {
+        summary_start
+    } else {
+        n - 8 - 29
+    };
+    edited[data_end - 4..data_end].fill(0);
     let bad = dir.join("edited.mcap");
     std::fs::write(&bad, edited).unwrap();
     let out = ctl(&["replay", bad.to_str().unwrap(), "--check"]);
