@@ -71,7 +71,64 @@ struct Slot {
     frames: u64,
     bad_packets: u64,
     last_error: Option<DecodeError>,
+    /// Packets that were no decodable frame since the last frame that was.
+    bad_since_frame: u64,
+    /// The size and first bytes of the last of them.
+    last_bad: PacketHead,
     fatal: Option<String>,
+}
+
+impl Slot {
+    /// [`NatNetClient::undecodable_since_frame`].
+    fn undecodable_since_frame(&self) -> Option<String> {
+        (self.bad_since_frame > 0).then(|| {
+            let why = self
+                .last_error
+                .as_ref()
+                .map_or(String::new(), |e| format!(": {e}"));
+            let since = if self.frames > 0 {
+                "since the last frame"
+            } else {
+                "since the start"
+            };
+            format!(
+                "{} packet{} {since}, none a NatNet frame (the last: {}{why})",
+                self.bad_since_frame,
+                if self.bad_since_frame == 1 { "" } else { "s" },
+                self.last_bad.describe()
+            )
+        })
+    }
+}
+
+/// The size and first bytes of a packet, kept to show in an error without keeping the packet.
+#[derive(Debug, Clone, Copy, Default)]
+struct PacketHead {
+    len: usize,
+    bytes: [u8; SHOWN_BYTES],
+}
+
+impl PacketHead {
+    fn of(packet: &[u8]) -> Self {
+        let mut bytes = [0; SHOWN_BYTES];
+        let n = packet.len().min(SHOWN_BYTES);
+        bytes[..n].copy_from_slice(&packet[..n]);
+        Self {
+            len: packet.len(),
+            bytes,
+        }
+    }
+
+    /// `"64 bytes, first bytes 1f 8b … "`: the size and up to [`SHOWN_BYTES`] bytes in hex.
+    fn describe(&self) -> String {
+        let shown = self.len.min(SHOWN_BYTES);
+        let hex: Vec<String> = self.bytes[..shown]
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect();
+        let more = if self.len > SHOWN_BYTES { " …" } else { "" };
+        format!("{} bytes, first bytes {}{more}", self.len, hex.join(" "))
+    }
 }
 
 /// A connected NatNet client. Dropping it stops its receiver thread.
@@ -110,22 +167,11 @@ const SHOWN_BYTES: usize = 16;
 
 /// The error of a reply that is no NatNet message: its length, first bytes in hex, and why.
 fn undecodable(device: &str, what: &str, packet: &[u8], why: &str) -> Error {
-    let hex: Vec<String> = packet
-        .iter()
-        .take(SHOWN_BYTES)
-        .map(|b| format!("{b:02x}"))
-        .collect();
-    let more = if packet.len() > SHOWN_BYTES {
-        " …"
-    } else {
-        ""
-    };
     Error::device(
         device,
         format!(
-            "undecodable reply to {what} ({} bytes, first bytes {}{more}): {why}",
-            packet.len(),
-            hex.join(" ")
+            "undecodable reply to {what} ({}): {why}",
+            PacketHead::of(packet).describe()
         ),
     )
 }
@@ -378,6 +424,16 @@ impl NatNetClient {
         let s = self.slot.lock().unwrap_or_else(|e| e.into_inner());
         (s.frames, s.bad_packets, s.last_error.clone())
     }
+
+    /// What arrived instead of frames, if packets came since the last frame that decoded but
+    /// none of them was one: their count and the last one's size, first bytes and decode error
+    /// (`"37 packets since the last frame, none a NatNet frame (the last: 93 bytes, first bytes
+    /// … : …)"`). `None` when nothing but frames came. A silent stream and one that turned to
+    /// garbage are different faults; this tells them apart.
+    pub fn undecodable_since_frame(&self) -> Option<String> {
+        let s = self.slot.lock().unwrap_or_else(|e| e.into_inner());
+        s.undecodable_since_frame()
+    }
 }
 
 impl Drop for NatNetClient {
@@ -428,7 +484,9 @@ fn receive(
         };
         let received_s = monotonic_s();
         let packet = &buf[..n];
-        if message_id(packet) != Some(id::FRAMEOFDATA) {
+        // Another NatNet message (a model definition a server broadcasts) is not for this
+        // reader; anything else is a frame or a packet that is none (counted, not dropped).
+        if matches!(message_id(packet), Some(i) if i != id::FRAMEOFDATA && id::is_natnet(i)) {
             continue;
         }
         let result = decode_frame_into(packet, version, &mut spare.frame);
@@ -439,10 +497,13 @@ fn receive(
                 std::mem::swap(&mut spare, &mut s.newest);
                 s.fresh = true;
                 s.frames += 1;
+                s.bad_since_frame = 0;
             }
             Err(e) => {
                 s.bad_packets += 1;
+                s.bad_since_frame += 1;
                 s.last_error = Some(e);
+                s.last_bad = PacketHead::of(packet);
             }
         }
     }
@@ -522,6 +583,68 @@ mod tests {
             ),
             "{e}"
         );
+    }
+
+    /// Packets on the data socket that are no frame (garbage, a truncated frame, an id NatNet
+    /// does not have) are counted and described, so that a stream that turned to garbage is
+    /// told from a silent one; other NatNet messages are ignored, and a frame that decodes
+    /// clears the count.
+    #[test]
+    fn packets_that_are_no_frame_are_described_until_a_frame_decodes() {
+        let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+        sock.set_read_timeout(Some(Duration::from_millis(20)))
+            .unwrap();
+        let to = sock.local_addr().unwrap();
+        let slot = Arc::new(Mutex::new(Slot::default()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let receiver = {
+            let (slot, stop) = (Arc::clone(&slot), Arc::clone(&stop));
+            std::thread::spawn(move || receive(sock, Version::V4_1, None, slot, stop))
+        };
+        let wait = |done: &dyn Fn(&Slot) -> bool| {
+            let t0 = monotonic_s();
+            while !done(&slot.lock().unwrap()) {
+                assert!(monotonic_s() - t0 < 3.0, "{:?}", slot.lock().unwrap());
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        };
+        let peer = UdpSocket::bind("127.0.0.1:0").unwrap();
+        assert_eq!(slot.lock().unwrap().undecodable_since_frame(), None);
+        // A model definition (a NatNet message, not a frame) is not counted.
+        let defs = encode(&Message::ModelDefs(ModelDefs::default()), Version::V4_1).unwrap();
+        peer.send_to(&defs, to).unwrap();
+        peer.send_to(&[0x34, 0x12, 0, 0], to).unwrap(); // id 4660: no NatNet message
+        let garbage: Vec<u8> = (0..40u8).map(|i| i.wrapping_mul(37) ^ 0xa5).collect();
+        peer.send_to(&garbage, to).unwrap();
+        wait(&|s| s.bad_since_frame == 2);
+        let text = slot.lock().unwrap().undecodable_since_frame().unwrap();
+        let first: Vec<String> = garbage[..16].iter().map(|b| format!("{b:02x}")).collect();
+        assert!(
+            text.starts_with(&format!(
+                "2 packets since the start, none a NatNet frame (the last: 40 bytes, first \
+                 bytes {} …: NatNet packet byte 2:",
+                first.join(" ")
+            )),
+            "{text}"
+        );
+        let frame = FrameOfData {
+            frame_number: 1,
+            ..FrameOfData::default()
+        };
+        let frame = encode(&Message::FrameOfData(Box::new(frame)), Version::V4_1).unwrap();
+        peer.send_to(&frame, to).unwrap();
+        wait(&|s| s.frames == 1);
+        assert_eq!(slot.lock().unwrap().undecodable_since_frame(), None);
+        peer.send_to(&frame[..frame.len() - 1], to).unwrap(); // one byte short
+        wait(&|s| s.bad_since_frame == 1);
+        let text = slot.lock().unwrap().undecodable_since_frame().unwrap();
+        assert!(
+            text.starts_with("1 packet since the last frame, none a NatNet frame"),
+            "{text}"
+        );
+        assert_eq!(slot.lock().unwrap().bad_packets, 3);
+        stop.store(true, Ordering::Relaxed);
+        receiver.join().unwrap();
     }
 
     /// A peer that never answers is a timeout naming the server and the seconds waited, after

@@ -37,6 +37,12 @@ pub mod id {
     pub const DISCOVERY: u16 = 14;
     /// Server → client: the request was not recognized.
     pub const UNRECOGNIZED_REQUEST: u16 = 100;
+
+    /// Whether `id` is a NatNet message id (0 through 14, and 100); 11 is the server's
+    /// disconnect-by-timeout, which this library neither sends nor decodes.
+    pub fn is_natnet(id: u16) -> bool {
+        matches!(id, 0..=14 | UNRECOGNIZED_REQUEST)
+    }
 }
 
 /// A NatNet protocol version (`major.minor.build.revision`, one byte each).

@@ -24,6 +24,11 @@ pub trait FrameFeed {
     fn latest(&mut self, out: &mut ReceivedFrame) -> Result<bool>;
     /// The device name for errors.
     fn name(&self) -> &str;
+    /// What arrived instead of frames since the last frame, if anything did
+    /// ([`NatNetClient::undecodable_since_frame`]); `None` by default.
+    fn undecodable_since_frame(&self) -> Option<String> {
+        None
+    }
 }
 
 impl FrameFeed for NatNetClient {
@@ -32,6 +37,24 @@ impl FrameFeed for NatNetClient {
     }
     fn name(&self) -> &str {
         NatNetClient::name(self)
+    }
+    fn undecodable_since_frame(&self) -> Option<String> {
+        NatNetClient::undecodable_since_frame(self)
+    }
+}
+
+/// The error of a stream without a new frame for `timeout_s`: a timeout ("no answer") if
+/// nothing came, a device error saying what came if packets did but none was a frame.
+fn no_frame<F: FrameFeed>(feed: &F, timeout_s: f64) -> Error {
+    match feed.undecodable_since_frame() {
+        Some(what) => Error::device(
+            feed.name(),
+            format!("undecodable stream: no frame within {timeout_s} s; {what}"),
+        ),
+        None => Error::Timeout {
+            device: feed.name().to_owned(),
+            timeout_s,
+        },
     }
 }
 
@@ -169,16 +192,13 @@ impl NatNetSource<NatNetClient> {
 
 impl NatNetSource<NatNetClient> {
     /// Waits (polling every ms) until the client has received a frame, without consuming it, so
-    /// that a loop's first tick has a measurement. Fails with a timeout naming the server after
-    /// `timeout_s`.
+    /// that a loop's first tick has a measurement. Fails after `timeout_s` naming the server: a
+    /// timeout, or what came instead of frames.
     pub fn wait_for_frame(&self, timeout_s: f64) -> Result<()> {
         let deadline = monotonic_s() + timeout_s;
         while self.feed.stats().0 == 0 {
             if monotonic_s() >= deadline {
-                return Err(Error::Timeout {
-                    device: self.feed.name().to_owned(),
-                    timeout_s,
-                });
+                return Err(no_frame(&self.feed, timeout_s));
             }
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
@@ -206,10 +226,7 @@ impl<F: FrameFeed> Source for NatNetSource<F> {
         if !self.feed.latest(&mut self.buf)? {
             let quiet = monotonic_s() - self.last_s;
             if quiet > self.stale_after_s {
-                return Err(Error::Timeout {
-                    device: self.feed.name().to_owned(),
-                    timeout_s: self.stale_after_s,
-                });
+                return Err(no_frame(&self.feed, self.stale_after_s));
             }
             return Ok(false);
         }
@@ -231,5 +248,54 @@ impl<F: FrameFeed> Source for NatNetSource<F> {
             }
         }
         Ok(true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A feed that never has a frame; `garbage` says what came instead, if anything.
+    struct NoFrames {
+        garbage: Option<&'static str>,
+    }
+
+    impl FrameFeed for NoFrames {
+        fn latest(&mut self, _out: &mut ReceivedFrame) -> Result<bool> {
+            Ok(false)
+        }
+        fn name(&self) -> &str {
+            "natnet 127.0.0.1:1510"
+        }
+        fn undecodable_since_frame(&self) -> Option<String> {
+            self.garbage.map(str::to_owned)
+        }
+    }
+
+    /// A stream without frames past `stale_after_s` fails naming the server: a timeout when
+    /// nothing came, a device error saying what came when packets did but none was a frame.
+    #[test]
+    fn a_stale_stream_says_whether_it_was_silent_or_undecodable() {
+        let body = SourceBody {
+            id: 1,
+            offset: Pose::identity(),
+        };
+        let mut m = Measurement::empty(1);
+        for (garbage, expected) in [
+            (None, "natnet 127.0.0.1:1510: no answer within 0 s"),
+            (
+                Some("3 packets since the last frame, none a NatNet frame (…)"),
+                "natnet 127.0.0.1:1510: undecodable stream: no frame within 0 s; 3 packets since \
+                 the last frame, none a NatNet frame (…)",
+            ),
+        ] {
+            let feed = NoFrames { garbage };
+            let mut source = NatNetSource::new(feed, vec![body.clone()], Pose::identity(), 0.0);
+            std::thread::sleep(std::time::Duration::from_millis(2));
+            let e = source.read(&mut m).unwrap_err();
+            assert_eq!(e.to_string(), expected);
+            let timeout = matches!(e, Error::Timeout { .. });
+            assert_eq!(timeout, garbage.is_none(), "{e:?}");
+        }
     }
 }
