@@ -123,7 +123,7 @@ def test_killing_the_emulator_makes_puj_run_vent_and_fail_naming_the_cause(emula
         # The cause names the device that went away (the valves' or the stream's server).
         names = [f"modbus 127.0.0.1:{ports['modbus']}", f"natnet 127.0.0.1:{ports['command']}"]
         assert any(n in fault.group(1) for n in names), stdout
-        assert "venting was attempted" in fault.group(1), stdout
+        assert "venting FAILED after" in fault.group(1), stdout
         attempts = re.search(r"valves: (\d+) vent attempts; the last failed: (.*)", stdout)
         assert attempts is not None and int(attempts.group(1)) >= 1, stdout
         assert f"modbus 127.0.0.1:{ports['modbus']}" in attempts.group(2), stdout

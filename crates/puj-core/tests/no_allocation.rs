@@ -3,51 +3,15 @@
 //! [`TaskSpaceController::update`] for both models and both tasks, in steady state and while the
 //! pressure and slew limits are active. Counting is per thread, so the tests may run in parallel.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use nalgebra::{MatrixXx6, Vector3, Vector6};
-use puj_core::control::{ControlModel, Target, Task, TaskSpaceController};
+use puj_core::control::{ControlModel, Target, Task, TaskSpaceController, TickInput};
+use puj_core::testing::{CountingAllocator, allocations};
 use puj_core::{
     Arm, Config, DampedLeastSquares, Estimator, Parametrization, Pose, SegmentDiagnostics,
 };
 
-struct Counting;
-
-thread_local! {
-    /// `Some(count)` while this thread counts.
-    static ALLOCATIONS: Cell<Option<usize>> = const { Cell::new(None) };
-}
-
-fn count_one() {
-    // `try_with`: the thread-local may already be gone while a thread shuts down.
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get().map(|n| n + 1)));
-}
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_one();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count_one();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-
-/// Counts the allocations this thread makes in `f`.
-fn allocations(f: impl FnOnce()) -> usize {
-    ALLOCATIONS.with(|c| c.set(Some(0)));
-    f();
-    ALLOCATIONS.with(|c| c.replace(None)).unwrap_or(0)
-}
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn kinematics_paths_do_not_allocate() {
@@ -161,8 +125,21 @@ fn controller_tick_does_not_allocate() {
                 let target = if k % 50 < 25 { &far } else { &near };
                 let vel = if k % 3 == 0 { Some(&v) } else { None };
                 let dt = [0.05, 0.01, 0.2][k % 3];
-                ctl.update(&mut state, &mut scratch, &frames, target, vel, dt)
-                    .unwrap();
+                if k % 2 == 0 {
+                    ctl.update(&mut state, &mut scratch, &frames, target, vel, dt)
+                        .unwrap();
+                } else {
+                    // The estimate stage on its own, then the rest of the tick.
+                    ctl.estimate(&mut scratch, &frames).unwrap();
+                    let input = TickInput {
+                        frames: &frames,
+                        target,
+                        target_velocity: vel,
+                        dt,
+                    };
+                    ctl.update_estimated(&mut state, &mut scratch, &input)
+                        .unwrap();
+                }
             }
         });
         assert_eq!(

@@ -11,7 +11,7 @@ use puj_core::Config;
 use puj_core::config::mocap::MocapBackend;
 use puj_drivers::natnet::NatNetSource;
 use puj_io::clock::WallClock;
-use puj_io::record::EventRecord;
+use puj_io::runner::EventRecord;
 use puj_io::runner::{Devices, Observer, RunOptions, RunReport, Runner};
 use puj_io::{Clock, Sink, Source};
 

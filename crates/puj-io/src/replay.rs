@@ -19,8 +19,9 @@ use crate::clock::Clock;
 use crate::device::{Shared, Sink, Source};
 use crate::error::{Error, Result};
 use crate::measurement::Measurement;
-use crate::record::{EventRecord, Recording};
+use crate::record::Recording;
 use crate::reference::Reference;
+use crate::runner::EventRecord;
 use crate::runner::{Devices, Observer, RunOptions, Runner, TickRecord};
 use crate::safety::{Event, SafetyState};
 

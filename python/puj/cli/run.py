@@ -157,12 +157,12 @@ def summary(
         )
     for e in report.events:
         lines.append(f"  t={e['time_s']:.3f} s  {e['from']} → {e['to']}: {e['cause']}")
+    vent = vent_summary(report, valves_status)
     if report.interrupted:
-        lines.append("interrupted: the valves were vented")
+        lines.append(f"interrupted: {vent}")
     last = (valves_status or {}).get("last_vent_error")
     if report.fault:
-        vented = "venting was attempted" if last else "the valves were vented"
-        lines.append(f"FAULT: {report.fault} ({vented})")
+        lines.append(f"FAULT: {report.fault} ({vent})")
     if valves_status:
         lines.append(
             f"valves: {valves_status['vent_attempts']} vent attempts"
@@ -173,9 +173,29 @@ def summary(
     return "\n".join(lines)
 
 
-def exit_code(report: RunReport) -> int:
-    """0 for a clean end or an interruption, 1 for a latched fault."""
-    return 1 if report.fault else 0
+def vent_summary(report: RunReport, valves_status: dict[str, Any] | None = None) -> str:
+    """What the last vent attempt returned, in the words ``puj-ctl`` prints: ``the valves were
+    vented``, or ``venting FAILED after N attempts: <error naming the device>``. With
+    ``valves_status`` (real valves) the valves' own count, which includes the closing vent."""
+    if not valves_status:
+        return str(report.vent["summary"])
+    last = valves_status.get("last_vent_error")
+    if last:
+        return f"venting FAILED after {valves_status['vent_attempts']} attempts: {last}"
+    return "the valves were vented"
+
+
+def vent_failed(report: RunReport, valves_status: dict[str, Any] | None = None) -> bool:
+    """Whether the last vent attempt failed (see :func:`vent_summary`)."""
+    if valves_status:
+        return bool(valves_status.get("last_vent_error"))
+    return not report.vent["ok"]
+
+
+def exit_code(report: RunReport, valves_status: dict[str, Any] | None = None) -> int:
+    """0 for a clean end or an interruption with the valves vented; 1 for a latched fault or a
+    vent that failed (the summary names the device)."""
+    return 1 if report.fault or vent_failed(report, valves_status) else 0
 
 
 def replay(path: Path, check: bool) -> int:
@@ -278,7 +298,7 @@ def _run_command(args: argparse.Namespace) -> int:
             valves_status=valves,
         )
         print(summary(report, args.record, valves), flush=True)
-    return exit_code(report)
+    return exit_code(report, valves)
 
 
 def _replay_command(args: argparse.Namespace) -> int:

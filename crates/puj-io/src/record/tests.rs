@@ -9,8 +9,11 @@ use std::time::Duration;
 use nalgebra::{Matrix3, Rotation3, Translation3, Vector3};
 
 use super::*;
+use crate::Measurement;
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
+use puj_core::Pose;
+use puj_core::control::StepInfo;
 use std::sync::atomic::AtomicUsize;
 use std::time::Instant;
 
