@@ -94,6 +94,17 @@ def reachable_target(pressures: list[float], config: puj.Config = EMULATED_CONFI
 GOAL = reachable_target([6.0e4, 1.0e4, 7.0e4, 0.0])
 
 
+def ctl_binary() -> Path:
+    """target/release/puj-ctl (scripts/check.sh builds it); skipped only outside CI."""
+    target = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
+    exe = target / "release" / ("puj-ctl.exe" if os.name == "nt" else "puj-ctl")
+    if exe.exists():
+        return exe
+    if os.environ.get("CI", "").lower() == "true":
+        pytest.fail(f"{exe} is missing: cargo build -p puj-ctl --release --locked")
+    pytest.skip(f"{exe} is not built (cargo build -p puj-ctl --release)")
+
+
 def puj_cli(
     *args: str, timeout: float = 120, cwd: Path | None = None
 ) -> subprocess.CompletedProcess[str]:

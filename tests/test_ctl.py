@@ -10,11 +10,9 @@ there is the device exit code naming the device."""
 from __future__ import annotations
 
 import json
-import os
 import re
 import signal
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,8 +23,8 @@ from puj.recording import read
 from conftest import (
     EMULATED_CONFIG,
     GOAL,
-    ROOT,
     at_ports,
+    ctl_binary,
     holding,
     in_process_run,
     pressurized,
@@ -35,17 +33,6 @@ from conftest import (
 from conftest import puj_cli as puj
 
 SUMMARY = "puj-ctl summary "
-
-
-def ctl_binary() -> Path:
-    """target/release/puj-ctl (scripts/check.sh builds it); skipped only outside CI."""
-    target = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    exe = target / "release" / ("puj-ctl.exe" if os.name == "nt" else "puj-ctl")
-    if exe.exists():
-        return exe
-    if os.environ.get("CI", "").lower() == "true":
-        pytest.fail(f"{exe} is missing: cargo build -p puj-ctl --release --locked")
-    pytest.skip(f"{exe} is not built (cargo build -p puj-ctl --release)")
 
 
 def ctl(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
