@@ -298,6 +298,12 @@ def _run_command(args: argparse.Namespace) -> int:
             valves_status=valves,
         )
         print(summary(report, args.record, valves), flush=True)
+    if vent_failed(report, valves):
+        # As puj-ctl: never a quiet exit while the valves may hold pressure.
+        print(
+            f"puj: the valves may not be vented: {vent_summary(report, valves)}",
+            file=sys.stderr,
+        )
     return exit_code(report, valves)
 
 
