@@ -68,8 +68,7 @@ pub fn allocations(f: impl FnOnce()) -> usize {
 }
 
 /// A proptest runner with `cases` cases and a fixed seed, no failure files.
-#[cfg(test)]
-pub(crate) fn runner(cases: u32, seed: u8) -> proptest::test_runner::TestRunner {
+pub fn runner(cases: u32, seed: u8) -> proptest::test_runner::TestRunner {
     use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
     TestRunner::new_with_rng(
         Config {

@@ -43,18 +43,4 @@ pub use safety::{Event, SafetyState, Supervisor};
 
 /// Shared helpers of the unit tests.
 #[cfg(test)]
-pub(crate) mod testing {
-    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
-
-    /// A proptest runner with `cases` cases and a fixed seed, no failure files.
-    pub fn runner(cases: u32, seed: u8) -> TestRunner {
-        TestRunner::new_with_rng(
-            Config {
-                cases,
-                failure_persistence: None,
-                ..Config::default()
-            },
-            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
-        )
-    }
-}
+pub(crate) use puj_core::testing;
