@@ -1,5 +1,5 @@
 //! Criterion bench of the runner's overhead per tick over the bare controller tick (goal: the
-//! runner adds ≤ 1 µs, recording on). Both sides run the same controller on the same frames
+//! runner adds ≤ 1 µs, recording on; the live view ≤ 0.3 µs more). Both sides run the same controller on the same frames
 //! from the same start, tick after tick; the runner adds the read, the supervisor, the limits,
 //! the sink write, the tick record and the timing of every stage (mock clock, dummy devices).
 //!
@@ -15,9 +15,10 @@ use puj_core::control::{Target, TaskSpaceController};
 use puj_core::{Arm, Config, Pose};
 use puj_io::clock::ManualClock;
 use puj_io::device::{NullSink, Source};
-use puj_io::record::{Recorder, RecorderOptions};
+use puj_io::live::{LiveOptions, LiveView};
+use puj_io::record::{Recorder, RecorderOptions, TickRecord};
 use puj_io::runner::{Devices, Observer, RunOptions, Runner};
-use puj_io::{Measurement, Result};
+use puj_io::{Event, Measurement, Result};
 
 /// A bent configuration of the paper arm (the frames every tick sees).
 const Q: [f64; 16] = [
@@ -81,12 +82,11 @@ fn overhead(c: &mut Criterion) {
         })
     });
 
-    for recording in [false, true] {
-        let name = if recording {
-            "runner_tick_recording"
-        } else {
-            "runner_tick"
-        };
+    for (name, recording, live) in [
+        ("runner_tick", false, false),
+        ("runner_tick_recording", true, false),
+        ("runner_tick_recording_live", true, true),
+    ] {
         c.bench_function(name, |b| {
             b.iter_custom(|iters| {
                 let mut runner = Runner::new(&config).unwrap();
@@ -98,7 +98,7 @@ fn overhead(c: &mut Criterion) {
                 let mut sink = NullSink::default();
                 let mut clock = ManualClock::at(0.0);
                 let mut reference = target;
-                let mut recorder = recording.then(|| {
+                let recorder = recording.then(|| {
                     Recorder::new(
                         std::io::sink(),
                         4,
@@ -107,7 +107,21 @@ fn overhead(c: &mut Criterion) {
                     )
                     .unwrap()
                 });
-                let observer = recorder.as_mut().map(|r| r as &mut dyn Observer);
+                // The live view on a free port, no client. Its thread is kept out of the timed
+                // part: the queue holds the whole sample and the thread wakes once a second
+                // (it sends the sample when the view is dropped, untimed), so this is the
+                // loop's side: encode into a free slot and queue.
+                let live = live.then(|| {
+                    let options = LiveOptions {
+                        port: 0,
+                        queue_ticks: iters as usize + 1,
+                        poll_interval_s: 1.0,
+                        ..LiveOptions::default()
+                    };
+                    LiveView::start(4, false, &options).unwrap()
+                });
+                let mut observers = Observers(recorder, live);
+                let observer = recording.then_some(&mut observers as &mut dyn Observer);
                 let t = Instant::now();
                 let r = runner.run(
                     Devices {
@@ -129,6 +143,31 @@ fn overhead(c: &mut Criterion) {
                 elapsed.max(Duration::from_nanos(1))
             })
         });
+    }
+}
+
+/// The recorder and the live view, each if present.
+struct Observers(Option<Recorder<std::io::Sink>>, Option<LiveView>);
+
+impl Observer for Observers {
+    fn tick(&mut self, record: &TickRecord) -> Result<()> {
+        if let Some(r) = &mut self.0 {
+            r.tick(record)?;
+        }
+        if let Some(l) = &mut self.1 {
+            l.tick(record)?;
+        }
+        Ok(())
+    }
+
+    fn event(&mut self, event: &Event) -> Result<()> {
+        if let Some(r) = &mut self.0 {
+            r.event(event)?;
+        }
+        if let Some(l) = &mut self.1 {
+            l.event(event)?;
+        }
+        Ok(())
     }
 }
 

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.exceptions import McapError
 
 from puj.recording import read
 
@@ -262,6 +263,52 @@ def test_sigkilled_writer_leaves_a_file_read_back_to_its_last_flush(writer, tmp_
     for k in range(len(rec)):
         check_tick(rec, k, synthetic(2, False, 11, k))
     check_events(rec, len(rec), 11, False)
+    # The standard channels are cut at the same chunk: one transform, scene and pressure
+    # message per tick read back, the transforms' translations the recorded frames.
+    standard = standard_messages_of_a_cut_file(path)
+    assert len(standard["/tf"]) == len(standard["/puj/scene"]) == len(rec)
+    assert [json.loads(m)["tick"] for m in standard["/puj/pressures"]] == list(range(len(rec)))
+    assert len(standard["/puj/log"]) == len(rec.events)
+    from mcap_protobuf.decoder import DecoderFactory
+
+    decode = DecoderFactory().decoder_for("protobuf", tf_schema(path))
+    assert decode is not None
+    for k, data in enumerate(standard["/tf"]):
+        tf = decode(data)
+        got = [[t.translation.x, t.translation.y, t.translation.z] for t in tf.transforms[:3]]
+        assert np.array_equal(got, rec.ticks["frames"][k][:, :3, 3], equal_nan=True)
+
+
+def standard_messages_of_a_cut_file(path) -> dict[str, list[bytes]]:
+    """The messages of the standard channels of a file without summary, front to back, up to
+    the cut (the ``mcap`` package's non-seeking reader)."""
+    from mcap.reader import NonSeekingReader
+
+    out: dict[str, list[bytes]] = {
+        t: [] for t in ("/tf", "/puj/scene", "/puj/pressures", "/puj/log")
+    }
+    with open(path, "rb") as f:
+        try:
+            for _, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
+                if channel.topic in out:
+                    out[channel.topic].append(message.data)
+        except (McapError, struct.error, EOFError):  # the cut: a record ends early
+            pass
+    return out
+
+
+def tf_schema(path):
+    from mcap.reader import NonSeekingReader
+
+    with open(path, "rb") as f:
+        try:
+            for schema, _, _ in NonSeekingReader(f).iter_messages(
+                topics=["/tf"], log_time_order=False
+            ):
+                return schema
+        except (McapError, struct.error, EOFError):
+            pass
+    raise AssertionError("no /tf message")
 
 
 def test_replay_check_refuses_a_finished_file_with_a_corrupt_chunk(writer, tmp_path):

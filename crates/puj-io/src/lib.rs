@@ -11,7 +11,10 @@
 //! * `emulate` (features `natnet` and `modbus`): the emulated arm, a simulated rig in real time
 //!   behind a NatNet server and a Modbus TCP server;
 //! * [`record`]: the MCAP recording of a run ([`record::Recorder`]) and its reader
-//!   ([`record::Recording`]).
+//!   ([`record::Recording`]), with the standard channels in Foxglove's schemas
+//!   ([`record::foxglove`]);
+//! * `live` (feature `live`): the live view, the standard channels served over the Foxglove
+//!   WebSocket protocol while the loop runs.
 //!
 //! Times are seconds (f64) on one monotonic time base per run: [`clock::monotonic_s`] for real
 //! devices, simulated time for the simulated rig, recorded time on replay. Pressures are
@@ -22,6 +25,8 @@ pub mod device;
 #[cfg(all(feature = "natnet", feature = "modbus"))]
 pub mod emulate;
 pub mod error;
+#[cfg(feature = "live")]
+pub mod live;
 pub mod measurement;
 #[cfg(feature = "natnet")]
 pub mod natnet;

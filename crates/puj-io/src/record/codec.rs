@@ -104,7 +104,7 @@ fn shape_error(argument: &'static str, expected: usize, got: usize) -> Error {
 
 /// Checks that `rec` has the sizes of `layout` (n + 1 frames and flags, n commands, truth
 /// when the layout has it).
-pub(super) fn check_shape(layout: &TickLayout, rec: &TickRecord) -> Result<()> {
+pub(crate) fn check_shape(layout: &TickLayout, rec: &TickRecord) -> Result<()> {
     let n = layout.n_segments;
     let m = &rec.measurement;
     if m.frames.len() != n + 1 {
@@ -132,7 +132,7 @@ pub(super) fn check_shape(layout: &TickLayout, rec: &TickRecord) -> Result<()> {
 }
 
 /// Encodes `rec` into `buf` (exactly `layout.size` bytes). The shapes must have been checked.
-pub(super) fn encode_tick(layout: &TickLayout, rec: &TickRecord, buf: &mut [u8]) {
+pub(crate) fn encode_tick(layout: &TickLayout, rec: &TickRecord, buf: &mut [u8]) {
     let n = layout.n_segments;
     let m = &rec.measurement;
     let mut w = Put { buf, pos: 0 };
@@ -187,7 +187,7 @@ pub(super) fn encode_tick(layout: &TickLayout, rec: &TickRecord, buf: &mut [u8])
 
 /// Decodes a tick message of `layout.size` bytes (checked by the caller) into `out`,
 /// resizing its vectors to the layout (no allocation when they already fit).
-pub(super) fn decode_tick(layout: &TickLayout, buf: &[u8], out: &mut TickRecord) {
+pub(crate) fn decode_tick(layout: &TickLayout, buf: &[u8], out: &mut TickRecord) {
     let n = layout.n_segments;
     let mut r = Get { buf, pos: 8 };
     out.tick = r.u64();
@@ -304,7 +304,7 @@ pub(super) fn decode_event(buf: &[u8]) -> std::result::Result<EventRecord, Strin
 }
 
 /// MCAP log time (ns) of a time on the run's clock (s): 0 for negative or non-finite times.
-pub(super) fn log_time_ns(now_s: f64) -> u64 {
+pub(crate) fn log_time_ns(now_s: f64) -> u64 {
     if now_s.is_finite() && now_s > 0.0 {
         (now_s * 1e9) as u64
     } else {

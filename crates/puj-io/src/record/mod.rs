@@ -11,7 +11,10 @@
 //!   ([`TickLayout`]) whose size depends only on `n` and on whether true frames are recorded;
 //!   the schema's data is the layout as JSON (field names, dtypes, shapes, offsets, units), so
 //!   the file describes itself;
-//! * channel [`EVENT_TOPIC`]: one [`EventRecord`] per safety-state transition or notable event.
+//! * channel [`EVENT_TOPIC`]: one [`EventRecord`] per safety-state transition or notable event;
+//! * the standard channels ([`foxglove`]): the same ticks and events in Foxglove's schemas
+//!   (`/tf`, the scene, the pressures as JSON, the safety log), written by the writer thread
+//!   from the puj messages into the same chunks.
 //!
 //! A writer thread owns the MCAP writer; the loop hands records over without allocating or
 //! making system calls. Chunks are uncompressed; the writer thread closes one and writes it,
@@ -19,10 +22,12 @@
 //! anywhere (a killed writer) reads back every chunk before the cut ([`Recording::open`]).
 //!
 //! The parts: `layout` (the tick layout and its JSON description), `codec` (the encoding of
-//! ticks and events), `writer` ([`Recorder`]), `reader` ([`Recording`]) and, for tests and
-//! benches only (feature `test-util`), `synthetic` (deterministic pseudo-random recordings).
+//! ticks and events), [`foxglove`] (the standard channels), `writer` ([`Recorder`]), `reader`
+//! ([`Recording`]) and, for tests and benches only (feature `test-util`), `synthetic`
+//! (deterministic pseudo-random recordings).
 
 mod codec;
+pub mod foxglove;
 mod layout;
 mod reader;
 #[cfg(any(test, feature = "test-util"))]
@@ -34,6 +39,9 @@ use puj_core::control::StepInfo;
 
 use crate::{Error, Measurement, Result};
 
+// The live view queues ticks in the recording's layout.
+#[cfg(feature = "live")]
+pub(crate) use codec::{check_shape, decode_tick, encode_tick, log_time_ns};
 pub use layout::{Field, TickLayout};
 pub use reader::Recording;
 #[cfg(any(test, feature = "test-util"))]

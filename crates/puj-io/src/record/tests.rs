@@ -381,7 +381,8 @@ fn layout_json_locates_every_value() {
 }
 
 /// The MCAP records of a file, parsed by hand from the spec (magic, then `opcode u8, length
-/// u64, body`): for each chunk its end offset and the number of tick and event messages in it.
+/// u64, body`): for each chunk its end offset and the number of tick and event messages in it
+/// (checked to be the number of its transform, scene, pressure and log messages).
 fn chunks_by_hand(bytes: &[u8]) -> (usize, Vec<(usize, usize, usize)>) {
     let u64_at = |b: &[u8], at: usize| u64::from_le_bytes(b[at..at + 8].try_into().unwrap());
     let u16_at = |b: &[u8], at: usize| u16::from_le_bytes(b[at..at + 2].try_into().unwrap());
@@ -404,6 +405,8 @@ fn chunks_by_hand(bytes: &[u8]) -> (usize, Vec<(usize, usize, usize)>) {
                 assert_eq!(clen, 0, "uncompressed chunks");
                 let mut p = 32 + 8;
                 let (mut ticks, mut events) = (0, 0);
+                // Per standard channel (transforms, scene, pressures, log): its messages.
+                let mut standard = [0usize; 4];
                 while p < body.len() {
                     let (iop, ilen) = (body[p], u64_at(body, p + 1) as usize);
                     let ib = &body[p + 9..p + 9 + ilen];
@@ -416,11 +419,23 @@ fn chunks_by_hand(bytes: &[u8]) -> (usize, Vec<(usize, usize, usize)>) {
                         match topics[&u16_at(ib, 0)].as_str() {
                             TICK_TOPIC => ticks += 1,
                             EVENT_TOPIC => events += 1,
-                            t => panic!("topic {t}"),
+                            t => {
+                                let i = super::foxglove::standard_channels()
+                                    .iter()
+                                    .position(|c| c.topic == t)
+                                    .unwrap_or_else(|| panic!("topic {t}"));
+                                standard[i] += 1;
+                            }
                         }
                     }
                     p += 9 + ilen;
                 }
+                // The standard messages of a chunk are those of its ticks and events.
+                assert_eq!(
+                    standard,
+                    [ticks, ticks, ticks, events],
+                    "chunk ending at {end}"
+                );
                 chunks.push((end, ticks, events));
             }
             0x0F => break, // data end

@@ -13,6 +13,7 @@ use mcap::records::{MessageHeader, Metadata};
 use mcap::write::NoSeek;
 
 use super::codec::{check_shape, encode_event, encode_tick, log_time_ns};
+use super::foxglove::StandardMcap;
 use super::layout::event_layout_json;
 use super::{
     CONFIG_METADATA, EVENT_SCHEMA, EVENT_TOPIC, EventRecord, FORMAT_NAME, HEADER_METADATA,
@@ -215,6 +216,7 @@ impl<W: Write + Send + 'static> Recorder<W> {
                 &BTreeMap::new(),
             )
             .map_err(e)?;
+        let standard = StandardMcap::add(&mut writer, &layout).map_err(e)?;
         // Schemas and channels go out with the first chunk, so the file is readable from here.
         writer.flush().map_err(e)?;
         let shared = Arc::new(Shared {
@@ -226,6 +228,7 @@ impl<W: Write + Send + 'static> Recorder<W> {
         let worker = Worker {
             writer,
             channels: [tick_channel, event_channel],
+            standard,
             shared: shared.clone(),
             wake: Duration::from_secs_f64(interval / 2.0),
         };
@@ -372,6 +375,8 @@ fn fail(shared: &Shared, message: String) -> String {
 struct Worker<W: Write> {
     writer: mcap::Writer<NoSeek<W>>,
     channels: [u16; 2],
+    /// The standard channels, written beside each puj message.
+    standard: StandardMcap,
     shared: Arc<Shared>,
     wake: Duration,
 }
@@ -456,6 +461,8 @@ impl<W: Write> Worker<W> {
             self.writer
                 .write_to_known_channel(&header, data)
                 .map_err(|e| chain(&e))?;
+            self.standard
+                .write(&mut self.writer, kind == KIND_EVENT, data, log_time)?;
             entries = &entries[ENTRY_HEADER + len..];
         }
         Ok(())

@@ -1,0 +1,344 @@
+//! The live view: the standard channels of a recording ([`crate::record::foxglove`]) served
+//! while the arm moves, over the Foxglove WebSocket protocol (the `foxglove` crate's server),
+//! so Foxglove shows the run as it happens. The protocol is `foxglove.websocket.v1` under its
+//! current subprotocol name `foxglove.sdk.v1`, which a client must offer.
+//!
+//! [`LiveView`] is an [`Observer`]: per tick the loop encodes the record (the recording's tick
+//! layout) into a free slot of a bounded pool and queues it, under an uncontended lock, with no
+//! allocation and no system call. A thread of its own takes the queued ticks every
+//! [`LiveOptions::poll_interval_s`], decodes them, encodes the standard messages and hands them
+//! to the server (an async runtime with one worker thread), which queues them per client (its
+//! backlog drops the oldest for a client that does not read). When no slot is free, the tick is
+//! dropped and counted ([`LiveView::dropped`]): a slow or absent client, or a stalled thread,
+//! never delays a tick.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use foxglove::{PartialMetadata, RawChannel, Schema};
+
+use crate::error::{Error, Result};
+use crate::record::foxglove::{StandardEncoder, standard_channels};
+use crate::record::{EventRecord, TickLayout, TickRecord, check_shape, decode_tick, encode_tick};
+use crate::runner::Observer;
+
+/// The device name in the live view's errors.
+const DEVICE: &str = "live view";
+
+/// Where and how to serve the live view.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LiveOptions {
+    /// Host to bind (default `127.0.0.1`: this machine only).
+    pub host: String,
+    /// TCP port (0: any free port, see [`LiveView::port`]).
+    pub port: u16,
+    /// Ticks that can wait for the server thread (default 256); more are dropped.
+    pub queue_ticks: usize,
+    /// Wall time between two drains of the queue (s; default 0.005, in `(0, 1]`).
+    pub poll_interval_s: f64,
+}
+
+impl Default for LiveOptions {
+    fn default() -> Self {
+        Self {
+            host: "127.0.0.1".into(),
+            port: 8765,
+            queue_ticks: 256,
+            poll_interval_s: 0.005,
+        }
+    }
+}
+
+impl LiveOptions {
+    /// Options for `[HOST:]PORT` (the front ends' `--live` value); the host defaults to
+    /// `127.0.0.1`.
+    pub fn parse(address: &str) -> Result<Self> {
+        let bad = |message: String| Error::Input {
+            argument: "--live".into(),
+            message,
+        };
+        let (host, port) = match address.rsplit_once(':') {
+            Some((h, p)) => (h.trim_matches(['[', ']']), p),
+            None => ("127.0.0.1", address),
+        };
+        if host.is_empty() {
+            return Err(bad(format!("{address:?}: the host before ':' is empty")));
+        }
+        let port = port.parse::<u16>().map_err(|e| {
+            bad(format!(
+                "{address:?}: the port {port:?} is not a number in [0, 65535] ({e})"
+            ))
+        })?;
+        Ok(Self {
+            host: host.into(),
+            port,
+            ..Self::default()
+        })
+    }
+}
+
+enum Item {
+    Tick(Vec<u8>),
+    Event(EventRecord),
+}
+
+struct Queue {
+    /// Slots of `layout.size` bytes not in use.
+    free: Vec<Vec<u8>>,
+    /// Ticks and events waiting for the server thread, oldest first (capacity reserved).
+    ready: VecDeque<Item>,
+}
+
+struct Shared {
+    queue: Mutex<Queue>,
+    dropped: AtomicU64,
+    stop: AtomicBool,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// Serves a run's standard channels over the Foxglove WebSocket protocol: see the
+/// [module documentation](self). Dropping it stops the server.
+pub struct LiveView {
+    layout: TickLayout,
+    shared: Arc<Shared>,
+    port: u16,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl LiveView {
+    /// Binds the server and starts its thread, for ticks of `n_segments` segments (with true
+    /// frames when `truth`). A port that cannot be bound is a `Device` error.
+    pub fn start(n_segments: usize, truth: bool, options: &LiveOptions) -> Result<Self> {
+        let interval = options.poll_interval_s;
+        if !(interval.is_finite() && interval > 0.0 && interval <= 1.0) {
+            return Err(Error::Core(puj_core::Error::OutOfRange {
+                argument: "poll_interval_s",
+                index: String::new(),
+                value: interval,
+                min: 0.0,
+                max: 1.0,
+            }));
+        }
+        if options.queue_ticks == 0 {
+            return Err(Error::Core(puj_core::Error::OutOfRange {
+                argument: "queue_ticks",
+                index: String::new(),
+                value: 0.0,
+                min: 1.0,
+                max: f64::INFINITY,
+            }));
+        }
+        let layout = TickLayout::new(n_segments, truth);
+        let device_error = |message: String| Error::Device {
+            device: format!("{DEVICE} {}:{}", options.host, options.port),
+            message,
+        };
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .thread_name("puj-live-server")
+            .enable_all()
+            .build()
+            .map_err(|e| device_error(e.to_string()))?;
+        let context = foxglove::Context::new();
+        let mut channels = Vec::new();
+        for c in standard_channels() {
+            let channel = context
+                .channel_builder(c.topic)
+                .message_encoding(c.message_encoding)
+                .schema(Schema::new(c.schema_name, c.schema_encoding, c.schema_data))
+                .build_raw()
+                .map_err(|e| device_error(e.to_string()))?;
+            channels.push(channel);
+        }
+        let server = runtime
+            .block_on(
+                foxglove::WebSocketServer::new()
+                    .name(format!("puj {}", env!("CARGO_PKG_VERSION")))
+                    .bind(options.host.clone(), options.port)
+                    .context(&context)
+                    .tokio_runtime(runtime.handle())
+                    .start(),
+            )
+            .map_err(|e| device_error(e.to_string()))?;
+        let port = server.port();
+        let shared = Arc::new(Shared {
+            queue: Mutex::new(Queue {
+                free: (0..options.queue_ticks)
+                    .map(|_| vec![0; layout.size])
+                    .collect(),
+                ready: VecDeque::with_capacity(options.queue_ticks),
+            }),
+            dropped: AtomicU64::new(0),
+            stop: AtomicBool::new(false),
+        });
+        let drain = Drain {
+            _context: context,
+            shared: shared.clone(),
+            channels,
+            encoder: StandardEncoder::new(n_segments),
+            layout: layout.clone(),
+            tick: TickRecord::new(n_segments, truth),
+        };
+        let wake = Duration::from_secs_f64(interval);
+        let thread = std::thread::Builder::new()
+            .name("puj-live".into())
+            .spawn(move || {
+                drain.run(wake);
+                runtime.block_on(server.stop().wait());
+            })
+            .map_err(|e| device_error(e.to_string()))?;
+        Ok(Self {
+            layout,
+            shared,
+            port,
+            thread: Some(thread),
+        })
+    }
+
+    /// The port the server listens on.
+    pub fn port(&self) -> u16 {
+        self.port
+    }
+
+    /// Ticks and events dropped so far because the queue was full.
+    pub fn dropped(&self) -> u64 {
+        self.shared.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Queues one tick (dropped and counted when the queue is full). Shapes are checked as by
+    /// the recorder.
+    pub fn record_tick(&mut self, rec: &TickRecord) -> Result<()> {
+        check_shape(&self.layout, rec).map_err(|e| match e {
+            Error::Recording { message, .. } => Error::Input {
+                argument: "tick".into(),
+                message,
+            },
+            e => e,
+        })?;
+        let mut q = lock(&self.shared.queue);
+        match q.free.pop() {
+            Some(mut slot) => {
+                encode_tick(&self.layout, rec, &mut slot);
+                q.ready.push_back(Item::Tick(slot));
+            }
+            None => {
+                self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+        Ok(())
+    }
+
+    /// Queues one event (not for the per-tick path: it copies the text).
+    pub fn record_event(&mut self, ev: &EventRecord) {
+        let mut q = lock(&self.shared.queue);
+        if q.ready.len() < q.ready.capacity() {
+            q.ready.push_back(Item::Event(ev.clone()));
+        } else {
+            self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Sends what is queued, stops the server and returns the number of dropped messages.
+    pub fn stop(mut self) -> u64 {
+        self.join();
+        self.dropped()
+    }
+
+    fn join(&mut self) {
+        self.shared.stop.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            t.thread().unpark();
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for LiveView {
+    fn drop(&mut self) {
+        self.join();
+    }
+}
+
+impl Observer for LiveView {
+    fn tick(&mut self, record: &TickRecord) -> Result<()> {
+        self.record_tick(record)
+    }
+
+    fn event(&mut self, event: &crate::safety::Event) -> Result<()> {
+        self.record_event(&EventRecord {
+            tick: event.tick,
+            now_s: event.now_s,
+            from: event.from as u8,
+            to: event.to as u8,
+            cause: event.cause.clone(),
+        });
+        Ok(())
+    }
+}
+
+/// The server thread's side: takes the queued records and logs their standard messages.
+struct Drain {
+    /// The server's context (it holds only a weak reference).
+    _context: Arc<foxglove::Context>,
+    shared: Arc<Shared>,
+    channels: Vec<Arc<RawChannel>>,
+    encoder: StandardEncoder,
+    layout: TickLayout,
+    tick: TickRecord,
+}
+
+impl Drain {
+    fn run(mut self, wake: Duration) {
+        let mut taken = VecDeque::with_capacity(lock(&self.shared.queue).ready.capacity());
+        loop {
+            let stop = self.shared.stop.load(Ordering::Acquire);
+            std::mem::swap(&mut lock(&self.shared.queue).ready, &mut taken);
+            let mut done = Vec::with_capacity(taken.len());
+            for item in taken.drain(..) {
+                if let Some(slot) = self.send(item) {
+                    done.push(slot);
+                }
+            }
+            lock(&self.shared.queue).free.append(&mut done);
+            if stop {
+                return;
+            }
+            // Woken early by `LiveView::stop` (unpark), so stopping does not wait a period.
+            std::thread::park_timeout(wake);
+        }
+    }
+
+    /// Logs the standard messages of one item; returns a tick's slot for reuse.
+    fn send(&mut self, item: Item) -> Option<Vec<u8>> {
+        let log_time = |now_s: f64| PartialMetadata {
+            log_time: Some(crate::record::log_time_ns(now_s)),
+        };
+        match item {
+            Item::Tick(slot) => {
+                decode_tick(&self.layout, &slot, &mut self.tick);
+                let meta = log_time(self.tick.now_s);
+                let channels = &self.channels;
+                let _ = self.encoder.tick(&self.tick, |topic, data| {
+                    channels[topic as usize].log_with_meta(data, meta);
+                    Ok::<(), ()>(())
+                });
+                Some(slot)
+            }
+            Item::Event(ev) => {
+                let meta = log_time(ev.now_s);
+                let data = self.encoder.event(&ev);
+                self.channels[crate::record::foxglove::StandardTopic::Log as usize]
+                    .log_with_meta(data, meta);
+                None
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;
