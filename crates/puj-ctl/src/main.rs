@@ -13,6 +13,7 @@ use puj_ctl::realtime::RealtimeOptions;
 use puj_ctl::session::{self, Paced};
 use puj_ctl::{Error, Exit, LiveTarget, LoopOptions, RecordTo};
 use puj_io::clock::WallClock;
+use puj_io::live::{LiveOptions, LiveView};
 use puj_io::runner::Devices;
 use puj_io::{Clock, Reference, Shared, Trajectory};
 
@@ -85,6 +86,10 @@ struct RunArgs {
     /// Record every tick, the safety events and the summary to this MCAP file.
     #[arg(long, value_name = "F.mcap")]
     record: Option<PathBuf>,
+    /// Serve the run live to Foxglove over its WebSocket protocol on [HOST:]PORT (host
+    /// default 127.0.0.1); the summary counts the messages dropped.
+    #[arg(long, value_name = "[HOST:]PORT")]
+    live: Option<String>,
     /// Lock memory, ask for SCHED_FIFO and pin the loop to one CPU; says so and continues
     /// when not permitted.
     #[arg(long)]
@@ -209,6 +214,24 @@ fn run(args: RunArgs) -> Result<Exit, Error> {
             lock_memory: true,
         }),
     };
+    let view_options = args
+        .live
+        .as_deref()
+        .map(LiveOptions::parse)
+        .transpose()
+        .map_err(Error::Config)?;
+    let start_view = |runner: &puj_io::Runner| -> Result<Option<LiveView>, Error> {
+        let Some(o) = &view_options else {
+            return Ok(None);
+        };
+        let view = LiveView::start(runner.controller().n_segments(), args.sim, o)?;
+        eprintln!(
+            "puj-ctl: live view on ws://{}:{} (Foxglove WebSocket)",
+            o.host,
+            view.port()
+        );
+        Ok(Some(view))
+    };
     let what = if args.sim {
         "the simulated arm"
     } else {
@@ -236,12 +259,14 @@ fn run(args: RunArgs) -> Result<Exit, Error> {
             eprintln!("puj-ctl: stopped before the start");
             return Ok(Exit::Ok);
         }
+        let mut view = start_view(&runner)?;
         let devices = Devices {
             source: &mut source,
             sink: &mut sink,
             clock: clock.as_mut(),
         };
-        session::execute(&mut runner, devices, &mut live, &options, Some(&stop))?
+        let view = view.as_mut();
+        session::execute_with_view(&mut runner, devices, &mut live, &options, view, Some(&stop))?
     } else {
         let (mut source, mut sink) = session::open_drivers(&config)?;
         let mut runner = puj_io::Runner::new(&config)?;
@@ -251,12 +276,14 @@ fn run(args: RunArgs) -> Result<Exit, Error> {
             eprintln!("puj-ctl: stopped before the start (nothing was commanded)");
             return Ok(Exit::Ok);
         }
+        let mut view = start_view(&runner)?;
         let devices = Devices {
             source: source.as_mut(),
             sink: sink.as_mut(),
             clock: &mut clock,
         };
-        session::execute(&mut runner, devices, &mut live, &options, Some(&stop))?
+        let view = view.as_mut();
+        session::execute_with_view(&mut runner, devices, &mut live, &options, view, Some(&stop))?
     };
     if let Some(rt) = &outcome.realtime {
         for (name, step) in rt.steps() {

@@ -10,8 +10,9 @@ use std::sync::atomic::AtomicBool;
 use puj_core::Config;
 use puj_core::config::mocap::MocapBackend;
 use puj_io::clock::WallClock;
+use puj_io::live::LiveView;
 use puj_io::natnet::NatNetSource;
-use puj_io::record::{EventRecord, Recorder, RecorderOptions};
+use puj_io::record::{EventRecord, Recorder, RecorderOptions, TickRecord};
 use puj_io::runner::{Devices, Observer, RunOptions, RunReport, Runner};
 use puj_io::{Clock, Sink, Source};
 use puj_sim::{RigOptions, SimulatedRig};
@@ -143,6 +144,8 @@ pub struct Outcome {
     pub recorded: Option<PathBuf>,
     /// Time of the end of the run on the run's clock (s).
     pub end_s: f64,
+    /// Messages the live view dropped (its queue was full), if it ran.
+    pub live_dropped: Option<u64>,
 }
 
 /// Name of the summary event (the last event of a recording; its cause is this prefix and the
@@ -175,10 +178,56 @@ pub fn execute(
     options: &LoopOptions,
     stop: Option<&AtomicBool>,
 ) -> Result<Outcome> {
+    execute_with_view(runner, devices, reference, options, None, stop)
+}
+
+/// The recorder and the live view, each if present: the loop's one observer.
+struct Observers<'a> {
+    recorder: Option<&'a mut Recorder>,
+    view: Option<&'a mut LiveView>,
+}
+
+impl Observer for Observers<'_> {
+    fn tick(&mut self, record: &TickRecord) -> puj_io::Result<()> {
+        if let Some(r) = self.recorder.as_deref_mut() {
+            r.tick(record)?;
+        }
+        if let Some(v) = self.view.as_deref_mut() {
+            v.tick(record)?;
+        }
+        Ok(())
+    }
+
+    fn event(&mut self, event: &puj_io::Event) -> puj_io::Result<()> {
+        if let Some(r) = self.recorder.as_deref_mut() {
+            r.event(event)?;
+        }
+        if let Some(v) = self.view.as_deref_mut() {
+            v.event(event)?;
+        }
+        Ok(())
+    }
+}
+
+/// [`execute`] with the live view (`--live`) observing every tick and event beside the
+/// recorder; the outcome counts what the view dropped.
+pub fn execute_with_view(
+    runner: &mut Runner,
+    devices: Devices<'_>,
+    reference: &mut LiveTarget,
+    options: &LoopOptions,
+    mut view: Option<&mut LiveView>,
+    stop: Option<&AtomicBool>,
+) -> Result<Outcome> {
     let mut recorder = match &options.record {
         Some(r) => Some(create_recorder(&r.path, r.truth, runner)?),
         None => None,
     };
+    let mut observers = Observers {
+        recorder: recorder.as_mut(),
+        view: view.as_deref_mut(),
+    };
+    let observed = observers.recorder.is_some() || observers.view.is_some();
     let realtime = options.realtime.as_ref().map(crate::realtime::apply);
     let result = runner.run(
         devices,
@@ -188,7 +237,7 @@ pub fn execute(
             max_ticks: None,
             keep_trace: false,
         },
-        recorder.as_mut().map(|r| r as &mut dyn Observer),
+        observed.then_some(&mut observers as &mut dyn Observer),
         stop,
     );
     let report = match result {
@@ -209,6 +258,7 @@ pub fn execute(
         rate_hz: 1.0 / runner.period_s(),
         recorded: options.record.as_ref().map(|r| r.path.clone()),
         end_s,
+        live_dropped: view.as_ref().map(|v| v.dropped()),
     };
     if let Some(mut r) = recorder {
         let state = outcome.report.final_state as u8;

@@ -85,6 +85,7 @@ pub fn json(o: &Outcome) -> Value {
             "bad": t.bad,
             "last_bad": t.last_bad.map(|(c, e)| format!("{}: {e}", c.name())),
         },
+        "live_view": o.live_dropped.map(|d| json!({"dropped": d})),
         "realtime": o.realtime.as_ref().map(|rt| {
             let m: serde_json::Map<String, Value> = rt
                 .steps()
@@ -153,6 +154,9 @@ pub fn text(o: &Outcome) -> String {
             s.push_str(&format!("; last bad ({}): {e}", c.name()));
         }
         lines.push(s);
+    }
+    if let Some(d) = o.live_dropped {
+        lines.push(format!("live view: {d} messages dropped (queue full)"));
     }
     if let Some(rt) = &o.realtime {
         let parts: Vec<String> = rt
