@@ -13,7 +13,10 @@
 //! * [`session`]: what both front ends assemble around a run (the `--sim` rig, the recorder,
 //!   replay from a file);
 //! * [`record`]: the MCAP recording of a run ([`record::Recorder`]) and its reader
-//!   ([`record::Recording`]).
+//!   ([`record::Recording`]), with the standard channels in Foxglove's schemas
+//!   ([`record::foxglove`]);
+//! * `live` (feature `live`): the live view, the standard channels served over the Foxglove
+//!   WebSocket protocol while the loop runs.
 //!
 //! Times are seconds (f64) on one monotonic time base per run: [`clock::monotonic_s`] for real
 //! devices, simulated time for the simulated rig, recorded time on replay. Pressures are
@@ -22,6 +25,8 @@
 pub mod clock;
 pub mod device;
 pub mod error;
+#[cfg(feature = "live")]
+pub mod live;
 pub mod measurement;
 pub mod record;
 pub mod reference;

@@ -580,7 +580,7 @@ mod tests {
         let stop = Arc::new(AtomicBool::new(false));
         let receiver = {
             let (slot, stop) = (Arc::clone(&slot), Arc::clone(&stop));
-            std::thread::spawn(move || receive(sock, Version::V4_1, None, slot, stop))
+            std::thread::spawn(move || receive(sock, Version::V4_1, None, &slot, &stop))
         };
         let wait = |done: &dyn Fn(&Slot) -> bool| {
             let t0 = monotonic_s();
