@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
 use puj_core::Config;
-use puj_io::record::Recording;
+use puj_io::record::{Recorder, RecorderOptions, Recording};
 use serde_json::Value;
 
 const BIN: &str = env!("CARGO_BIN_EXE_puj-ctl");
@@ -340,26 +340,33 @@ fn a_recording_made_by_puj_ctl_replays_bit_for_bit() {
         "{stdout}"
     );
 
-    // A recording whose start pressures were changed no longer replays: --check fails with 5.
-    // The rig starts vented; the first segment's start becomes 1 Pa in every chamber (same
-    // length, so the file stays well-formed; the metadata record carries no CRC).
-    let bytes = std::fs::read(&rec).unwrap();
-    let (from, to) = (b"[[0.0,0.0,0.0,0.0]", b"[[1.0,1.0,1.0,1.0]");
-    let at = bytes
-        .windows(from.len())
-        .position(|w| w == from)
-        .expect("the start pressures in the file");
-    let mut edited = bytes.clone();
-    edited[at..at + to.len()].copy_from_slice(to);
-    let bad = dir.join("edited.mcap");
-    std::fs::write(&bad, edited).unwrap();
-    let out = ctl(&["replay", bad.to_str().unwrap(), "--check"]);
-    assert_eq!(out.status.code(), Some(5), "{}", text(&out.stdout));
-    assert!(
-        text(&out.stdout).contains("ticks differ"),
-        "{}",
+    // A copy of the recording with one thing changed (rewritten by the recorder, so that the
+    // file's CRCs hold) no longer replays: --check fails with 5.
+    let copy = |name: &str, start: &[[f64; 4]]| {
+        let path = dir.join(name);
+        let options = RecorderOptions {
+            truth: r.has_truth(),
+            start_pressures: Some(start.to_vec()),
+            ..RecorderOptions::default()
+        };
+        let mut w = Recorder::create(&path, r.n_segments, &r.config_text, options).unwrap();
+        for t in r.ticks() {
+            w.record_tick(&t).unwrap();
+        }
+        for e in &r.events {
+            w.record_event(e).unwrap();
+        }
+        w.finish().unwrap();
+        let out = ctl(&["replay", path.to_str().unwrap(), "--check"]);
+        assert_eq!(out.status.code(), Some(5), "{}", text(&out.stdout));
         text(&out.stdout)
-    );
+    };
+    // The rig starts vented; the copy starts the first segment at 1 Pa in every chamber.
+    let mut start = r.start_pressures.clone().unwrap();
+    assert_eq!(start[0], [0.0; 4]);
+    start[0] = [1.0; 4];
+    let stdout = copy("edited.mcap", &start);
+    assert!(stdout.contains("ticks differ"), "{stdout}");
 
     let out = ctl(&["replay", dir.join("missing.mcap").to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(6), "{}", text(&out.stderr));
