@@ -17,11 +17,11 @@ code path for both, per tick:
 * period jitter: ``|dt_s − 1/rate|`` (ticks after the first);
 * input → write, on the ticks that wrote a command computed from a fresh measurement: the age
   of the measurement when the valve write starts, ``now_s − stamp_s`` (the wait from the
-  NatNet packet's local receive stamp to the start of the tick) plus the read, check, update
-  and limit stages of the tick (the time from the start of the tick to the write). This is the
-  ``input to write`` histogram of the run's summary (its p50/p99 as printed are kept in the
-  JSON beside); the Modbus round trip is not in it;
-* the loop's own share of it (read → write start: read + check + update + limit), the
+  NatNet packet's local receive stamp to the start of the tick) plus the read, check, estimate,
+  update and limit stages of the tick (the time from the start of the tick to the write). This
+  is the ``input to write`` histogram of the run's summary (its p50/p99 as printed are kept in
+  the JSON beside); the Modbus round trip is not in it;
+* the loop's own share of it (read → write start: read + check + estimate + update + limit), the
   latency the binary adds to a packet that is waiting when the tick starts;
 * the write round trip: the write stage, one Modbus FC16 request and its response (with
   ``--read-back``, then one FC4 read of the actual pressures as well).
@@ -122,7 +122,8 @@ def from_recording(path: Path, rate_hz: float) -> dict[str, Any]:
     written = (state == 0) | (state == 1)  # run or hold: a command was written, not a vent
     fresh = (t["fresh"] == 1) & written
     timings = t["timings_ns"].astype(np.int64)
-    loop_ns = timings[fresh, :4].sum(axis=1)  # read, check, update, limit
+    stage = {name: k for k, name in enumerate(r.stages)}
+    loop_ns = timings[fresh, : stage["write"]].sum(axis=1)  # read … limit
     wait_ns = (t["now_s"][fresh] - t["stamp_s"][fresh]) * 1e9
     return {
         "recorded_ticks": len(r),
@@ -132,10 +133,10 @@ def from_recording(path: Path, rate_hz: float) -> dict[str, Any]:
         "input_to_write_us": quantiles_us(wait_ns + loop_ns),
         "wait_for_tick_us": quantiles_us(wait_ns),
         "loop_us": quantiles_us(loop_ns.astype(float)),
-        "write_round_trip_us": quantiles_us(timings[written, 4].astype(float)),
+        "write_round_trip_us": quantiles_us(timings[written, stage["write"]].astype(float)),
         "stages_us": {
-            name: quantiles_us(timings[fresh, k].astype(float))
-            for k, name in enumerate(["read", "check", "update", "limit"])
+            name: quantiles_us(timings[fresh, stage[name]].astype(float))
+            for name in r.stages[: stage["write"]]
         },
     }
 

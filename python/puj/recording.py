@@ -25,10 +25,14 @@ from mcap.records import Channel, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader
 from numpy.typing import NDArray
 
-__all__ = ["LAYOUT_VERSION", "Event", "Recording", "read", "SAFETY_STATES"]
+__all__ = ["LAYOUT_VERSION", "STAGES", "Event", "Recording", "read", "SAFETY_STATES"]
 
-#: Layout version this reader knows.
-LAYOUT_VERSION = 1
+#: Layout version written now; this reader reads versions 1 to it (version 1, written before the
+#: estimate stage, has no ``q_hat`` and six stage times).
+LAYOUT_VERSION = 2
+#: Names of the stages timed in ``timings_ns``, in order (:attr:`Recording.stages` for a file).
+STAGES = ("read", "check", "estimate", "update", "limit", "write", "record")
+_STAGES_V1 = ("read", "check", "update", "limit", "write", "record")
 #: Names of the safety states by their number.
 SAFETY_STATES = ("run", "hold", "vented", "fault")
 
@@ -75,9 +79,11 @@ class Recording:
     ``ticks`` maps each field of the tick layout to an array of shape ``(T, ...)``: poses
     (``frames`` ``(T, n+1, 4, 4)``, ``target`` ``(T, 4, 4)``, ``truth`` ``(T, n+1, 4, 4)`` when
     recorded) as homogeneous matrices, flags as ``bool``, the rest in their layout dtype
-    (``command`` and ``command_raw`` ``(T, n, 4)`` Pa, ``timings_ns`` ``(T, 6)``, …).
-    ``device_stamp_s`` and ``target_velocity`` are NaN where absent, ``truth`` where
-    ``has_truth`` is false.
+    (``command`` and ``command_raw`` ``(T, n, 4)`` Pa, ``timings_ns`` ``(T, 7)`` in the order of
+    :attr:`stages`, ``q_hat`` ``(T, 4n)`` — ``(T, 3n)`` for the PCC baseline — the configuration
+    the controller's model estimated, …). ``device_stamp_s`` and ``target_velocity`` are NaN
+    where absent, ``truth`` where ``has_truth`` is false, ``q_hat`` where the estimate did not
+    run. A version-1 file has no ``q_hat`` and six stage times (no ``estimate``).
     """
 
     n_segments: int
@@ -94,6 +100,11 @@ class Recording:
 
     def __len__(self) -> int:
         return int(self.ticks["tick"].shape[0])
+
+    @property
+    def stages(self) -> tuple[str, ...]:
+        """Names of the stages timed in ``ticks["timings_ns"]``, in order."""
+        return _STAGES_V1 if self.version == 1 else STAGES
 
 
 def _tick_dtype(layout: dict[str, Any]) -> np.dtype[Any]:
@@ -120,8 +131,8 @@ def _check_header(header: dict[str, str]) -> dict[str, Any]:
     if header.get("format") != FORMAT_NAME:
         raise ValueError(f"format {header.get('format')!r}, expected {FORMAT_NAME!r}")
     version = int(header["version"])
-    if version != LAYOUT_VERSION:
-        raise ValueError(f"layout version {version}; this reader knows {LAYOUT_VERSION}")
+    if not 1 <= version <= LAYOUT_VERSION:
+        raise ValueError(f"layout version {version}; this reader knows 1 to {LAYOUT_VERSION}")
     layout: dict[str, Any] = json.loads(header["tick_layout"])
     n = int(header["n_segments"])
     if layout["version"] != version or layout["n_segments"] != n:
@@ -177,7 +188,7 @@ def read(path: str | os.PathLike[str]) -> Recording:
     dtype = _tick_dtype(layout)
     raw = np.frombuffer(b"".join(payloads), dtype=dtype)
     if raw.size and (
-        np.any(raw["version"] != LAYOUT_VERSION)
+        np.any(raw["version"] != layout["version"])
         or np.any(raw["n_segments"] != layout["n_segments"])
     ):
         raise ValueError(f"{path}: a tick's version or n differs from the header")
@@ -206,7 +217,7 @@ def _event(data: bytes, index: int) -> Event:
     if len(data) < _EVENT_HEADER.size:
         raise ValueError(f"event {index}: {len(data)} bytes, expected >= {_EVENT_HEADER.size}")
     version, from_state, to_state, _, tick, now_s, length = _EVENT_HEADER.unpack_from(data)
-    if version != LAYOUT_VERSION or len(data) != _EVENT_HEADER.size + length:
+    if not 1 <= version <= LAYOUT_VERSION or len(data) != _EVENT_HEADER.size + length:
         raise ValueError(f"event {index}: version {version}, cause length {length}")
     cause = data[_EVENT_HEADER.size :].decode("utf-8")
     return Event(tick, now_s, from_state, to_state, cause)
