@@ -33,7 +33,7 @@ fn record(c: &mut Criterion) {
     if tick.truth.is_none() {
         tick.truth = Some(tick.measurement.frames.clone());
     }
-    let size = puj_io::record::TickLayout::new(N, true).size;
+    let size = puj_io::record::TickLayout::new(N, true, 4 * N).size;
 
     let src = vec![0x5Au8; size];
     let mut dst = vec![0u8; size];

@@ -63,6 +63,10 @@ def test_runner_converges_on_the_simulated_rig():
     assert tr["pressures_pa"].shape == (160, 4, 4) and tr["true_tip_m"].shape == (160, 3)
     assert np.all(np.isfinite(tr["pressures_pa"]))
     assert np.all(tr["pressures_pa"] >= 0) and np.all(tr["pressures_pa"] <= 2.5e5)
+    # Every stage timed, the estimate on its own between check and update.
+    stages = ["read", "check", "estimate", "update", "limit", "write", "record"]
+    assert list(report.stages) == stages
+    assert all(report.stages[s]["max_ns"] > 0 for s in stages)
 
 
 def test_python_source_that_stops_holds_then_vents_within_hold_s_plus_two_periods():
@@ -135,6 +139,11 @@ def test_record_then_replay_is_bit_exact_and_plots(tmp_path):
     assert np.all(np.diff(r.ticks["now_s"]) > 0)
     assert np.all(r.ticks["command"] >= 0) and np.all(r.ticks["command"] <= 2.5e5)
     assert puj.Config.from_toml(r.config_text) == CFG
+    # The controller's estimate, 4n per tick, finite on every controlled tick.
+    q = r.ticks["q_hat"]
+    assert q.shape == (160, 16)
+    assert np.all(np.isfinite(q[r.ticks["controller_ran"]]))
+    assert r.ticks["timings_ns"].shape == (160, 7) and r.stages[2] == "estimate"
     out = puj_cli("replay", str(rec), "--check")
     assert out.returncode == 0 and "reproduced exactly" in out.stdout, out.stdout + out.stderr
     out = puj_cli("plot", str(rec), "--out", str(tmp_path / "plots"))

@@ -71,10 +71,11 @@ def synthetic(n: int, truth: bool, seed: int, i: int) -> dict:
     e["position_error_m"], e["orientation_error_rad"], e["damping"] = floats(3)
     e["pressure_limited"] = flag()
     e["rate_limited"] = flag()
-    e["timings_ns"] = [g() & 0xFFFFFFFF for _ in range(6)]
+    e["timings_ns"] = [g() & 0xFFFFFFFF for _ in range(7)]
     e["has_truth"] = truth and flag()
     if e["has_truth"]:
         e["truth"] = floats((n + 1) * 12)
+    e["q_hat"] = floats(4 * n)
     return e
 
 
@@ -172,6 +173,8 @@ def check_tick(rec, k: int, e: dict) -> None:
     assert bits(t["command"]) == e["command"]
     assert int(t["safety_state"]) == e["safety_state"]
     assert t["timings_ns"].tolist() == e["timings_ns"]
+    assert t["q_hat"].shape == (4 * rec.n_segments,)
+    assert bits(t["q_hat"]) == e["q_hat"]
     if e["has_truth"]:
         assert pose_rows(t["truth"]) == e["truth"]
 
@@ -197,7 +200,8 @@ def test_rust_written_file_reads_back_bit_exact(writer, tmp_path, n, truth, n_ti
     write_test_recording(writer, path, n_ticks, seed, n_segments=n, truth=truth, config_text=CONFIG)
     rec = read(path)
     assert rec.complete and rec.stop_reason is None
-    assert (rec.n_segments, rec.version, rec.config_text) == (n, 1, CONFIG)
+    assert (rec.n_segments, rec.version, rec.config_text) == (n, 2, CONFIG)
+    assert rec.stages == ("read", "check", "estimate", "update", "limit", "write", "record")
     assert len(rec) == n_ticks
     assert rec.ticks["frames"].shape == (n_ticks, n + 1, 4, 4)
     assert ("truth" in rec.ticks) is truth
@@ -286,3 +290,16 @@ def test_replay_check_refuses_a_finished_file_with_a_corrupt_chunk(writer, tmp_p
     start, end = chunks[index]
     assert f"corrupt: chunk {index} (bytes {start}..{end})" in r.stderr, r.stderr
     assert str(path) in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_a_version_1_recording_reads_and_replays_exactly():
+    """A file recorded before the estimate stage (layout version 1: no ``q_hat``, six stage
+    times) reads back with its own fields and replays exactly, the commands compared."""
+    path = ROOT / "crates" / "puj-io" / "tests" / "data" / "v1_paper_arm.mcap"
+    rec = read(path)
+    assert rec.complete and rec.version == 1 and len(rec) == 30
+    assert "q_hat" not in rec.ticks
+    assert rec.ticks["timings_ns"].shape == (30, 6)
+    assert rec.stages == ("read", "check", "update", "limit", "write", "record")
+    out = puj_cli("replay", str(path), "--check")
+    assert out.returncode == 0 and "reproduced exactly" in out.stdout, out.stdout + out.stderr

@@ -72,7 +72,22 @@ fn sim_run_converges_to_a_reachable_target() {
         .as_u64()
         .unwrap();
     assert!(fresh > 100, "fresh measurements written: {fresh}");
+    // Every stage of the tick is timed, the estimate on its own between check and update.
+    let stages = s["stages_ns"].as_object().unwrap();
+    for stage in puj_io::runner::STAGES {
+        assert!(stages[stage]["max_ns"].as_u64().unwrap() > 0, "{stage}");
+    }
+    assert_eq!(stages.len(), 7);
     let stdout = text(&out.stdout);
+    let compute = stdout
+        .lines()
+        .find(|l| l.starts_with("compute per tick"))
+        .unwrap_or_default();
+    let at = |stage: &str| compute.find(&format!(" {stage} ")).unwrap_or(usize::MAX);
+    assert!(
+        at("check") < at("estimate") && at("estimate") < at("update") && at("update") < at("limit"),
+        "{compute}"
+    );
     for want in [
         "ticks 160",
         "period jitter (µs): p50",
@@ -347,6 +362,7 @@ fn a_recording_made_by_puj_ctl_replays_bit_for_bit() {
         let options = RecorderOptions {
             truth: r.has_truth(),
             start_pressures: Some(start.to_vec()),
+            q_hat_len: r.layout.q_hat_len,
             ..RecorderOptions::default()
         };
         let mut w = Recorder::create(&path, r.n_segments, &r.config_text, options).unwrap();

@@ -39,6 +39,7 @@ pub fn create_recorder(path: &Path, truth: bool, runner: &Runner) -> Result<Reco
     let options = RecorderOptions {
         truth,
         start_pressures: Some(runner.state().pressures.clone()),
+        q_hat_len: Some(runner.controller().model_dof()),
         ..RecorderOptions::default()
     };
     Recorder::create(

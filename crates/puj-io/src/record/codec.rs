@@ -119,6 +119,11 @@ pub(super) fn check_shape(layout: &TickLayout, rec: &TickRecord) -> Result<()> {
     if rec.command.len() != n {
         return Err(shape_error("command", n, rec.command.len()));
     }
+    if let (Some(q), Some(len)) = (&rec.q_hat, layout.q_hat_len)
+        && q.len() != len
+    {
+        return Err(shape_error("q_hat", len, q.len()));
+    }
     match (&rec.truth, layout.truth) {
         (Some(t), true) if t.len() != n + 1 => Err(shape_error("truth", n + 1, t.len())),
         (Some(_), false) => Err(Error::Recording {
@@ -131,12 +136,22 @@ pub(super) fn check_shape(layout: &TickLayout, rec: &TickRecord) -> Result<()> {
     }
 }
 
+/// Where the stage times of a message go in [`TickRecord::timings_ns`]: all seven in order, or
+/// for version 1 (no estimate stage, its time left 0) read, check, update, limit, write, record.
+fn stage_indices(layout: &TickLayout) -> &'static [usize] {
+    if layout.stage_count() == 7 {
+        &[0, 1, 2, 3, 4, 5, 6]
+    } else {
+        &[0, 1, 3, 4, 5, 6]
+    }
+}
+
 /// Encodes `rec` into `buf` (exactly `layout.size` bytes). The shapes must have been checked.
 pub(super) fn encode_tick(layout: &TickLayout, rec: &TickRecord, buf: &mut [u8]) {
     let n = layout.n_segments;
     let m = &rec.measurement;
     let mut w = Put { buf, pos: 0 };
-    w.u32(LAYOUT_VERSION);
+    w.u32(layout.version);
     w.u32(n as u32);
     w.u64(rec.tick);
     w.f64(rec.now_s);
@@ -160,14 +175,20 @@ pub(super) fn encode_tick(layout: &TickLayout, rec: &TickRecord, buf: &mut [u8])
     w.f64(rec.step.position_error_m);
     w.f64(rec.step.orientation_error_rad);
     w.f64(rec.step.damping);
+    if let Some(len) = layout.q_hat_len {
+        match &rec.q_hat {
+            Some(q) => q.iter().for_each(|v| w.f64(*v)),
+            None => (0..len).for_each(|_| w.f64(f64::NAN)),
+        }
+    }
     if layout.truth {
         match &rec.truth {
             Some(t) => t.iter().for_each(|p| w.pose(p)),
             None => (0..(n + 1) * 12).for_each(|_| w.f64(f64::NAN)),
         }
     }
-    for t in rec.timings_ns {
-        w.u32(t);
+    for &i in stage_indices(layout) {
+        w.u32(rec.timings_ns[i]);
     }
     w.u8(rec.safety_state);
     w.u8(rec.fresh as u8);
@@ -217,12 +238,23 @@ pub(super) fn decode_tick(layout: &TickLayout, buf: &[u8], out: &mut TickRecord)
     out.step.position_error_m = r.f64();
     out.step.orientation_error_rad = r.f64();
     out.step.damping = r.f64();
+    match layout.q_hat_len {
+        Some(len) => {
+            let q = out.q_hat.get_or_insert_with(Vec::new);
+            q.resize(len, f64::NAN);
+            for v in q.iter_mut() {
+                *v = r.f64();
+            }
+        }
+        None => out.q_hat = None,
+    }
     let truth_at = r.pos;
     if layout.truth {
         r.pos += (n + 1) * 12 * 8;
     }
-    for t in &mut out.timings_ns {
-        *t = r.u32();
+    out.timings_ns = [0; 7];
+    for &i in stage_indices(layout) {
+        out.timings_ns[i] = r.u32();
     }
     out.safety_state = r.u8();
     out.fresh = r.u8() != 0;
@@ -273,9 +305,9 @@ pub(super) fn decode_event(buf: &[u8]) -> std::result::Result<EventRecord, Strin
     }
     let mut r = Get { buf, pos: 0 };
     let version = r.u32();
-    if version != LAYOUT_VERSION {
+    if !(1..=LAYOUT_VERSION).contains(&version) {
         return Err(format!(
-            "event layout version {version}, this reader knows {LAYOUT_VERSION}"
+            "event layout version {version}, this reader knows 1 to {LAYOUT_VERSION}"
         ));
     }
     let from = r.u8();

@@ -27,12 +27,17 @@ pub struct Field {
 pub struct TickLayout {
     /// Schema name ([`TICK_SCHEMA`]).
     pub name: &'static str,
-    /// [`LAYOUT_VERSION`].
+    /// The layout version: [`LAYOUT_VERSION`], or 1 for a file written before the estimate
+    /// stage (no `q_hat`, six stage times).
     pub version: u32,
     /// Number of segments `n`.
     pub n_segments: usize,
     /// Whether the `truth` field is present.
     pub truth: bool,
+    /// Length of the `q_hat` field: the controller model's configuration (4n for PUJ, 3n for
+    /// the PCC baseline); `None` in version 1, which has no `q_hat`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_hat_len: Option<usize>,
     /// Always `"little"`.
     pub byte_order: &'static str,
     /// Message size in bytes.
@@ -42,8 +47,24 @@ pub struct TickLayout {
 }
 
 impl TickLayout {
-    /// The layout for `n_segments` segments, with or without true frames.
-    pub fn new(n_segments: usize, truth: bool) -> Self {
+    /// The layout ([`LAYOUT_VERSION`]) for `n_segments` segments, with or without true frames,
+    /// with an estimate `q_hat` of `q_hat_len` values.
+    pub fn new(n_segments: usize, truth: bool, q_hat_len: usize) -> Self {
+        Self::build(LAYOUT_VERSION, n_segments, truth, Some(q_hat_len))
+    }
+
+    /// The layout of version 1 (before the estimate stage): no `q_hat`, the stage times of
+    /// read, check, update, limit, write and record. Read, never written.
+    pub fn version_1(n_segments: usize, truth: bool) -> Self {
+        Self::build(1, n_segments, truth, None)
+    }
+
+    /// Stage times in a message of this layout: 6 in version 1, else 7.
+    pub fn stage_count(&self) -> usize {
+        if self.q_hat_len.is_some() { 7 } else { 6 }
+    }
+
+    fn build(version: u32, n_segments: usize, truth: bool, q_hat_len: Option<usize>) -> Self {
         let n = n_segments;
         let mut fields = Vec::new();
         let mut offset = 0;
@@ -107,15 +128,33 @@ impl TickLayout {
         add("position_error_m", "<f8", vec![], "m");
         add("orientation_error_rad", "<f8", vec![], "rad");
         add("damping", "<f8", vec![], "damping lambda of the solve");
+        if let Some(q) = q_hat_len {
+            add(
+                "q_hat",
+                "<f8",
+                vec![q],
+                "the controller model's estimate: n x (d1, theta1, theta2, d2) m, rad (PUJ, 4n) \
+                 or n x (phi, psi, l) rad, rad, m (PCC, 3n); NaN where it did not run",
+            );
+        }
         if truth {
             add("truth", "<f8", vec![n + 1, 3, 4], pose);
         }
-        add(
-            "timings_ns",
-            "<u4",
-            vec![6],
-            "ns: read, check, update, limit, write, record",
-        );
+        if q_hat_len.is_some() {
+            add(
+                "timings_ns",
+                "<u4",
+                vec![7],
+                "ns: read, check, estimate, update, limit, write, record",
+            );
+        } else {
+            add(
+                "timings_ns",
+                "<u4",
+                vec![6],
+                "ns: read, check, update, limit, write, record",
+            );
+        }
         add(
             "safety_state",
             "u1",
@@ -134,9 +173,10 @@ impl TickLayout {
         let size = offset.div_ceil(8) * 8;
         Self {
             name: TICK_SCHEMA,
-            version: LAYOUT_VERSION,
+            version,
             n_segments: n,
             truth,
+            q_hat_len,
             byte_order: "little",
             size,
             fields,

@@ -38,8 +38,10 @@ pub use reader::Recording;
 pub use synthetic::{SplitMix64, synthetic_event, synthetic_tick, write_synthetic};
 pub use writer::{Recorder, RecorderOptions};
 
-/// Version of the tick and event layouts; the first field of every tick and event message.
-pub const LAYOUT_VERSION: u32 = 1;
+/// Version of the tick and event layouts written; the first field of every tick and event
+/// message. Version 2 added the estimate `q_hat` and the estimate stage's time; the reader also
+/// reads version 1 ([`TickLayout::version_1`]).
+pub const LAYOUT_VERSION: u32 = 2;
 /// Topic of the per-tick channel.
 pub const TICK_TOPIC: &str = "/puj/tick";
 /// Topic of the event channel.

@@ -213,7 +213,8 @@ impl Recording {
     }
 
     /// Decodes tick `i` into `out` (vectors resized to the recording's n; no allocation when
-    /// `out` came from [`TickRecord::new`] with the same n and truth). Panics if `i >= len()`.
+    /// `out` came from [`TickRecord::new`] with the same n and truth, and
+    /// [`TickRecord::with_q_hat`] with the layout's `q_hat_len`). Panics if `i >= len()`.
     pub fn tick_into(&self, i: usize, out: &mut TickRecord) {
         decode_tick(&self.layout, self.raw_tick(i), out);
     }
@@ -221,6 +222,9 @@ impl Recording {
     /// Tick `i`, decoded. Panics if `i >= len()`.
     pub fn tick(&self, i: usize) -> TickRecord {
         let mut out = TickRecord::new(self.n_segments, self.layout.truth);
+        if let Some(q) = self.layout.q_hat_len {
+            out = out.with_q_hat(q);
+        }
         self.tick_into(i, &mut out);
         out
     }
@@ -290,9 +294,9 @@ fn parse_header(m: &BTreeMap<String, String>) -> std::result::Result<TickLayout,
     let version: u32 = get("version")?
         .parse()
         .map_err(|e| format!("version: {e}"))?;
-    if version != LAYOUT_VERSION {
+    if !(1..=LAYOUT_VERSION).contains(&version) {
         return Err(format!(
-            "layout version {version}; this reader knows version {LAYOUT_VERSION}"
+            "layout version {version}; this reader knows versions 1 to {LAYOUT_VERSION}"
         ));
     }
     let n: usize = get("n_segments")?
@@ -302,7 +306,17 @@ fn parse_header(m: &BTreeMap<String, String>) -> std::result::Result<TickLayout,
         return Err(format!("n_segments = {n} is outside [1, {}]", u32::MAX - 1));
     }
     let truth: bool = get("truth")?.parse().map_err(|e| format!("truth: {e}"))?;
-    let layout = TickLayout::new(n, truth);
+    let layout = if version == 1 {
+        TickLayout::version_1(n, truth)
+    } else {
+        let q: usize = get("q_hat_len")?
+            .parse()
+            .map_err(|e| format!("q_hat_len: {e}"))?;
+        if q == 0 || q > 4 * n {
+            return Err(format!("q_hat_len = {q} is outside [1, {}]", 4 * n));
+        }
+        TickLayout::new(n, truth, q)
+    };
     if get("tick_layout")? != &layout.to_json() {
         return Err(format!(
             "tick_layout differs from layout version {version} for n = {n} (truth = {truth})"
@@ -321,10 +335,10 @@ fn check_tick_message(layout: &TickLayout, data: &[u8]) -> std::result::Result<(
     }
     let version = u32::from_le_bytes(data[0..4].try_into().expect("4 bytes"));
     let n = u32::from_le_bytes(data[4..8].try_into().expect("4 bytes"));
-    if version != LAYOUT_VERSION || n as usize != layout.n_segments {
+    if version != layout.version || n as usize != layout.n_segments {
         return Err(format!(
-            "version {version}, n = {n}; the header says version {LAYOUT_VERSION}, n = {}",
-            layout.n_segments
+            "version {version}, n = {n}; the header says version {}, n = {}",
+            layout.version, layout.n_segments
         ));
     }
     Ok(())

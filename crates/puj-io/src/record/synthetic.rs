@@ -51,12 +51,12 @@ impl SplitMix64 {
 /// `target` (12 f); `target_is_pose` (b); `b` then `target_velocity` (6 f) if set;
 /// `controller_ran` (b); `command_raw`, `command` (n·4 f each); `safety_state` (draw mod 4);
 /// `position_error_m, orientation_error_rad, damping` (f); `pressure_limited, rate_limited`
-/// (b); `timings_ns` (6 × low 32 bits); if `truth`: `b` then `truth` ((n+1)·12 f) if set.
-/// `tick = i`.
+/// (b); `timings_ns` (7 × low 32 bits); if `truth`: `b` then `truth` ((n+1)·12 f) if set;
+/// `q_hat` (4n f). `tick = i`.
 pub fn synthetic_tick(n_segments: usize, truth: bool, seed: u64, i: u64) -> TickRecord {
     let n = n_segments;
     let mut g = SplitMix64(seed ^ i.wrapping_mul(0xD1B5_4A32_D192_ED03));
-    let mut r = TickRecord::new(n, truth);
+    let mut r = TickRecord::new(n, truth).with_q_hat(4 * n);
     r.tick = i;
     r.now_s = g.f64();
     r.dt_s = g.f64();
@@ -95,6 +95,9 @@ pub fn synthetic_tick(n_segments: usize, truth: bool, seed: u64, i: u64) -> Tick
     } else {
         None
     };
+    if let Some(q) = r.q_hat.as_mut() {
+        q.iter_mut().for_each(|v| *v = g.f64());
+    }
     r
 }
 

@@ -67,6 +67,13 @@ fn flatten(r: &TickRecord) -> Vec<u64> {
         s.rate_limited as u64,
     ]);
     v.extend(r.timings_ns.iter().map(|t| *t as u64));
+    match &r.q_hat {
+        Some(q) => {
+            v.push(q.len() as u64 + 1);
+            v.extend(q.iter().map(|x| x.to_bits()));
+        }
+        None => v.push(0),
+    }
     match &r.truth {
         Some(t) => {
             v.push(t.len() as u64 + 1);
@@ -146,8 +153,9 @@ fn tick_record(n: usize, truth: bool) -> impl Strategy<Value = TickRecord> {
         (
             0u8..4,
             step,
-            proptest::array::uniform6(any::<u32>()),
+            proptest::array::uniform7(any::<u32>()),
             truth_strategy,
+            proptest::collection::vec(bits(), 4 * n),
         ),
     )
         .prop_map(|(a, b, c)| TickRecord {
@@ -167,6 +175,7 @@ fn tick_record(n: usize, truth: bool) -> impl Strategy<Value = TickRecord> {
             step: c.1,
             timings_ns: c.2,
             truth: c.3,
+            q_hat: Some(c.4),
         })
 }
 
@@ -223,7 +232,7 @@ proptest! {
         prop_assert_eq!(back.has_truth(), truth);
         prop_assert_eq!(&back.config_text, CONFIG);
         prop_assert_eq!(back.len(), ticks.len());
-        let mut out = TickRecord::new(n, truth);
+        let mut out = TickRecord::new(n, truth).with_q_hat(4 * n);
         for (i, t) in ticks.iter().enumerate() {
             back.tick_into(i, &mut out);
             prop_assert_eq!(flatten(&out), flatten(t), "tick {}", i);
@@ -241,7 +250,7 @@ proptest! {
 #[test]
 fn layout_json_locates_every_value() {
     for (n, truth) in [(1, false), (4, true), (3, false)] {
-        let layout = TickLayout::new(n, truth);
+        let layout = TickLayout::new(n, truth, 4 * n);
         let json: serde_json::Value = serde_json::from_str(&layout.to_json()).unwrap();
         assert_eq!(json["size"].as_u64().unwrap() as usize, layout.size);
         assert_eq!(layout.size % 8, 0);
@@ -349,6 +358,15 @@ fn layout_json_locates_every_value() {
             assert_eq!(field("pressure_limited"), [t.step.pressure_limited as u64]);
             assert_eq!(field("rate_limited"), [t.step.rate_limited as u64]);
             assert_eq!(field("timings_ns"), t.timings_ns.map(u64::from));
+            assert_eq!(
+                field("q_hat"),
+                t.q_hat
+                    .as_ref()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.to_bits())
+                    .collect::<Vec<_>>()
+            );
             assert_eq!(field("safety_state"), [t.safety_state as u64]);
             assert_eq!(field("fresh"), [t.fresh as u64]);
             assert_eq!(field("target_is_pose"), [t.target_is_pose as u64]);
@@ -631,16 +649,48 @@ fn tick_into_reuses_the_buffers() {
         rec.record_tick(&synthetic_tick(4, true, 3, i)).unwrap();
     }
     let back = Recording::from_bytes(&rec.finish().unwrap()).unwrap();
-    let mut out = TickRecord::new(4, true);
-    let ptrs = (out.measurement.frames.as_ptr(), out.command.as_ptr());
+    let mut out = TickRecord::new(4, true).with_q_hat(16);
+    let q_ptr = |out: &TickRecord| out.q_hat.as_ref().unwrap().as_ptr();
+    let ptrs = (
+        out.measurement.frames.as_ptr(),
+        out.command.as_ptr(),
+        q_ptr(&out),
+    );
     for i in 0..back.len() {
         back.tick_into(i, &mut out);
         assert_eq!(
-            (out.measurement.frames.as_ptr(), out.command.as_ptr()),
+            (
+                out.measurement.frames.as_ptr(),
+                out.command.as_ptr(),
+                q_ptr(&out)
+            ),
             ptrs
         );
     }
     assert_eq!(back.ticks().count(), 10);
+}
+
+/// The offsets of `docs/recording.md`'s table shared by both versions, up to `damping`.
+fn common_offsets(f: usize, n: usize) -> Vec<(&'static str, usize)> {
+    vec![
+        ("version", 0),
+        ("n_segments", 4),
+        ("tick", 8),
+        ("now_s", 16),
+        ("dt_s", 24),
+        ("lateness_s", 32),
+        ("stamp_s", 40),
+        ("device_stamp_s", 48),
+        ("seq", 56),
+        ("frames", 64),
+        ("target", 64 + 96 * f),
+        ("target_velocity", 160 + 96 * f),
+        ("command_raw", 208 + 96 * f),
+        ("command", 208 + 96 * f + 32 * n),
+        ("position_error_m", 208 + 96 * f + 64 * n),
+        ("orientation_error_rad", 216 + 96 * f + 64 * n),
+        ("damping", 224 + 96 * f + 64 * n),
+    ]
 }
 
 /// The layout is the table of `docs/recording.md`.
@@ -648,29 +698,60 @@ fn tick_into_reuses_the_buffers() {
 fn layout_matches_the_documented_table() {
     for n in 1..7 {
         for truth in [false, true] {
-            let l = TickLayout::new(n, truth);
+            for q in [3 * n, 4 * n] {
+                let l = TickLayout::new(n, truth, q);
+                let f = n + 1;
+                let t = if truth { 96 * f } else { 0 };
+                let b = 96 * f + 64 * n + 8 * q + t;
+                let off = |name: &str| l.fields.iter().find(|x| x.name == name).map(|x| x.offset);
+                let mut expected = common_offsets(f, n);
+                expected.extend([
+                    ("q_hat", 232 + 96 * f + 64 * n),
+                    ("timings_ns", 232 + b),
+                    ("safety_state", 260 + b),
+                    ("fresh", 261 + b),
+                    ("target_is_pose", 262 + b),
+                    ("has_target_velocity", 263 + b),
+                    ("controller_ran", 264 + b),
+                    ("has_device_stamp", 265 + b),
+                    ("pressure_limited", 266 + b),
+                    ("rate_limited", 267 + b),
+                    ("has_truth", 268 + b),
+                    ("valid", 269 + b),
+                ]);
+                for &(name, o) in &expected {
+                    assert_eq!(
+                        off(name),
+                        Some(o),
+                        "{name}, n = {n}, truth = {truth}, q = {q}"
+                    );
+                }
+                let q_field = &l.fields.iter().find(|x| x.name == "q_hat").unwrap();
+                assert_eq!(q_field.shape, [q]);
+                assert_eq!(off("truth"), truth.then_some(232 + 96 * f + 64 * n + 8 * q));
+                assert_eq!(l.fields.len(), expected.len() + truth as usize);
+                assert_eq!(l.size, (269 + b + f).div_ceil(8) * 8);
+            }
+        }
+    }
+    assert_eq!(TickLayout::new(4, false, 16).size, 1144);
+    assert_eq!(TickLayout::new(4, true, 16).size, 1624);
+    assert_eq!(TickLayout::new(4, false, 12).size, 1112);
+}
+
+/// Version 1 (before the estimate stage), which the reader still reads, is the table of
+/// `docs/recording.md`'s section on it: no `q_hat`, six stage times.
+#[test]
+fn version_1_layout_matches_the_documented_table() {
+    for n in 1..7 {
+        for truth in [false, true] {
+            let l = TickLayout::version_1(n, truth);
             let f = n + 1;
             let t = if truth { 96 * f } else { 0 };
             let b = 96 * f + 64 * n + t;
             let off = |name: &str| l.fields.iter().find(|x| x.name == name).map(|x| x.offset);
-            let expected = [
-                ("version", 0),
-                ("n_segments", 4),
-                ("tick", 8),
-                ("now_s", 16),
-                ("dt_s", 24),
-                ("lateness_s", 32),
-                ("stamp_s", 40),
-                ("device_stamp_s", 48),
-                ("seq", 56),
-                ("frames", 64),
-                ("target", 64 + 96 * f),
-                ("target_velocity", 160 + 96 * f),
-                ("command_raw", 208 + 96 * f),
-                ("command", 208 + 96 * f + 32 * n),
-                ("position_error_m", 208 + 96 * f + 64 * n),
-                ("orientation_error_rad", 216 + 96 * f + 64 * n),
-                ("damping", 224 + 96 * f + 64 * n),
+            let mut expected = common_offsets(f, n);
+            expected.extend([
                 ("timings_ns", 232 + b),
                 ("safety_state", 256 + b),
                 ("fresh", 257 + b),
@@ -682,17 +763,19 @@ fn layout_matches_the_documented_table() {
                 ("rate_limited", 263 + b),
                 ("has_truth", 264 + b),
                 ("valid", 265 + b),
-            ];
-            for (name, o) in expected {
+            ]);
+            for &(name, o) in &expected {
                 assert_eq!(off(name), Some(o), "{name}, n = {n}, truth = {truth}");
             }
+            assert_eq!(off("q_hat"), None);
             assert_eq!(off("truth"), truth.then_some(232 + 96 * f + 64 * n));
             assert_eq!(l.fields.len(), expected.len() + truth as usize);
             assert_eq!(l.size, (265 + b + f).div_ceil(8) * 8);
+            assert!(!l.to_json().contains("q_hat"));
         }
     }
-    assert_eq!(TickLayout::new(4, false).size, 1008);
-    assert_eq!(TickLayout::new(4, true).size, 1488);
+    assert_eq!(TickLayout::version_1(4, false).size, 1008);
+    assert_eq!(TickLayout::version_1(4, true).size, 1488);
 }
 
 /// Each chunk's end offset and its numbers of tick and event messages ([`chunks_by_hand`]).

@@ -33,6 +33,10 @@ pub struct RecorderOptions {
     /// The pressures the valves held when the run started (`n × [p1..p4]` Pa): the controller's
     /// starting command, which replay needs. Stored beside the configuration text.
     pub start_pressures: Option<Vec<[f64; 4]>>,
+    /// Length of each tick's estimate `q_hat`: the controller's
+    /// [`model_dof`](puj_core::control::TaskSpaceController::model_dof) (4n for the PUJ model,
+    /// 3n for the PCC baseline). Default `None`: 4n.
+    pub q_hat_len: Option<usize>,
 }
 
 impl Default for RecorderOptions {
@@ -41,6 +45,7 @@ impl Default for RecorderOptions {
             flush_interval_s: 0.05,
             truth: false,
             start_pressures: None,
+            q_hat_len: None,
         }
     }
 }
@@ -151,7 +156,17 @@ impl<W: Write + Send + 'static> Recorder<W> {
             }));
         }
         let e = |err| mcap_error(&path, err);
-        let layout = TickLayout::new(n_segments, options.truth);
+        let q_hat_len = options.q_hat_len.unwrap_or(4 * n_segments);
+        if q_hat_len == 0 || q_hat_len > 4 * n_segments {
+            return Err(Error::Core(puj_core::Error::OutOfRange {
+                argument: "q_hat_len",
+                index: String::new(),
+                value: q_hat_len as f64,
+                min: 1.0,
+                max: (4 * n_segments) as f64,
+            }));
+        }
+        let layout = TickLayout::new(n_segments, options.truth, q_hat_len);
         let opts = mcap::WriteOptions::new()
             .compression(None)
             .profile("puj")
@@ -165,6 +180,7 @@ impl<W: Write + Send + 'static> Recorder<W> {
             ("version".to_owned(), LAYOUT_VERSION.to_string()),
             ("n_segments".to_owned(), n_segments.to_string()),
             ("truth".to_owned(), options.truth.to_string()),
+            ("q_hat_len".to_owned(), q_hat_len.to_string()),
             ("tick_layout".to_owned(), layout_json.clone()),
             (
                 "puj_version".to_owned(),

@@ -1,4 +1,4 @@
-//! The runner: read → check → update → limit → write → record at a fixed rate.
+//! The runner: read → check → estimate → update → limit → write → record at a fixed rate.
 //!
 //! The loop's parts, one file each: `schedule.rs` the deadlines and the overrun (skip) policy —
 //! tick k is due at `t0 + k·period`, a tick that starts a whole period or more late skips the
@@ -187,7 +187,7 @@ impl Runner {
         let mut schedule = Schedule::new(t0, period);
         let limits = Limits::from_config(&self.config, period);
         let mut supervisor = Supervisor::new(limits, &self.state.pressures, t0);
-        let mut rec = TickRecord::new(n, false);
+        let mut rec = TickRecord::new(n, false).with_q_hat(self.controller.model_dof());
         // The true frames' buffer while the source reports none (`rec.truth` holds it else).
         let mut spare_truth = vec![Pose::identity(); n + 1];
         let mut report = RunReport::new(slots, options.keep_trace);
@@ -234,6 +234,8 @@ impl Runner {
             let mark_read = Instant::now();
             t.check(overrun_fault, reference, now - t0);
             let mark_check = Instant::now();
+            t.estimate();
+            let mark_estimate = Instant::now();
             if let Some(e) = t.update(dt) {
                 report.final_error_m = e;
             }
@@ -257,7 +259,8 @@ impl Runner {
                 stages_ns: [
                     ns(mark_read - marks_start),
                     ns(mark_check - mark_read),
-                    ns(mark_update - mark_check),
+                    ns(mark_estimate - mark_check),
+                    ns(mark_update - mark_estimate),
                     ns(mark_limit - mark_update),
                     ns(mark_write - mark_limit),
                     record_ns,

@@ -7,7 +7,9 @@ use crate::safety::{Event, SafetyState, Supervisor};
 use super::tick::TickRecord;
 
 /// Names of the timed stages, in order.
-pub const STAGES: [&str; 6] = ["read", "check", "update", "limit", "write", "record"];
+pub const STAGES: [&str; 7] = [
+    "read", "check", "estimate", "update", "limit", "write", "record",
+];
 
 /// Per-tick data kept for the caller (Python's `RunReport.trace`), one entry per tick.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -84,7 +86,7 @@ pub struct RunReport {
     /// (e.g. the Modbus round trip) excluded.
     pub input_to_write_ns: Histogram<u64>,
     /// Wall time per stage, in the order of [`STAGES`].
-    pub stages: [StageTiming; 6],
+    pub stages: [StageTiming; 7],
     /// Safety transitions, in order.
     pub events: Vec<Event>,
     /// The supervisor's final state.
@@ -119,7 +121,7 @@ impl RunReport {
             lateness_ns: histogram(),
             jitter_ns: histogram(),
             input_to_write_ns: histogram(),
-            stages: [StageTiming::default(); 6],
+            stages: [StageTiming::default(); 7],
             events: Vec::new(),
             final_state: SafetyState::Run,
             fault: None,
@@ -212,7 +214,7 @@ impl RunReport {
 }
 
 /// One histogram of wall time per stage (ns), in the order of [`STAGES`].
-pub(super) struct StageHistograms([Histogram<u64>; 6]);
+pub(super) struct StageHistograms([Histogram<u64>; 7]);
 
 impl StageHistograms {
     pub(super) fn new() -> Self {
@@ -220,7 +222,7 @@ impl StageHistograms {
     }
 
     /// Counts one tick's stage times.
-    pub(super) fn record(&mut self, timings_ns: &[u32; 6]) {
+    pub(super) fn record(&mut self, timings_ns: &[u32; 7]) {
         for (h, &v) in self.0.iter_mut().zip(timings_ns) {
             h.saturating_record(u64::from(v.max(1)));
         }

@@ -1,10 +1,12 @@
-//! One tick as named stages — read → check → update → limit → write → record — on the
+//! One tick as named stages — read → check → estimate → update → limit → write → record — on the
 //! runner's parts, and the loop's own records: the [`TickRecord`] every tick fills, the
 //! [`EventRecord`] of a transition, and the [`Observer`] that receives both.
 
 use nalgebra::Vector6;
 use puj_core::Pose;
-use puj_core::control::{ControllerState, Scratch, StepInfo, Target, TaskSpaceController};
+use puj_core::control::{
+    ControllerState, Scratch, StepInfo, Target, TaskSpaceController, TickInput,
+};
 
 use crate::device::{Sink, Source};
 use crate::error::{Error, Result};
@@ -47,6 +49,11 @@ pub struct TickRecord {
     pub target_velocity: Option<[f64; 6]>,
     /// Whether the controller step ran this tick.
     pub controller_ran: bool,
+    /// The configuration the controller's model estimated from the frames this tick (its
+    /// estimate stage): `n × (d1, θ1, θ2, d2)` (m, rad; 4n) for the PUJ model, the PCC
+    /// baseline's `n × (φ, ψ, l)` (rad, rad, m; 3n) for it; NaN where the estimate did not run or was
+    /// rejected. `None` where the record has no estimate (recordings of layout version 1).
+    pub q_hat: Option<Vec<f64>>,
     /// The controller's output before the safety limits (`n × 4` Pa; NaN where it did not run).
     pub command_raw: Vec<[f64; 4]>,
     /// What was written to the sink after the limits (`n × 4` Pa; zeros when vented).
@@ -56,16 +63,17 @@ pub struct TickRecord {
     /// The controller's diagnostics (position error m, orientation error rad, damping λ,
     /// pressure- and rate-limit flags).
     pub step: StepInfo,
-    /// Wall time of the stages read, check, update, limit, write, record (ns).
-    pub timings_ns: [u32; 6],
+    /// Wall time of the stages read, check, estimate, update, limit, write, record (ns), in
+    /// the order of [`super::STAGES`].
+    pub timings_ns: [u32; 7],
     /// True frames `{S0..Sn}` (`n + 1` poses) where the source knows them (simulation).
     pub truth: Option<Vec<Pose>>,
 }
 
 impl TickRecord {
     /// A record for `n_segments` segments with every value zero / identity / false (the
-    /// measurement as [`Measurement::empty`]), true frames allocated when `truth`: the buffer
-    /// a runner fills every tick without allocating.
+    /// measurement as [`Measurement::empty`]), true frames allocated when `truth`, no estimate
+    /// (see [`TickRecord::with_q_hat`]): the buffer a runner fills every tick without allocating.
     pub fn new(n_segments: usize, truth: bool) -> Self {
         Self {
             tick: 0,
@@ -78,13 +86,21 @@ impl TickRecord {
             target_is_pose: false,
             target_velocity: None,
             controller_ran: false,
+            q_hat: None,
             command_raw: vec![[0.0; 4]; n_segments],
             command: vec![[0.0; 4]; n_segments],
             safety_state: 0,
             step: StepInfo::default(),
-            timings_ns: [0; 6],
+            timings_ns: [0; 7],
             truth: truth.then(|| vec![Pose::identity(); n_segments + 1]),
         }
+    }
+
+    /// This record with room for an estimate of `len` values (the controller's
+    /// [`TaskSpaceController::model_dof`]), all NaN.
+    pub fn with_q_hat(mut self, len: usize) -> Self {
+        self.q_hat = Some(vec![f64::NAN; len]);
+        self
     }
 
     /// Number of segments `n` (the length of `command`).
@@ -165,8 +181,31 @@ impl Tick<'_> {
         };
     }
 
-    /// update: the controller step on the measurement when the verdict allows it; returns the
-    /// position error it reached.
+    /// estimate: the controller's estimate stage (`q̂` and the Jacobian at it, from the
+    /// measured frames) when the verdict allows control, `q̂` copied into the record; an
+    /// estimator rejection latches a fault and vents.
+    pub fn estimate(&mut self) {
+        if let Some(q) = self.rec.q_hat.as_mut() {
+            q.iter_mut().for_each(|v| *v = f64::NAN);
+        }
+        if self.supervisor.state() == SafetyState::Fault || self.verdict != Verdict::Control {
+            return;
+        }
+        match self
+            .controller
+            .estimate(self.scratch, &self.rec.measurement.frames)
+        {
+            Ok(()) => {
+                if let Some(q) = self.rec.q_hat.as_mut() {
+                    q.copy_from_slice(&self.scratch.q);
+                }
+            }
+            Err(e) => self.reject(e),
+        }
+    }
+
+    /// update: the rest of the controller step on the estimate when the verdict allows it;
+    /// returns the position error it reached.
     pub fn update(&mut self, dt: f64) -> Option<f64> {
         self.rec.controller_ran = false;
         self.rec.step = StepInfo::default();
@@ -178,26 +217,33 @@ impl Tick<'_> {
         if self.verdict != Verdict::Control {
             return None;
         }
-        match self.controller.update(
-            self.state,
-            self.scratch,
-            &self.rec.measurement.frames,
-            &self.target,
-            self.velocity.as_ref(),
+        let input = TickInput {
+            frames: &self.rec.measurement.frames,
+            target: &self.target,
+            target_velocity: self.velocity.as_ref(),
             dt,
-        ) {
+        };
+        match self
+            .controller
+            .update_estimated(self.state, self.scratch, &input)
+        {
             Ok(info) => {
                 self.rec.controller_ran = true;
                 self.rec.step = info;
                 Some(info.position_error_m)
             }
             Err(e) => {
-                self.supervisor
-                    .fault(self.now, format!("controller rejected the tick: {e}"));
-                self.verdict = Verdict::Vent;
+                self.reject(e);
                 None
             }
         }
+    }
+
+    /// The controller refused the tick (its estimate or its step): a latched fault, vent.
+    fn reject(&mut self, e: puj_core::Error) {
+        self.supervisor
+            .fault(self.now, format!("controller rejected the tick: {e}"));
+        self.verdict = Verdict::Vent;
     }
 
     /// limit: the controller's command through the supervisor's limits.
@@ -293,7 +339,7 @@ pub(super) struct TickTiming {
     pub lateness_s: f64,
     /// Wall time of the stages, in the order of [`super::STAGES`] (the record stage's is the
     /// previous tick's).
-    pub stages_ns: [u32; 6],
+    pub stages_ns: [u32; 7],
 }
 
 /// The run's observer, the events it has been told, and its first error (which ends the run).

@@ -1,0 +1,118 @@
+//! The estimate stage on the record: every tick carries the `q̂` the controller's model estimated
+//! (4n values for the PUJ model, 3n for the PCC baseline), and recordings of layout version 1
+//! (before the estimate stage, without `q̂`) still read and replay exactly.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector3;
+use puj_core::Config;
+use puj_core::control::{Target, TaskSpaceController};
+use puj_io::device::Shared;
+use puj_io::record::Recording;
+use puj_io::runner::{Devices, RunOptions, STAGES};
+use puj_io::session::{create_recorder, replay_file, sim_setup};
+
+fn temp(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("puj-estimate-{}-{name}", std::process::id()))
+}
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
+}
+
+fn pcc() -> Config {
+    Config::paper_arm()
+        .merged("[controller]\nmodel = \"pcc\"\n")
+        .unwrap()
+}
+
+/// Runs `config` on the simulated rig of `--sim` for 1.5 s toward a reachable target, recorded
+/// (with the true frames) to `path` as both front ends record.
+fn record_sim(config: &Config, path: &Path) {
+    let (rig, mut runner) = sim_setup(config, 7).unwrap();
+    let rig = Shared::new(rig);
+    let mut recorder = create_recorder(path, true, &runner).unwrap();
+    let (mut source, mut sink, mut clock) = (rig.clone(), rig.clone(), rig);
+    let report = runner
+        .run(
+            Devices {
+                source: &mut source,
+                sink: &mut sink,
+                clock: &mut clock,
+            },
+            &mut Target::Position(Vector3::new(0.05, 0.02, 0.55)),
+            RunOptions::for_duration(1.5),
+            Some(&mut recorder),
+            None,
+        )
+        .unwrap();
+    assert_eq!(report.ticks, 30);
+    assert_eq!(report.stages.len(), STAGES.len());
+    recorder.finish().unwrap();
+}
+
+#[test]
+fn each_tick_records_the_estimate_of_the_controllers_model() {
+    for (name, config, dof) in [("puj", Config::paper_arm(), 16), ("pcc", pcc(), 12)] {
+        let path = temp(&format!("{name}.mcap"));
+        record_sim(&config, &path);
+        let rec = Recording::open(&path).unwrap();
+        assert_eq!(rec.version, 2);
+        assert_eq!(rec.layout.q_hat_len, Some(dof), "{name}");
+        assert_eq!(rec.header["q_hat_len"], dof.to_string());
+        // What the controller's own estimate stage gives on the recorded frames, bit for bit.
+        let ctl = TaskSpaceController::from_config(&config).unwrap();
+        let mut scratch = ctl.scratch();
+        let mut controlled = 0;
+        for t in rec.ticks() {
+            let q = t.q_hat.as_deref().unwrap();
+            assert_eq!(q.len(), dof);
+            if t.controller_ran {
+                controlled += 1;
+                ctl.estimate(&mut scratch, &t.measurement.frames).unwrap();
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(q), bits(&scratch.q), "{name}, tick {}", t.tick);
+                assert!(t.timings_ns[2] > 0, "the estimate stage is timed");
+            } else {
+                assert!(q.iter().all(|v| v.is_nan()), "{name}, tick {}", t.tick);
+            }
+        }
+        assert!(controlled > 20, "{name}: {controlled} controlled ticks");
+        let outcome = replay_file(&path).unwrap();
+        assert!(outcome.check.exact(), "{name}: {:?}", outcome.check);
+        std::fs::remove_file(&path).unwrap();
+    }
+}
+
+/// The two files were recorded with layout version 1 (the paper arm, and its PCC baseline, 30
+/// ticks on the simulated rig with true frames) before the estimate stage.
+#[test]
+fn recordings_of_layout_version_1_read_and_replay_exactly() {
+    for (file, model) in [
+        ("v1_paper_arm.mcap", "puj"),
+        ("v1_paper_arm_pcc.mcap", "pcc"),
+    ] {
+        let path = fixture(file);
+        let rec = Recording::open(&path).unwrap();
+        assert_eq!(rec.version, 1, "{file}");
+        assert_eq!(rec.layout.q_hat_len, None);
+        assert!(!rec.header.contains_key("q_hat_len"));
+        let config = Config::from_toml(&rec.config_text).unwrap();
+        assert_eq!(
+            format!("{:?}", config.controller.model).to_lowercase(),
+            model
+        );
+        assert_eq!(rec.len(), 30);
+        for t in rec.ticks() {
+            assert_eq!(t.q_hat, None, "{file}, tick {}", t.tick);
+            assert_eq!(t.timings_ns[2], 0, "no estimate stage in version 1");
+        }
+        assert!(rec.ticks().any(|t| t.timings_ns[3] > 0), "the update time");
+        let outcome = replay_file(&path).unwrap();
+        assert!(outcome.complete);
+        assert!(outcome.check.exact(), "{file}: {:?}", outcome.check);
+        assert_eq!(outcome.check.replayed, 30);
+    }
+}
