@@ -356,8 +356,8 @@ fn a_recording_made_by_puj_ctl_replays_bit_for_bit() {
     );
 
     // A copy of the recording with one thing changed (rewritten by the recorder, so that the
-    // file's CRCs hold) no longer replays: --check fails with 5.
-    let copy = |name: &str, start: &[[f64; 4]]| {
+    // file's CRCs hold) no longer replays: --check fails with 5 and names what differs first.
+    let copy = |name: &str, start: &[[f64; 4]], q_hat_at: Option<usize>| {
         let path = dir.join(name);
         let options = RecorderOptions {
             truth: r.has_truth(),
@@ -366,7 +366,11 @@ fn a_recording_made_by_puj_ctl_replays_bit_for_bit() {
             ..RecorderOptions::default()
         };
         let mut w = Recorder::create(&path, r.n_segments, &r.config_text, options).unwrap();
-        for t in r.ticks() {
+        for mut t in r.ticks() {
+            if q_hat_at == Some(t.tick as usize) {
+                let q = t.q_hat.as_mut().unwrap();
+                q[0] = f64::from_bits(q[0].to_bits() + 1);
+            }
             w.record_tick(&t).unwrap();
         }
         for e in &r.events {
@@ -381,8 +385,18 @@ fn a_recording_made_by_puj_ctl_replays_bit_for_bit() {
     let mut start = r.start_pressures.clone().unwrap();
     assert_eq!(start[0], [0.0; 4]);
     start[0] = [1.0; 4];
-    let stdout = copy("edited.mcap", &start);
+    let stdout = copy("edited.mcap", &start, None);
     assert!(stdout.contains("ticks differ"), "{stdout}");
+    // One ulp of the estimate at tick 20: the estimator, replayed on its own, differs there.
+    let stdout = copy(
+        "estimate.mcap",
+        r.start_pressures.as_ref().unwrap(),
+        Some(20),
+    );
+    assert!(
+        stdout.contains("1 ticks differ; first: tick 20 (estimate)"),
+        "{stdout}"
+    );
 
     let out = ctl(&["replay", dir.join("missing.mcap").to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(6), "{}", text(&out.stderr));

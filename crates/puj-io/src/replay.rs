@@ -1,5 +1,6 @@
-//! Replay: re-runs the controller on recorded ticks and checks that every command comes out
-//! bit for bit as recorded (the same build of the core, the same config).
+//! Replay: re-runs the controller on recorded ticks and checks that every estimate `q̂` (where
+//! the recording has it) and every command comes out bit for bit as recorded (the same build of
+//! the core, the same config).
 //!
 //! [`Replay`] is source, sink, clock and reference at once (use it through [`crate::Shared`]):
 //! the clock reads the recorded tick times (so lateness, skipped ticks and measured periods
@@ -182,9 +183,11 @@ pub struct ReplayCheck {
     pub recorded: usize,
     /// Ticks the replay produced.
     pub replayed: usize,
-    /// Ticks whose command (raw or limited) or safety state differ in any bit.
+    /// Ticks whose estimate (where the recording has it), command (raw or limited) or safety
+    /// state differ in any bit.
     pub mismatches: usize,
-    /// The first differing tick: (tick, what differed).
+    /// The first differing tick: (tick, what differed: `"estimate"`, `"command"`,
+    /// `"command_raw"` or `"safety_state"`, the earliest stage of the tick that differs).
     pub first_mismatch: Option<(u64, String)>,
 }
 
@@ -196,11 +199,21 @@ impl ReplayCheck {
 }
 
 fn same(a: &[[f64; 4]], b: &[[f64; 4]]) -> bool {
-    a.len() == b.len()
-        && a.as_flattened()
-            .iter()
-            .zip(b.as_flattened())
-            .all(|(x, y)| x.to_bits() == y.to_bits())
+    same_bits(a.as_flattened(), b.as_flattened())
+}
+
+fn same_bits(a: &[f64], b: &[f64]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
+/// Whether the replayed estimate is the recorded one; a record without an estimate (layout
+/// version 1) is not compared.
+fn same_estimate(recorded: Option<&[f64]>, replayed: Option<&[f64]>) -> bool {
+    match (recorded, replayed) {
+        (Some(a), Some(b)) => same_bits(a, b),
+        (Some(_), None) => false,
+        (None, _) => true,
+    }
 }
 
 /// Re-runs `runner` (built from the recording's config, started from the recorded start
@@ -259,7 +272,9 @@ fn check_replay(runner: &mut Runner, replay: Replay) -> Result<(ReplayCheck, Tic
         first_mismatch: None,
     };
     for (r, p) in recorded.iter().zip(&log.ticks) {
-        let what = if !same(&r.command, &p.command) {
+        let what = if !same_estimate(r.q_hat.as_deref(), p.q_hat.as_deref()) {
+            Some("estimate")
+        } else if !same(&r.command, &p.command) {
             Some("command")
         } else if !same(&r.command_raw, &p.command_raw) {
             Some("command_raw")

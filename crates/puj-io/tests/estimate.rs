@@ -1,6 +1,7 @@
 //! The estimate stage on the record: every tick carries the `q̂` the controller's model estimated
-//! (4n values for the PUJ model, 3n for the PCC baseline), and recordings of layout version 1
-//! (before the estimate stage, without `q̂`) still read and replay exactly.
+//! (4n values for the PUJ model, 3n for the PCC baseline), the replay compares it bit for bit, a
+//! recording whose `q̂` was altered is caught at that tick as "estimate", and recordings of layout
+//! version 1 (before the estimate stage, without `q̂`) still read and replay exactly.
 
 use std::path::{Path, PathBuf};
 
@@ -8,7 +9,7 @@ use nalgebra::Vector3;
 use puj_core::Config;
 use puj_core::control::{Target, TaskSpaceController};
 use puj_io::device::Shared;
-use puj_io::record::Recording;
+use puj_io::record::{Recorder, RecorderOptions, Recording};
 use puj_io::runner::{Devices, RunOptions, STAGES};
 use puj_io::session::{create_recorder, replay_file, sim_setup};
 
@@ -83,6 +84,46 @@ fn each_tick_records_the_estimate_of_the_controllers_model() {
         let outcome = replay_file(&path).unwrap();
         assert!(outcome.check.exact(), "{name}: {:?}", outcome.check);
         std::fs::remove_file(&path).unwrap();
+    }
+}
+
+#[test]
+fn a_recording_whose_estimate_was_altered_is_caught_at_that_tick() {
+    for (name, config) in [("puj", Config::paper_arm()), ("pcc", pcc())] {
+        let path = temp(&format!("altered-{name}-orig.mcap"));
+        record_sim(&config, &path);
+        let rec = Recording::open(&path).unwrap();
+        let mut ticks: Vec<_> = rec.ticks().collect();
+        let k = 12;
+        assert!(ticks[k].controller_ran);
+        // One ulp on one value of the estimate; the commands stay as recorded.
+        let q = ticks[k].q_hat.as_mut().unwrap();
+        q[1] = f64::from_bits(q[1].to_bits() + 1);
+        let altered = temp(&format!("altered-{name}.mcap"));
+        let options = RecorderOptions {
+            truth: rec.has_truth(),
+            start_pressures: rec.start_pressures.clone(),
+            q_hat_len: rec.layout.q_hat_len,
+            ..RecorderOptions::default()
+        };
+        let mut w = Recorder::create(&altered, rec.n_segments, &rec.config_text, options).unwrap();
+        for t in &ticks {
+            w.record_tick(t).unwrap();
+        }
+        for e in &rec.events {
+            w.record_event(e).unwrap();
+        }
+        w.finish().unwrap();
+        let check = replay_file(&altered).unwrap().check;
+        assert!(!check.exact(), "{name}");
+        assert_eq!(check.mismatches, 1, "{name}: {check:?}");
+        assert_eq!(
+            check.first_mismatch,
+            Some((k as u64, "estimate".to_owned())),
+            "{name}"
+        );
+        std::fs::remove_file(&path).unwrap();
+        std::fs::remove_file(&altered).unwrap();
     }
 }
 
