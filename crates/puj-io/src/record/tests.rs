@@ -609,6 +609,30 @@ fn wrong_shapes_are_refused() {
     let t = TickRecord::new(3, true);
     let e = rec.record_tick(&t).unwrap_err().to_string();
     assert!(e.contains("truth"), "{e}");
+    // The recorder's estimate is 4n = 12 values unless told otherwise (3n for PCC).
+    rec.record_tick(&TickRecord::new(3, false).with_q_hat(12))
+        .unwrap();
+    let t = TickRecord::new(3, false).with_q_hat(9);
+    let e = rec.record_tick(&t).unwrap_err().to_string();
+    assert!(
+        e.contains("q_hat") && e.contains("expected 12") && e.contains('9'),
+        "{e}"
+    );
+    for bad in [0, 13] {
+        let e = Recorder::new(
+            Vec::new(),
+            3,
+            CONFIG,
+            RecorderOptions {
+                q_hat_len: Some(bad),
+                ..Default::default()
+            },
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(e.contains("q_hat_len") && e.contains("12"), "{e}");
+    }
     let e = Recorder::new(
         Vec::new(),
         3,
