@@ -118,7 +118,7 @@ fn overhead(c: &mut Criterion) {
                         poll_interval_s: 1.0,
                         ..LiveOptions::default()
                     };
-                    LiveView::start(4, false, &options).unwrap()
+                    LiveView::start(4, false, 16, &options).unwrap()
                 });
                 let mut observers = Observers(recorder, live);
                 let observer = recording.then_some(&mut observers as &mut dyn Observer);

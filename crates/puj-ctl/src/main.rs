@@ -224,7 +224,12 @@ fn run(args: RunArgs) -> Result<Exit, Error> {
         let Some(o) = &view_options else {
             return Ok(None);
         };
-        let view = LiveView::start(runner.controller().n_segments(), args.sim, o)?;
+        let view = LiveView::start(
+            runner.controller().n_segments(),
+            args.sim,
+            runner.controller().model_dof(),
+            o,
+        )?;
         eprintln!(
             "puj-ctl: live view on ws://{}:{} (Foxglove WebSocket)",
             o.host,

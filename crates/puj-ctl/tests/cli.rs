@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
 use puj_core::Config;
-use puj_io::record::Recording;
+use puj_io::record::{Recorder, RecorderOptions, Recording};
 use serde_json::Value;
 
 const BIN: &str = env!("CARGO_BIN_EXE_puj-ctl");
@@ -72,7 +72,22 @@ fn sim_run_converges_to_a_reachable_target() {
         .as_u64()
         .unwrap();
     assert!(fresh > 100, "fresh measurements written: {fresh}");
+    // Every stage of the tick is timed, the estimate on its own between check and update.
+    let stages = s["stages_ns"].as_object().unwrap();
+    for stage in puj_io::runner::STAGES {
+        assert!(stages[stage]["max_ns"].as_u64().unwrap() > 0, "{stage}");
+    }
+    assert_eq!(stages.len(), 7);
     let stdout = text(&out.stdout);
+    let compute = stdout
+        .lines()
+        .find(|l| l.starts_with("compute per tick"))
+        .unwrap_or_default();
+    let at = |stage: &str| compute.find(&format!(" {stage} ")).unwrap_or(usize::MAX);
+    assert!(
+        at("check") < at("estimate") && at("estimate") < at("update") && at("update") < at("limit"),
+        "{compute}"
+    );
     for want in [
         "ticks 160",
         "period jitter (µs): p50",
@@ -340,36 +355,47 @@ fn a_recording_made_by_puj_ctl_replays_bit_for_bit() {
         "{stdout}"
     );
 
-    // A recording whose start pressures were changed no longer replays: --check fails with 5.
-    // The rig starts vented; the first segment's start becomes 1 Pa in every chamber (same
-    // length, so the file stays well-formed; the metadata record carries no CRC).
-    let bytes = std::fs::read(&rec).unwrap();
-    let (from, to) = (b"[[0.0,0.0,0.0,0.0]", b"[[1.0,1.0,1.0,1.0]");
-    let at = bytes
-        .windows(from.len())
-        .position(|w| w == from)
-        .expect("the start pressures in the file");
-    let mut edited = bytes.clone();
-    edited[at..at + to.len()].copy_from_slice(to);
-    // The data section's CRC (in the DataEnd record just before the summary) no longer
-    // matches, and the reader refuses a finished file that fails it; 0 means "not computed"
-    // (MCAP spec), so the edited file is still a valid recording whose replay must differ.
-    let n = edited.len();
-    let summary_start = u64::from_le_bytes(edited[n - 28..n - 20].try_into().unwrap()) as usize;
-    let data_end = if summary_start > 0 {
-        summary_start
-    } else {
-        n - 8 - 29
-    };
-    edited[data_end - 4..data_end].fill(0);
-    let bad = dir.join("edited.mcap");
-    std::fs::write(&bad, edited).unwrap();
-    let out = ctl(&["replay", bad.to_str().unwrap(), "--check"]);
-    assert_eq!(out.status.code(), Some(5), "{}", text(&out.stdout));
-    assert!(
-        text(&out.stdout).contains("ticks differ"),
-        "{}",
+    // A copy of the recording with one thing changed (rewritten by the recorder, so that the
+    // file's CRCs hold) no longer replays: --check fails with 5 and names what differs first.
+    let copy = |name: &str, start: &[[f64; 4]], q_hat_at: Option<usize>| {
+        let path = dir.join(name);
+        let options = RecorderOptions {
+            truth: r.has_truth(),
+            start_pressures: Some(start.to_vec()),
+            q_hat_len: r.layout.q_hat_len,
+            ..RecorderOptions::default()
+        };
+        let mut w = Recorder::create(&path, r.n_segments, &r.config_text, options).unwrap();
+        for mut t in r.ticks() {
+            if q_hat_at == Some(t.tick as usize) {
+                let q = t.q_hat.as_mut().unwrap();
+                q[0] = f64::from_bits(q[0].to_bits() + 1);
+            }
+            w.record_tick(&t).unwrap();
+        }
+        for e in &r.events {
+            w.record_event(e).unwrap();
+        }
+        w.finish().unwrap();
+        let out = ctl(&["replay", path.to_str().unwrap(), "--check"]);
+        assert_eq!(out.status.code(), Some(5), "{}", text(&out.stdout));
         text(&out.stdout)
+    };
+    // The rig starts vented; the copy starts the first segment at 1 Pa in every chamber.
+    let mut start = r.start_pressures.clone().unwrap();
+    assert_eq!(start[0], [0.0; 4]);
+    start[0] = [1.0; 4];
+    let stdout = copy("edited.mcap", &start, None);
+    assert!(stdout.contains("ticks differ"), "{stdout}");
+    // One ulp of the estimate at tick 20: the estimator, replayed on its own, differs there.
+    let stdout = copy(
+        "estimate.mcap",
+        r.start_pressures.as_ref().unwrap(),
+        Some(20),
+    );
+    assert!(
+        stdout.contains("1 ticks differ; first: tick 20 (estimate)"),
+        "{stdout}"
     );
 
     let out = ctl(&["replay", dir.join("missing.mcap").to_str().unwrap()]);

@@ -113,8 +113,14 @@ pub struct LiveView {
 
 impl LiveView {
     /// Binds the server and starts its thread, for ticks of `n_segments` segments (with true
-    /// frames when `truth`). A port that cannot be bound is a `Device` error.
-    pub fn start(n_segments: usize, truth: bool, options: &LiveOptions) -> Result<Self> {
+    /// frames when `truth`) whose estimate has `q_hat_len` values (the controller's
+    /// `model_dof()`). A port that cannot be bound is a `Device` error.
+    pub fn start(
+        n_segments: usize,
+        truth: bool,
+        q_hat_len: usize,
+        options: &LiveOptions,
+    ) -> Result<Self> {
         let interval = options.poll_interval_s;
         if !(interval.is_finite() && interval > 0.0 && interval <= 1.0) {
             return Err(Error::Core(puj_core::Error::OutOfRange {
@@ -134,7 +140,7 @@ impl LiveView {
                 max: f64::INFINITY,
             }));
         }
-        let layout = TickLayout::new(n_segments, truth);
+        let layout = TickLayout::new(n_segments, truth, q_hat_len);
         let device_error = |message: String| Error::Device {
             device: format!("{DEVICE} {}:{}", options.host, options.port),
             message,

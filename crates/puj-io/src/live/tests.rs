@@ -69,7 +69,7 @@ fn a_client_gets_server_info_the_tf_channel_and_every_tick() {
         poll_interval_s: 0.002,
         ..LiveOptions::default()
     };
-    let mut live = LiveView::start(2, false, &options).unwrap();
+    let mut live = LiveView::start(2, false, 8, &options).unwrap();
     let mut client = connect(live.port());
     let info = next_json(&mut client);
     assert_eq!(info["op"], "serverInfo");
@@ -164,7 +164,7 @@ fn a_stalled_server_thread_drops_and_counts_ticks_without_delaying_one() {
         poll_interval_s: 1.0,
         ..LiveOptions::default()
     };
-    let mut live = LiveView::start(4, true, &options).unwrap();
+    let mut live = LiveView::start(4, true, 16, &options).unwrap();
     let _silent = connect(live.port());
     std::thread::sleep(Duration::from_millis(20)); // the drain's first pass is over
     let rec = synthetic_tick(4, true, 3, 0);
