@@ -8,7 +8,7 @@ use super::{EVENT_SCHEMA, LAYOUT_VERSION, TICK_SCHEMA};
 /// One field of the tick layout.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct Field {
-    /// Field name (as in [`TickRecord`], flattened).
+    /// Field name (as in [`TickRecord`](crate::runner::TickRecord), flattened).
     pub name: &'static str,
     /// numpy dtype string: `<f8`, `<u8`, `<u4` or `u1`.
     pub dtype: &'static str,

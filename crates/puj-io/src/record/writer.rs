@@ -77,7 +77,7 @@ enum Command {
     Finish,
 }
 
-/// Writes a run's recording: see the [module documentation](self).
+/// Writes a run's recording: see the [module documentation](crate::record).
 ///
 /// The loop's side of a tick is an encode into a reused buffer and one copy into a hand-over
 /// buffer under an uncontended lock (no allocation, no system call). A writer thread owns the
