@@ -277,13 +277,7 @@ impl Observer for LiveView {
     }
 
     fn event(&mut self, event: &crate::safety::Event) -> Result<()> {
-        self.record_event(&EventRecord {
-            tick: event.tick,
-            now_s: event.now_s,
-            from: event.from as u8,
-            to: event.to as u8,
-            cause: event.cause.clone(),
-        });
+        self.record_event(&EventRecord::from(event));
         Ok(())
     }
 }

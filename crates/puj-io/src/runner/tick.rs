@@ -133,6 +133,19 @@ pub struct EventRecord {
     pub cause: String,
 }
 
+impl From<&Event> for EventRecord {
+    /// The record of a supervisor's event, states as their codes.
+    fn from(event: &Event) -> Self {
+        Self {
+            tick: event.tick,
+            now_s: event.now_s,
+            from: event.from as u8,
+            to: event.to as u8,
+            cause: event.cause.clone(),
+        }
+    }
+}
+
 /// Vents `sink`, counting the attempt and keeping its result in `status`.
 pub(super) fn vent(sink: &mut dyn Sink, status: &mut VentStatus) -> Result<()> {
     status.attempts = status.attempts.saturating_add(1);
