@@ -81,6 +81,8 @@ fn mcap_error(path: &str, e: impl std::fmt::Display) -> Error {
 }
 
 #[cfg(test)]
+mod file_tests;
+#[cfg(test)]
 mod tests;
 
 impl<W: std::io::Write + Send + 'static> crate::runner::Observer for Recorder<W> {
