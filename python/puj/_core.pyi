@@ -397,6 +397,8 @@ class RunReport:
     @property
     def vent(self) -> dict[str, Any]: ...
     @property
+    def live_dropped(self) -> int | None: ...
+    @property
     def trace(self) -> dict[str, Any]: ...
 
 def monotonic_s() -> float:
@@ -418,7 +420,11 @@ class Runner:
         clock: Any | None = None,
         controller: TaskSpaceController | None = None,
         record: str | os.PathLike[str] | None = None,
+        live: str | None = None,
+        pace: bool = False,
     ) -> Runner: ...
+    @property
+    def live_address(self) -> tuple[str, int] | None: ...
     def run(
         self,
         reference: Any,

@@ -10,8 +10,9 @@ use nalgebra::Vector3;
 use puj_core::Config;
 use puj_core::control::Target;
 use puj_ctl::realtime::RealtimeOptions;
-use puj_ctl::session::{self, Paced};
+use puj_ctl::session;
 use puj_ctl::{Error, Exit, LiveTarget, LoopOptions, RecordTo};
+use puj_io::clock::Paced;
 use puj_io::clock::WallClock;
 use puj_io::live::{LiveOptions, LiveView};
 use puj_io::runner::Devices;
@@ -224,12 +225,7 @@ fn run(args: RunArgs) -> Result<Exit, Error> {
         let Some(o) = &view_options else {
             return Ok(None);
         };
-        let view = LiveView::start(
-            runner.controller().n_segments(),
-            args.sim,
-            runner.controller().model_dof(),
-            o,
-        )?;
+        let view = session::start_live(runner, args.sim, o)?;
         eprintln!(
             "puj-ctl: live view on ws://{}:{} (Foxglove WebSocket)",
             o.host,

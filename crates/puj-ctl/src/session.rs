@@ -10,18 +10,16 @@ use std::sync::atomic::AtomicBool;
 use puj_core::Config;
 use puj_core::config::mocap::MocapBackend;
 use puj_drivers::natnet::NatNetSource;
-use puj_io::clock::WallClock;
 use puj_io::live::LiveView;
-use puj_io::record::Recorder;
-use puj_io::runner::{Devices, Observer, RunOptions, RunReport, Runner};
-use puj_io::runner::{EventRecord, TickRecord};
-use puj_io::{Clock, Sink, Source};
+use puj_io::runner::{Devices, EventRecord, Observer, RunOptions, RunReport, Runner};
+use puj_io::session::Observed;
+use puj_io::{Sink, Source};
 
 use crate::error::{Error, Result};
 use crate::live::{LiveTarget, TargetStats};
 use crate::realtime::{RealtimeOptions, RealtimeReport};
 
-pub use puj_io::session::sim_setup;
+pub use puj_io::session::{sim_setup, start_live};
 
 /// The drivers of `config`: the `[mocap]` source (NatNet) and the `[valves]` sink, connected.
 /// The valves open first; a source that then fails drops (and vents) them.
@@ -44,50 +42,6 @@ pub fn open_drivers(config: &Config) -> Result<(Box<dyn Source + Send>, Box<dyn 
 /// The NatNet source of `config`'s `[mocap]` section, connected.
 pub(crate) fn open_natnet(config: &Config) -> Result<NatNetSource> {
     Ok(NatNetSource::from_config(&config.mocap)?)
-}
-
-/// A clock that runs no faster than wall time: `wait_until` advances the inner (simulated)
-/// clock, then sleeps until the same time has passed on the monotonic clock since the first
-/// call. `--sim --pace` uses it so that run-time targets steer the simulated arm live.
-#[derive(Debug)]
-pub struct Paced<C> {
-    inner: C,
-    wall: WallClock,
-    origin: Option<(f64, f64)>,
-}
-
-impl<C: Clock> Paced<C> {
-    /// Paces `inner`.
-    pub fn new(inner: C) -> Self {
-        Self {
-            inner,
-            wall: WallClock::default(),
-            origin: None,
-        }
-    }
-}
-
-impl<C: Clock> Clock for Paced<C> {
-    fn now(&mut self) -> f64 {
-        let t = self.inner.now();
-        if self.origin.is_none() {
-            self.origin = Some((t, self.wall.now()));
-        }
-        t
-    }
-
-    fn wait_until(&mut self, deadline_s: f64) {
-        let (t0, w0) = match self.origin {
-            Some(o) => o,
-            None => {
-                let o = (self.inner.now(), self.wall.now());
-                self.origin = Some(o);
-                o
-            }
-        };
-        self.inner.wait_until(deadline_s);
-        self.wall.wait_until(w0 + (deadline_s - t0));
-    }
 }
 
 /// Where and how to record.
@@ -122,8 +76,6 @@ pub struct Outcome {
     pub recorded: Option<PathBuf>,
     /// Time of the end of the run on the run's clock (s).
     pub end_s: f64,
-    /// Messages the live view dropped (its queue was full), if it ran.
-    pub live_dropped: Option<u64>,
 }
 
 /// Name of the summary event (the last event of a recording; its cause is this prefix and the
@@ -144,55 +96,28 @@ pub fn execute(
     execute_with_view(runner, devices, reference, options, None, stop)
 }
 
-/// The recorder and the live view, each if present: the loop's one observer.
-struct Observers<'a> {
-    recorder: Option<&'a mut Recorder>,
-    view: Option<&'a mut LiveView>,
-}
-
-impl Observer for Observers<'_> {
-    fn tick(&mut self, record: &TickRecord) -> puj_io::Result<()> {
-        if let Some(r) = self.recorder.as_deref_mut() {
-            r.tick(record)?;
-        }
-        if let Some(v) = self.view.as_deref_mut() {
-            v.tick(record)?;
-        }
-        Ok(())
-    }
-
-    fn event(&mut self, event: &puj_io::Event) -> puj_io::Result<()> {
-        if let Some(r) = self.recorder.as_deref_mut() {
-            r.event(event)?;
-        }
-        if let Some(v) = self.view.as_deref_mut() {
-            v.event(event)?;
-        }
-        Ok(())
-    }
-}
-
 /// [`execute`] with the live view (`--live`) observing every tick and event beside the
-/// recorder; the outcome counts what the view dropped.
+/// recorder; the report counts what the view dropped ([`RunReport::live_dropped`]).
 pub fn execute_with_view(
     runner: &mut Runner,
     devices: Devices<'_>,
     reference: &mut LiveTarget,
     options: &LoopOptions,
-    mut view: Option<&mut LiveView>,
+    view: Option<&mut LiveView>,
     stop: Option<&AtomicBool>,
 ) -> Result<Outcome> {
     let mut recorder = match &options.record {
         Some(r) => Some(puj_io::session::create_recorder(&r.path, r.truth, runner)?),
         None => None,
     };
-    let mut observers = Observers {
-        recorder: recorder.as_mut(),
-        view: view.as_deref_mut(),
+    let observed = Observed {
+        recorder: recorder.as_mut().map(|r| r as &mut dyn Observer),
+        view,
+        other: None,
     };
-    let observed = observers.recorder.is_some() || observers.view.is_some();
     let realtime = options.realtime.as_ref().map(crate::realtime::apply);
-    let result = runner.run(
+    let result = puj_io::session::run(
+        runner,
         devices,
         reference,
         RunOptions {
@@ -200,7 +125,7 @@ pub fn execute_with_view(
             max_ticks: None,
             keep_trace: false,
         },
-        observed.then_some(&mut observers as &mut dyn Observer),
+        observed,
         stop,
     );
     let report = match result {
@@ -221,7 +146,6 @@ pub fn execute_with_view(
         rate_hz: 1.0 / runner.period_s(),
         recorded: options.record.as_ref().map(|r| r.path.clone()),
         end_s,
-        live_dropped: view.as_ref().map(|v| v.dropped()),
     };
     if let Some(mut r) = recorder {
         let state = outcome.report.final_state as u8;

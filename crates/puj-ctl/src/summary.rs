@@ -86,7 +86,7 @@ pub fn json(o: &Outcome) -> Value {
             "bad": t.bad,
             "last_bad": t.last_bad.map(|(c, e)| format!("{}: {e}", c.name())),
         },
-        "live_view": o.live_dropped.map(|d| json!({"dropped": d})),
+        "live_view": o.report.live_dropped.map(|d| json!({"dropped": d})),
         "realtime": o.realtime.as_ref().map(|rt| {
             let m: serde_json::Map<String, Value> = rt
                 .steps()
@@ -156,7 +156,7 @@ pub fn text(o: &Outcome) -> String {
         }
         lines.push(s);
     }
-    if let Some(d) = o.live_dropped {
+    if let Some(d) = o.report.live_dropped {
         lines.push(format!("live view: {d} messages dropped (queue full)"));
     }
     if let Some(rt) = &o.realtime {
@@ -268,7 +268,6 @@ mod tests {
             rate_hz: 20.0,
             recorded: None,
             end_s: 0.2,
-            live_dropped: None,
         };
         let t = text(&outcome);
         assert!(!t.contains("were vented"), "{t}");

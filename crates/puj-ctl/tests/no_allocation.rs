@@ -118,7 +118,7 @@ fn the_run_on_the_simulated_rig_allocates_nothing_per_tick() {
     let (mut source, mut sink) = (rig.clone(), rig.clone());
     let ticks = 150;
     let mut clock = Marking {
-        inner: puj_ctl::session::Paced::new(rig.clone()),
+        inner: puj_io::clock::Paced::new(rig.clone()),
         marks: Vec::with_capacity(ticks + 8),
     };
     let mut live = LiveTarget::new(

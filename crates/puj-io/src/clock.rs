@@ -1,5 +1,5 @@
 //! Time: the [`Clock`] trait the runner waits on, the process-wide monotonic time base, a wall
-//! clock and a manual (mock) clock.
+//! clock, a manual (mock) clock, and [`Paced`] (a simulated clock held to wall time).
 //!
 //! Every time in a run is in seconds on one time base. Real devices stamp what they receive with
 //! [`monotonic_s`] (`CLOCK_MONOTONIC`, what Python's `time.monotonic()` reads), and [`WallClock`]
@@ -77,6 +77,59 @@ impl Clock for WallClock {
     }
 }
 
+impl<C: Clock + ?Sized> Clock for Box<C> {
+    fn now(&mut self) -> f64 {
+        (**self).now()
+    }
+
+    fn wait_until(&mut self, deadline_s: f64) {
+        (**self).wait_until(deadline_s)
+    }
+}
+
+/// A clock that runs no faster than wall time: `wait_until` advances the inner (simulated)
+/// clock, then sleeps until the same time has passed on the monotonic clock since the first
+/// call. `--sim --pace` (both front ends) uses it so that the simulated arm moves in real time,
+/// for the live view and for run-time targets.
+#[derive(Debug)]
+pub struct Paced<C> {
+    inner: C,
+    wall: WallClock,
+    /// (inner, wall) time of the first call.
+    origin: Option<(f64, f64)>,
+}
+
+impl<C: Clock> Paced<C> {
+    /// Paces `inner`.
+    pub fn new(inner: C) -> Self {
+        Self {
+            inner,
+            wall: WallClock::default(),
+            origin: None,
+        }
+    }
+
+    fn origin(&mut self) -> (f64, f64) {
+        *self
+            .origin
+            .get_or_insert_with(|| (self.inner.now(), self.wall.now()))
+    }
+}
+
+impl<C: Clock> Clock for Paced<C> {
+    fn now(&mut self) -> f64 {
+        let t = self.inner.now();
+        self.origin.get_or_insert_with(|| (t, monotonic_s()));
+        t
+    }
+
+    fn wait_until(&mut self, deadline_s: f64) {
+        let (t0, w0) = self.origin();
+        self.inner.wait_until(deadline_s);
+        self.wall.wait_until(w0 + (deadline_s - t0));
+    }
+}
+
 /// A clock that moves only when told: `wait_until` jumps to the deadline (plus an optional
 /// per-wait lateness, to script overruns). The mock clock of the supervisor and runner tests.
 #[derive(Debug, Clone, Default)]
@@ -147,6 +200,21 @@ mod tests {
         let deadline = c.now() + 2e-3;
         c.wait_until(deadline);
         assert!(c.now() >= deadline);
+    }
+
+    /// The inner clock reaches each deadline, and wall time has passed as much simulated time
+    /// as has (no less; how much more is the scheduler's, not asserted).
+    #[test]
+    fn paced_clock_holds_simulated_time_to_wall_time() {
+        let mut c = Paced::new(ManualClock::at(10.0));
+        assert_eq!(c.now(), 10.0);
+        let w0 = monotonic_s();
+        for k in 1..=4 {
+            let deadline = 10.0 + 0.005 * k as f64;
+            c.wait_until(deadline);
+            assert_eq!(c.now(), deadline);
+            assert!(monotonic_s() - w0 >= deadline - 10.0);
+        }
     }
 
     #[test]

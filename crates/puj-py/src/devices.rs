@@ -204,19 +204,6 @@ impl Observer for Progress {
     }
 }
 
-/// Several observers as one.
-pub(crate) struct Observers<'a>(pub(crate) Vec<&'a mut dyn Observer>);
-
-impl Observer for Observers<'_> {
-    fn tick(&mut self, record: &TickRecord) -> puj_io::Result<()> {
-        self.0.iter_mut().try_for_each(|o| o.tick(record))
-    }
-
-    fn event(&mut self, event: &Event) -> puj_io::Result<()> {
-        self.0.iter_mut().try_for_each(|o| o.event(event))
-    }
-}
-
 pub(crate) enum Device {
     Rig(Shared<SimulatedRig>),
     Py(Py<PyAny>),

@@ -11,8 +11,10 @@ use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
-use puj_io::clock::WallClock;
+use puj_io::clock::{Paced, WallClock};
+use puj_io::live::{LiveOptions, LiveView};
 use puj_io::runner::{Devices, Observer, RunOptions, RunReport, Runner, STAGES};
+use puj_io::session::Observed;
 use puj_io::{Clock, ErrorKind, Reference, Sink, Source};
 
 use crate::convert::new_array;
@@ -32,6 +34,10 @@ pub struct PyRunner {
     sink: Py<PyAny>,
     clock: Option<Py<PyAny>>,
     record: Option<PathBuf>,
+    pace: bool,
+    /// The live view (its host and port), serving from construction until the runner is
+    /// deleted.
+    live: Option<(String, u16, Mutex<LiveView>)>,
 }
 
 #[pymethods]
@@ -41,16 +47,25 @@ impl PyRunner {
     /// `wait_until(t)` (default: the source when it is a `SimulatedRig`, else the monotonic
     /// wall clock); `controller`: a `TaskSpaceController` (for the same arm) whose config and
     /// state the run uses (default: a new one from `config`, starting from the pressures the
-    /// rig holds); `record`: an MCAP path.
+    /// rig holds); `record`: an MCAP path; `live`: `"[HOST:]PORT"`, the live view (the
+    /// recording's standard channels over the Foxglove WebSocket protocol, host default
+    /// `127.0.0.1`, port 0 for any free one; see `live_address`), serving from now until the
+    /// runner is deleted; `pace`: hold the clock (a simulated one) to wall time, so the
+    /// simulated arm moves in real time.
     #[new]
-    #[pyo3(signature = (config, source, sink, *, clock=None, controller=None, record=None))]
+    #[pyo3(signature = (config, source, sink, *, clock=None, controller=None, record=None,
+        live=None, pace=false))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
+        py: Python<'_>,
         config: &Bound<'_, PyAny>,
         source: &Bound<'_, PyAny>,
         sink: &Bound<'_, PyAny>,
         clock: Option<&Bound<'_, PyAny>>,
         controller: Option<&Bound<'_, crate::control::PyTaskSpaceController>>,
         record: Option<PathBuf>,
+        live: Option<&str>,
+        pace: bool,
     ) -> PyResult<Self> {
         let c = crate::config::resolve(Some(config), None, None)?;
         let runner = match controller {
@@ -88,13 +103,34 @@ impl PyRunner {
                 }
             }
         }
+        let live = match live {
+            Some(address) => {
+                let options = LiveOptions::parse(address).map_err(io_err)?;
+                let truth = matches!(device(source), Device::Rig(_));
+                let view = py
+                    .detach(|| puj_io::session::start_live(&runner, truth, &options))
+                    .map_err(io_err)?;
+                Some((options.host, view.port(), Mutex::new(view)))
+            }
+            None => None,
+        };
         Ok(Self {
             runner: Mutex::new(runner),
             source: source.clone().unbind(),
             sink: sink.clone().unbind(),
             clock: clock.map(|c| c.clone().unbind()),
             record,
+            pace,
+            live,
         })
+    }
+
+    /// `(host, port)` the live view listens on, or None without one.
+    #[getter]
+    fn live_address(&self) -> Option<(String, u16)> {
+        self.live
+            .as_ref()
+            .map(|(host, port, _)| (host.clone(), *port))
     }
 
     /// Runs for `duration_s` towards `reference`: a position (3,), a pose (4, 4), a
@@ -132,6 +168,9 @@ impl PyRunner {
             (None, Device::Rig(r)) => Box::new(r),
             (None, Device::Py(_)) => Box::new(WallClock::default()),
         };
+        if self.pace {
+            clock = Box::new(Paced::new(clock));
+        }
         let is_rig = matches!(device(self.source.bind(py)), Device::Rig(_));
         let mut recorder = match &self.record {
             Some(path) => {
@@ -141,6 +180,8 @@ impl PyRunner {
             }
             None => None,
         };
+        let mut view_guard = self.live.as_ref().map(|(_, _, v)| lock(v));
+        let view: Option<&mut LiveView> = view_guard.as_deref_mut();
         let mut runner = lock(&self.runner);
         let total = (duration_s * runner.controller().config().rate_hz)
             .round()
@@ -159,16 +200,14 @@ impl PyRunner {
                 stop: &stop,
                 interrupt: None,
             };
-            let mut observers = Vec::<&mut dyn Observer>::new();
-            if let Some(r) = recorder.as_mut() {
-                observers.push(r);
-            }
-            if let Some(p) = progress.as_mut() {
-                observers.push(p);
-            }
-            let mut observers = Observers(observers);
+            let observed = Observed {
+                recorder: recorder.as_mut().map(|r| r as &mut dyn Observer),
+                view,
+                other: progress.as_mut().map(|p| p as &mut dyn Observer),
+            };
             let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                runner.run(
+                puj_io::session::run(
+                    runner,
                     Devices {
                         source: source.as_mut(),
                         sink: sink.as_mut(),
@@ -176,7 +215,7 @@ impl PyRunner {
                     },
                     reference.as_mut(),
                     RunOptions::for_duration(duration_s),
-                    Some(&mut observers),
+                    observed,
                     Some(&stop),
                 )
             }));
@@ -209,7 +248,9 @@ impl PyRunner {
 /// What a run did: `ticks`, `overruns`, `max_lateness_s`, `events`, `final_error_m`
 /// (measured), `final_true_error_m` (simulation), `fault`, `interrupted`, `final_state`,
 /// `stages`, `jitter` and `input_to_write` percentiles (ns), `vent` (what the last vent
-/// returned: `{"ok", "attempts", "error", "summary"}`), and the per-tick `trace`.
+/// returned: `{"ok", "attempts", "error", "summary"}`), `live_dropped` (ticks and events the
+/// live view dropped because its queue was full; None without a live view), and the per-tick
+/// `trace`.
 #[pyclass(name = "RunReport", module = "puj._core", frozen, get_all)]
 pub struct PyRunReport {
     ticks: u64,
@@ -225,6 +266,7 @@ pub struct PyRunReport {
     jitter: Py<PyDict>,
     input_to_write: Py<PyDict>,
     vent: Py<PyDict>,
+    live_dropped: Option<u64>,
     trace: Py<PyDict>,
 }
 
@@ -305,6 +347,7 @@ impl PyRunReport {
             jitter: jitter.unbind(),
             input_to_write: input_to_write.unbind(),
             vent: vent.unbind(),
+            live_dropped: r.live_dropped,
             trace: trace.unbind(),
         })
     }

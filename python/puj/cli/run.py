@@ -2,7 +2,8 @@
 
 A run is the shared Rust loop (:mod:`puj.io`) on the simulated rig (``--sim``) or on the
 configured drivers (``[mocap]``, ``[valves]``; e.g. ``configs/emulated.toml`` against
-``puj emulate``), towards a fixed target or a CSV trajectory, optionally recorded to MCAP.
+``puj emulate``), towards a fixed target or a CSV trajectory, optionally recorded to MCAP and
+served live to Foxglove (``--live``; ``--sim --pace`` runs the simulated arm in real time).
 
 The first Ctrl-C (or SIGTERM) stops the loop, which vents; later ones are ignored until the
 summary is printed, and the run exits 0 with ``interrupted: the valves were vented``.
@@ -53,8 +54,14 @@ def run(
     record: Path | None = None,
     progress: bool = True,
     valves_status: dict[str, Any] | None = None,
+    live: str | None = None,
+    pace: bool = False,
 ) -> RunReport:
     """One run of the loop; the summary is printed by :func:`summary`.
+
+    ``live``: ``"[HOST:]PORT"``, serve the run to Foxglove over its WebSocket protocol (the
+    address is printed on stderr once it listens). ``pace`` (with ``sim``): hold simulated time
+    to wall time.
 
     ``sim``: on the simulated rig (simulated time). Otherwise on the drivers of the config:
     ``[mocap]`` (``puj.drivers.sources.open``: NatNet natively) and ``[valves]``
@@ -65,15 +72,16 @@ def run(
     reference: Any = trajectory if trajectory is not None else target
     if reference is None:
         raise ValueError("give --target X,Y,Z or --trajectory F.csv")
+    if pace and not sim:
+        raise ValueError("--pace: paces the simulated arm; give --sim too")
     if sim:
         rig = sim_rig(config)
-        runner = Runner(config, rig, rig, record=record)
+        runner = _runner(config, rig, rig, record, live, pace)
         return _run(runner, config, reference, duration_s, progress)
     source, valves = open_devices(config)
     try:
-        report = _run(
-            Runner(config, source, valves, record=record), config, reference, duration_s, progress
-        )
+        runner = _runner(config, source, valves, record, live, pace)
+        report = _run(runner, config, reference, duration_s, progress)
     finally:
         try:
             valves.close()  # vents (again) and releases the device
@@ -102,6 +110,16 @@ def open_devices(config: Config) -> tuple[Any, Valves]:
     if wait is not None:
         wait(2.0)  # so that the first tick has a measurement
     return source, Valves.open(config)
+
+
+def _runner(
+    config: Config, source: Any, sink: Any, record: Path | None, live: str | None, pace: bool
+) -> Runner:
+    runner = Runner(config, source, sink, record=record, live=live, pace=pace)
+    if runner.live_address is not None:
+        host, port = runner.live_address
+        print(f"puj: live view on ws://{host}:{port} (Foxglove WebSocket)", file=sys.stderr)
+    return runner
 
 
 def _run(
@@ -157,6 +175,8 @@ def summary(
         )
     for e in report.events:
         lines.append(f"  t={e['time_s']:.3f} s  {e['from']} → {e['to']}: {e['cause']}")
+    if report.live_dropped is not None:
+        lines.append(f"live view: {report.live_dropped} messages dropped (queue full)")
     vent = vent_summary(report, valves_status)
     if report.interrupted:
         lines.append(f"interrupted: {vent}")
@@ -296,6 +316,8 @@ def _run_command(args: argparse.Namespace) -> int:
             duration_s=duration,
             record=args.record,
             valves_status=valves,
+            live=args.live,
+            pace=args.pace,
         )
         print(summary(report, args.record, valves), flush=True)
     if vent_failed(report, valves):
@@ -329,6 +351,15 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     )
     r.add_argument("--duration", type=float, default=None, help="seconds (default 8)")
     r.add_argument("--record", type=Path, default=None, help="record every tick to this MCAP")
+    r.add_argument(
+        "--live",
+        metavar="[HOST:]PORT",
+        default=None,
+        help="serve the run live to Foxglove (WebSocket) on HOST:PORT (host default 127.0.0.1)",
+    )
+    r.add_argument(
+        "--pace", action="store_true", help="with --sim: run the simulated arm in real time"
+    )
     r.set_defaults(func=_run_command)
 
     rp = sub.add_parser("replay", help="re-run the controller on a recording (bit-exact check)")

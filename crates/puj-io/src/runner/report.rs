@@ -101,6 +101,10 @@ pub struct RunReport {
     pub final_true_error_m: Option<f64>,
     /// What the last vent attempt returned, and how many were made.
     pub vent: VentStatus,
+    /// Ticks and events the live view dropped during the run because its queue was full
+    /// (`None`: no live view). Set by [`crate::session::run`]; the loop itself never waits
+    /// for the view.
+    pub live_dropped: Option<u64>,
     /// Per-tick data, if kept.
     pub trace: Trace,
 }
@@ -129,6 +133,7 @@ impl RunReport {
             final_error_m: f64::NAN,
             final_true_error_m: None,
             vent: VentStatus::default(),
+            live_dropped: None,
             trace: Trace::default(),
         };
         if keep_trace {
