@@ -1,13 +1,18 @@
 //! Criterion bench of the runner's overhead per tick over the bare controller tick (goal: the
-//! runner adds ≤ 1 µs, recording on; the live view ≤ 0.3 µs more). Both sides run the same controller on the same frames
-//! from the same start, tick after tick; the runner adds the read, the supervisor, the limits,
-//! the sink write, the tick record and the timing of every stage (mock clock, dummy devices).
+//! runner adds ≤ 1 µs, recording on; the live view ≤ 0.3 µs more). Both sides run the same
+//! controller on the same frames from the same start, tick after tick; the runner adds the
+//! read, the supervisor, the limits, the sink write, the tick record and the timing of every
+//! stage (mock clock, dummy devices). Then with the recorder (its writer thread on the other
+//! core), and with the recorder and the live view, with no client and with a client that
+//! subscribed to every channel and never reads ([`Live`]). The observers are the front ends' own ([`puj_io::session::run`]
+//! with [`Observed`]).
 //!
 //! ```text
 //! cargo bench -p puj-io --bench runner -- --warm-up-time 1 --measurement-time 3
 //! ```
 
 use std::hint::black_box;
+use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -17,8 +22,13 @@ use puj_io::clock::ManualClock;
 use puj_io::device::{NullSink, Source};
 use puj_io::live::{LiveOptions, LiveView};
 use puj_io::record::{Recorder, RecorderOptions};
-use puj_io::runner::{Devices, Observer, RunOptions, Runner, TickRecord};
-use puj_io::{Event, Measurement, Result};
+use puj_io::runner::{Devices, Observer, RunOptions, Runner};
+use puj_io::session::Observed;
+use puj_io::{Measurement, Result};
+use tungstenite::client::IntoClientRequest;
+use tungstenite::http::HeaderValue;
+use tungstenite::stream::MaybeTlsStream;
+use tungstenite::{Message, WebSocket};
 
 /// A bent configuration of the paper arm (the frames every tick sees).
 const Q: [f64; 16] = [
@@ -83,9 +93,14 @@ fn overhead(c: &mut Criterion) {
     });
 
     for (name, recording, live) in [
-        ("runner_tick", false, false),
-        ("runner_tick_recording", true, false),
-        ("runner_tick_recording_live", true, true),
+        ("runner_tick", false, None),
+        ("runner_tick_recording", true, None),
+        ("runner_tick_recording_live", true, Some(Live::NoClient)),
+        (
+            "runner_tick_recording_live_idle_client",
+            true,
+            Some(Live::IdleClient),
+        ),
     ] {
         c.bench_function(name, |b| {
             b.iter_custom(|iters| {
@@ -98,7 +113,7 @@ fn overhead(c: &mut Criterion) {
                 let mut sink = NullSink::default();
                 let mut clock = ManualClock::at(0.0);
                 let mut reference = target;
-                let recorder = recording.then(|| {
+                let mut recorder = recording.then(|| {
                     Recorder::new(
                         std::io::sink(),
                         4,
@@ -107,23 +122,29 @@ fn overhead(c: &mut Criterion) {
                     )
                     .unwrap()
                 });
-                // The live view on a free port, no client. Its thread is kept out of the timed
-                // part: the queue holds the whole sample and the thread wakes once a second
-                // (it sends the sample when the view is dropped, untimed), so this is the
-                // loop's side: encode into a free slot and queue.
-                let live = live.then(|| {
+                // The live view on a free port, its thread draining every 5 ms (the default)
+                // while the loop runs; the queue holds the whole sample, so that no tick is
+                // dropped however far the thread falls behind (dropping is cheaper than queueing).
+                let mut view = live.map(|_| {
                     let options = LiveOptions {
                         port: 0,
                         queue_ticks: iters as usize + 1,
-                        poll_interval_s: 1.0,
                         ..LiveOptions::default()
                     };
                     LiveView::start(4, false, 16, &options).unwrap()
                 });
-                let mut observers = Observers(recorder, live);
-                let observer = recording.then_some(&mut observers as &mut dyn Observer);
+                let _client = match (live, &view) {
+                    (Some(Live::IdleClient), Some(v)) => Some(subscribe_all(v.port())),
+                    _ => None,
+                };
+                let observed = Observed {
+                    recorder: recorder.as_mut().map(|r| r as &mut dyn Observer),
+                    view: view.as_mut(),
+                    other: None,
+                };
                 let t = Instant::now();
-                let r = runner.run(
+                let r = puj_io::session::run(
+                    &mut runner,
                     Devices {
                         source: &mut source,
                         sink: &mut sink,
@@ -135,40 +156,61 @@ fn overhead(c: &mut Criterion) {
                         max_ticks: None,
                         keep_trace: false,
                     },
-                    observer,
+                    observed,
                     None,
                 );
                 let elapsed = t.elapsed();
-                assert_eq!(r.unwrap().ticks, iters);
+                let r = r.unwrap();
+                assert_eq!(r.ticks, iters);
+                assert_eq!(r.live_dropped.unwrap_or(0), 0);
                 elapsed.max(Duration::from_nanos(1))
             })
         });
     }
 }
 
-/// The recorder and the live view, each if present.
-struct Observers(Option<Recorder<std::io::Sink>>, Option<LiveView>);
+/// The live view's cases.
+#[derive(Clone, Copy)]
+enum Live {
+    /// No client: the loop's side (encode into a free slot and queue) and a thread that only
+    /// hands the slots back.
+    NoClient,
+    /// A client subscribed to every channel that never reads: the thread also encodes every
+    /// message and the server queues it for the client (dropping the oldest), competing with
+    /// the loop and the recorder's writer for the two cores.
+    IdleClient,
+}
 
-impl Observer for Observers {
-    fn tick(&mut self, record: &TickRecord) -> Result<()> {
-        if let Some(r) = &mut self.0 {
-            r.tick(record)?;
+/// A Foxglove WebSocket client of the view on `port` that subscribes to every channel and then
+/// never reads (kept open until dropped).
+fn subscribe_all(port: u16) -> WebSocket<MaybeTlsStream<TcpStream>> {
+    let mut request = format!("ws://127.0.0.1:{port}")
+        .into_client_request()
+        .unwrap();
+    request.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        HeaderValue::from_static("foxglove.sdk.v1"),
+    );
+    let (mut client, _) = tungstenite::connect(request).unwrap();
+    let ids = loop {
+        if let Message::Text(t) = client.read().unwrap() {
+            let msg: serde_json::Value = serde_json::from_str(t.as_str()).unwrap();
+            if msg["op"] == "advertise" {
+                let channels = msg["channels"].as_array().unwrap();
+                break channels.iter().map(|c| c["id"].clone()).collect::<Vec<_>>();
+            }
         }
-        if let Some(l) = &mut self.1 {
-            l.tick(record)?;
-        }
-        Ok(())
-    }
-
-    fn event(&mut self, event: &Event) -> Result<()> {
-        if let Some(r) = &mut self.0 {
-            r.event(event)?;
-        }
-        if let Some(l) = &mut self.1 {
-            l.event(event)?;
-        }
-        Ok(())
-    }
+    };
+    let subscriptions: Vec<_> = ids
+        .iter()
+        .enumerate()
+        .map(|(i, id)| serde_json::json!({"id": i, "channelId": id}))
+        .collect();
+    let subscribe = serde_json::json!({"op": "subscribe", "subscriptions": subscriptions});
+    client.send(Message::text(subscribe.to_string())).unwrap();
+    // Time for the server to take the subscription before the timed part.
+    std::thread::sleep(Duration::from_millis(20));
+    client
 }
 
 criterion_group!(benches, overhead);

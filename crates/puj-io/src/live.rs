@@ -6,8 +6,8 @@
 //! [`LiveView`] is an [`Observer`]: per tick the loop encodes the record (the recording's tick
 //! layout) into a free slot of a bounded pool and queues it, under an uncontended lock, with no
 //! allocation and no system call. A thread of its own takes the queued ticks every
-//! [`LiveOptions::poll_interval_s`], decodes them, encodes the standard messages and hands them
-//! to the server (an async runtime with one worker thread), which queues them per client (its
+//! [`LiveOptions::poll_interval_s`], decodes them, encodes the standard messages (only while a
+//! client is subscribed) and hands them to the server (an async runtime with one worker thread), which queues them per client (its
 //! backlog drops the oldest for a client that does not read). When no slot is free, the tick is
 //! dropped and counted ([`LiveView::dropped`]): a slow or absent client, or a stalled thread,
 //! never delays a tick.
@@ -175,8 +175,10 @@ impl LiveView {
         let port = server.port();
         let shared = Arc::new(Shared {
             queue: Mutex::new(Queue {
+                // Written now (a non-zero fill, which the allocator cannot leave to fresh zero
+                // pages), so the loop's first use of a slot does not fault its pages in.
                 free: (0..options.queue_ticks)
-                    .map(|_| vec![0; layout.size])
+                    .map(|_| vec![u8::MAX; layout.size])
                     .collect(),
                 ready: VecDeque::with_capacity(options.queue_ticks),
             }),
@@ -321,13 +323,16 @@ impl Drain {
         };
         match item {
             Item::Tick(slot) => {
-                decode_tick(&self.layout, &slot, &mut self.tick);
-                let meta = log_time(self.tick.now_s);
-                let channels = &self.channels;
-                let _ = self.encoder.tick(&self.tick, |topic, data| {
-                    channels[topic as usize].log_with_meta(data, meta);
-                    Ok::<(), ()>(())
-                });
+                // With no client subscribed there is nothing to encode: the slot goes back.
+                if self.channels.iter().any(|c| c.has_sinks()) {
+                    decode_tick(&self.layout, &slot, &mut self.tick);
+                    let meta = log_time(self.tick.now_s);
+                    let channels = &self.channels;
+                    let _ = self.encoder.tick(&self.tick, |topic, data| {
+                        channels[topic as usize].log_with_meta(data, meta);
+                        Ok::<(), ()>(())
+                    });
+                }
                 Some(slot)
             }
             Item::Event(ev) => {
