@@ -161,3 +161,22 @@ def test_a_client_offering_only_the_old_subprotocol_name_is_refused(tmp_path):
         assert refused.value.response.status_code == 400
     finally:
         finish(proc)
+
+
+def test_the_runner_binds_its_view_names_a_bad_address_and_counts_nothing_without_one():
+    """``Runner(live=…)`` from Python: the bound address, the errors of a bad or taken address,
+    and ``live_dropped`` only with a view."""
+    config = puj.Config.paper_arm()
+    rig = puj.io.SimulatedRig.for_sim_run(config)
+    runner = puj.io.Runner(config, rig, rig, live="127.0.0.1:0")
+    host, port = runner.live_address
+    assert host == "127.0.0.1" and port > 0
+    with pytest.raises(OSError, match=f"live view 127.0.0.1:{port}"):
+        puj.io.Runner(config, rig, rig, live=f"127.0.0.1:{port}")  # taken
+    with pytest.raises(ValueError, match="--live.*port"):
+        puj.io.Runner(config, rig, rig, live="127.0.0.1:http")
+    report = runner.run([0.03, -0.01, 0.585], 0.5)
+    assert (report.ticks, report.live_dropped) == (10, 0)
+    plain = puj.io.Runner(config, rig, rig)
+    assert plain.live_address is None
+    assert plain.run([0.03, -0.01, 0.585], 0.5).live_dropped is None

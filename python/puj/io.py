@@ -5,7 +5,9 @@
 * :class:`SimulatedRig`: the simulated arm behind simulated motion capture (noise, pivot offset,
   latency) and valves (first-order lag) on simulated time — source, sink and clock at once;
 * :class:`Runner`: read → check → update → limit → write → record at the controller's rate,
-  with the safety supervisor (``[safety]``) between the controller and the sink;
+  with the safety supervisor (``[safety]``) between the controller and the sink; optionally
+  recorded (``record=``), served live to Foxglove (``live="[HOST:]PORT"``, see
+  ``docs/recording.md``) and paced to wall time (``pace=True``);
 * :class:`Trajectory`: a CSV reference ``t,x,y,z[,qx,qy,qz,qw]``;
 * :class:`NatNetSource`: the segment-end frames from the NatNet server of ``[mocap]`` (Rust);
   ``read()`` and ``info()`` (server, version, bodies, latency);
