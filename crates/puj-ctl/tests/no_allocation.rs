@@ -1,6 +1,7 @@
 //! The loop of `puj-ctl run` allocates nothing per tick after start-up: a counting global
-//! allocator around [`puj_ctl::execute`] — the binary's run function — with the recorder on and
-//! run-time target messages (good and bad) arriving over UDP while it runs. A clock wrapper
+//! allocator around [`puj_ctl::execute`] — the binary's run function — with the recorder on
+//! (and on the simulated rig the live view) and run-time target messages (good and bad)
+//! arriving over UDP while it runs. A clock wrapper
 //! marks the allocation count at every wait, so each tick's allocations are counted on their
 //! own. Counting is per thread (the sender's and the recorder's threads are not the loop).
 
@@ -14,6 +15,7 @@ use puj_core::testing::{CountingAllocator, allocations, count_now, start_countin
 use puj_core::{Arm, Config, Pose};
 use puj_ctl::{LiveTarget, LoopOptions, RecordTo};
 use puj_io::clock::{WallClock, monotonic_s};
+use puj_io::live::{LiveOptions, LiveView};
 use puj_io::runner::Devices;
 use puj_io::{Clock, Measurement, NullSink, Shared, Source};
 
@@ -71,17 +73,17 @@ fn scratch(name: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("puj-ctl-noalloc-{}-{name}", std::process::id()))
 }
 
-/// Runs [`puj_ctl::execute`] on `devices` towards `live` for `duration_s`, recording to the
-/// scratch file `name` (true frames with `truth`), while [`planner`] sends target messages to
-/// `live`'s UDP port; counts this thread's allocations during the run. Returns the outcome and
-/// the number of messages sent.
+/// Runs [`puj_ctl::session::execute_with_view`] on `devices` towards `live` for `duration_s`,
+/// recording to the scratch file `name` (true frames with `truth`) and serving `view`, while
+/// [`planner`] sends target messages to `live`'s UDP port; counts this thread's allocations
+/// during the run. Returns the outcome and the number of messages sent.
 fn counted_run(
     runner: &mut puj_io::Runner,
     devices: Devices<'_>,
     live: &mut LiveTarget,
     duration_s: f64,
-    name: &str,
-    truth: bool,
+    (name, truth): (&str, bool),
+    view: Option<&mut LiveView>,
 ) -> (puj_ctl::Outcome, u64) {
     live.listen_udp(0).unwrap();
     let done = Arc::new(AtomicBool::new(false));
@@ -96,7 +98,8 @@ fn counted_run(
         realtime: None,
     };
     start_counting();
-    let outcome = puj_ctl::execute(runner, devices, live, &options, None).unwrap();
+    let outcome =
+        puj_ctl::session::execute_with_view(runner, devices, live, &options, view, None).unwrap();
     stop_counting();
     done.store(true, Ordering::Relaxed);
     let sent = sender.join().unwrap();
@@ -114,6 +117,8 @@ fn the_run_on_the_simulated_rig_allocates_nothing_per_tick() {
         .merged("[controller]\nrate_hz = 100.0\n")
         .unwrap();
     let (rig, mut runner) = puj_ctl::session::sim_setup(&config, 1).unwrap();
+    let options = LiveOptions::parse("127.0.0.1:0").unwrap();
+    let mut view = puj_ctl::session::start_live(&runner, true, &options).unwrap();
     let rig = Shared::new(rig);
     let (mut source, mut sink) = (rig.clone(), rig.clone());
     let ticks = 150;
@@ -134,10 +139,11 @@ fn the_run_on_the_simulated_rig_allocates_nothing_per_tick() {
         },
         &mut live,
         ticks as f64 / 100.0,
-        "sim.mcap",
-        true,
+        ("sim.mcap", true),
+        Some(&mut view),
     );
     assert_eq!(outcome.report.ticks, ticks as u64);
+    assert_eq!(outcome.report.live_dropped, Some(0));
     assert!(
         outcome.targets.accepted > 0 && outcome.targets.bad > 0,
         "messages arrived while it ran: {:?} of {sent}",
@@ -213,8 +219,8 @@ fn wall_clock_run(knows_truth: bool) -> Vec<(usize, usize)> {
         },
         &mut live,
         ticks as f64 / 200.0,
-        &format!("wall-{knows_truth}.mcap"),
-        knows_truth,
+        (&format!("wall-{knows_truth}.mcap"), knows_truth),
+        None,
     );
     assert!(outcome.report.ticks > 0);
     assert!(sink.writes > 0, "commands reached the sink");
