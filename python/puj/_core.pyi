@@ -502,6 +502,7 @@ class Emulator:
         pivot_offset_m: float | None = None,
         tip_mass_kg: float | None = None,
         seed: int = 0,
+        dead_chambers: Sequence[tuple[int, int]] = ...,
     ) -> Emulator: ...
     @property
     def mocap_rate_hz(self) -> float: ...

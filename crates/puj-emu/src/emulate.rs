@@ -10,7 +10,8 @@
 //! 1. the holding registers are decoded through the `[valves]` register map, channel map and
 //!    scaling into chamber pressures (a slot terminal's slot counts only while its control word
 //!    carries the enable bits), saturated to `[0, actuation.max_pressure_pa]` like a
-//!    regulator at the end of its range, and commanded to the rig;
+//!    regulator at the end of its range, the dead chambers
+//!    ([`EmulatorOptions::dead_chambers`]) held at 0, and commanded to the rig;
 //! 2. the rig is advanced to the elapsed wall time (its valves lag, its rod moves);
 //! 3. the newest capture at least `rig.latency_s` old (marker noise, Kabsch fit) becomes a
 //!    FRAMEOFDATA: body `i` is `T_w_b = registration⁻¹ · S_i · offset_i` with the `[mocap]`
@@ -65,6 +66,9 @@ pub struct EmulatorOptions {
     pub multicast: bool,
     /// The simulated arm's measurement and valves (noise, latency, valve lag, loads, seed).
     pub rig: RigOptions,
+    /// Chambers `(segment, chamber)` (0-based, of the emulated arm) whose valve is dead: they
+    /// stay at 0 Pa whatever their set-point (a bring-up check's fault to find).
+    pub dead_chambers: Vec<(usize, usize)>,
 }
 
 impl Default for EmulatorOptions {
@@ -79,6 +83,7 @@ impl Default for EmulatorOptions {
             natnet_version: Version::V4_1,
             multicast: false,
             rig: puj_io::session::sim_rig_options(0),
+            dead_chambers: Vec::new(),
         }
     }
 }
@@ -147,6 +152,7 @@ struct Plan {
     ids: Vec<i32>,
     mean_error_m: f32,
     clock_hz: f64,
+    dead: Vec<(usize, usize)>,
 }
 
 /// A running emulated arm. [`Emulator::stop`] (or drop) stops the thread and both servers.
@@ -226,6 +232,14 @@ impl Emulator {
             ))
             .into());
         }
+        if let Some(&(s, c)) = opts.dead_chambers.iter().find(|&&(s, c)| s >= n || c >= 4) {
+            return Err(Error::Input {
+                argument: "dead_chambers".into(),
+                message: format!(
+                    "({s}, {c}) (0-based) must name a chamber: segment < {n}, chamber < 4"
+                ),
+            });
+        }
         let map = config.valves.modbus.register_map()?;
         let channels = ChannelMap::new(config, map.channel_count())?;
         let mocap = &config.mocap;
@@ -248,6 +262,7 @@ impl Emulator {
             max_pa: config.actuation.max_pressure_pa,
             channels: channels.clone(),
             map: map.clone(),
+            dead: opts.dead_chambers.clone(),
         };
         let rig = SimulatedRig::new(config, opts.rig.clone())?;
         let defs = ModelDefs {
@@ -476,6 +491,9 @@ fn run(
             } else {
                 0.0
             };
+        }
+        for &(seg, c) in &plan.dead {
+            pressures[seg][c] = 0.0;
         }
         let mut s = lock(&shared);
         s.stats.ticks += 1;

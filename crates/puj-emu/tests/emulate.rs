@@ -162,6 +162,56 @@ fn modbus_registers_drive_the_simulated_valves() {
     );
 }
 
+/// The emulated arm's own channel map and a dead valve: a client whose map is the default
+/// drives the chambers the emulator's map says (a miswired rig), and a dead chamber stays at
+/// 0 Pa whatever its set-point.
+#[test]
+fn the_emulators_channel_map_and_dead_chambers_make_a_miswired_rig() {
+    let emulated = config()
+        .merged(
+            "[valves]\nchannels = [[4, 1, 2, 3], [0, 5, 6, 7], [8, 9, 11, 10], [12, 13, 14, 15]]\n",
+        )
+        .unwrap();
+    let emu = Emulator::start(
+        &emulated,
+        EmulatorOptions {
+            dead_chambers: vec![(3, 3)],
+            ..quiet_rig()
+        },
+    )
+    .unwrap();
+    let mut sink = puj_drivers::valves::open(&client_config(&emu)).unwrap();
+    let mut p = vec![[0.0; 4]; 4];
+    p[0][0] = 1.0e5; // channel 0: the emulator's segment 2, chamber 1
+    p[2][2] = 0.5e5; // channel 10: its segment 3, chamber 4
+    p[3][3] = 0.8e5; // channel 15: dead
+    sink.write(&p).unwrap();
+    let mut want = vec![[0.0; 4]; 4];
+    want[1][0] = 1.0e5;
+    want[2][3] = 0.5e5;
+    want[3][3] = 0.8e5;
+    assert_eq!(emu.commanded_from_registers(), want);
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(3) && emu.actual()[1][0] < 0.99e5 {
+        sink.write(&p).unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    want[3][3] = 0.0;
+    assert_eq!(emu.commanded(), want);
+    assert!(emu.actual()[3][3] == 0.0, "{:?}", emu.actual());
+    sink.vent().unwrap();
+
+    let e = Emulator::start(
+        &config(),
+        EmulatorOptions {
+            dead_chambers: vec![(4, 0)],
+            ..quiet_rig()
+        },
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("dead_chambers"), "{e}");
+}
+
 #[test]
 fn untracked_body_is_invalid_and_a_paused_stream_goes_stale() {
     let emu = Emulator::start(&config(), quiet_rig()).unwrap();

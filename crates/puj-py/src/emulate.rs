@@ -60,12 +60,13 @@ impl PyEmulator {
     /// arm): bodies named as `[mocap] bodies`, valves decoded through `[valves]`. The rig's
     /// options are those of `SimulatedRig`; each one left `None` is that of
     /// `EmulatorOptions::default()` (the rig of `puj run --sim`,
-    /// `puj_io::session::sim_rig_options`).
+    /// `puj_io::session::sim_rig_options`). `dead_chambers`: `(segment, chamber)` pairs
+    /// (0-based) whose valve is dead (held at 0 Pa).
     #[new]
     #[pyo3(signature = (config=None, *, command_port=0, data_port=0, modbus_port=0,
         mocap_rate_hz=None, natnet_version=None, multicast=false, noise_m=None,
         latency_s=None, valve_time_constant_s=None, pivot_offset_m=None, tip_mass_kg=None,
-        seed=0))]
+        seed=0, dead_chambers=Vec::new()))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -82,6 +83,7 @@ impl PyEmulator {
         pivot_offset_m: Option<f64>,
         tip_mass_kg: Option<f64>,
         seed: u64,
+        dead_chambers: Vec<(usize, usize)>,
     ) -> PyResult<Self> {
         let c = match config {
             None => Config::paper_arm(),
@@ -104,6 +106,7 @@ impl PyEmulator {
                 seed,
                 ..d.rig
             },
+            dead_chambers,
         };
         let mocap_rate_hz = opts.mocap_rate_hz;
         let emu = py.detach(|| Emulator::start(&c, opts)).map_err(io_err)?;

@@ -7,6 +7,10 @@ simulated chambers; the input registers carry their actual pressures), both on 1
 ``puj run --config configs/emulated.toml`` closes the loop against it over real sockets; see
 ``docs/emulate.md``.
 
+The emulated arm is the one of its own ``--config``: its material, geometry and ``[valves]
+channels`` may differ from those of the controller's config (a stiffer arm, a miswired rig);
+``--dead-chamber S C`` (repeatable) makes a chamber's valve dead.
+
 Ports default to the config's (``[mocap] command_port``/``data_port``, ``[valves.modbus]
 port``); 0 picks a free one. The bound ports are printed (the last line before the run is
 ``ports: {"command": …, "data": …, "modbus": …}``, JSON). Runs until SIGINT/SIGTERM or
@@ -39,6 +43,14 @@ def _emulate(args: argparse.Namespace) -> int:
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= 0):
         raise ValueError(f"--duration {args.duration} must be a finite number ≥ 0")
+    dead = []
+    for s, c in args.dead_chamber or []:
+        if not (1 <= s <= config.segments and 1 <= c <= 4):
+            raise ValueError(
+                f"--dead-chamber {s} {c}: segment must lie in [1, {config.segments}], "
+                "chamber in [1, 4]"
+            )
+        dead.append((s - 1, c - 1))
     multicast = bool(mocap.get("multicast", False)) and mocap.get("backend", "none") != "none"
     emu = Emulator(
         config,
@@ -50,6 +62,7 @@ def _emulate(args: argparse.Namespace) -> int:
         noise_m=args.noise,
         latency_s=args.latency,
         seed=args.seed,
+        dead_chambers=dead,
     )
 
     with interrupt_once():
@@ -63,6 +76,9 @@ def _emulate(args: argparse.Namespace) -> int:
                 f"bodies {names}"
             )
             print(f"  modbus: port {p['modbus']}")
+            if dead:
+                cells = ", ".join(f"segment {s + 1} chamber {c + 1}" for s, c in dead)
+                print(f"  dead valves: {cells}")
             print("ports: " + json.dumps(p), flush=True)
             t0 = time.monotonic()
             while args.duration is None or time.monotonic() - t0 < args.duration:
@@ -114,4 +130,13 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         "--latency", type=float, default=None, help="mocap latency (s; default: as puj run --sim)"
     )
     e.add_argument("--seed", type=int, default=0, help="seed of the noise (default 0)")
+    e.add_argument(
+        "--dead-chamber",
+        type=int,
+        nargs=2,
+        action="append",
+        metavar=("S", "C"),
+        help="segment S (1..n), chamber C (1..4) of the emulated arm has a dead valve "
+        "(stays at 0 Pa); repeatable",
+    )
     e.set_defaults(func=_emulate)

@@ -1,5 +1,10 @@
 """``puj valves set|vent|sweep``: bring-up of an arm's valves, chamber by chamber.
 
+``puj valves sweep --check`` measures each chamber's effect with the motion capture of
+``[mocap]`` instead of leaving it to the eye (:mod:`puj.channel_check`, ``docs/sweep.md``):
+which segment bends, which way, how much; it suggests the corrected ``[valves] channels`` and
+exits 1 on a mismatch.
+
 Every pressure is clamped to ``[0, limit]`` with limit the smallest of
 ``actuation.max_pressure_pa``, ``valves.max_pressure_pa`` and ``safety.max_pressure_pa`` (when the
 config has them); every
@@ -13,6 +18,7 @@ import argparse
 import sys
 import time
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -72,9 +78,10 @@ def _command(v: _valves.Valves, cells: list[tuple[int, int]], p: float) -> np.nd
     return out
 
 
-def _with_valves(args: argparse.Namespace, body: Callable[[Config, _valves.Valves], None]) -> int:
-    """Opens the valves, runs ``body`` and vents on every way out. A device error reaches
-    :func:`puj.cli.main` (which names it) after the vent was attempted."""
+def _with_valves(args: argparse.Namespace, body: Callable[[Config, _valves.Valves], Any]) -> int:
+    """Opens the valves, runs ``body`` and vents on every way out; the exit status is what
+    ``body`` returns (0 for None). A device error reaches :func:`puj.cli.main` (which names it)
+    after the vent was attempted."""
     if not (np.isfinite(args.rate) and args.rate > 0.0):
         raise ValueError(f"--rate {args.rate} must be a finite number > 0")
     config = config_from(args.config)
@@ -82,8 +89,7 @@ def _with_valves(args: argparse.Namespace, body: Callable[[Config, _valves.Valve
     with interrupt_once():
         v = _valves.open(config)
         try:
-            body(config, v)
-            return 0
+            return int(body(config, v) or 0)
         except KeyboardInterrupt:
             print("\npuj valves: interrupted")
             return 130
@@ -114,6 +120,13 @@ def _vent(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
+    if args.check:
+        from ..drivers import sources
+
+        if sources.backend(config_from(args.config), "mocap") == "none":
+            raise ValueError('sweep --check needs the motion capture: [mocap] backend is "none"')
+        return _with_valves(args, lambda config, v: _check(args, config, v))
+
     def body(config: Config, v: _valves.Valves) -> None:
         top = _clamped(args.to, limit_pa(config, v))
         for s, c in chambers(v, args.chamber):
@@ -127,6 +140,51 @@ def _sweep(args: argparse.Namespace) -> int:
             v.vent()
 
     return _with_valves(args, body)
+
+
+def _check(args: argparse.Namespace, config: Config, v: _valves.Valves) -> int:
+    """``sweep --check`` on open valves (``_with_valves`` vents on every way out)."""
+    from .. import channel_check as cc
+    from ..drivers import sources
+    from ..settle import Hold, Settling
+
+    top = _clamped(args.to, limit_pa(config, v))
+    if top <= 0.0:
+        raise ValueError(f"--to {args.to}: the check needs a pressure > 0")
+    source = sources.open(config)
+    try:
+        wait = getattr(source, "wait_for_frame", None)
+        if wait is not None:
+            wait(2.0)
+        hold = Hold(
+            config,
+            source,
+            v,
+            settling=Settling(rate_hz=args.rate, timeout_s=args.settle_timeout),
+        )
+        cells = chambers(v, args.chamber)
+        print(
+            f"puj valves: checking {len(cells)} chambers at {top:.0f} Pa, each settled from "
+            "the motion capture (Ctrl-C vents)",
+            flush=True,
+        )
+        findings = cc.check(config, hold, top, cells, lambda s: print(s, flush=True))
+    finally:
+        close = getattr(source, "close", None)
+        if close is not None:
+            close()
+    bad = [f for f in findings if f.verdict != cc.OK]
+    if not bad:
+        print(f"puj valves: the channel map is right ({len(findings)} chambers checked)")
+        return 0
+    fixed, notes = cc.corrected_channels(cc.channel_map(config), findings)
+    print(f"puj valves: {len(bad)} of {len(findings)} chambers MISMATCH:")
+    for f in bad:
+        print(f"  {f.describe()}")
+    for note in notes:
+        print(f"  note: {note}")
+    print("suggested [valves]:\n" + cc.toml_channels(fixed))
+    return 1
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -162,6 +220,17 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     w = vs.add_parser("sweep", help="one chamber after the other: a slow 0 → max → 0 ramp")
     w.add_argument("--to", type=float, default=1.0e5, help="peak pressure (Pa, default 1e5)")
     w.add_argument("--period", type=float, default=4.0, help="seconds per chamber (default 4)")
+    w.add_argument(
+        "--check",
+        action="store_true",
+        help="measure each chamber's effect with [mocap]; exit 1 on a wrong channel map",
+    )
+    w.add_argument(
+        "--settle-timeout",
+        type=float,
+        default=30.0,
+        help="--check: seconds a chamber may take to settle (default 30)",
+    )
     chamber(w)
     common(w)
     w.set_defaults(func=_sweep)
