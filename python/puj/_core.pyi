@@ -427,6 +427,14 @@ class Runner:
         progress: Callable[[int, int], object] | None = None,
         progress_every: int = 10,
     ) -> RunReport: ...
+    def run_program(
+        self,
+        program: Callable[[float, Measurement, bool, _F64 | None], ArrayLike | None],
+        duration_s: float,
+        *,
+        progress: Callable[[int, int], object] | None = None,
+        progress_every: int = 10,
+    ) -> RunReport: ...
 
 # ---- Valves (crates/puj-py/src/valves.rs) --------------------------------------------------------
 

@@ -1,122 +1,324 @@
-"""Stiffness calibration (``puj calibrate``): excite the arm with pressure patterns, estimate the
-PUJ configuration from the measured frames, and fit the diagonal stiffness ``K`` that maps
-``(θ1, θ2, d1 + d2)`` to ``(τ_y, τ_x, F_z)`` per segment by least squares.
+"""Stiffness calibration (``puj calibrate``): pressure steps per segment and component, each
+held until the motion capture says the arm has settled, and the diagonal stiffness ``K`` that
+maps ``(θ1, θ2, d1 + d2)`` to ``(τ_y, τ_x, F_z)`` per segment fitted by least squares.
 
-It talks to the arm only through a command sink, a measurement source and a clock, so the same
-code calibrates the simulated arm (``puj.experiments.calibrate``) and a real one.
+The steps run as a :class:`Program` of the shared loop (``Runner.run_program``): the same
+supervisor as ``puj run`` clamps every command to ``[safety]``, slew-limits it, holds and vents
+on a stale or untracked measurement, the recorder writes every tick (``--record``), Ctrl-C
+stops and vents. The same code calibrates the simulated rig (``--sim``, simulated time) and the
+``[mocap]``/``[valves]`` drivers (wall clock); see ``docs/calibration.md``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import os
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 import puj
 
-from .io import Clock, Sink, Source
-from .util import F64, progress
+from .io import Runner
+from .settle import NotSettled, Settling, _settled, coords, pressure_cap, slew_rate
+from .util import F64
+
+COMPONENTS = ("τ_y", "τ_x", "F_z")
+STIFFNESS = ("k_θ1", "k_θ2", "k_d")
+
+
+class Refused(ValueError):
+    """The calibration cannot determine a value (under-excited, untracked): the message names
+    the segment."""
+
+
+@dataclass(frozen=True)
+class Step:
+    """One held pattern: ``segment`` (0-based, None for the rest), ``component`` (0 τ_y, 1 τ_x,
+    2 F_z), ``level`` (a signed fraction of the maximum pressure) and its pressures (n, 4)."""
+
+    segment: int | None
+    component: int
+    level: float
+    pressures: F64
+
+    def label(self) -> str:
+        if self.segment is None:
+            return "rest"
+        return f"segment {self.segment + 1} {COMPONENTS[self.component]} {self.level:+.2f}"
 
 
 @dataclass(frozen=True)
 class Excitation:
-    """Pressure patterns (fractions of the maximum pressure) applied to every segment at once."""
+    """Steps per segment and component: for each segment, ``±level`` of ``τ_y`` and ``τ_x``
+    and ``+level`` of ``F_z`` for each of ``levels`` (fractions of the maximum pressure), the
+    other segments vented; the rest (all vented) first and last."""
 
     levels: tuple[float, ...] = (0.15, 0.3)
-    settle_s: float = 6.0
-    average_s: float = 1.0
+    settling: Settling = field(default_factory=Settling)
 
-    def patterns(self, p_max: float, n: int) -> list[F64]:
-        out = [np.zeros((n, 4))]
-        for lv in self.levels:
-            for py, px, pz in ((lv, 0, 0), (-lv, 0, 0), (0, lv, 0), (0, -lv, 0), (0, 0, lv)):
-                p = puj.chambers_from_components(py * p_max, px * p_max, pz * p_max)
-                out.append(np.tile(p, (n, 1)))
+    def steps(self, p_max: float, n: int, cap: float) -> list[Step]:
+        """The steps, each pattern clamped to ``[0, cap]`` (what the supervisor lets through,
+        so that the torques are those of the pressures applied)."""
+        rest = Step(None, 0, 0.0, np.zeros((n, 4)))
+        out = [rest]
+        for s in range(n):
+            for lv in self.levels:
+                for comp, sign in ((0, 1), (0, -1), (1, 1), (1, -1), (2, 1)):
+                    c = np.zeros(3)
+                    c[comp] = sign * lv * p_max
+                    p = np.zeros((n, 4))
+                    p[s] = np.clip(puj.chambers_from_components(*c), 0.0, cap)
+                    out.append(Step(s, comp, sign * lv, p))
+        out.append(rest)
         return out
 
 
-def measure(
-    source: Source,
-    sink: Sink,
-    clock: Clock,
-    pressures: F64,
-    exc: Excitation,
-    period: float,
-    arm: puj.Arm,
-) -> F64:
-    """Commands ``pressures``, waits ``settle_s``, and returns the mean q over ``average_s``."""
-    sink.write(pressures)
-    t0 = clock.now()
-    ticks = int(round((exc.settle_s + exc.average_s) / period))
-    qs = []
-    last = None
-    for k in range(1, ticks + 1):
-        clock.wait_until(t0 + k * period)
-        last = source.read() or last
-        if k * period >= exc.settle_s - 1e-9 and last is not None:
-            qs.append(arm.estimate(last.frames))
-    if not qs:
-        raise RuntimeError("calibration: no measurement arrived while the pattern was held")
-    return np.mean(qs, axis=0)
+@dataclass
+class Held:
+    """A settled step: the mean coordinates ``(n, 3)``, the standard error of that mean (from
+    the window's spread), the tip (m) and when it settled (s since the step began)."""
+
+    step: Step
+    coords: F64
+    sem: F64
+    tip_m: F64
+    settle_s: float
 
 
-def fit(q_rest: F64, qs: F64, torques: F64) -> tuple[F64, F64]:
-    """Diagonal least squares per segment and component: ``τ = k · (x − x_rest)`` with
-    ``x = (θ1, θ2, d1 + d2)``. qs (P, 4n), torques (P, n, 3) → K (n, 3) and R² (n, 3).
+class Program:
+    """The steps as the runner's open-loop program: each step's pattern is commanded (the
+    supervisor slew-limits it), then the fresh estimates are collected until the last
+    ``settling.window_s`` of them is settled (``puj.settle``: noise-aware, never a fixed time;
+    none before the slew could have reached the pattern); then the next step. A step that does
+    not settle within ``settling.timeout_s`` raises :class:`puj.settle.NotSettled`."""
 
-    Eq. (7) counts only ``p_z`` in ``F_z``, although bending pressures lengthen a segment too;
-    so that ``k_d`` means what the controller assumes, it is fitted on the patterns without
-    bending (``τ_y = τ_x = 0``) only.
-    """
-    n = q_rest.size // 4
+    def __init__(
+        self,
+        steps: list[Step],
+        n: int,
+        slew_pa_s: float,
+        settling: Settling,
+        report: Callable[[str], None] | None = None,
+    ) -> None:
+        self.steps, self.n, self.slew, self.st = steps, n, slew_pa_s, settling
+        self.report = report
+        self.held: list[Held] = []
+        self.i = 0
+        self._begin(0.0, np.zeros((n, 4)))
 
-    def coords(q: F64) -> F64:
-        q = q.reshape(-1, n, 4)
-        return np.stack([q[..., 1], q[..., 2], q[..., 0] + q[..., 3]], axis=-1)
+    def _begin(self, t: float, previous: F64) -> None:
+        self.t0 = t
+        ramp = float(np.max(np.abs(self.steps[self.i].pressures - previous))) / self.slew
+        self.ready = t + ramp
+        self.times: list[float] = []
+        self.xs: list[F64] = []
+        self.tips: list[F64] = []
 
-    dx = coords(qs) - coords(q_rest)
-    w = np.ones_like(torques)
-    w[..., 2] = np.all(torques[..., :2] == 0, axis=-1)
-    k = np.sum(w * dx * torques, axis=0) / np.maximum(np.sum(w * dx * dx, axis=0), 1e-300)
-    resid = w * (torques - k * dx)
-    mean = np.sum(w * torques, axis=0) / np.maximum(w.sum(axis=0), 1)
-    ss = np.sum(w * (torques - mean) ** 2, axis=0)
-    r2 = 1 - np.sum(resid**2, axis=0) / np.where(ss > 0, ss, 1.0)
-    return k, r2
+    def __call__(self, t: float, m: puj.io.Measurement, fresh: bool, q: F64 | None) -> F64 | None:
+        step = self.steps[self.i]
+        if fresh and q is not None and np.all(np.isfinite(q)) and t >= self.ready:
+            self.times.append(t)
+            self.xs.append(coords(q, self.n))
+            self.tips.append(m.frames[-1, :3, 3].copy())
+            w0 = int(np.searchsorted(self.times, t - self.st.window_s))
+            w = np.array(self.xs[w0:])
+            if (
+                t - self.ready >= self.st.window_s
+                and len(w) >= max(self.st.min_samples, 2)
+                and _settled(w, self.st)
+            ):
+                self.held.append(
+                    Held(
+                        step,
+                        w.mean(axis=0),
+                        w.std(axis=0) / np.sqrt(len(w)),
+                        np.mean(self.tips[w0:], axis=0),
+                        self.times[w0] - self.t0,
+                    )
+                )
+                if self.report is not None:
+                    self.report(
+                        f"calibrate: {self.i + 1}/{len(self.steps)} {step.label()}: settled "
+                        f"after {self.times[w0] - self.t0:.1f} s"
+                    )
+                self.i += 1
+                if self.i == len(self.steps):
+                    return None
+                self._begin(t, step.pressures)
+                return self.steps[self.i].pressures
+        if t - self.t0 > self.st.timeout_s:
+            raise NotSettled(
+                f"calibrate: {step.label()} did not settle within {self.st.timeout_s:g} s"
+            )
+        return step.pressures
+
+
+@dataclass
+class Fit:
+    """Per segment and component (n, 3): the stiffness, its standard error, the RMS residual
+    of the compliance fit (rad or m), R², the number of steps it used, and the largest
+    excitation (the largest |Δx| among them)."""
+
+    stiffness: F64
+    stderr: F64
+    residual: F64
+    r2: F64
+    points: F64
+    excursion: F64
+
+
+def fit(
+    rest: F64,
+    rest_sem: F64,
+    xs: F64,
+    sems: F64,
+    torques: F64,
+    used: F64,
+) -> Fit:
+    """Least squares per segment and component of the compliance ``Δx = c · τ`` (the measured
+    ``Δx = x − x_rest`` carries the noise, the torque is known), ``k = 1 / c``. ``xs``, ``sems``
+    (P, n, 3): the settled coordinates and their standard errors; ``torques`` (P, n, 3) of the
+    patterns; ``used`` (P, n, 3) bool: which step counts for which value (a segment's own steps;
+    for ``k_d`` only those without bending, since eq. (7) counts only ``p_z`` in ``F_z`` although
+    bending pressures lengthen a segment too). The standard error of ``c`` is the larger of the
+    residual's (P − 1 degrees of freedom) and the measurement noise's (the settled means' own
+    standard errors); ``k``'s is ``se(c) / c²``."""
+    dx = xs - rest
+    w = used.astype(float)
+    stt = np.sum(w * torques**2, axis=0)
+    c = np.sum(w * dx * torques, axis=0) / np.where(stt > 0, stt, np.inf)
+    res = w * (dx - c * torques)
+    m = w.sum(axis=0)
+    dof = np.maximum(m - 1, 1)
+    var_res = np.sum(res**2, axis=0) / dof
+    var_noise = np.sum(w * (sems**2 + rest_sem**2), axis=0) / np.maximum(m, 1)
+    var = np.where(m > 1, np.maximum(var_res, var_noise), var_noise)
+    se_c = np.sqrt(var / np.where(stt > 0, stt, np.inf))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = 1.0 / c
+        se_k = se_c / c**2
+    mean = np.sum(w * dx, axis=0) / np.maximum(m, 1)
+    ss = np.sum(w * (dx - mean) ** 2, axis=0)
+    r2 = 1 - np.sum(res**2, axis=0) / np.where(ss > 0, ss, 1.0)
+    return Fit(
+        stiffness=k,
+        stderr=se_k,
+        residual=np.sqrt(np.sum(res**2, axis=0) / np.maximum(m, 1)),
+        r2=r2,
+        points=m,
+        excursion=np.max(np.abs(w * dx), axis=0),
+    )
+
+
+def check_determined(f: Fit, max_relative_se: float = 0.1) -> None:
+    """Refuses (naming the segments) values the data cannot determine: no step, a stiffness
+    that is not positive, or a standard error above ``max_relative_se`` of the value."""
+    bad = []
+    for s in range(f.stiffness.shape[0]):
+        for j in range(3):
+            k, se = f.stiffness[s, j], f.stderr[s, j]
+            if f.points[s, j] == 0:
+                why = "no step excites it"
+            elif not (np.isfinite(k) and k > 0 and np.isfinite(se) and se <= max_relative_se * k):
+                unit = "mm" if j == 2 else "mrad"
+                why = (
+                    f"the steps move it by at most {f.excursion[s, j] * 1e3:.2f} {unit}: "
+                    f"k = {k:.4g} ± {se:.2g}, not determined to {max_relative_se:.0%}"
+                )
+            else:
+                continue
+            bad.append(f"segment {s + 1} {STIFFNESS[j]}: {why}")
+    if bad:
+        raise Refused(
+            "calibrate: under-excited, raise the levels or check the chambers: " + "; ".join(bad)
+        )
+
+
+def _untracked(fault: str) -> str | None:
+    m = re.search(r"frame (\d+) not valid", fault)
+    if m is None:
+        return None
+    i = int(m.group(1))
+    return "the base's body" if i == 0 else f"segment {i}'s body"
 
 
 def calibrate(
     config: puj.Config,
-    source: Source,
-    sink: Sink,
-    clock: Clock,
+    source: Any,
+    sink: Any,
+    clock: Any | None = None,
     exc: Excitation | None = None,
+    record: str | os.PathLike[str] | None = None,
+    report: Callable[[str], None] | None = None,
+    max_relative_se: float = 0.1,
 ) -> dict[str, Any]:
-    """Runs the excitation and returns ``{"stiffness": (n, 3), "r2": (n, 3), ...}``."""
+    """Runs the excitation through ``Runner.run_program`` on ``source``/``sink`` (and
+    ``clock``: the rig's in simulation, else the wall clock) and fits ``K``. Returns
+    ``{"stiffness", "stderr", "residual", "r2", "steps", "held", "report"}``; raises
+    :class:`Refused` naming the segment when a value is not determined or a body is not
+    tracked, ``KeyboardInterrupt`` after a Ctrl-C (the run vented, the recording finished)."""
     exc = exc or Excitation()
     ctl = puj.TaskSpaceController(config)
-    arm = puj.Arm(config)
     n = config.segments
-    period = 1.0 / ctl.rate_hz
-    patterns = exc.patterns(ctl.pressure_limits[1], n)
-    qs = np.array(
-        [
-            measure(source, sink, clock, p, exc, period, arm)
-            for p in progress(patterns, len(patterns), "calibrate")
-        ]
-    )
-    torques = np.array([ctl.torques_of(p) for p in patterns])
-    k, r2 = fit(qs[0], qs[1:], torques[1:])
-    sink.vent()
-    return {"stiffness": k, "r2": r2, "patterns": len(patterns), "q": qs}
+    steps = exc.steps(ctl.pressure_limits[1], n, pressure_cap(config))
+    program = Program(steps, n, slew_rate(config), exc.settling, report)
+    kwargs: dict[str, Any] = {"record": record}
+    if clock is not None:
+        kwargs["clock"] = clock
+    runner = Runner(config, source, sink, **kwargs)
+    worst = len(steps) * (exc.settling.timeout_s + 1.0) + 10.0
+    run = runner.run_program(program, worst)
+    if run.interrupted:
+        raise KeyboardInterrupt
+    if run.fault:
+        who = _untracked(run.fault)
+        if who is not None:
+            raise Refused(f"calibrate: {who} is not tracked (vented): {run.fault}")
+        raise OSError(f"calibrate: the run ended in a fault (vented): {run.fault}")
+    held = program.held
+    rest = [h for h in held if h.step.segment is None]
+    work = [h for h in held if h.step.segment is not None]
+    x_rest = np.mean([h.coords for h in rest], axis=0)
+    sem_rest = np.sqrt(np.mean([h.sem**2 for h in rest], axis=0) / len(rest))
+    xs = np.array([h.coords for h in work])
+    sems = np.array([h.sem for h in work])
+    torques = np.array([ctl.torques_of(h.step.pressures) for h in work])
+    used = np.zeros_like(torques, dtype=bool)
+    for i, h in enumerate(work):
+        assert h.step.segment is not None
+        s = h.step.segment
+        used[i, s, :2] = True  # bending: every step of the segment (τ = 0 is data too)
+        used[i, s, 2] = h.step.component == 2
+    f = fit(x_rest, sem_rest, xs, sems, torques, used)
+    check_determined(f, max_relative_se)
+    return {
+        "stiffness": f.stiffness,
+        "stderr": f.stderr,
+        "residual": f.residual,
+        "r2": f.r2,
+        "fit": f,
+        "steps": len(steps),
+        "held": held,
+        "torques": torques,
+        "rest": x_rest,
+        "report": run,
+    }
 
 
-def to_toml(k: F64) -> str:
+def to_toml(k: F64, stderr: F64 | None = None) -> str:
     """A ``[controller]`` fragment to lay over a configuration (``Config.merged``)."""
     rows = ",\n".join(f"  [{a:.6g}, {b:.6g}, {c:.6g}]" for a, b, c in k)
+    se = ""
+    if stderr is not None:
+        se = "".join(
+            f"# segment {i + 1}: ± {a:.2g}, {b:.2g}, {c:.2g} (standard errors)\n"
+            for i, (a, b, c) in enumerate(stderr)
+        )
     return (
         "# Written by `puj calibrate`: (k_θ1, k_θ2, k_d) per segment,\n"
         "# N·m/rad, N·m/rad, N/m, fitted by least squares.\n"
-        f"[controller]\nstiffness = [\n{rows},\n]\n"
+        f"{se}[controller]\nstiffness = [\n{rows},\n]\n"
     )

@@ -628,3 +628,115 @@ fn the_report_says_when_venting_failed() {
         }
     );
 }
+
+/// A step program: 0 Pa for `at_s`, then `to` in chamber 1 of segment 1, over after `end_s`.
+struct Step {
+    at_s: f64,
+    end_s: f64,
+    to: f64,
+    calls: u64,
+    saw_estimate: bool,
+}
+
+impl puj_io::runner::Program for Step {
+    fn command(
+        &mut self,
+        elapsed_s: f64,
+        record: &puj_io::TickRecord,
+        out: &mut [[f64; 4]],
+    ) -> Result<bool> {
+        self.calls += 1;
+        self.saw_estimate |= record
+            .q_hat
+            .as_ref()
+            .is_some_and(|q| q.iter().all(|v| v.is_finite()));
+        out.iter_mut().for_each(|p| *p = [0.0; 4]);
+        if elapsed_s >= self.at_s {
+            out[0][0] = self.to;
+        }
+        Ok(elapsed_s < self.end_s)
+    }
+}
+
+/// A program's step goes through the supervisor: clamped to the pressure cap, slew-limited at
+/// the configured rate; the program ends the run, which vents; a program error latches a fault
+/// naming it.
+#[test]
+fn a_program_runs_through_the_supervisor_and_ends_the_run() {
+    let config = Config::paper_arm()
+        .merged("[safety]\nmax_pressure_pa = 1.0e5\nmax_pressure_rate_pa_s = 2.0e5\n")
+        .unwrap();
+    let rig = Shared::new(SimulatedRig::new(&config, RigOptions::default()).unwrap());
+    let (mut source, mut sink, mut clock) = (rig.clone(), rig.clone(), rig.clone());
+    let mut runner = Runner::new(&config).unwrap();
+    let mut step = Step {
+        at_s: 0.5,
+        end_s: 2.0,
+        to: 3.0e5,
+        calls: 0,
+        saw_estimate: false,
+    };
+    let report = runner
+        .run_program(
+            Devices {
+                source: &mut source,
+                sink: &mut sink,
+                clock: &mut clock,
+            },
+            &mut step,
+            RunOptions::for_duration(10.0),
+            None,
+            None,
+        )
+        .unwrap();
+    // 20 Hz: ticks at 0, 0.05, …, 2.0 s; the tick at 2.0 s is the program's last.
+    assert_eq!(report.ticks, 41);
+    assert_eq!(step.calls, 41);
+    assert!(step.saw_estimate);
+    let p: Vec<f64> = report.trace.pressures_pa.iter().map(|p| p[0][0]).collect();
+    // 2e5 Pa/s at 20 Hz: 1e4 Pa per tick from 0.5 s, up to the 1e5 Pa cap.
+    assert_eq!(p[9], 0.0);
+    for (k, v) in p.iter().enumerate().take(20).skip(10) {
+        assert!((v - 1.0e4 * (k - 9) as f64).abs() < 1e-6, "tick {k}: {v}");
+    }
+    assert!(p[20..].iter().all(|&v| (v - 1.0e5).abs() < 1e-6));
+    assert_eq!(report.final_state, SafetyState::Stopped);
+    assert_eq!(rig.lock().commanded(), &[[0.0; 4]; 4], "vented at the end");
+
+    struct Failing;
+    impl puj_io::runner::Program for Failing {
+        fn command(&mut self, t: f64, _: &puj_io::TickRecord, _: &mut [[f64; 4]]) -> Result<bool> {
+            if t > 0.2 {
+                return Err(Error::Input {
+                    argument: "step".into(),
+                    message: "no".into(),
+                });
+            }
+            Ok(true)
+        }
+    }
+    let report = Runner::new(&config)
+        .unwrap()
+        .run_program(
+            Devices {
+                source: &mut source,
+                sink: &mut sink,
+                clock: &mut clock,
+            },
+            &mut Failing,
+            RunOptions::for_duration(10.0),
+            None,
+            None,
+        )
+        .unwrap();
+    assert!(
+        report
+            .fault
+            .as_deref()
+            .unwrap()
+            .starts_with("program failed: "),
+        "{:?}",
+        report.fault
+    );
+    assert!(report.ticks < 10);
+}

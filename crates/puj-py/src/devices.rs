@@ -6,19 +6,19 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use nalgebra::{Vector3, Vector6};
 use numpy::PyUntypedArrayMethods;
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
 use puj_core::control::Target;
 use puj_core::so3::DEFAULT_ORTHONORMALITY_TOLERANCE;
-use puj_io::runner::{Observer, TickRecord};
+use puj_io::runner::{Observer, Program, TickRecord};
 use puj_io::{Clock, Event, Measurement, Reference, Shared, Sink, Source};
 use puj_sim::SimulatedRig;
 
 use crate::convert::{IntoPy, array, read_pose, shape_error, with_slice};
 
-use crate::measurement::{PyMeasurement, pressures_array};
+use crate::measurement::{PyMeasurement, pressures_array, read_pressures};
 use crate::rig::PySimulatedRig;
 
 // ---- Python objects as devices ------------------------------------------------------------
@@ -201,6 +201,54 @@ impl Observer for Progress {
 
     fn event(&mut self, _event: &Event) -> puj_io::Result<()> {
         Ok(())
+    }
+}
+
+/// A Python callable as the runner's open-loop program (`Runner.run_program`): called with
+/// `(elapsed_s, measurement, fresh, q_hat)`, it returns the pressures `(n, 4)` Pa or None
+/// (over). The exception it raised is kept in `raised` for the caller to raise as it was; a
+/// `KeyboardInterrupt` (Ctrl-C while it ran) is a stop request instead, as between ticks.
+pub(crate) struct PyProgram<'s> {
+    pub(crate) callback: Py<PyAny>,
+    pub(crate) raised: Option<PyErr>,
+    pub(crate) stop: &'s AtomicBool,
+}
+
+impl Program for PyProgram<'_> {
+    fn command(
+        &mut self,
+        elapsed_s: f64,
+        record: &TickRecord,
+        out: &mut [[f64; 4]],
+    ) -> puj_io::Result<bool> {
+        let called = Python::attach(|py| -> PyResult<bool> {
+            let m = PyMeasurement::from_inner(record.measurement.clone());
+            let q = record
+                .q_hat
+                .as_ref()
+                .map(|q| numpy::PyArray1::from_slice(py, q));
+            let r = match self
+                .callback
+                .bind(py)
+                .call1((elapsed_s, m, record.fresh, q))
+            {
+                Err(e) if e.is_instance_of::<PyKeyboardInterrupt>(py) => {
+                    self.stop.store(true, Ordering::Relaxed);
+                    return Ok(true); // the previous command this tick; the loop stops next
+                }
+                r => r?,
+            };
+            if r.is_none() {
+                return Ok(false);
+            }
+            out.copy_from_slice(&read_pressures(&r, Some(out.len()))?);
+            Ok(true)
+        });
+        called.map_err(|e| {
+            let error = callback_error("program", &e);
+            self.raised = Some(e);
+            error
+        })
     }
 }
 

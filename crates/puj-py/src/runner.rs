@@ -120,6 +120,87 @@ impl PyRunner {
             } else {
                 Box::new(read_target(reference)?)
             };
+        self.drive(
+            py,
+            duration_s,
+            progress,
+            progress_every,
+            None,
+            move |runner, devices, observer, stop| {
+                runner.run(
+                    devices,
+                    reference.as_mut(),
+                    RunOptions::for_duration(duration_s),
+                    Some(observer),
+                    Some(stop),
+                )
+            },
+        )
+    }
+
+    /// Runs `program` instead of the controller, like `run` otherwise (the supervisor's
+    /// limits, slew and vents, the recording, Ctrl-C): every tick the supervisor lets control
+    /// calls `program(elapsed_s, measurement, fresh, q_hat)` (the tick's `Measurement`,
+    /// whether it is new, the model's estimate from it) for the pressures `(n, 4)` Pa to
+    /// command, or None when the program is over (the run ends, vented). An exception it
+    /// raises ends the run (vented) and is raised from here as it was; a `KeyboardInterrupt`
+    /// (Ctrl-C while it ran) stops the run like a Ctrl-C between ticks (`interrupted`).
+    #[pyo3(signature = (program, duration_s, *, progress=None, progress_every=10))]
+    fn run_program(
+        &self,
+        py: Python<'_>,
+        program: Py<PyAny>,
+        duration_s: f64,
+        progress: Option<Py<PyAny>>,
+        progress_every: u64,
+    ) -> PyResult<PyRunReport> {
+        let raised = std::sync::Arc::new(Mutex::new(None));
+        let out = std::sync::Arc::clone(&raised);
+        self.drive(
+            py,
+            duration_s,
+            progress,
+            progress_every,
+            Some(raised),
+            move |runner, devices, observer, stop| {
+                let mut program = PyProgram {
+                    callback: program,
+                    raised: None,
+                    stop,
+                };
+                let r = runner.run_program(
+                    devices,
+                    &mut program,
+                    RunOptions::for_duration(duration_s),
+                    Some(observer),
+                    Some(stop),
+                );
+                *lock(&out) = program.raised.take();
+                r
+            },
+        )
+    }
+}
+
+impl PyRunner {
+    /// The devices, clock, recorder and observers of a run, `work` on them with the GIL
+    /// released, and its report (or the exception a callback raised: the progress's, or the
+    /// one `raised` holds after the run).
+    fn drive(
+        &self,
+        py: Python<'_>,
+        duration_s: f64,
+        progress: Option<Py<PyAny>>,
+        progress_every: u64,
+        raised: Option<std::sync::Arc<Mutex<Option<PyErr>>>>,
+        work: impl FnOnce(
+            &mut Runner,
+            Devices<'_>,
+            &mut dyn Observer,
+            &AtomicBool,
+        ) -> puj_io::Result<RunReport>
+        + Send,
+    ) -> PyResult<PyRunReport> {
         let mut source: Box<dyn Source + Send> = native_source(self.source.bind(py))
             .unwrap_or_else(|| Box::new(PySource(self.source.clone_ref(py))));
         let mut sink: Box<dyn Sink + Send> = native_sink(self.sink.bind(py))
@@ -168,22 +249,24 @@ impl PyRunner {
             }
             let mut observers = Observers(observers);
             let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                runner.run(
+                work(
+                    runner,
                     Devices {
                         source: source.as_mut(),
                         sink: sink.as_mut(),
                         clock: &mut clock,
                     },
-                    reference.as_mut(),
-                    RunOptions::for_duration(duration_s),
-                    Some(&mut observers),
-                    Some(&stop),
+                    &mut observers,
+                    &stop,
                 )
             }));
             (r, clock.interrupt.take())
         });
         if let Some(r) = recorder.take() {
             r.finish().map_err(io_err)?;
+        }
+        if let Some(e) = raised.and_then(|r| lock(&r).take()) {
+            return Err(e);
         }
         let report = match result {
             Ok(Ok(r)) => r,

@@ -2,7 +2,9 @@
 
 puj demo                                   the main job: star tracking on the simulated arm
 puj experiment NAME --out DIR [--quick]    one of the paper's studies (see --help)
-puj calibrate [--out FILE]                 fit the stiffness K on the (simulated) arm
+puj calibrate [--sim] [--config F] [--out F.toml] [--report DIR] [--record F.mcap] [--quick]
+                                           fit the stiffness K (--sim: on the simulated arm;
+                                           else through the drivers of [mocap] and [valves])
 puj run [--sim] [--config F] (--target X,Y,Z | --trajectory F.csv) [--duration S]
         [--record F.mcap]                  the closed loop (--sim: simulated arm; else the
                                            drivers of [mocap] and [valves])
@@ -55,7 +57,7 @@ def add_config_argument(p: argparse.ArgumentParser) -> None:
 
 
 def parser() -> argparse.ArgumentParser:
-    from . import demo, emulate, experiment, mocap, run, sweep, valves
+    from . import calibrate, demo, emulate, experiment, mocap, run, sweep, valves
 
     p = argparse.ArgumentParser(
         prog="puj", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -63,6 +65,7 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     demo.add_parser(sub)
     experiment.add_parser(sub)
+    calibrate.add_parser(sub)
     run.add_parser(sub)
     sweep.add_parser(sub)
     valves.add_parser(sub)

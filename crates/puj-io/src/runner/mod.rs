@@ -26,7 +26,7 @@ use puj_core::{Config, Pose};
 use self::report::StageHistograms;
 pub use self::report::{Histogram, RunReport, STAGES, StageTiming, Trace, VentStatus};
 pub use self::schedule::{Schedule, Slot};
-pub use self::tick::{EventRecord, Observer, TickRecord};
+pub use self::tick::{EventRecord, Observer, Program, TickRecord};
 use self::tick::{Observing, Tick, TickTiming};
 use crate::clock::Clock;
 use crate::device::{Sink, Source};
@@ -168,6 +168,34 @@ impl Runner {
         observer: Option<&mut dyn Observer>,
         stop: Option<&AtomicBool>,
     ) -> Result<RunReport> {
+        self.run_with(devices, reference, None, options, observer, stop)
+    }
+
+    /// Runs `program` instead of the controller's step, like [`Runner::run`] otherwise: the
+    /// same stages (the estimate too: `q_hat` is recorded), supervisor, observer and vents; the
+    /// run also ends when the program says it is over. The record's target is the origin
+    /// (there is none); a replay of such a recording does not reproduce its commands.
+    pub fn run_program(
+        &mut self,
+        devices: Devices<'_>,
+        program: &mut dyn Program,
+        options: RunOptions,
+        observer: Option<&mut dyn Observer>,
+        stop: Option<&AtomicBool>,
+    ) -> Result<RunReport> {
+        let mut origin = Target::Position(Default::default());
+        self.run_with(devices, &mut origin, Some(program), options, observer, stop)
+    }
+
+    fn run_with<'p>(
+        &mut self,
+        devices: Devices<'_>,
+        reference: &mut dyn Reference,
+        mut program: Option<&mut (dyn Program + 'p)>,
+        options: RunOptions,
+        observer: Option<&mut dyn Observer>,
+        stop: Option<&AtomicBool>,
+    ) -> Result<RunReport> {
         if !(options.duration_s.is_finite() && options.duration_s >= 0.0) {
             return Err(Error::Input {
                 argument: "duration_s".into(),
@@ -229,6 +257,8 @@ impl Runner {
                 verdict: Verdict::Control,
                 target: Target::Position(Default::default()),
                 velocity: None,
+                program: program.as_deref_mut().map(|p| (p, now - t0)),
+                program_done: false,
             };
             // Stage times are differences of one mark per stage boundary.
             let marks_start = Instant::now();
@@ -253,6 +283,7 @@ impl Runner {
                     .saturating_record((age.max(0.0) * 1e9) as u64);
             }
             t.write(&mut *guard.sink, &mut report.vent);
+            let program_done = t.program_done;
             let mark_write = Instant::now();
             let timing = TickTiming {
                 tick,
@@ -274,7 +305,8 @@ impl Runner {
             stage_hist.record(&timing.stages_ns);
             report.tick_done(&rec, t0, supervisor.state(), options.keep_trace);
             tick += 1;
-            if supervisor.state() == SafetyState::Fault || observing.error.is_some() {
+            if supervisor.state() == SafetyState::Fault || observing.error.is_some() || program_done
+            {
                 break;
             }
             if schedule.next_slot() < slots {

@@ -23,6 +23,7 @@ pub(crate) mod cause {
     pub const REFERENCE: &str = "reference failed: ";
     pub const SINK: &str = "sink failed: ";
     pub const VENT: &str = "vent failed: ";
+    pub const PROGRAM: &str = "program failed: ";
 }
 
 /// Receives every tick and every event of a run (the recorder, a progress display).
@@ -31,6 +32,23 @@ pub trait Observer {
     fn tick(&mut self, record: &TickRecord) -> Result<()>;
     /// Called once per safety transition.
     fn event(&mut self, event: &Event) -> Result<()>;
+}
+
+/// An open-loop pressure program the runner commands instead of its controller
+/// ([`super::Runner::run_program`]): bring-up measurements (a calibration's steps) that go
+/// through the same supervisor (limits, slew, hold, vent), recorder and vents as a run.
+pub trait Program {
+    /// Writes the pressures to command (`n × 4` Pa, before the supervisor's limits) into
+    /// `out`, which holds the previous command, at `elapsed_s` since the start, from this
+    /// tick's record (its measurement, `fresh`, and the estimate `q_hat`). `Ok(false)`: the
+    /// program is over (this tick writes `out`, then the run ends and vents). Called only on
+    /// ticks the supervisor lets control; an error latches a fault (`program failed: …`).
+    fn command(
+        &mut self,
+        elapsed_s: f64,
+        record: &TickRecord,
+        out: &mut [[f64; 4]],
+    ) -> Result<bool>;
 }
 
 /// One control tick, everything replay needs. Times are seconds on the run's clock (see
@@ -156,7 +174,7 @@ pub(super) fn vent(sink: &mut dyn Sink, status: &mut VentStatus) -> Result<()> {
 
 /// One tick's work on the runner's parts; the stages run in order, each a method, and the
 /// runner times them.
-pub(super) struct Tick<'a> {
+pub(super) struct Tick<'a, 'p> {
     pub controller: &'a TaskSpaceController,
     pub state: &'a mut ControllerState,
     pub scratch: &'a mut Scratch,
@@ -169,9 +187,13 @@ pub(super) struct Tick<'a> {
     /// The reference's target and velocity (set by `check`).
     pub target: Target,
     pub velocity: Option<Vector6<f64>>,
+    /// The open-loop program that replaces the controller's step, and the time since the start.
+    pub program: Option<(&'a mut (dyn Program + 'p), f64)>,
+    /// Set when the program said it is over.
+    pub program_done: bool,
 }
 
-impl Tick<'_> {
+impl Tick<'_, '_> {
     /// read: the newest measurement; a source error latches a fault.
     pub fn read(&mut self, source: &mut dyn Source) {
         self.rec.fresh = match source.read(&mut self.rec.measurement) {
@@ -237,6 +259,20 @@ impl Tick<'_> {
             return None;
         }
         if self.verdict != Verdict::Control {
+            return None;
+        }
+        if let Some((program, elapsed_s)) = self.program.as_mut() {
+            match program.command(*elapsed_s, self.rec, &mut self.state.pressures) {
+                Ok(go_on) => {
+                    self.rec.controller_ran = true;
+                    self.program_done = !go_on;
+                }
+                Err(e) => {
+                    self.supervisor
+                        .fault(self.now, format!("{}{e}", cause::PROGRAM));
+                    self.verdict = Verdict::Vent;
+                }
+            }
             return None;
         }
         let input = TickInput {
