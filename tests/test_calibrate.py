@@ -9,6 +9,8 @@
   controller's config 1.0 MPa), with the emulator's marker noise and latency: the drivers'
   calibration finds K within 5 % of ``puj calibrate --sim`` on that arm's model, writes the
   fragment, the report and a readable recording, and leaves the registers at zero (pymodbus);
+  ``puj identify`` on that recording finds the emulated arm's E within 5 %, its damping ratio
+  and valve time constant within 15 %;
   a SIGINT in the middle vents, exits 130 and the recording stays readable.
 """
 
@@ -25,6 +27,7 @@ from test_valves_check import emulate, registers_at_zero
 
 import puj
 from puj.calibration import Excitation, Refused, calibrate, check_determined, fit
+from puj.identify import identify
 from puj.io import Measurement, SimulatedRig
 from puj.recording import read
 
@@ -167,6 +170,13 @@ def test_drivers_calibration_of_a_stiffer_emulated_arm_matches_its_simulation(tm
     assert np.isfinite(r.ticks["q_hat"][-10:]).all()
     assert (tmp_path / "report" / "calibration.png").stat().st_size > 1000
     assert "k_θ1" in (tmp_path / "report" / "calibration.md").read_text()
+    # `puj identify` on the calibration's recording (its first 40 s: the steps of segments 1
+    # and 2) finds the emulated arm: E = 1.3 MPa, ζ = 0.1, 50 ms valves.
+    found = identify(r, latency_s=0.01, duration_s=40.0)
+    error = found.params / np.array([1.3e6, 0.1, 0.05]) - 1
+    with capsys.disabled():
+        print(f"identify: {found.params}, errors {np.round(error, 4)}, {found.wall_s:.0f} s")
+    assert np.all(np.abs(error) < [0.05, 0.15, 0.15]), (found.params, error)
 
 
 def test_sigint_mid_calibration_vents_and_the_recording_stays_readable(tmp_path):

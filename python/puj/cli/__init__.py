@@ -5,6 +5,8 @@ puj experiment NAME --out DIR [--quick]    one of the paper's studies (see --hel
 puj calibrate [--sim] [--config F] [--out F.toml] [--report DIR] [--record F.mcap] [--quick]
                                            fit the stiffness K (--sim: on the simulated arm;
                                            else through the drivers of [mocap] and [valves])
+puj identify F.mcap [--out F.toml] [--plot F.png]
+                                           fit E, damping ratio, valve time constant to it
 puj run [--sim] [--config F] (--target X,Y,Z | --trajectory F.csv) [--duration S]
         [--record F.mcap]                  the closed loop (--sim: simulated arm; else the
                                            drivers of [mocap] and [valves])
@@ -57,7 +59,7 @@ def add_config_argument(p: argparse.ArgumentParser) -> None:
 
 
 def parser() -> argparse.ArgumentParser:
-    from . import calibrate, demo, emulate, experiment, mocap, run, sweep, valves
+    from . import calibrate, demo, emulate, experiment, identify, mocap, run, sweep, valves
 
     p = argparse.ArgumentParser(
         prog="puj", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -66,6 +68,7 @@ def parser() -> argparse.ArgumentParser:
     demo.add_parser(sub)
     experiment.add_parser(sub)
     calibrate.add_parser(sub)
+    identify.add_parser(sub)
     run.add_parser(sub)
     sweep.add_parser(sub)
     valves.add_parser(sub)
