@@ -123,7 +123,7 @@ def test_an_untracked_body_is_refused_naming_it():
                 return m
             return Measurement(m.stamp_s, m.frames, [True, True, False, True, True])
 
-    with pytest.raises(Refused, match="segment 2's body is not tracked"):
+    with pytest.raises(Refused, match="segment 2's body not tracked"):
         calibrate(CFG, LosesSegment2(), rig, rig, QUICK)
     np.testing.assert_array_equal(rig.commanded, 0.0)
 

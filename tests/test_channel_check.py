@@ -6,9 +6,9 @@
 * ``corrected_channels`` inverts a miswiring and fills the one dead chamber.
 * Through a miswired sink on the simulated rig, the check finds a channel swapped between
   segments, crossed tubes and a dead valve, and the corrected map is the wiring.
-* A settled hold measures the arm's rest under the pattern (its mean over many seconds later),
-  not an oscillation averaged over a period; an arm that never settles and an untracked body
-  are errors naming what happened.
+* A settled hold (through the runner) measures the arm's rest under the pattern (its mean over
+  many seconds later), not an oscillation averaged over a period; an arm that never settles and
+  an untracked body are errors naming what happened.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import pytest
 import puj
 from puj import channel_check as cc
 from puj.io import SimulatedRig
-from puj.settle import Hold, NotSettled, Settling, Untracked, coords
+from puj.settle import NotSettled, Settling, Step, Untracked, coords, run_steps
 
 CFG = puj.Config.paper_arm()
 K = np.asarray(CFG.section("controller")["stiffness"])
@@ -105,10 +105,13 @@ class Miswired:
 def test_check_on_a_miswired_simulated_arm_finds_each_fault():
     rig = SimulatedRig.for_sim_run(CFG)
     wiring = [[8, 1, 2, 3], [4, 5, 6, 7], [0, 9, 10, 11], [14, 13, 12, 15]]
-    hold = Hold(CFG, rig, Miswired(rig, wiring, {(1, 1)}), rig)
+    sink = Miswired(rig, wiring, {(1, 1)})
     cells = [(0, 0), (2, 0), (3, 0), (3, 2), (1, 1), (1, 0)]
     lines: list[str] = []
-    found = cc.check(CFG, hold, 1.0e5, cells, lines.append)
+    steps: list[str] = []
+    found = cc.check(
+        CFG, rig, sink, 1.0e5, cells, clock=rig, report=lines.append, progress=steps.append
+    )
     by = {(f.segment, f.chamber): f for f in found}
     assert by[0, 0].verdict == cc.WRONG_SEGMENT and by[0, 0].moved == (2, 0)
     assert by[2, 0].verdict == cc.WRONG_SEGMENT and by[2, 0].moved == (0, 0)
@@ -120,36 +123,38 @@ def test_check_on_a_miswired_simulated_arm_finds_each_fault():
     assert all(0.5 < f.ratio < 1.5 for f in found if f.moved is not None)
     fixed, _ = cc.corrected_channels(cc.channel_map(CFG), found)
     assert fixed == wiring
-    assert len(lines) == len(cells)
+    assert len(lines) == len(cells) and len(steps) == 2 * len(cells) + 1
     # Vented at 0 Pa after the last: the rig holds nothing.
     np.testing.assert_array_equal(rig.commanded, np.zeros((4, 4)))
 
 
 def test_a_settled_hold_measures_the_rest_not_an_oscillation():
-    rig = SimulatedRig.for_sim_run(CFG)
-    arm = puj.Arm(CFG)
     p = np.zeros((4, 4))
     p[0, 0] = 1.5e5
-    s = Hold(CFG, rig, rig, rig).hold(p)
-    assert 0.5 < s.settle_s < 15.0, s.settle_s  # ζ = 0.1: the arm rings for seconds
-    # The rest under the pattern: the mean over 5 s after another 10 s.
-    t0 = rig.now()
+    rig = SimulatedRig.for_sim_run(CFG)
+    (held,), _ = run_steps(CFG, rig, rig, [Step(p, "one chamber")], clock=rig)
+    assert 0.5 < held.settle_s < 15.0, held.settle_s  # ζ = 0.1: the arm rings for seconds
+    # The rest under the pattern: another rig's mean over 5 s after 15 s.
+    other, arm = SimulatedRig.for_sim_run(CFG, seed=1), puj.Arm(CFG)
+    other.write(p)
     later = []
-    for k in range(1, 1801):
-        rig.wait_until(t0 + k / 120)
-        m = rig.read()
-        if m is not None and k > 1200:
+    for k in range(1, 2401):
+        other.wait_until(k / 120)
+        m = other.read()
+        if m is not None and k > 1800:
             later.append(coords(arm.estimate(m.frames), 4))
     rest = np.mean(later, axis=0)
-    assert np.abs(s.coords[:, :2] - rest[:, :2]).max() < 3e-3
-    assert np.abs(s.coords[:, 2] - rest[:, 2]).max() < 5e-4
+    assert np.abs(held.coords[:, :2] - rest[:, :2]).max() < 3e-3
+    assert np.abs(held.coords[:, 2] - rest[:, 2]).max() < 5e-4
 
 
 def test_an_arm_that_does_not_settle_and_an_untracked_body_are_errors():
     rig = SimulatedRig.for_sim_run(CFG)
     tight = Settling(tolerance_rad=1e-9, tolerance_m=1e-12, timeout_s=3.0)
-    with pytest.raises(NotSettled, match="did not settle within 3 s"):
-        Hold(CFG, rig, rig, rig, tight).hold(np.zeros((4, 4)))
+    rest = [Step(np.zeros((4, 4)), "the rest")]
+    with pytest.raises(NotSettled, match="the rest did not settle within 3 s"):
+        run_steps(CFG, rig, rig, rest, clock=rig, settling=tight)
+    np.testing.assert_array_equal(rig.commanded, 0.0)
 
     class Untracking:
         def read(self) -> puj.io.Measurement | None:
@@ -160,8 +165,8 @@ def test_an_arm_that_does_not_settle_and_an_untracked_body_are_errors():
             valid[2] = False
             return puj.io.Measurement(m.stamp_s, m.frames, valid.tolist())
 
-    with pytest.raises(Untracked, match="segment 2") as e:
-        Hold(CFG, Untracking(), rig, rig).hold(np.zeros((4, 4)))
+    with pytest.raises(Untracked, match="segment 2's body not tracked") as e:
+        run_steps(CFG, Untracking(), rig, rest, clock=rig)
     assert e.value.bodies == [2]
     with pytest.raises(ValueError, match="window_s"):
         Settling(window_s=0.0)

@@ -307,3 +307,9 @@ def test_mocap_check_works_on_any_source_with_read_and_info():
     assert s.bodies[1]["valid_fraction"] == pytest.approx(0.5, abs=0.05)
     assert s.stale_errors >= 1 and "stale: scripted: no frame" in text
     assert s.ok and s.latency_ms == {}
+
+
+def test_dead_chambers_out_of_range_are_errors_naming_the_argument():
+    for bad in ([(4, 0)], [(0, 4)], [(-1, 0)]):
+        with pytest.raises(ValueError, match="dead_chambers"):
+            Emulator(CFG, dead_chambers=bad)

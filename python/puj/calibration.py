@@ -2,7 +2,8 @@
 held until the motion capture says the arm has settled, and the diagonal stiffness ``K`` that
 maps ``(θ1, θ2, d1 + d2)`` to ``(τ_y, τ_x, F_z)`` per segment fitted by least squares.
 
-The steps run as a :class:`Program` of the shared loop (``Runner.run_program``): the same
+The steps run as an open-loop program of the shared loop (:func:`puj.settle.run_steps`,
+``Runner.run_program``): the same
 supervisor as ``puj run`` clamps every command to ``[safety]``, slew-limits it, holds and vents
 on a stale or untracked measurement, the recorder writes every tick (``--record``), Ctrl-C
 stops and vents. The same code calibrates the simulated rig (``--sim``, simulated time) and the
@@ -12,7 +13,6 @@ stops and vents. The same code calibrates the simulated rig (``--sim``, simulate
 from __future__ import annotations
 
 import os
-import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -21,8 +21,7 @@ import numpy as np
 
 import puj
 
-from .io import Runner
-from .settle import NotSettled, Settling, _settled, coords, pressure_cap, slew_rate
+from .settle import Settling, Step, Untracked, pressure_cap, run_steps
 from .util import F64
 
 COMPONENTS = ("τ_y", "τ_x", "F_z")
@@ -34,27 +33,19 @@ class Refused(ValueError):
     the segment."""
 
 
-@dataclass(frozen=True)
-class Step:
-    """One held pattern: ``segment`` (0-based, None for the rest), ``component`` (0 τ_y, 1 τ_x,
-    2 F_z), ``level`` (a signed fraction of the maximum pressure) and its pressures (n, 4)."""
-
-    segment: int | None
-    component: int
-    level: float
-    pressures: F64
-
-    def label(self) -> str:
-        if self.segment is None:
-            return "rest"
-        return f"segment {self.segment + 1} {COMPONENTS[self.component]} {self.level:+.2f}"
+def label(segment: int | None, component: int, level: float) -> str:
+    """A step's name in the progress lines."""
+    if segment is None:
+        return "rest"
+    return f"segment {segment + 1} {COMPONENTS[component]} {level:+.2f}"
 
 
 @dataclass(frozen=True)
 class Excitation:
     """Steps per segment and component: for each segment, ``±level`` of ``τ_y`` and ``τ_x``
     and ``+level`` of ``F_z`` for each of ``levels`` (fractions of the maximum pressure), the
-    other segments vented; the rest (all vented) first and last."""
+    other segments vented; the rest (all vented) first and last. Each step's key is
+    ``(segment or None, component 0 τ_y / 1 τ_x / 2 F_z, signed level)``."""
 
     levels: tuple[float, ...] = (0.15, 0.3)
     settling: Settling = field(default_factory=Settling)
@@ -62,7 +53,7 @@ class Excitation:
     def steps(self, p_max: float, n: int, cap: float) -> list[Step]:
         """The steps, each pattern clamped to ``[0, cap]`` (what the supervisor lets through,
         so that the torques are those of the pressures applied)."""
-        rest = Step(None, 0, 0.0, np.zeros((n, 4)))
+        rest = Step(np.zeros((n, 4)), "rest", (None, 0, 0.0))
         out = [rest]
         for s in range(n):
             for lv in self.levels:
@@ -71,89 +62,10 @@ class Excitation:
                     c[comp] = sign * lv * p_max
                     p = np.zeros((n, 4))
                     p[s] = np.clip(puj.chambers_from_components(*c), 0.0, cap)
-                    out.append(Step(s, comp, sign * lv, p))
+                    key = (s, comp, sign * lv)
+                    out.append(Step(p, label(*key), key))
         out.append(rest)
         return out
-
-
-@dataclass
-class Held:
-    """A settled step: the mean coordinates ``(n, 3)``, the standard error of that mean (from
-    the window's spread), the tip (m) and when it settled (s since the step began)."""
-
-    step: Step
-    coords: F64
-    sem: F64
-    tip_m: F64
-    settle_s: float
-
-
-class Program:
-    """The steps as the runner's open-loop program: each step's pattern is commanded (the
-    supervisor slew-limits it), then the fresh estimates are collected until the last
-    ``settling.window_s`` of them is settled (``puj.settle``: noise-aware, never a fixed time;
-    none before the slew could have reached the pattern); then the next step. A step that does
-    not settle within ``settling.timeout_s`` raises :class:`puj.settle.NotSettled`."""
-
-    def __init__(
-        self,
-        steps: list[Step],
-        n: int,
-        slew_pa_s: float,
-        settling: Settling,
-        report: Callable[[str], None] | None = None,
-    ) -> None:
-        self.steps, self.n, self.slew, self.st = steps, n, slew_pa_s, settling
-        self.report = report
-        self.held: list[Held] = []
-        self.i = 0
-        self._begin(0.0, np.zeros((n, 4)))
-
-    def _begin(self, t: float, previous: F64) -> None:
-        self.t0 = t
-        ramp = float(np.max(np.abs(self.steps[self.i].pressures - previous))) / self.slew
-        self.ready = t + ramp
-        self.times: list[float] = []
-        self.xs: list[F64] = []
-        self.tips: list[F64] = []
-
-    def __call__(self, t: float, m: puj.io.Measurement, fresh: bool, q: F64 | None) -> F64 | None:
-        step = self.steps[self.i]
-        if fresh and q is not None and np.all(np.isfinite(q)) and t >= self.ready:
-            self.times.append(t)
-            self.xs.append(coords(q, self.n))
-            self.tips.append(m.frames[-1, :3, 3].copy())
-            w0 = int(np.searchsorted(self.times, t - self.st.window_s))
-            w = np.array(self.xs[w0:])
-            if (
-                t - self.ready >= self.st.window_s
-                and len(w) >= max(self.st.min_samples, 2)
-                and _settled(w, self.st)
-            ):
-                self.held.append(
-                    Held(
-                        step,
-                        w.mean(axis=0),
-                        w.std(axis=0) / np.sqrt(len(w)),
-                        np.mean(self.tips[w0:], axis=0),
-                        self.times[w0] - self.t0,
-                    )
-                )
-                if self.report is not None:
-                    self.report(
-                        f"calibrate: {self.i + 1}/{len(self.steps)} {step.label()}: settled "
-                        f"after {self.times[w0] - self.t0:.1f} s"
-                    )
-                self.i += 1
-                if self.i == len(self.steps):
-                    return None
-                self._begin(t, step.pressures)
-                return self.steps[self.i].pressures
-        if t - self.t0 > self.st.timeout_s:
-            raise NotSettled(
-                f"calibrate: {step.label()} did not settle within {self.st.timeout_s:g} s"
-            )
-        return step.pressures
 
 
 @dataclass
@@ -237,14 +149,6 @@ def check_determined(f: Fit, max_relative_se: float = 0.1) -> None:
         )
 
 
-def _untracked(fault: str) -> str | None:
-    m = re.search(r"frame (\d+) not valid", fault)
-    if m is None:
-        return None
-    i = int(m.group(1))
-    return "the base's body" if i == 0 else f"segment {i}'s body"
-
-
 def calibrate(
     config: puj.Config,
     source: Any,
@@ -255,8 +159,9 @@ def calibrate(
     report: Callable[[str], None] | None = None,
     max_relative_se: float = 0.1,
 ) -> dict[str, Any]:
-    """Runs the excitation through ``Runner.run_program`` on ``source``/``sink`` (and
-    ``clock``: the rig's in simulation, else the wall clock) and fits ``K``. Returns
+    """Runs the excitation through :func:`puj.settle.run_steps` (``Runner.run_program``) on
+    ``source``/``sink`` (and ``clock``: the rig's in simulation, else the wall clock) and fits
+    ``K``. Returns
     ``{"stiffness", "stderr", "residual", "r2", "steps", "held", "report"}``; raises
     :class:`Refused` naming the segment when a value is not determined or a body is not
     tracked, ``KeyboardInterrupt`` after a Ctrl-C (the run vented, the recording finished)."""
@@ -264,23 +169,16 @@ def calibrate(
     ctl = puj.TaskSpaceController(config)
     n = config.segments
     steps = exc.steps(ctl.pressure_limits[1], n, pressure_cap(config))
-    program = Program(steps, n, slew_rate(config), exc.settling, report)
-    kwargs: dict[str, Any] = {"record": record}
-    if clock is not None:
-        kwargs["clock"] = clock
-    runner = Runner(config, source, sink, **kwargs)
-    worst = len(steps) * (exc.settling.timeout_s + 1.0) + 10.0
-    run = runner.run_program(program, worst)
-    if run.interrupted:
-        raise KeyboardInterrupt
-    if run.fault:
-        who = _untracked(run.fault)
-        if who is not None:
-            raise Refused(f"calibrate: {who} is not tracked (vented): {run.fault}")
-        raise OSError(f"calibrate: the run ended in a fault (vented): {run.fault}")
-    held = program.held
-    rest = [h for h in held if h.step.segment is None]
-    work = [h for h in held if h.step.segment is not None]
+    say = None if report is None else (lambda line: report("calibrate: " + line))
+    try:
+        held, run = run_steps(
+            config, source, sink, steps, clock=clock, settling=exc.settling, record=record,
+            report=say,
+        )  # fmt: skip
+    except Untracked as e:
+        raise Refused(f"calibrate: {e}") from None
+    rest = [h for h in held if h.step.key[0] is None]
+    work = [h for h in held if h.step.key[0] is not None]
     x_rest = np.mean([h.coords for h in rest], axis=0)
     sem_rest = np.sqrt(np.mean([h.sem**2 for h in rest], axis=0) / len(rest))
     xs = np.array([h.coords for h in work])
@@ -288,10 +186,9 @@ def calibrate(
     torques = np.array([ctl.torques_of(h.step.pressures) for h in work])
     used = np.zeros_like(torques, dtype=bool)
     for i, h in enumerate(work):
-        assert h.step.segment is not None
-        s = h.step.segment
+        s, component, _ = h.step.key
         used[i, s, :2] = True  # bending: every step of the segment (τ = 0 is data too)
-        used[i, s, 2] = h.step.component == 2
+        used[i, s, 2] = component == 2
     f = fit(x_rest, sem_rest, xs, sems, torques, used)
     check_determined(f, max_relative_se)
     return {

@@ -21,14 +21,16 @@ channel is right but the valve is not), and is left as configured otherwise.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 import puj
 
-from .settle import Hold
+from .settle import Settling, Step, pressure_cap, run_steps
 from .util import F64
 
 OK, WRONG_SEGMENT, WRONG_DIRECTION, DEAD = "ok", "wrong segment", "wrong direction", "dead"
@@ -180,28 +182,45 @@ def toml_channels(channels: list[list[int]]) -> str:
 
 def check(
     config: puj.Config,
-    hold: Hold,
+    source: Any,
+    sink: Any,
     pressure_pa: float,
     cells: list[tuple[int, int]],
+    *,
+    clock: Any | None = None,
+    settling: Settling | None = None,
+    record: str | os.PathLike[str] | None = None,
     report: Callable[[str], None] = print,
+    progress: Callable[[str], None] | None = None,
     dead_fraction: float = 0.25,
 ) -> list[Finding]:
-    """Pressurises each ``(segment, chamber)`` of ``cells`` in turn to ``pressure_pa`` through
-    ``hold`` (slew-limited, settled from the motion capture), back to 0 Pa after each (settled
-    again: the rest the next one is measured from), and classifies its effect. The caller
-    vents on every way out."""
-    expected = expected_bends(config, pressure_pa)
-    channels = channel_map(config)
+    """Pressurises each ``(segment, chamber)`` of ``cells`` in turn to ``pressure_pa`` (clamped
+    to the pressure cap), back to 0 Pa after each, every pattern held until settled — through
+    :func:`puj.settle.run_steps` (the runner's supervisor, recorder and vents) — and classifies
+    each chamber's effect against the rest before it: one ``report`` line per chamber at the
+    end, one ``progress`` line per settled step while it runs. Raises as ``run_steps`` does."""
     n = config.segments
-    rest = hold.hold(np.zeros((n, 4)))
-    findings = []
+    p_on = min(pressure_pa, pressure_cap(config))
+    expected = expected_bends(config, p_on)
+    channels = channel_map(config)
+    rest = np.zeros((n, 4))
+    steps = [Step(rest, "all vented", None)]
     for s, c in cells:
         p = np.zeros((n, 4))
-        p[s, c] = pressure_pa
-        on = hold.hold(p)
-        bend = on.coords[:, :2] - rest.coords[:, :2]
+        p[s, c] = p_on
+        steps += [
+            Step(p, f"segment {s + 1} chamber {c + 1} at {p_on:.0f} Pa", (s, c)),
+            Step(rest, "all vented", None),
+        ]
+    held, _ = run_steps(
+        config, source, sink, steps, clock=clock, settling=settling, record=record,
+        report=progress,
+    )  # fmt: skip
+    findings = []
+    for before, on in zip(held[0::2], held[1::2], strict=False):
+        s, c = on.step.key
+        bend = on.coords[:, :2] - before.coords[:, :2]
         f = classify(s, c, channels[s][c], bend, expected, dead_fraction)
         report(f"{f.describe()} (settled in {on.settle_s:.1f} s)")
         findings.append(f)
-        rest = hold.hold(np.zeros((n, 4)))
     return findings

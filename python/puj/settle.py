@@ -1,55 +1,47 @@
-"""Holding a pressure pattern on an arm until the motion capture says it has settled: what the
-bring-up measurements (``puj valves sweep --check``, ``puj calibrate`` on drivers) are made of.
+"""Held steps: pressure patterns commanded one after the other through the shared loop, each
+held until the motion capture says the arm has settled — what the bring-up measurements
+(``puj valves sweep --check``, ``puj calibrate``) are made of.
 
-A :class:`Hold` talks to the arm through a command sink, a measurement source and a clock (the
-protocols of :mod:`puj.io`), so the same code drives the simulated rig in simulated time and the
-configured drivers on the wall clock. Every command it writes is clamped to ``[0, cap]`` (the
-smallest of ``actuation``, ``valves`` and ``safety`` ``max_pressure_pa``) and reaches it at most
-at the slew rate (``safety.max_pressure_rate_pa_s``, else ``controller.max_pressure_rate_pa_s``),
-re-sent at ``rate_hz`` so that a serial board's vent timeout does not fire. The caller vents.
+:func:`run_steps` runs the steps as an open-loop program of the runner (``Runner.run_program``):
+the same supervisor as ``puj run`` clamps every command to ``[safety]``, slew-limits it, holds
+and vents on a stale or untracked measurement; the recorder records every tick; Ctrl-C stops;
+every way out vents. The same code drives the simulated rig (simulated time) and the drivers
+(wall clock).
 
-Settled means: over the last ``window_s`` of fresh measurements (at least ``min_samples``),
-every segment's coordinates ``(θ1, θ2, d1 + d2)`` move by less than ``tolerance_rad`` (bends)
-and ``tolerance_m`` (length): both the RMS of their motion in the window and the difference
-between the means of its two halves (a creep). The motion's RMS is the window's variance less
-the measurement noise's, estimated from successive differences (``var(x) − mean(Δx²)/2``: white
-noise contributes ``σ²`` to both, a motion that is slow against the frame rate almost only to
-the first), so a noisy marker set does not look like motion and an oscillation averaged over a
-whole period does not look settled. A measurement whose bodies are not all tracked is not
-used; if no usable measurement arrives for ``untracked_after_s`` the hold fails naming the
-bodies.
+Settled means: over the last ``window_s`` of fresh estimates (at least ``min_samples``, none
+before the slew could have reached the pattern), every segment's coordinates ``(θ1, θ2, d1 +
+d2)`` move by less than ``tolerance_rad`` (bends) and ``tolerance_m`` (length): both the RMS of
+their motion in the window and the difference between the means of its two halves (a creep).
+The motion's RMS is the window's variance less the measurement noise's, estimated from
+successive differences (``var(x) − mean(Δx²)/2``: white noise contributes ``σ²`` to both, a
+motion that is slow against the sampling almost only to the first), so a noisy marker set does
+not look like motion and an oscillation averaged over a whole period does not look settled.
 """
 
 from __future__ import annotations
 
-import time
+import os
+import re
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 import puj
 
-from .io import Clock, Sink, Source
+from .io import Runner
 from .util import F64
 
 
-class WallClock:
-    """The monotonic wall clock (``time.monotonic``), sleeping until a deadline."""
-
-    def now(self) -> float:
-        return time.monotonic()
-
-    def wait_until(self, deadline_s: float) -> None:
-        time.sleep(max(0.0, deadline_s - time.monotonic()))
-
-
 class NotSettled(OSError):
-    """The arm did not settle within the timeout (an ``OSError``: like a device failure, the
+    """A step did not settle within the timeout (an ``OSError``: like a device failure, the
     command line reports it and exits 1)."""
 
 
 class Untracked(OSError):
-    """Bodies stayed untracked; ``bodies`` are their indices (0 = base, i = segment i's end)."""
+    """A body was not tracked, so the supervisor held, then vented; ``bodies`` are their
+    indices (0 = base, i = segment i's end)."""
 
     def __init__(self, message: str, bodies: list[int]) -> None:
         super().__init__(message)
@@ -65,11 +57,9 @@ class Settling:
     tolerance_m: float = 3e-4
     timeout_s: float = 30.0
     min_samples: int = 8
-    untracked_after_s: float = 1.0
-    rate_hz: float = 20.0
 
     def __post_init__(self) -> None:
-        for name in ("window_s", "tolerance_rad", "tolerance_m", "timeout_s", "rate_hz"):
+        for name in ("window_s", "tolerance_rad", "tolerance_m", "timeout_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} = {v} must be a finite number > 0")
@@ -82,7 +72,7 @@ def coords(q: F64, n: int) -> F64:
 
 
 def pressure_cap(config: puj.Config) -> float:
-    """The cap of every bring-up command (Pa): the smallest configured ``max_pressure_pa``."""
+    """The cap of every command (Pa): the smallest configured ``max_pressure_pa``."""
     caps = [float(config.section("actuation")["max_pressure_pa"])]
     for s in ("valves", "safety"):
         v = config.section(s).get("max_pressure_pa")
@@ -99,20 +89,7 @@ def slew_rate(config: puj.Config) -> float:
     return float(v)
 
 
-@dataclass
-class Sample:
-    """What a settled hold measured: the mean coordinates ``(n, 3)`` over the settled window,
-    their standard deviation, the frames' mean ``(n+1, 4, 4)`` position part, and the time it
-    took (s)."""
-
-    coords: F64
-    std: F64
-    tip_m: F64
-    settle_s: float
-    samples: int
-
-
-def _settled(w: F64, st: Settling) -> bool:
+def settled(w: F64, st: Settling) -> bool:
     """Whether the window ``w`` (samples, n, 3) is settled (module documentation)."""
     h = len(w) // 2
     drift = np.abs(w[:h].mean(axis=0) - w[h:].mean(axis=0))
@@ -122,98 +99,116 @@ def _settled(w: F64, st: Settling) -> bool:
     return bool(np.all(drift < tol) and np.all(motion < tol))
 
 
-class Hold:
-    """Drives ``sink`` towards pressure patterns and measures the settled arm (see the module)."""
+@dataclass(frozen=True)
+class Step:
+    """One pattern to hold: its pressures (n, 4) Pa (clamped by the caller to what the
+    supervisor lets through), its name in the progress lines, and what it means to the caller."""
+
+    pressures: F64
+    label: str
+    key: Any = None
+
+
+@dataclass
+class Held:
+    """A settled step: the mean coordinates ``(n, 3)``, the standard error of that mean (the
+    window's spread over √samples), the tip (m) and when it settled (s since the step began)."""
+
+    step: Step
+    coords: F64
+    sem: F64
+    tip_m: F64
+    settle_s: float
+
+
+class Program:
+    """The steps as the runner's open-loop program: each step's pattern is commanded (the
+    supervisor slew-limits it), then the fresh estimates are collected until the last
+    ``window_s`` of them is settled; then the next step, and None after the last (the run ends,
+    vented). A step that does not settle within ``timeout_s`` raises :class:`NotSettled`."""
 
     def __init__(
         self,
-        config: puj.Config,
-        source: Source,
-        sink: Sink,
-        clock: Clock | None = None,
-        settling: Settling | None = None,
+        steps: list[Step],
+        n: int,
+        slew_pa_s: float,
+        settling: Settling,
+        report: Callable[[str], None] | None = None,
     ) -> None:
-        self.config = config
-        self.source, self.sink = source, sink
-        self.clock: Clock = clock or WallClock()
-        self.settling = settling or Settling()
-        self.n = config.segments
-        self.cap = pressure_cap(config)
-        self.slew = slew_rate(config)
-        self.arm = puj.Arm(config)
-        self.command = np.zeros((self.n, 4))
+        if not steps:
+            raise ValueError("steps: none to hold")
+        self.steps, self.n, self.slew, self.st = steps, n, slew_pa_s, settling
+        self.report = report
+        self.held: list[Held] = []
+        self.i = 0
+        self._begin(0.0, np.zeros((n, 4)))
 
-    def _write(self, p: F64) -> None:
-        self.command = p
-        self.sink.write(p)
+    def _begin(self, t: float, previous: F64) -> None:
+        self.t0 = t
+        ramp = float(np.max(np.abs(self.steps[self.i].pressures - previous))) / self.slew
+        self.ready = t + ramp
+        self.times: list[float] = []
+        self.xs: list[F64] = []
+        self.tips: list[F64] = []
 
-    def hold(self, target: F64) -> Sample:
-        """Ramps to ``target`` (clamped) at the slew rate, then holds it until settled."""
-        st = self.settling
-        target = np.clip(np.asarray(target, dtype=float).reshape(self.n, 4), 0.0, self.cap)
-        if not np.all(np.isfinite(target)):
-            raise ValueError("pressures must be finite")
-        period = 1.0 / st.rate_hz
-        step = self.slew * period
-        t = self.clock.now()
-        while not np.array_equal(self.command, target):
-            self._write(self.command + np.clip(target - self.command, -step, step))
-            t += period
-            self.clock.wait_until(t)
-            self.source.read()  # keep the source's queue short while ramping
-        t_start = self.clock.now()
-        times: list[float] = []
-        xs: list[F64] = []
-        tips: list[F64] = []
-        last_valid = t_start
-        poll = min(period, 1.0 / 240.0)
-        next_write = t_start + period
-        t = t_start
-        while True:
-            t += poll
-            self.clock.wait_until(t)
-            now = self.clock.now()
-            if now >= next_write:
-                self._write(self.command)
-                next_write += period
-            m = self.source.read()
-            if m is not None:
-                if np.all(m.valid):
-                    last_valid = now
-                    frames = m.frames
-                    times.append(now)
-                    xs.append(coords(self.arm.estimate(frames), self.n))
-                    tips.append(frames[-1, :3, 3].copy())
-                else:
-                    bad = [i for i, v in enumerate(m.valid) if not v]
-                    if now - last_valid > st.untracked_after_s:
-                        raise Untracked(
-                            "untracked for "
-                            f"{now - last_valid:.1f} s: "
-                            + ", ".join("the base" if i == 0 else f"segment {i}" for i in bad),
-                            bad,
-                        )
-            if now - t_start > st.timeout_s:
-                raise NotSettled(
-                    f"the arm did not settle within {st.timeout_s:g} s "
-                    f"(pattern max {target.max():.0f} Pa)"
-                )
-            if not times or times[-1] - t_start < st.window_s:
-                continue
-            i0 = int(np.searchsorted(times, times[-1] - st.window_s))
-            w = np.array(xs[i0:])
-            if len(w) < max(st.min_samples, 2):
-                continue
-            if _settled(w, st):
-                return Sample(
-                    coords=w.mean(axis=0),
-                    std=w.std(axis=0),
-                    tip_m=np.mean(tips[i0:], axis=0),
-                    settle_s=times[i0] - t_start,
-                    samples=len(w),
-                )
+    def __call__(self, t: float, m: puj.io.Measurement, fresh: bool, q: F64 | None) -> F64 | None:
+        step = self.steps[self.i]
+        if fresh and q is not None and np.all(np.isfinite(q)) and t >= self.ready:
+            self.times.append(t)
+            self.xs.append(coords(q, self.n))
+            self.tips.append(m.frames[-1, :3, 3].copy())
+            w0 = int(np.searchsorted(self.times, t - self.st.window_s))
+            w = np.array(self.xs[w0:])
+            if (
+                t - self.ready >= self.st.window_s
+                and len(w) >= max(self.st.min_samples, 2)
+                and settled(w, self.st)
+            ):
+                took = self.times[w0] - self.t0
+                self.held.append(
+                    Held(step, w.mean(axis=0), w.std(axis=0) / np.sqrt(len(w)),
+                         np.mean(self.tips[w0:], axis=0), took)
+                )  # fmt: skip
+                if self.report is not None:
+                    self.report(
+                        f"{self.i + 1}/{len(self.steps)} {step.label}: settled after {took:.1f} s"
+                    )
+                self.i += 1
+                if self.i == len(self.steps):
+                    return None
+                self._begin(t, step.pressures)
+                return self.steps[self.i].pressures
+        if t - self.t0 > self.st.timeout_s:
+            raise NotSettled(f"{step.label} did not settle within {self.st.timeout_s:g} s")
+        return step.pressures
 
-    def vent(self) -> None:
-        """Vents the sink at once (the way out); the command is zero from here."""
-        self.command = np.zeros((self.n, 4))
-        self.sink.vent()
+
+def run_steps(
+    config: puj.Config,
+    source: Any,
+    sink: Any,
+    steps: list[Step],
+    *,
+    clock: Any | None = None,
+    settling: Settling | None = None,
+    record: str | os.PathLike[str] | None = None,
+    report: Callable[[str], None] | None = None,
+) -> tuple[list[Held], Any]:
+    """Holds ``steps`` in turn through ``Runner.run_program`` on ``source``/``sink`` (``clock``:
+    the rig's in simulation, else the wall clock), and returns the held steps and the run's
+    report. Raises ``KeyboardInterrupt`` after a Ctrl-C (vented, the recording finished),
+    :class:`Untracked` naming the body when the supervisor vented on an untracked one,
+    :class:`NotSettled` for a step that did not settle, ``OSError`` for any other fault."""
+    st = settling or Settling()
+    program = Program(steps, config.segments, slew_rate(config), st, report)
+    runner = Runner(config, source, sink, clock=clock, record=record)
+    run = runner.run_program(program, len(steps) * (st.timeout_s + 1.0) + 10.0)
+    if run.interrupted:
+        raise KeyboardInterrupt
+    if run.fault:
+        bodies = sorted({int(i) for i in re.findall(r"frame (\d+) not valid", run.fault)})
+        if bodies:
+            names = ", ".join(f"segment {i}'s body" if i else "the base's body" for i in bodies)
+            raise Untracked(f"{names} not tracked (vented): {run.fault}", bodies)
+        raise OSError(f"the run ended in a fault (vented): {run.fault}")
+    return program.held, run

@@ -83,8 +83,17 @@ impl PyEmulator {
         pivot_offset_m: Option<f64>,
         tip_mass_kg: Option<f64>,
         seed: u64,
-        dead_chambers: Vec<(usize, usize)>,
+        dead_chambers: Vec<(i64, i64)>,
     ) -> PyResult<Self> {
+        let dead_chambers = dead_chambers
+            .into_iter()
+            .map(|(s, c)| match (usize::try_from(s), usize::try_from(c)) {
+                (Ok(s), Ok(c)) => Ok((s, c)),
+                _ => Err(PyValueError::new_err(format!(
+                    "dead_chambers: ({s}, {c}) must be (segment, chamber), 0-based, ≥ 0"
+                ))),
+            })
+            .collect::<PyResult<Vec<_>>>()?;
         let c = match config {
             None => Config::paper_arm(),
             Some(_) => crate::config::resolve(config, None, None)?,

@@ -1,7 +1,8 @@
 """``puj valves set|vent|sweep``: bring-up of an arm's valves, chamber by chamber.
 
 ``puj valves sweep --check`` measures each chamber's effect with the motion capture of
-``[mocap]`` instead of leaving it to the eye (:mod:`puj.channel_check`, ``docs/sweep.md``):
+``[mocap]`` instead of leaving it to the eye (:mod:`puj.channel_check`, through the shared
+runner's supervisor; ``docs/valves.md``):
 which segment bends, which way, how much; it suggests the corrected ``[valves] channels`` and
 exits 1 on a mismatch.
 
@@ -18,6 +19,7 @@ import argparse
 import sys
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -146,7 +148,7 @@ def _check(args: argparse.Namespace, config: Config, v: _valves.Valves) -> int:
     """``sweep --check`` on open valves (``_with_valves`` vents on every way out)."""
     from .. import channel_check as cc
     from ..drivers import sources
-    from ..settle import Hold, Settling
+    from ..settle import Settling
 
     top = _clamped(args.to, limit_pa(config, v))
     if top <= 0.0:
@@ -156,19 +158,18 @@ def _check(args: argparse.Namespace, config: Config, v: _valves.Valves) -> int:
         wait = getattr(source, "wait_for_frame", None)
         if wait is not None:
             wait(2.0)
-        hold = Hold(
-            config,
-            source,
-            v,
-            settling=Settling(rate_hz=args.rate, timeout_s=args.settle_timeout),
-        )
         cells = chambers(v, args.chamber)
         print(
             f"puj valves: checking {len(cells)} chambers at {top:.0f} Pa, each settled from "
             "the motion capture (Ctrl-C vents)",
             flush=True,
         )
-        findings = cc.check(config, hold, top, cells, lambda s: print(s, flush=True))
+        findings = cc.check(
+            config, source, v, top, cells,
+            settling=Settling(timeout_s=args.settle_timeout), record=args.record,
+            report=lambda s: print(s, flush=True),
+            progress=lambda s: print(f"puj valves: {s}", flush=True),
+        )  # fmt: skip
     finally:
         close = getattr(source, "close", None)
         if close is not None:
@@ -230,6 +231,9 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         type=float,
         default=30.0,
         help="--check: seconds a chamber may take to settle (default 30)",
+    )
+    w.add_argument(
+        "--record", type=Path, default=None, help="--check: record every tick to this MCAP"
     )
     chamber(w)
     common(w)

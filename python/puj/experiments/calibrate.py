@@ -104,16 +104,16 @@ def write_report(out: Path, result: dict[str, Any], sim: bool) -> list[Path]:
     md = out / "calibration.md"
     md.write_text("\n".join(lines))
 
-    held = [h for h in result["held"] if h.step.segment is not None]
+    held = [h for h in result["held"] if h.step.key[0] is not None]
     xs = np.array([h.coords for h in held]) - result["rest"]
     tau = result["torques"]
     fig, axes = plt.subplots(n, 3, figsize=(10, 2.4 * n + 0.6), squeeze=False)
     for s in range(n):
         for j in range(3):
             ax = axes[s, j]
-            mine = np.array([h.step.segment == s for h in held])
+            mine = np.array([h.step.key[0] == s for h in held])
             if j == 2:
-                mine &= np.array([h.step.component == 2 for h in held])
+                mine &= np.array([h.step.key[1] == 2 for h in held])
             t, x = tau[mine, s, j], xs[mine, s, j]
             scale = 1e3
             ax.plot(t, x * scale, "o", ms=4, label="measured")
