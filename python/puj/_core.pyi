@@ -433,6 +433,14 @@ class Runner:
         progress: Callable[[int, int], object] | None = None,
         progress_every: int = 10,
     ) -> RunReport: ...
+    def run_program(
+        self,
+        program: Callable[[float, Measurement, bool, _F64 | None], ArrayLike | None],
+        duration_s: float,
+        *,
+        progress: Callable[[int, int], object] | None = None,
+        progress_every: int = 10,
+    ) -> RunReport: ...
 
 # ---- Valves (crates/puj-py/src/valves.rs) --------------------------------------------------------
 
@@ -508,6 +516,7 @@ class Emulator:
         pivot_offset_m: float | None = None,
         tip_mass_kg: float | None = None,
         seed: int = 0,
+        dead_chambers: Sequence[tuple[int, int]] = ...,
     ) -> Emulator: ...
     @property
     def mocap_rate_hz(self) -> float: ...
