@@ -28,7 +28,7 @@ const LIMITS: [[f64; 4]; 4] = [
 ];
 
 fn tick(c: &mut Criterion) {
-    // (label, task, model, bent, on the limits, controller.bending_relaxation)
+    // (label, task, model, bent, on the limits, controller.effort_relaxation)
     for (label, task, model, bent, on_limits, relax) in [
         (
             "puj_position",
@@ -36,16 +36,16 @@ fn tick(c: &mut Criterion) {
             ControlModel::Puj,
             true,
             false,
-            0.0,
+            1.0,
         ),
-        ("puj_pose", Task::Pose, ControlModel::Puj, true, false, 0.0),
+        ("puj_pose", Task::Pose, ControlModel::Puj, true, false, 1.0),
         (
             "puj_pose_straight",
             Task::Pose,
             ControlModel::Puj,
             false,
             false,
-            0.0,
+            1.0,
         ),
         (
             "pcc_position",
@@ -53,9 +53,9 @@ fn tick(c: &mut Criterion) {
             ControlModel::Pcc,
             true,
             false,
-            0.0,
+            1.0,
         ),
-        ("pcc_pose", Task::Pose, ControlModel::Pcc, true, false, 0.0),
+        ("pcc_pose", Task::Pose, ControlModel::Pcc, true, false, 1.0),
         // Three segments with a chamber on its limit and a far target: the solve slides along
         // the pressure limits (several passes).
         (
@@ -64,24 +64,24 @@ fn tick(c: &mut Criterion) {
             ControlModel::Puj,
             true,
             true,
-            0.0,
+            1.0,
         ),
-        // The shipped configs' bending relaxation (1/s), off and on the limits.
+        // Without the effort relaxation (the shipped default is 1/s), off and on the limits.
         (
-            "puj_position_relaxed",
+            "puj_position_unrelaxed",
             Task::Position,
             ControlModel::Puj,
             true,
             false,
-            1.0,
+            0.0,
         ),
         (
-            "puj_position_on_limits_relaxed",
+            "puj_position_on_limits_unrelaxed",
             Task::Position,
             ControlModel::Puj,
             true,
             true,
-            1.0,
+            0.0,
         ),
     ] {
         let mut config = Config::with_segments(4, Parametrization::Paper).unwrap();
@@ -89,7 +89,7 @@ fn tick(c: &mut Criterion) {
         config.controller.model = model;
         config.controller.ki = 0.2;
         config.controller.kd = 0.05;
-        config.controller.bending_relaxation = relax;
+        config.controller.effort_relaxation = relax;
         let ctl = TaskSpaceController::from_config(&config).unwrap();
         let arm = Arm::from_config(&config).unwrap();
         let q = if bent {

@@ -150,3 +150,25 @@ def test_cli_errors_are_clear(tmp_path):
     assert "Traceback" not in r.stderr, r.stderr
     r = puj_any("experiment", "nope", "--out", "x")
     assert r.returncode == 2 and "invalid choice" in r.stderr
+
+
+def test_held_out_paths_leave_no_drift_over_laps(tmp_path):
+    """``puj experiment paths`` on two closed paths (a circle, and an S-shaped arm turning),
+    three laps each at 0 and 200 g: the mean chamber pressure of lap 3 is within 10 % of lap
+    1's for both laws (before the prediction and the effort relaxation it tripled on the
+    circle), and the tracking error stays bounded. The report has a row per path, load and
+    law. (The figure-eight, and the baseline's circle at 500 g, still settle into costlier
+    shapes: README, "Held-out paths".)"""
+    from puj.experiments import paths
+
+    r = paths.run(tmp_path, only=["circle", "s_circle"], loads={"0g": 0.0, "200g": 0.2})
+    report = (tmp_path / "report.md").read_text()
+    for name in ("circle", "s_circle"):
+        for load in ("0g", "200g"):
+            assert f"| {name} | {load} |" in report
+            for model in ("puj", "baseline"):
+                m = r["paths"][name][load][model]
+                laps = m["lap_mean_pressure_pa"]
+                assert len(laps) == 3
+                assert abs(laps[2] / laps[0] - 1) < 0.1, (name, load, model, laps)
+                assert m["rmse_m"] < 0.02, (name, load, model, m)

@@ -368,9 +368,11 @@ def test_read_refuses_a_finished_file_with_a_corrupt_chunk_like_the_rust_reader(
         check_tick(rec, k, synthetic(2, False, 21, k))
 
 
-def test_a_version_1_recording_reads_and_replays_exactly():
+def test_a_version_1_recording_reads_and_a_newer_law_refuses_to_replay_it():
     """A file recorded before the estimate stage (layout version 1: no ``q_hat``, six stage
-    times) reads back with its own fields and replays exactly, the commands compared."""
+    times) reads back with its own fields. It was recorded by an older controller law (its
+    config has ``controller.bending_relaxation``, since replaced): ``puj replay --check``
+    refuses it with a config error naming that key, no traceback."""
     path = ROOT / "crates" / "puj-io" / "tests" / "data" / "v1_paper_arm.mcap"
     rec = read(path)
     assert rec.complete and rec.version == 1 and len(rec) == 30
@@ -378,4 +380,5 @@ def test_a_version_1_recording_reads_and_replays_exactly():
     assert rec.ticks["timings_ns"].shape == (30, 6)
     assert rec.stages == ("read", "check", "update", "limit", "write", "record")
     out = puj_cli("replay", str(path), "--check")
-    assert out.returncode == 0 and "reproduced exactly" in out.stdout, out.stdout + out.stderr
+    assert out.returncode == 2 and "bending_relaxation" in out.stderr, out.stdout + out.stderr
+    assert "Traceback" not in out.stderr

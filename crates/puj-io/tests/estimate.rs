@@ -128,9 +128,13 @@ fn a_recording_whose_estimate_was_altered_is_caught_at_that_tick() {
 }
 
 /// The two files were recorded with layout version 1 (the paper arm, and its PCC baseline, 30
-/// ticks on the simulated rig with true frames) before the estimate stage.
+/// ticks on the simulated rig with true frames) before the estimate stage, by a controller law
+/// that has since changed (`controller.bending_relaxation` became `effort_relaxation`, with the
+/// effort-metric solve and the prediction, docs/math.md). They still read with their own
+/// fields; replaying them is refused with an error naming the retired key, since today's law
+/// would not reproduce their commands.
 #[test]
-fn recordings_of_layout_version_1_read_and_replay_exactly() {
+fn recordings_of_layout_version_1_read_and_refuse_replay_by_a_newer_law() {
     for (file, model) in [
         ("v1_paper_arm.mcap", "puj"),
         ("v1_paper_arm_pcc.mcap", "pcc"),
@@ -140,10 +144,9 @@ fn recordings_of_layout_version_1_read_and_replay_exactly() {
         assert_eq!(rec.version, 1, "{file}");
         assert_eq!(rec.layout.q_hat_len, None);
         assert!(!rec.header.contains_key("q_hat_len"));
-        let config = Config::from_toml(&rec.config_text).unwrap();
-        assert_eq!(
-            format!("{:?}", config.controller.model).to_lowercase(),
-            model
+        assert!(
+            rec.config_text.contains(&format!("model = \"{model}\"")),
+            "{file}"
         );
         assert_eq!(rec.len(), 30);
         for t in rec.ticks() {
@@ -151,9 +154,11 @@ fn recordings_of_layout_version_1_read_and_replay_exactly() {
             assert_eq!(t.timings_ns[2], 0, "no estimate stage in version 1");
         }
         assert!(rec.ticks().any(|t| t.timings_ns[3] > 0), "the update time");
-        let outcome = replay_file(&path).unwrap();
-        assert!(outcome.complete);
-        assert!(outcome.check.exact(), "{file}: {:?}", outcome.check);
-        assert_eq!(outcome.check.replayed, 30);
+        let e = Config::from_toml(&rec.config_text).unwrap_err();
+        assert!(e.to_string().contains("bending_relaxation"), "{file}: {e}");
+        let Err(e) = replay_file(&path) else {
+            panic!("{file}: a newer law replayed it")
+        };
+        assert!(e.to_string().contains("bending_relaxation"), "{file}: {e}");
     }
 }

@@ -17,6 +17,7 @@ EXPERIMENTS = {
     "reach": "puj.experiments.reach",
     "track": "puj.experiments.track",
     "drawer": "puj.experiments.drawer",
+    "paths": "puj.experiments.paths",
 }
 
 

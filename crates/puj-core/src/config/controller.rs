@@ -136,12 +136,23 @@ pub struct ControllerConfig {
     pub max_pressure_rate_pa_s: f64,
     /// `"puj"` (default) or `"pcc"` (the baseline).
     pub model: ControlModel,
-    /// Rate (1/s) at which the step relaxes every segment's bending torques `(τ_y, τ_x)`
-    /// toward zero in the null space of the task (default 0: off, as in the shipped configs; measured effects in `docs/math.md`).
-    /// The arm has more joints than task rows; without it the bends the task does not
-    /// constrain keep whatever they accumulated, and the arm drifts into costly S shapes
-    /// while it tracks. `docs/math.md`, Controller step 4.
-    pub bending_relaxation: f64,
+    /// Effort relaxation (1/s; default 1): the rate at which the actuation the task leaves
+    /// free relaxes toward zero, in the exact null space of the task rows. The arm has more
+    /// joints than task rows; without it whatever the free directions accumulate stays, and the
+    /// arm drifts into costlier shapes lap after lap. With it, the configuration a target is
+    /// held in is the least-effort one the task allows. 0 turns it off.
+    /// `docs/math.md`, Controller step 4.
+    pub effort_relaxation: f64,
+    /// How old a measurement is when the tick starts (s; default 0.01): the motion capture's
+    /// latency. With [`ControllerConfig::actuation_lag_s`] and the period it sets how far ahead
+    /// the configuration is predicted (`docs/math.md`, Controller step 1).
+    pub measurement_latency_s: f64,
+    /// How long a command takes to act (s; default 0.05): the valves' time constant.
+    pub actuation_lag_s: f64,
+    /// Time constant (s; default 0.5) of the low-pass on PUJ's split `d1 − d2` in the
+    /// prediction: no pressure moves it and the motion capture resolves it poorly, so the
+    /// Jacobian takes it smoothed. No effect on the PCC baseline, which has no split.
+    pub split_time_constant_s: f64,
 }
 
 impl Default for ControllerConfig {
@@ -163,7 +174,10 @@ impl Default for ControllerConfig {
             integral_limit: 0.05,
             max_pressure_rate_pa_s: 5.0e5,
             model: ControlModel::Puj,
-            bending_relaxation: 0.0,
+            effort_relaxation: 1.0,
+            measurement_latency_s: 0.01,
+            actuation_lag_s: 0.05,
+            split_time_constant_s: 0.5,
         }
     }
 }
@@ -252,10 +266,25 @@ impl Section for ControllerConfig {
             "a finite number > 0",
         )?;
         satisfies(
-            "controller.bending_relaxation",
-            self.bending_relaxation,
-            (0.0..=100.0).contains(&self.bending_relaxation),
+            "controller.effort_relaxation",
+            self.effort_relaxation,
+            (0.0..=100.0).contains(&self.effort_relaxation),
             "in [0, 100] (1/s)",
+        )?;
+        for (key, v) in [
+            (
+                "controller.measurement_latency_s",
+                self.measurement_latency_s,
+            ),
+            ("controller.actuation_lag_s", self.actuation_lag_s),
+        ] {
+            satisfies(key, v, (0.0..=1.0).contains(&v), "in [0, 1] (s)")?;
+        }
+        satisfies(
+            "controller.split_time_constant_s",
+            self.split_time_constant_s,
+            (0.0..=10.0).contains(&self.split_time_constant_s),
+            "in [0, 10] (s)",
         )?;
         Ok(())
     }

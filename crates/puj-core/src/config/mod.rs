@@ -159,7 +159,9 @@ impl Config {
     /// The shipped configuration of the paper's four-segment arm (`configs/paper_arm.toml`,
     /// compiled in).
     pub fn paper_arm() -> Self {
-        Self::from_toml(PAPER_ARM_TOML).unwrap_or_default()
+        // Never a silent fallback to defaults: `config::tests::shipped_paper_arm_parses` keeps
+        // the shipped file valid.
+        Self::from_toml(PAPER_ARM_TOML).expect("configs/paper_arm.toml is a valid configuration")
     }
 
     /// This configuration with the keys of a TOML `fragment` laid over it (tables merge key by

@@ -34,7 +34,7 @@ impl TaskSpaceController {
         let mut rate_limited = false;
         // Every field of `next` is written below, so nothing is copied from `state`.
         for i in 0..self.n {
-            let wanted = self.wanted_torque(model, i, state, &scratch.q, &scratch.dq);
+            let wanted = self.wanted_torque(model, i, state, &scratch.predicted, &scratch.dq);
             if !wanted.iter().all(|v| v.is_finite()) {
                 return Err(Error::NonFinite {
                     argument: "τ",

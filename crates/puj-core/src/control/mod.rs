@@ -3,13 +3,15 @@
 //! buffers are in `state.rs`, and the kinematic model behind it (PUJ or the PCC baseline) in
 //! `model.rs`, where everything that differs between the two lives. The stages of one tick are
 //! in files of their own: the task error (`task.rs`), the PID law (`pid.rs`), the solve
-//! (`solve.rs`, with the pressure faces of `limits.rs` and the null-space relaxation) and the
+//! (`solve.rs`, with the pressure faces of `limits.rs`, the effort metric and the null-space relaxation) and the
 //! command (`command.rs`); this module ties them together.
 //!
 //! One tick, with measured frames `{S0..Sn}`, a target and the measured period `dt` (s):
 //!
-//! 1. `q̂` from the frames ([`Arm::estimate_with`](crate::kinematics::Arm::estimate_with), or the PCC fit for the baseline),
-//!    and the Jacobian at it: the estimate stage, [`TaskSpaceController::estimate`];
+//! 1. `q̂` from the frames ([`Arm::estimate_with`](crate::kinematics::Arm::estimate_with), or the PCC fit for the baseline):
+//!    the estimate stage, [`TaskSpaceController::estimate`]; then the configuration predicted
+//!    over the loop's delays (`measurement_latency_s + actuation_lag_s + dt`) and the Jacobian
+//!    there (`predict`);
 //! 2. the task error in the base frame `{S0}`: `e = [p_ref − p_tip; log(R_ref R_tipᵀ)]`
 //!    (m, rad), its derivative `ė = (e − e_prev)/dt` and integral `∫e dt` (with anti-windup);
 //! 3. `Δq = J†(kp e + kd ė + ki ∫e + ẋ_ref)·dt` with a weighted, damped least-squares `J†`
@@ -17,9 +19,10 @@
 //!    [`ControllerConfig::orientation_weight`], in m/rad); the bracket is a task-space
 //!    *velocity*, so the gains are per second and the law does not depend on the control rate;
 //!    a segment the step would carry across a face of its admissible pressure polytope is put
-//!    onto the face and the task re-solved on the rest (`limits.rs`), and, when
-//!    `controller.bending_relaxation` > 0, the bends the task leaves free relax toward straight
-//!    in the exact null space of the task rows;
+//!    onto the face and the task re-solved on the rest (`limits.rs`); the least squares is in
+//!    the actuation's effort metric, and, when `controller.effort_relaxation` > 0, the
+//!    actuation the task leaves free relaxes toward zero in the exact null space of the task
+//!    rows;
 //! 4. `Δτ = K Δq` per segment, `(τ_y, τ_x, F_z) += (k_θ1 Δθ1, k_θ2 Δθ2, k_d (Δd1 + Δd2))`;
 //! 5. pressures by the eq. (6)–(7) mapping ([`Actuation`], limits `[0, max_pressure_pa]`), then
 //!    the slew-rate limit `|Δp| ≤ max_pressure_rate_pa_s · dt`;
@@ -92,6 +95,9 @@ pub struct TaskSpaceController {
     config: ControllerConfig,
     /// Row scale of the orientation rows in the least squares (m/rad).
     orientation_scale: f64,
+    /// The pressure a unit bend takes, averaged over the segments (Pa/rad): the unit of the
+    /// solve's effort norm (`solve.rs`).
+    bend_effort: f64,
 }
 
 /// The measured inputs of one tick.
@@ -120,13 +126,21 @@ impl TaskSpaceController {
             damping: c.damping,
             singular_threshold: c.singular_threshold,
         };
+        let actuation = Actuation::from_config(&config.actuation)?;
+        let stiffness = c.stiffness_per_segment(config.arm.segments);
+        let bend_effort = stiffness
+            .iter()
+            .map(|&[k1, _, _]| actuation.components_from_torque([k1, 0.0, 0.0])[0].abs())
+            .sum::<f64>()
+            / stiffness.len() as f64;
         Ok(Self {
             dof: model.dof(),
             model,
             n: config.arm.segments,
             estimator: Estimator::from(&config.estimation),
-            actuation: Actuation::from_config(&config.actuation)?,
-            stiffness: c.stiffness_per_segment(config.arm.segments),
+            actuation,
+            stiffness,
+            bend_effort,
             dls,
             orientation_scale: c.orientation_weight,
             config: c.clone(),
@@ -179,6 +193,9 @@ impl TaskSpaceController {
             unit: vec![0.0; dof],
             relax: vec![0.0; dof],
             projected: vec![0.0; dof],
+            scale: vec![1.0; dof],
+            predicted: vec![0.0; dof],
+            remembered: vec![0.0; dof],
             twisted: vec![0.0; self.model.twisted_dof()],
         }
     }
@@ -196,7 +213,8 @@ impl TaskSpaceController {
 
     fn check_state(&self, argument: &'static str, s: &ControllerState) -> Result<()> {
         check_len(argument, s.torques.len(), self.n)?;
-        check_len(argument, s.pressures.len(), self.n)
+        check_len(argument, s.pressures.len(), self.n)?;
+        check_len(argument, s.previous_q.len(), 4 * self.n)
     }
 
     fn check_scratch(&self, s: &Scratch) -> Result<()> {
@@ -209,6 +227,9 @@ impl TaskSpaceController {
         check_len("scratch.unit", s.unit.len(), dof)?;
         check_len("scratch.relax", s.relax.len(), dof)?;
         check_len("scratch.projected", s.projected.len(), dof)?;
+        check_len("scratch.scale", s.scale.len(), dof)?;
+        check_len("scratch.predicted", s.predicted.len(), dof)?;
+        check_len("scratch.remembered", s.remembered.len(), dof)?;
         check_len("scratch.frames", s.data.frames.len(), self.n + 1)
     }
 
@@ -314,7 +335,8 @@ impl TaskSpaceController {
 
     /// The estimate stage (stage 1 of a tick): `q̂` from the measured `frames` `{S0..Sn}`
     /// (n + 1 poses, any common world frame) into [`Scratch::q`] (4n for PUJ, 3n for the PCC
-    /// baseline's `c`), and the model frames and Jacobian at it into [`Scratch::data`].
+    /// baseline's `c`). The Jacobian is taken in the next stage, at the configuration predicted
+    /// from it (`docs/math.md`, Controller step 1).
     /// [`TaskSpaceController::step_estimated`] and [`TaskSpaceController::update_estimated`]
     /// then run the rest of the tick on it. Fails on a non-finite or non-rigid frame (the
     /// estimator's rejection). No allocation.
@@ -334,13 +356,7 @@ impl TaskSpaceController {
         scratch: &mut Scratch,
         frames: &[Pose],
     ) -> Result<()> {
-        model.estimate_and_jacobian(
-            frames,
-            estimator,
-            &mut scratch.q,
-            &mut scratch.data,
-            &mut scratch.twisted,
-        )
+        model.estimate(frames, estimator, &mut scratch.q, &mut scratch.twisted)
     }
 
     /// The pure step: reads `state` and the tick's `input`, and writes the next state into
@@ -385,6 +401,40 @@ impl TaskSpaceController {
         }
     }
 
+    /// The configuration when this tick's command acts, into [`Scratch::predicted`], and the
+    /// Jacobian there: `q̂` is `measurement_latency_s` old, and the command acts through the
+    /// valves' lag (`actuation_lag_s`) over the coming period, so `q̂` is carried ahead by
+    /// `h = latency + lag + dt` along its change over the last tick (by the model, in
+    /// coordinates where that change is smooth). Before a first tick the prediction is `q̂`.
+    /// `docs/math.md`, Controller step 1.
+    #[inline]
+    fn predict<M: ControlKinematics>(
+        &self,
+        model: &M,
+        state: &ControllerState,
+        scratch: &mut Scratch,
+        dt: f64,
+    ) -> Result<()> {
+        let c = &self.config;
+        let f = (c.measurement_latency_s + c.actuation_lag_s) / dt + 1.0;
+        if state.has_previous_q && state.previous_q.len() >= self.dof {
+            let smoothing = dt / (c.split_time_constant_s + dt);
+            model.extrapolate(
+                &scratch.q,
+                &state.previous_q[..self.dof],
+                f,
+                smoothing,
+                &mut scratch.predicted,
+                &mut scratch.remembered,
+            );
+            check_finite("q (predicted)", &scratch.predicted)?;
+        } else {
+            scratch.predicted.copy_from_slice(&scratch.q);
+            scratch.remembered.copy_from_slice(&scratch.q);
+        }
+        model.jacobian_at(&scratch.predicted, &mut scratch.data, &mut scratch.twisted)
+    }
+
     /// Stages 2–6 on one model (monomorphized per model), inputs checked.
     #[inline]
     fn step_with<M: ControlKinematics>(
@@ -396,6 +446,7 @@ impl TaskSpaceController {
         input: &TickInput<'_>,
     ) -> Result<StepInfo> {
         let dt = input.dt;
+        self.predict(model, state, scratch, dt)?;
         let err = task::task_error(
             &input.frames[0],
             &input.frames[self.n],
@@ -405,6 +456,8 @@ impl TaskSpaceController {
         let cmd = pid::pid(&self.config, state, &err, input.target_velocity, dt)?;
         let lambda = self.solve(model, state, scratch, &err, &cmd.u, dt)?;
         let sat = self.command(model, state, next, scratch, dt)?;
+        next.previous_q[..self.dof].copy_from_slice(&scratch.remembered);
+        next.has_previous_q = true;
         next.integral = cmd.integral;
         next.previous_error = err.e;
         next.previous_active = err.active;
@@ -427,5 +480,7 @@ impl TaskSpaceController {
     }
 }
 
+#[cfg(test)]
+mod redundancy_tests;
 #[cfg(test)]
 mod tests;

@@ -13,18 +13,43 @@ use super::limits::{MAX_COLUMNS, SegmentLimits};
 
 /// What the controller step needs of a kinematic model with configuration vector `q`.
 pub(super) trait ControlKinematics {
-    /// `q` from the measured frames `{S0..Sn}` (rejecting non-finite estimates), then the 6×dof
-    /// tip Jacobian at `q` into `data.jacobian` (and the model frames into `data.frames`).
-    /// `twisted` is the buffer of a model with unactuated variables (the twist-aware PUJ: its
-    /// full 5n configuration); empty otherwise.
-    fn estimate_and_jacobian(
+    /// `q` from the measured frames `{S0..Sn}` (rejecting non-finite estimates). `twisted` is
+    /// the buffer of a model with unactuated variables (the twist-aware PUJ: its full 5n
+    /// configuration, estimated with `q`); empty otherwise.
+    fn estimate(
         &self,
         frames: &[Pose],
         estimator: &Estimator,
         q: &mut [f64],
-        data: &mut ArmData,
         twisted: &mut [f64],
     ) -> Result<()>;
+
+    /// The 6×dof tip Jacobian at `q` into `data.jacobian` (and the model frames into
+    /// `data.frames`); a model with unactuated variables takes them from `twisted` (as
+    /// [`ControlKinematics::estimate`] left them) and its actuated part from `q`.
+    fn jacobian_at(&self, q: &[f64], data: &mut ArmData, twisted: &mut [f64]) -> Result<()>;
+
+    /// `out = q + f (q − previous)`: the configuration `f` periods ahead of `q`, from the
+    /// change over the last period, in coordinates where that change is smooth; `memory` is
+    /// what the next tick passes as `previous` (here `q`). `smoothing` in (0, 1] is the weight
+    /// of this tick in the low-pass of what the measurement resolves poorly (PUJ's split).
+    fn extrapolate(
+        &self,
+        q: &[f64],
+        previous: &[f64],
+        f: f64,
+        _smoothing: f64,
+        out: &mut [f64],
+        memory: &mut [f64],
+    ) {
+        for ((o, a), b) in out.iter_mut().zip(q).zip(previous) {
+            *o = a + f * (a - b);
+        }
+        memory.copy_from_slice(q);
+    }
+
+    /// Number of segments n.
+    fn n_segments(&self) -> usize;
 
     /// Columns of segment i in `q`: `(first, count)`, count at most [`MAX_COLUMNS`].
     fn segment_columns(&self, i: usize) -> (usize, usize);
@@ -44,32 +69,76 @@ pub(super) trait ControlKinematics {
 /// measured, twisted configuration; `q` is then its actuated part `(d1, θ1, θ2, d2)`.
 impl ControlKinematics for Arm {
     #[inline]
-    fn estimate_and_jacobian(
+    fn estimate(
         &self,
         frames: &[Pose],
         estimator: &Estimator,
         q: &mut [f64],
-        data: &mut ArmData,
         twisted: &mut [f64],
     ) -> Result<()> {
         if self.has_twist() {
             check_len("scratch.twisted", twisted.len(), self.dof())?;
             self.estimate_with(frames, estimator, twisted, None)?;
             check_finite("q (estimated from frames)", twisted)?;
-            self.jacobian_actuated(twisted, data)?;
             for (a, t) in q.chunks_exact_mut(4).zip(twisted.chunks_exact(5)) {
                 a.copy_from_slice(&t[..4]);
             }
             return Ok(());
         }
         self.estimate_with(frames, estimator, q, None)?;
-        check_finite("q (estimated from frames)", q)?;
+        check_finite("q (estimated from frames)", q)
+    }
+
+    #[inline]
+    fn jacobian_at(&self, q: &[f64], data: &mut ArmData, twisted: &mut [f64]) -> Result<()> {
+        if self.has_twist() {
+            for (t, a) in twisted.chunks_exact_mut(5).zip(q.chunks_exact(4)) {
+                t[..4].copy_from_slice(a);
+            }
+            return self.jacobian_actuated(twisted, data);
+        }
         self.jacobian(q, data)
+    }
+
+    fn n_segments(&self) -> usize {
+        Arm::n_segments(self)
     }
 
     #[inline]
     fn segment_columns(&self, i: usize) -> (usize, usize) {
         (4 * i, 4)
+    }
+
+    /// On `(θ1, θ2, d1 + d2)`, what the actuation moves. The split `d1 − d2` is moved by no
+    /// pressure, and the estimate resolves it only as well as the marker noise allows (on a
+    /// nearly straight segment it swings by centimetres tick to tick): it is not extrapolated
+    /// but low-passed, `s ← s + smoothing (s_measured − s)`, and carried in `memory`.
+    fn extrapolate(
+        &self,
+        q: &[f64],
+        previous: &[f64],
+        f: f64,
+        smoothing: f64,
+        out: &mut [f64],
+        memory: &mut [f64],
+    ) {
+        for (((o, m), a), b) in out
+            .chunks_exact_mut(4)
+            .zip(memory.chunks_exact_mut(4))
+            .zip(q.chunks_exact(4))
+            .zip(previous.chunks_exact(4))
+        {
+            let (sum, split) = (a[0] + a[3], a[0] - a[3]);
+            let split = (b[0] - b[3]) + smoothing * (split - (b[0] - b[3]));
+            let ahead = sum + f * (sum - (b[0] + b[3]));
+            o.copy_from_slice(&[
+                0.5 * (ahead + split),
+                a[1] + f * (a[1] - b[1]),
+                a[2] + f * (a[2] - b[2]),
+                0.5 * (ahead - split),
+            ]);
+            m.copy_from_slice(&[0.5 * (sum + split), a[1], a[2], 0.5 * (sum - split)]);
+        }
     }
 
     /// `d1 − d2`: the stiffness acts on `d1 + d2` only.
@@ -91,17 +160,52 @@ impl ControlKinematics for Arm {
 /// stiffness and actuation as PUJ are then used.
 impl ControlKinematics for PccArm {
     #[inline]
-    fn estimate_and_jacobian(
+    fn estimate(
         &self,
         frames: &[Pose],
         estimator: &Estimator,
         q: &mut [f64],
-        data: &mut ArmData,
         _twisted: &mut [f64],
     ) -> Result<()> {
         self.estimate_into(frames, estimator.orthonormality_tolerance, q)?;
-        check_finite("c (PCC fit of frames)", q)?;
+        check_finite("c (PCC fit of frames)", q)
+    }
+
+    #[inline]
+    fn jacobian_at(&self, q: &[f64], data: &mut ArmData, _twisted: &mut [f64]) -> Result<()> {
         self.jacobian_into(q, &mut data.frames, &mut data.jacobian)
+    }
+
+    /// On the bend vector `ψ (cos φ, sin φ)` and the length: `φ` jumps where a segment passes
+    /// straight, the bend vector does not (a straight prediction keeps the measured `φ`).
+    fn extrapolate(
+        &self,
+        q: &[f64],
+        previous: &[f64],
+        f: f64,
+        _smoothing: f64,
+        out: &mut [f64],
+        memory: &mut [f64],
+    ) {
+        memory.copy_from_slice(q);
+        for ((o, a), b) in out
+            .chunks_exact_mut(3)
+            .zip(q.chunks_exact(3))
+            .zip(previous.chunks_exact(3))
+        {
+            let (sa, ca) = a[0].sin_cos();
+            let (sb, cb) = b[0].sin_cos();
+            let x = a[1] * ca + f * (a[1] * ca - b[1] * cb);
+            let y = a[1] * sa + f * (a[1] * sa - b[1] * sb);
+            let psi = x.hypot(y);
+            o[0] = if psi > 1e-12 { y.atan2(x) } else { a[0] };
+            o[1] = psi;
+            o[2] = a[2] + f * (a[2] - b[2]);
+        }
+    }
+
+    fn n_segments(&self) -> usize {
+        PccArm::n_segments(self)
     }
 
     #[inline]

@@ -1,8 +1,10 @@
 //! Stage 4 of a tick: `Δq = J†(u dt)` by a weighted, damped least squares (the orientation rows
 //! scaled by `controller.orientation_weight`, m/rad), with the pressure-polytope faces inside the
 //! solve (`limits.rs`: a segment the step would carry across a face is put onto it and the task
-//! re-solved on the rest) and, when `controller.bending_relaxation` > 0, the bends the task
-//! leaves free relaxed toward straight in the exact null space of the task rows.
+//! re-solved on the rest), in the actuation's effort metric (`effort_scale`: PUJ's idle
+//! `d1 − d2` projected out, columns weighed by the pressure they take), and, when
+//! `controller.effort_relaxation` > 0, the actuation the task leaves free relaxed toward zero
+//! in the exact null space of the task rows (`docs/math.md`, Controller step 4).
 
 use nalgebra::{Matrix6, Matrix6xX, Vector3, Vector6};
 
@@ -29,8 +31,16 @@ impl TaskSpaceController {
         let (orientation, active) = (err.orientation, err.active);
         let w = self.orientation_scale;
         let mut uw = u * dt;
+        self.effort_scale(
+            model,
+            &scratch.predicted,
+            &mut scratch.unit,
+            &mut scratch.scale,
+        );
         // Inactive rows are ignored by the solve, so only active orientation rows are scaled.
         weigh(
+            model,
+            &scratch.scale,
             &scratch.data.jacobian,
             orientation,
             w,
@@ -41,18 +51,21 @@ impl TaskSpaceController {
                 uw[r] *= w;
             }
         }
-        // Bending relaxation: r scales every segment's bending torques by
-        // exp(−bending_relaxation dt); its part in the exact null space of the task rows is
+        // Effort relaxation: r scales every segment's actuation by
+        // exp(−effort_relaxation dt); its part in the exact null space of the task rows is
         // added to the step, so the task sees none of it whatever the damping.
-        let relaxing = c.bending_relaxation > 0.0;
+        let relaxing = c.effort_relaxation > 0.0;
         if relaxing {
-            let a = -(-c.bending_relaxation * dt).exp_m1();
+            let a = -(-c.effort_relaxation * dt).exp_m1();
             for i in 0..self.n {
-                let r = self.relax_step(model, i, a, state, &scratch.q, &mut scratch.unit);
+                let r = self.relax_step(model, i, a, state, &scratch.predicted, &mut scratch.unit);
                 let (start, len) = model.segment_columns(i);
                 scratch.relax[start..start + len].copy_from_slice(&r[..len]);
             }
-            check_finite("bending relaxation", &scratch.relax)?;
+            check_finite("effort relaxation", &scratch.relax)?;
+            for (r, s) in scratch.relax.iter_mut().zip(&scratch.scale) {
+                *r /= s;
+            }
         }
         for l in &mut scratch.limits {
             l.clear();
@@ -63,6 +76,7 @@ impl TaskSpaceController {
         if relaxing {
             add_relaxation(scratch, &active);
         }
+        unscale(&scratch.scale, &mut scratch.dq);
         check_finite("Δq", &scratch.dq)?;
 
         // ---- pressure limits inside the solve (limits.rs) -------------------------------
@@ -74,7 +88,7 @@ impl TaskSpaceController {
         for _pass in 0..2 * self.n {
             let mut added = false;
             for i in 0..self.n {
-                let wanted = self.wanted_torque(model, i, state, &scratch.q, &scratch.dq);
+                let wanted = self.wanted_torque(model, i, state, &scratch.predicted, &scratch.dq);
                 let want = self.actuation.components_from_torque(wanted);
                 if !want.iter().all(|v| v.is_finite()) {
                     continue; // reported below as a non-finite τ
@@ -84,8 +98,12 @@ impl TaskSpaceController {
                         continue;
                     }
                     let now = self.actuation.components_from_torque(state.torques[i]);
-                    let g = self.face_gradient(model, i, face, &scratch.q, &mut scratch.unit);
-                    let len = scratch.limits[i].len;
+                    let mut g =
+                        self.face_gradient(model, i, face, &scratch.predicted, &mut scratch.unit);
+                    let (start, len) = (scratch.limits[i].start, scratch.limits[i].len);
+                    for (gc, s) in g.iter_mut().zip(&scratch.scale[start..start + len]) {
+                        *gc *= s; // in the solve's (effort-scaled) coordinates
+                    }
                     added |= scratch.limits[i].add(face, &g[..len], -face.excess(now, bounds));
                 }
             }
@@ -93,6 +111,8 @@ impl TaskSpaceController {
                 break;
             }
             weigh(
+                model,
+                &scratch.scale,
                 &scratch.data.jacobian,
                 orientation,
                 w,
@@ -111,9 +131,49 @@ impl TaskSpaceController {
             for l in scratch.limits.iter().filter(|l| l.is_active()) {
                 l.expand(&mut scratch.dq);
             }
+            unscale(&scratch.scale, &mut scratch.dq);
             check_finite("Δq", &scratch.dq)?;
         }
         Ok(lambda)
+    }
+
+    /// The column scale of the solve, `s_j = w_bend / w_j`: `w_j` is the actuation effort of a
+    /// unit step of column j (the norm of the pressure components `(p_y, p_x, p_z)` it takes,
+    /// Pa per unit of `q`), and `w_bend` that of a unit bend, so the least-squares norm of the
+    /// solve is the pressure a step costs, counted in radians of bend. Without it a millimetre of
+    /// elongation would cost as much as a milliradian of bend, though it takes ≈ 24× the
+    /// pressure on the paper arm; the step would lean on the stiff axial direction and the arm
+    /// drift into costlier shapes. A column that costs nearly nothing (the PCC bend direction
+    /// of a straight segment, whose Jacobian column vanishes with it) is capped at 10³.
+    #[inline]
+    pub(super) fn effort_scale<M: ControlKinematics>(
+        &self,
+        model: &M,
+        q: &[f64],
+        unit: &mut [f64],
+        scale: &mut [f64],
+    ) {
+        let bend = self.bend_effort;
+        for i in 0..self.n {
+            let (start, len) = model.segment_columns(i);
+            let [k1, k2, kd] = self.stiffness[i];
+            // The solve moves a column only along its part off the idle direction u
+            // (`weigh`), `e_j − u u_j`, of length √(1 − u_j²), whose rates are those of e_j
+            // (no actuation moves u): its effort per unit length is w_j / √(1 − u_j²).
+            let idle = model.idle_direction(i).unwrap_or_default();
+            for (c, r) in Self::rate_columns(model, i, q, unit)
+                .iter()
+                .enumerate()
+                .take(len)
+            {
+                let dc = self
+                    .actuation
+                    .components_from_torque([k1 * r[0], k2 * r[1], kd * r[2]]);
+                let length = (1.0 - idle[c] * idle[c]).sqrt();
+                let w = (dc[0] * dc[0] + dc[1] * dc[1] + dc[2] * dc[2]).sqrt() / length;
+                scale[start + c] = bend / w.max(1e-3 * bend);
+            }
+        }
     }
 
     /// The model's `(Δθ1, Δθ2, Δ(d1 + d2))` per unit step of each of segment i's columns (the
@@ -163,10 +223,10 @@ impl TaskSpaceController {
         g
     }
 
-    /// The minimum-norm step of segment i's columns that scales its bending torques
-    /// `(τ_y, τ_x)` by `1 − a` and leaves its axial force (`K·rates(Δq) = −a (τ_y, τ_x, 0)`),
-    /// over its columns; zero where the rates cannot realise it (the PCC model's straight
-    /// segment, whose bending plane is undefined).
+    /// The minimum-norm step of segment i's columns that scales its actuation
+    /// `(τ_y, τ_x, F_z)` by `1 − a` (`K·rates(Δq) = −a (τ_y, τ_x, F_z)`), over its columns;
+    /// zero where the rates cannot realise it (the PCC model's straight segment, whose
+    /// bending plane is undefined).
     fn relax_step<M: ControlKinematics>(
         &self,
         model: &M,
@@ -177,9 +237,9 @@ impl TaskSpaceController {
         unit: &mut [f64],
     ) -> [f64; MAX_COLUMNS] {
         let (_, len) = model.segment_columns(i);
-        let [k1, k2, _] = self.stiffness[i];
+        let [k1, k2, kd] = self.stiffness[i];
         let t = state.torques[i];
-        let want = Vector3::new(-a * t[0] / k1, -a * t[1] / k2, 0.0);
+        let want = Vector3::new(-a * t[0] / k1, -a * t[1] / k2, -a * t[2] / kd);
         let r = Self::rate_columns(model, i, q, unit); // R (3 × len), column by column
         let mut rrt = nalgebra::Matrix3::zeros();
         for rc in &r[..len] {
@@ -199,13 +259,46 @@ impl TaskSpaceController {
     }
 }
 
-/// `out` = the Jacobian `j` with its orientation rows scaled by `w` (when `orientation`).
-fn weigh(j: &Matrix6xX<f64>, orientation: bool, w: f64, out: &mut Matrix6xX<f64>) {
+/// `dq ← scale ∘ dq`: the solve's coordinates back to `q`'s.
+fn unscale(scale: &[f64], dq: &mut [f64]) {
+    for (d, s) in dq.iter_mut().zip(scale) {
+        *d *= s;
+    }
+}
+
+/// `out` = the Jacobian `j` over the directions the actuation can move, with its orientation
+/// rows scaled by `w` (when `orientation`). A segment's idle direction `u` (PUJ: `d1 − d2`,
+/// which no pressure changes) is projected out of its columns, `J_seg ← J_seg (I − u uᵀ)`, so
+/// the solve never asks for a motion the command would drop.
+fn weigh<M: ControlKinematics>(
+    model: &M,
+    scale: &[f64],
+    j: &Matrix6xX<f64>,
+    orientation: bool,
+    w: f64,
+    out: &mut Matrix6xX<f64>,
+) {
     out.copy_from(j);
     if orientation {
         for r in 3..6 {
             out.row_mut(r).scale_mut(w);
         }
+    }
+    for i in 0..model.n_segments() {
+        let Some(u) = model.idle_direction(i) else {
+            continue;
+        };
+        let (start, len) = model.segment_columns(i);
+        for r in 0..6 {
+            let mut row = out.fixed_view_mut::<1, MAX_COLUMNS>(r, start);
+            let d: f64 = (0..len).map(|c| row[c] * u[c]).sum();
+            for c in 0..len {
+                row[c] -= d * u[c];
+            }
+        }
+    }
+    for (mut col, s) in out.column_iter_mut().zip(scale) {
+        col *= *s;
     }
 }
 

@@ -26,6 +26,12 @@ pub struct ControllerState {
     pub pressures: Vec<[f64; 4]>,
     /// Whether the last command hit the pressure limits or the slew-rate limit.
     pub saturated: bool,
+    /// The configuration estimated at the last tick (the model's `q̂` in its first 4n or 3n
+    /// entries, PUJ's split `d1 − d2` low-passed), from which the next tick predicts; valid when
+    /// [`ControllerState::has_previous_q`].
+    pub previous_q: Vec<f64>,
+    /// Whether `previous_q` holds an estimate (false before the first tick after a reset).
+    pub has_previous_q: bool,
     /// Completed ticks since the last reset.
     pub ticks: u64,
 }
@@ -40,6 +46,8 @@ impl ControllerState {
             torques: vec![[0.0; 3]; n],
             pressures: vec![[0.0; 4]; n],
             saturated: false,
+            previous_q: vec![0.0; 4 * n],
+            has_previous_q: false,
             ticks: 0,
         }
     }
@@ -52,6 +60,8 @@ impl ControllerState {
         self.torques.iter_mut().for_each(|t| *t = [0.0; 3]);
         self.pressures.iter_mut().for_each(|p| *p = [0.0; 4]);
         self.saturated = false;
+        self.previous_q.fill(0.0);
+        self.has_previous_q = false;
         self.ticks = 0;
     }
 
@@ -96,6 +106,7 @@ impl ControllerState {
         acc = self.previous_error.as_slice().iter().fold(acc, bad);
         acc = self.torques.as_flattened().iter().fold(acc, bad);
         acc = self.pressures.as_flattened().iter().fold(acc, bad);
+        acc = self.previous_q.iter().fold(acc, bad);
         acc == 0
     }
 }
@@ -117,11 +128,20 @@ pub struct Scratch {
     pub(super) limits: Vec<super::limits::SegmentLimits>,
     /// A zero vector of `q`'s length (one entry set at a time).
     pub(super) unit: Vec<f64>,
-    /// The bending-relaxation step of each segment (`q`'s length; unused when
-    /// `controller.bending_relaxation` is 0).
+    /// The effort-relaxation step of each segment, in the solve's coordinates (`q`'s length;
+    /// unused when `controller.effort_relaxation` is 0).
     pub(super) relax: Vec<f64>,
     /// Its part in the null space of the (reduced) task, added to `Δq`.
     pub(super) projected: Vec<f64>,
+    /// The solve's column scale (`q`'s length): the effort of a unit bend over that of a
+    /// unit step of each column.
+    pub(super) scale: Vec<f64>,
+    /// The configuration when this tick's command acts (`q`'s length; `docs/math.md`,
+    /// Controller step 1): the solve's Jacobian and rates are taken there.
+    pub predicted: Vec<f64>,
+    /// What the next tick predicts from ([`ControllerState::previous_q`]): `q̂`, with PUJ's
+    /// split low-passed.
+    pub(super) remembered: Vec<f64>,
     /// The measured twist-aware configuration (5n) when the PUJ model carries the twist.
     pub(super) twisted: Vec<f64>,
 }

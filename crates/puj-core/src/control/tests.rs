@@ -1,5 +1,6 @@
 //! Tests of the controller: convergence on a linear plant, limits, hostile inputs, the
-//! bending relaxation and the estimate stage.
+//! effort relaxation and the estimate stage (the redundancy and prediction tests are in
+//! `redundancy_tests.rs`).
 
 use super::*;
 use crate::config::Parametrization;
@@ -9,14 +10,14 @@ use proptest::prelude::*;
 
 /// A static linear plant `q = q_rest + K⁻¹ τ` (d1 = d2 share the elongation), observed
 /// through its PUJ forward kinematics.
-struct LinearPlant {
+pub(super) struct LinearPlant {
     arm: Arm,
     stiffness: Vec<[f64; 3]>,
     frames: Vec<Pose>,
 }
 
 impl LinearPlant {
-    fn new(config: &Config) -> Self {
+    pub(super) fn new(config: &Config) -> Self {
         let arm = Arm::from_config(config).unwrap();
         let n = arm.n_segments();
         Self {
@@ -36,14 +37,14 @@ impl LinearPlant {
         q
     }
 
-    fn observe(&mut self, torques: &[[f64; 3]]) -> &[Pose] {
+    pub(super) fn observe(&mut self, torques: &[[f64; 3]]) -> &[Pose] {
         let q = self.q(torques);
         self.arm.forward_into(&q, &mut self.frames).unwrap();
         &self.frames
     }
 }
 
-fn config(task: Task, model: ControlModel, p: Parametrization) -> Config {
+pub(super) fn config(task: Task, model: ControlModel, p: Parametrization) -> Config {
     let mut c = Config::with_segments(4, p).unwrap();
     // The convergence checks below assume kp = 2/s (e⁻² per second).
     c.controller.kp = 2.0;
@@ -53,7 +54,7 @@ fn config(task: Task, model: ControlModel, p: Parametrization) -> Config {
 }
 
 /// A reachable target: the tip of the plant under admissible pressures.
-fn reachable(plant: &mut LinearPlant, ctl: &TaskSpaceController) -> Pose {
+pub(super) fn reachable(plant: &mut LinearPlant, ctl: &TaskSpaceController) -> Pose {
     let pressures = [
         [1.1e5, 0.3e5, 0.9e5, 0.1e5],
         [0.3e5, 0.9e5, 0.2e5, 0.8e5],
@@ -447,7 +448,7 @@ fn null_projector(j: &Matrix6xX<f64>, active: &[bool; 6]) -> nalgebra::DMatrix<f
 /// `(I − J⁺J) r` (checked against an SVD pseudo-inverse), and moves the bends toward
 /// straight: on random admissible commands of both models and tasks, with no limit active.
 #[test]
-fn bending_relaxation_is_the_null_space_projection_of_r() {
+fn effort_relaxation_is_the_null_space_projection_of_r() {
     let cases = [
         (Task::Position, ControlModel::Puj),
         (Task::Pose, ControlModel::Puj),
@@ -460,8 +461,9 @@ fn bending_relaxation_is_the_null_space_projection_of_r() {
     r.run(&(0..cases.len(), pressures, offset), |(k, p, off)| {
         let (task, model) = cases[k];
         let mut c = config(task, model, Parametrization::Paper);
+        c.controller.effort_relaxation = 0.0;
         let off_ctl = TaskSpaceController::from_config(&c).unwrap();
-        c.controller.bending_relaxation = 2.0;
+        c.controller.effort_relaxation = 2.0;
         let ctl = TaskSpaceController::from_config(&c).unwrap();
         let mut plant = LinearPlant::new(&c);
         let mut state = ctl.state();
@@ -498,27 +500,45 @@ fn bending_relaxation_is_the_null_space_projection_of_r() {
             task == Task::Pose,
             task == Task::Pose,
         ];
+        // The solve's Jacobian, rebuilt here: orientation rows weighted, PUJ's idle direction
+        // d1 − d2 projected out of each segment's columns, columns in effort units.
         let mut j = x1.data.jacobian.clone();
         if task == Task::Pose {
             for row in 3..6 {
                 j.row_mut(row).scale_mut(ctl.orientation_scale);
             }
         }
+        if model == ControlModel::Puj {
+            // P = I − u uᵀ per segment, u = (1, 0, 0, −1)/√2 over (d1, θ1, θ2, d2).
+            let mut p = nalgebra::DMatrix::<f64>::identity(16, 16);
+            for i in (0..16).step_by(4) {
+                let (a, b) = (i, i + 3);
+                p[(a, a)] = 0.5;
+                p[(b, b)] = 0.5;
+                p[(a, b)] = 0.5;
+                p[(b, a)] = 0.5;
+            }
+            j = &j * p;
+        }
+        let s = nalgebra::DVector::from_column_slice(&x1.scale);
+        for (mut col, sj) in j.column_iter_mut().zip(s.iter()) {
+            col *= *sj;
+        }
+        // In the solve's coordinates z (Δq = s ∘ z) the relaxation is x1.relax.
         let diff = nalgebra::DVector::from_iterator(
             x1.dq.len(),
             x1.dq.iter().zip(&x0.dq).map(|(a, b)| a - b),
-        );
-        let expected =
-            null_projector(&j, &active) * nalgebra::DVector::from_column_slice(&x1.relax);
-        let scale = nalgebra::DVector::from_column_slice(&x1.relax)
-            .norm()
-            .max(1e-12);
+        )
+        .component_div(&s);
+        let r_z = nalgebra::DVector::from_column_slice(&x1.relax);
+        let expected = null_projector(&j, &active) * &r_z;
+        let scale = r_z.norm().max(1e-12);
         prop_assert!(
             (&diff - &expected).norm() <= 1e-8 * scale,
             "{diff} vs {expected}"
         );
         // Along r: a projection never points against what it projects.
-        prop_assert!(diff.dot(&nalgebra::DVector::from_column_slice(&x1.relax)) >= -1e-15);
+        prop_assert!(diff.dot(&r_z) >= -1e-15);
         checked.set(checked.get() + 1);
         Ok(())
     })
@@ -535,10 +555,11 @@ fn bending_relaxation_is_the_null_space_projection_of_r() {
 /// 0.1 mm; with segments on a pressure limit the clamp and the relaxation leave a residual
 /// of ≈ 20 µm here), to a straighter arm: lower bending effort.
 #[test]
-fn bending_relaxation_converges_to_a_straighter_arm() {
+fn effort_relaxation_converges_to_a_straighter_arm() {
     let mut c = config(Task::Position, ControlModel::Puj, Parametrization::Paper);
+    c.controller.effort_relaxation = 0.0;
     let off_ctl = TaskSpaceController::from_config(&c).unwrap();
-    c.controller.bending_relaxation = 1.0;
+    c.controller.effort_relaxation = 1.0;
     let ctl = TaskSpaceController::from_config(&c).unwrap();
     let mut plant = LinearPlant::new(&c);
     let goal = reachable(&mut plant, &ctl);
@@ -604,11 +625,14 @@ fn config_keys_are_named() {
             "controller.max_pressure_rate_pa_s",
         ),
         ("orientation_weight = 0\n", "controller.orientation_weight"),
-        ("bending_relaxation = -1\n", "controller.bending_relaxation"),
+        ("effort_relaxation = -1\n", "controller.effort_relaxation"),
+        ("effort_relaxation = 1e3\n", "controller.effort_relaxation"),
         (
-            "bending_relaxation = 1e3\n",
-            "controller.bending_relaxation",
+            "measurement_latency_s = -0.01\n",
+            "controller.measurement_latency_s",
         ),
+        ("actuation_lag_s = 2\n", "controller.actuation_lag_s"),
+        ("actuation_lag_s = nan\n", "controller.actuation_lag_s"),
         ("kpp = 1\n", "kpp"),
         ("task = \"orientation\"\n", "task"),
     ] {
@@ -632,7 +656,7 @@ fn estimate_then_update_estimated_is_update() {
     ] {
         let mut c = config(task, model, Parametrization::Paper);
         c.controller.ki = 0.5;
-        c.controller.bending_relaxation = 1.0;
+        c.controller.effort_relaxation = 1.0;
         let ctl = TaskSpaceController::from_config(&c).unwrap();
         let mut plant = LinearPlant::new(&c);
         let mut goal = reachable(&mut plant, &ctl);

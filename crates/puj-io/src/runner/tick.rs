@@ -203,7 +203,7 @@ impl Tick<'_> {
         };
     }
 
-    /// estimate: the controller's estimate stage (`q̂` and the Jacobian at it, from the
+    /// estimate: the controller's estimate stage (`q̂` from the
     /// measured frames) when the verdict allows control, `q̂` copied into the record; an
     /// estimator rejection latches a fault and vents.
     pub fn estimate(&mut self) {
