@@ -302,14 +302,19 @@ fn weigh<M: ControlKinematics>(
     }
 }
 
-/// `Δq += (I − J⁺J) r` with the solve's (weighted, reduced) Jacobian. Segments on a face do
-/// not relax (relaxing along a face fights the clamp at its kinks): their part of `r` is
-/// zero, and the others' relaxation is projected onto the null space of the reduced task, so a
-/// segment on a face may slide along it to make room.
+/// `Δq += (I − J⁺J) r` with the solve's (weighted, reduced) Jacobian. A segment on a face is
+/// held there: its part of `r` is zero and its columns are left out of the projection, so the
+/// relaxation moves only the free segments, in the null space of the task over them. (Letting
+/// a limited segment slide along its faces to make room made the loop chatter at targets that
+/// need a chamber on a limit: ≈ 1 mm steady error where the unrelaxed loop reaches 0.04 mm.)
+/// Zeroing those columns of `weighted` is safe: every pass rebuilds it. No allocation.
 fn add_relaxation(scratch: &mut Scratch, active: &[bool; 6]) {
     scratch.projected.copy_from_slice(&scratch.relax);
     for l in scratch.limits.iter().filter(|l| l.is_active()) {
         scratch.projected[l.start..l.start + l.len].fill(0.0);
+        for c in l.start..l.start + l.len {
+            scratch.weighted.column_mut(c).fill(0.0);
+        }
     }
     relax_in_null_space(&scratch.weighted, active, &mut scratch.projected);
     for (d, r) in scratch.dq.iter_mut().zip(&scratch.projected) {
