@@ -207,8 +207,10 @@ mod tests {
     #[test]
     fn paced_clock_holds_simulated_time_to_wall_time() {
         let mut c = Paced::new(ManualClock::at(10.0));
-        assert_eq!(c.now(), 10.0);
+        // Wall time from before the first call, which fixes the pacing's origin: taken after
+        // it, the origin would lie earlier and the deadlines could come before w0 + Δ.
         let w0 = monotonic_s();
+        assert_eq!(c.now(), 10.0);
         for k in 1..=4 {
             let deadline = 10.0 + 0.005 * k as f64;
             c.wait_until(deadline);
