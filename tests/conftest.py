@@ -200,13 +200,16 @@ def kill(p: subprocess.Popen[str]) -> None:
     p.wait(timeout=10)
 
 
-@pytest.fixture
-def emulator(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], dict[str, int], Path]]:
-    """``puj emulate`` on ephemeral ports; yields the process, its ports and a config file for
-    a front end (``puj run``, ``puj-ctl run``) against it."""
+@contextmanager
+def emulated(
+    config: Path, front_config: Path, *flags: str, duration_s: int = 120
+) -> Iterator[tuple[subprocess.Popen[str], dict[str, int], Path]]:
+    """``puj emulate --config config`` on ephemeral ports (with ``flags``); yields the process,
+    its ports and ``front_config``, written as ``configs/emulated.toml`` at those ports for a
+    front end (``puj run``, ``puj-ctl run``, ``puj calibrate``, ...) against it."""
     p = subprocess.Popen(
-        [*PUJ, "emulate", "--config", str(EMULATED)]
-        + ["--command-port", "0", "--natnet-port", "0", "--modbus-port", "0", "--duration", "120"],
+        [*PUJ, "emulate", "--config", str(config), "--duration", str(duration_s)]
+        + ["--command-port", "0", "--natnet-port", "0", "--modbus-port", "0", *flags],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -219,11 +222,18 @@ def emulator(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], dict[str, 
                 ports = json.loads(line[len("ports: ") :])
                 break
         assert ports is not None, p.stderr.read() if p.stderr else ""
-        cfg = tmp_path / "run.toml"
-        cfg.write_text(at_ports(ports).to_toml())
-        yield p, ports, cfg
+        front_config.write_text(at_ports(ports).to_toml())
+        yield p, ports, front_config
     finally:
         kill(p)
+
+
+@pytest.fixture
+def emulator(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], dict[str, int], Path]]:
+    """``puj emulate`` on ephemeral ports; yields the process, its ports and a config file for
+    a front end (``puj run``, ``puj-ctl run``) against it."""
+    with emulated(EMULATED, tmp_path / "run.toml") as e:
+        yield e
 
 
 def holding(client: Any) -> list[int]:

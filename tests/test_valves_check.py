@@ -11,14 +11,12 @@ time.
 
 from __future__ import annotations
 
-import json
 import re
-import subprocess
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from conftest import EMULATED_CONFIG, PUJ, at_ports, holding, kill, puj_cli, require
+from conftest import EMULATED_CONFIG, emulated, holding, puj_cli, require
 
 require("pymodbus")
 from pymodbus.client import ModbusTcpClient  # noqa: E402
@@ -33,26 +31,8 @@ def emulate(tmp_path: Path, fragment: str, *flags: str) -> Iterator[tuple[dict[s
     ports) for the command under test."""
     emu_cfg = tmp_path / "emulated_arm.toml"
     emu_cfg.write_text(EMULATED_CONFIG.merged(fragment).to_toml())
-    p = subprocess.Popen(
-        [*PUJ, "emulate", "--config", str(emu_cfg), "--duration", "300"]
-        + ["--command-port", "0", "--natnet-port", "0", "--modbus-port", "0", *flags],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        ports = None
-        assert p.stdout is not None
-        for line in p.stdout:
-            if line.startswith("ports: "):
-                ports = json.loads(line[len("ports: ") :])
-                break
-        assert ports is not None, p.stderr.read() if p.stderr else ""
-        cfg = tmp_path / "controller.toml"
-        cfg.write_text(at_ports(ports).to_toml())
+    with emulated(emu_cfg, tmp_path / "controller.toml", *flags, duration_s=300) as (_, ports, cfg):
         yield ports, cfg
-    finally:
-        kill(p)
 
 
 DAMPED = "[sim]\ndamping_ratio = 0.4\n"

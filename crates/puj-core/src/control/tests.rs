@@ -1,6 +1,6 @@
 //! Tests of the controller: convergence on a linear plant, limits, hostile inputs, the
-//! effort relaxation and the estimate stage (the redundancy and prediction tests are in
-//! `redundancy_tests.rs`).
+//! the configuration keys and the estimate stage (the effort metric, the effort relaxation and
+//! the prediction are tested in `redundancy_tests.rs`).
 
 use super::*;
 use crate::config::Parametrization;
@@ -53,6 +53,18 @@ pub(super) fn config(task: Task, model: ControlModel, p: Parametrization) -> Con
     c
 }
 
+/// A state holding `pressures` (n × `[p1..p4]`, Pa) projected onto the admissible set first,
+/// with the torques they produce.
+pub(super) fn holding(ctl: &TaskSpaceController, pressures: &[[f64; 4]]) -> ControllerState {
+    let mut state = ctl.state();
+    for (i, p) in pressures.iter().enumerate() {
+        let (q, _) = ctl.actuation().pressures(ctl.actuation().torque(*p));
+        state.pressures[i] = q;
+        state.torques[i] = ctl.actuation().torque(q);
+    }
+    state
+}
+
 /// A reachable target: the tip of the plant under admissible pressures.
 pub(super) fn reachable(plant: &mut LinearPlant, ctl: &TaskSpaceController) -> Pose {
     let pressures = [
@@ -61,15 +73,7 @@ pub(super) fn reachable(plant: &mut LinearPlant, ctl: &TaskSpaceController) -> P
         [0.5e5, 0.5e5, 0.2e5, 0.2e5],
         [0.15e5, 0.65e5, 0.35e5, 0.85e5],
     ];
-    let torques: Vec<[f64; 3]> = pressures
-        .iter()
-        .map(|p| {
-            // Project onto the constraint plane and the limits first.
-            let (q, _) = ctl.actuation().pressures(ctl.actuation().torque(*p));
-            ctl.actuation().torque(q)
-        })
-        .collect();
-    plant.observe(&torques)[4]
+    plant.observe(&holding(ctl, &pressures).torques)[4]
 }
 
 fn run_to(
@@ -423,178 +427,6 @@ fn from_config_checks_every_section() {
             assert!(e.to_string().contains(key), "{model:?} {key}: {e}");
         }
     }
-}
-
-/// `Σ τ_y²/k_θ1 + τ_x²/k_θ2` (J): the bending effort a command holds.
-fn bending_energy(ctl: &TaskSpaceController, state: &ControllerState) -> f64 {
-    state
-        .torques
-        .iter()
-        .zip(&ctl.stiffness)
-        .map(|(t, k)| t[0] * t[0] / k[0] + t[1] * t[1] / k[1])
-        .sum()
-}
-
-/// `I − J⁺J` of the active rows by SVD (nalgebra's general pseudo-inverse): the
-/// independent reference of `relax_in_null_space`.
-fn null_projector(j: &Matrix6xX<f64>, active: &[bool; 6]) -> nalgebra::DMatrix<f64> {
-    let rows: Vec<usize> = (0..6).filter(|&r| active[r]).collect();
-    let ja = nalgebra::DMatrix::from_fn(rows.len(), j.ncols(), |r, c| j[(rows[r], c)]);
-    let pinv = ja.clone().pseudo_inverse(1e-12).unwrap();
-    nalgebra::DMatrix::identity(j.ncols(), j.ncols()) - pinv * ja
-}
-
-/// The relaxation changes the step only in the null space of the task, by exactly
-/// `(I − J⁺J) r` (checked against an SVD pseudo-inverse), and moves the bends toward
-/// straight: on random admissible commands of both models and tasks, with no limit active.
-#[test]
-fn effort_relaxation_is_the_null_space_projection_of_r() {
-    let cases = [
-        (Task::Position, ControlModel::Puj),
-        (Task::Pose, ControlModel::Puj),
-        (Task::Position, ControlModel::Pcc),
-    ];
-    let pressures = prop::collection::vec(prop::array::uniform4(0.05e5..1.2e5f64), 4);
-    let offset = prop::array::uniform3(-0.01..0.01f64);
-    let mut r = runner(300, 23);
-    let checked = std::cell::Cell::new(0);
-    r.run(&(0..cases.len(), pressures, offset), |(k, p, off)| {
-        let (task, model) = cases[k];
-        let mut c = config(task, model, Parametrization::Paper);
-        c.controller.effort_relaxation = 0.0;
-        let off_ctl = TaskSpaceController::from_config(&c).unwrap();
-        c.controller.effort_relaxation = 2.0;
-        let ctl = TaskSpaceController::from_config(&c).unwrap();
-        let mut plant = LinearPlant::new(&c);
-        let mut state = ctl.state();
-        for (i, pi) in p.iter().enumerate() {
-            let (q, _) = ctl.actuation().pressures(ctl.actuation().torque(*pi));
-            state.pressures[i] = q;
-            state.torques[i] = ctl.actuation().torque(q);
-        }
-        let frames = plant.observe(&state.torques).to_vec();
-        let mut goal = frames[4];
-        goal.translation.vector += Vector3::from(off);
-        let target = Target::Pose(goal);
-        let (mut s0, mut s1) = (ctl.state(), ctl.state());
-        let (mut x0, mut x1) = (off_ctl.scratch(), ctl.scratch());
-        let input = TickInput {
-            frames: &frames,
-            target: &target,
-            target_velocity: None,
-            dt: 0.05,
-        };
-        let i0 = off_ctl.step(&state, &mut s0, &mut x0, &input);
-        let i1 = ctl.step(&state, &mut s1, &mut x1, &input);
-        let (Ok(i0), Ok(i1)) = (i0, i1) else {
-            return Ok(());
-        };
-        if i0.pressure_limited || i1.pressure_limited {
-            return Ok(());
-        }
-        let active = [
-            true,
-            true,
-            true,
-            task == Task::Pose,
-            task == Task::Pose,
-            task == Task::Pose,
-        ];
-        // The solve's Jacobian, rebuilt here: orientation rows weighted, PUJ's idle direction
-        // d1 − d2 projected out of each segment's columns, columns in effort units.
-        let mut j = x1.data.jacobian.clone();
-        if task == Task::Pose {
-            for row in 3..6 {
-                j.row_mut(row).scale_mut(ctl.orientation_scale);
-            }
-        }
-        if model == ControlModel::Puj {
-            // P = I − u uᵀ per segment, u = (1, 0, 0, −1)/√2 over (d1, θ1, θ2, d2).
-            let mut p = nalgebra::DMatrix::<f64>::identity(16, 16);
-            for i in (0..16).step_by(4) {
-                let (a, b) = (i, i + 3);
-                p[(a, a)] = 0.5;
-                p[(b, b)] = 0.5;
-                p[(a, b)] = 0.5;
-                p[(b, a)] = 0.5;
-            }
-            j = &j * p;
-        }
-        let s = nalgebra::DVector::from_column_slice(&x1.scale);
-        for (mut col, sj) in j.column_iter_mut().zip(s.iter()) {
-            col *= *sj;
-        }
-        // In the solve's coordinates z (Δq = s ∘ z) the relaxation is x1.relax.
-        let diff = nalgebra::DVector::from_iterator(
-            x1.dq.len(),
-            x1.dq.iter().zip(&x0.dq).map(|(a, b)| a - b),
-        )
-        .component_div(&s);
-        let r_z = nalgebra::DVector::from_column_slice(&x1.relax);
-        let expected = null_projector(&j, &active) * &r_z;
-        let scale = r_z.norm().max(1e-12);
-        prop_assert!(
-            (&diff - &expected).norm() <= 1e-8 * scale,
-            "{diff} vs {expected}"
-        );
-        // Along r: a projection never points against what it projects.
-        prop_assert!(diff.dot(&r_z) >= -1e-15);
-        checked.set(checked.get() + 1);
-        Ok(())
-    })
-    .unwrap();
-    assert!(
-        checked.get() > 100,
-        "only {} cases without a limit",
-        checked.get()
-    );
-}
-
-/// From an S-shaped arm (alternate segments bent opposite ways, as tracking leaves it) to a
-/// fixed reachable target on the linear plant: the relaxed loop converges as well (to
-/// 0.1 mm; with segments on a pressure limit the clamp and the relaxation leave a residual
-/// of ≈ 20 µm here), to a straighter arm: lower bending effort.
-#[test]
-fn effort_relaxation_converges_to_a_straighter_arm() {
-    let mut c = config(Task::Position, ControlModel::Puj, Parametrization::Paper);
-    c.controller.effort_relaxation = 0.0;
-    let off_ctl = TaskSpaceController::from_config(&c).unwrap();
-    c.controller.effort_relaxation = 1.0;
-    let ctl = TaskSpaceController::from_config(&c).unwrap();
-    let mut plant = LinearPlant::new(&c);
-    let goal = reachable(&mut plant, &ctl);
-    let target = Target::Position(goal.translation.vector);
-    let s_shape = [
-        [0.9e5, 0.1e5, 0.6e5, 0.4e5],
-        [0.1e5, 0.9e5, 0.4e5, 0.6e5],
-        [0.9e5, 0.1e5, 0.6e5, 0.4e5],
-        [0.1e5, 0.9e5, 0.4e5, 0.6e5],
-    ];
-    let run = |ctl: &TaskSpaceController, plant: &mut LinearPlant| {
-        let mut state = ctl.state();
-        for (i, p) in s_shape.iter().enumerate() {
-            let (q, _) = ctl.actuation().pressures(ctl.actuation().torque(*p));
-            state.pressures[i] = q;
-            state.torques[i] = ctl.actuation().torque(q);
-        }
-        let mut scratch = ctl.scratch();
-        let mut info = StepInfo::default();
-        for _ in 0..600 {
-            let frames = plant.observe(&state.torques).to_vec();
-            info = ctl
-                .update(&mut state, &mut scratch, &frames, &target, None, 0.05)
-                .unwrap();
-        }
-        (state, info, scratch)
-    };
-    let (s0, i0, _) = run(&off_ctl, &mut plant);
-    let (s1, i1, _) = run(&ctl, &mut plant);
-    assert!(
-        i0.position_error_m < 1e-4 && i1.position_error_m < 1e-4,
-        "{i0:?} {i1:?}"
-    );
-    let (e0, e1) = (bending_energy(&off_ctl, &s0), bending_energy(&ctl, &s1));
-    assert!(e1 < 0.7 * e0, "bending effort {e1} J relaxed vs {e0} J");
 }
 
 #[test]
