@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pytest
 
 from puj.drivers import natnet
 
@@ -55,13 +54,17 @@ ok = client.run()
 deadline = time.monotonic() + seconds
 while ok and len(frames) < want and time.monotonic() < deadline:
     time.sleep(0.01)
-with open(out, "w") as f:
-    json.dump(
-        {"run": ok, "connected": client.connected(), "server": client.get_application_name(),
-         "version": client.get_nat_net_version_server(), "frames": frames},
-        f,
-    )
-os._exit(0)
+try:
+    # A copy: the SDK's data thread goes on adding frames while this one writes.
+    got = dict(frames)
+    with open(out, "w") as f:
+        json.dump(
+            {"run": ok, "connected": client.connected(), "server": client.get_application_name(),
+             "version": client.get_nat_net_version_server(), "frames": got},
+            f,
+        )
+finally:
+    os._exit(0)  # the SDK's threads are not daemons: without this the process never ends
 """
 
 
@@ -101,52 +104,44 @@ def test_natnet_sdk_client_receives_the_emulated_frames_in_unicast(emulator, tmp
     out, log = tmp_path / "sdk.json", tmp_path / "sdk.log"
     served: dict[int, dict[int, tuple[list[float], list[float]]]] = {}
 
-    def run_sdk() -> bool:
-        """One SDK client run (its own 10 s bound); False if it outlived 30 s and was killed.
-        The client occasionally never returns from its start-up (natnetsdk 4.1's threads, seen
-        only in long test sessions); that is the peer hanging, not what this test checks."""
-        with open(log, "w") as log_file:
-            sdk = subprocess.Popen(
-                [sys.executable, "-c", SDK_CLIENT, str(ports["command"]), str(out), "60", "10"],
-                stdout=log_file,
-                stderr=subprocess.STDOUT,
-                text=True,
-            )
-            try:
-                keepalive_at = 0.0
-                deadline = time.monotonic() + 30
-                while sdk.poll() is None and time.monotonic() < deadline:
-                    if time.monotonic() >= keepalive_at:
-                        own.sendto(_packet(10), server)
-                        keepalive_at = time.monotonic() + 1.0
-                    try:
-                        m = natnet.decode(own.recv(65536), version)
-                    except TimeoutError:
-                        continue
-                    if m["kind"] == "frame_of_data":
-                        served[m["frame_number"]] = {
-                            b["id"]: (list(b["position"]), list(b["rotation"]))
-                            for b in m["rigid_bodies"]
-                        }
-                if sdk.poll() is None:
-                    return False
-                assert sdk.returncode == 0, log.read_text()
-                return True
-            finally:
-                kill(sdk)
+    def sdk_log() -> str:
+        """The client's output without its per-frame lines."""
+        lines = log.read_text().splitlines()
+        return "\n".join(line for line in lines if line and not line.startswith("MoCap Frame"))
 
-    try:
-        finished = run_sdk() or run_sdk()
-    finally:
-        own.close()
-    if not finished:
-        pytest.skip(f"the SDK client hung twice in its start-up (killed): {log.read_text()}")
+    with open(log, "w") as log_file:
+        sdk = subprocess.Popen(
+            [sys.executable, "-c", SDK_CLIENT, str(ports["command"]), str(out), "60", "10"],
+            stdout=log_file,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        try:
+            keepalive_at = 0.0
+            deadline = time.monotonic() + 30  # the client's own bound is 10 s
+            while sdk.poll() is None and time.monotonic() < deadline:
+                if time.monotonic() >= keepalive_at:
+                    own.sendto(_packet(10), server)
+                    keepalive_at = time.monotonic() + 1.0
+                try:
+                    m = natnet.decode(own.recv(65536), version)
+                except TimeoutError:
+                    continue
+                if m["kind"] == "frame_of_data":
+                    served[m["frame_number"]] = {
+                        b["id"]: (list(b["position"]), list(b["rotation"]))
+                        for b in m["rigid_bodies"]
+                    }
+            assert sdk.poll() == 0, f"the SDK client did not finish cleanly: {sdk_log()}"
+        finally:
+            kill(sdk)
+            own.close()
 
     got = json.loads(out.read_text())
-    assert got["run"] and got["connected"], log.read_text()
+    assert got["run"] and got["connected"], sdk_log()
     assert list(got["version"][:2]) == list(version)
     frames = {int(n): bodies for n, bodies in got["frames"].items()}
-    assert len(frames) >= 30, f"the SDK client received {len(frames)} frames: {log.read_text()}"
+    assert len(frames) >= 30, f"the SDK client received {len(frames)} frames: {sdk_log()}"
     for bodies in frames.values():
         assert sorted(b[0] for b in bodies) == sorted(ids.values())
     common = sorted(set(frames) & set(served))
