@@ -5,7 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 
-step() { printf '\n== %s\n' "$*"; }
+step() { printf '\n== %s (at %d s)\n' "$*" "$SECONDS"; }
 
 step "cargo fmt --check"
 cargo fmt --all -- --check
@@ -23,5 +23,6 @@ step "stub check and type check"
 "$PY" -m mypy python/puj
 step "puj-ctl (release; tests/test_ctl.py runs it)"
 cargo build -p puj-ctl --release --locked
-step "pytest"
-"$PY" -m pytest -q
+step "pytest (4 workers: most of its time is spent waiting on emulators in real time)"
+"$PY" -m pytest -q -n 4
+step "done"
