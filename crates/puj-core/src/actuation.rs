@@ -250,6 +250,47 @@ impl Actuation {
         [my, mx, f]
     }
 
+    /// The axial force of the bending pressures that eq. (7)'s `F_z` leaves out,
+    /// `2 s (|p_y| + |p_x|)` (N), for eq. (7)'s `tau`: the chambers' physical axial force is
+    /// `F_z + bending_axial_force(tau)` ([`Actuation::chamber_wrench`]).
+    #[inline]
+    pub fn bending_axial_force(&self, tau: [f64; 3]) -> f64 {
+        let c = self.components_from_torque(tau);
+        2.0 * self.area * (c[0].abs() + c[1].abs())
+    }
+
+    /// Eq. (7)'s `tau` after the *physical* change `d = (Δτ_y, Δτ_x, ΔF)`: a bend also changes
+    /// the axial force of the bending pressures, so `F_z` takes the rest, exactly
+    /// (`docs/math.md`, "Actuation": the axial coupling).
+    #[inline]
+    pub fn add_physical(&self, tau: [f64; 3], d: [f64; 3]) -> [f64; 3] {
+        let (y, x) = (tau[0] + d[0], tau[1] + d[1]);
+        let f =
+            tau[2] + d[2] + self.bending_axial_force(tau) - self.bending_axial_force([y, x, 0.0]);
+        [y, x, f]
+    }
+
+    /// [`Actuation::add_physical`] to first order at `tau`: the change of eq. (7)'s components
+    /// `τ` for the physical change `d` (linear in `d`; at `p_y = 0` or `p_x = 0` the mean of the
+    /// two one-sided slopes).
+    #[inline]
+    pub fn physical_rate(&self, tau: [f64; 3], d: [f64; 3]) -> [f64; 3] {
+        let sign = |v: f64| {
+            if v > 0.0 {
+                1.0
+            } else if v < 0.0 {
+                -1.0
+            } else {
+                0.0
+            }
+        };
+        [
+            d[0],
+            d[1],
+            d[2] - sign(tau[0]) * d[0] / self.ly - sign(tau[1]) * d[1] / self.lx,
+        ]
+    }
+
     /// Batch over segments: `tau` (3n, per segment `τ_y, τ_x, F_z`) → `pressures` (4n, per
     /// segment `p1..p4`). Returns whether any limit was active. Errors on non-finite `tau`.
     /// No allocation.
@@ -330,6 +371,44 @@ mod tests {
         for (got, want) in p.iter().zip([0.0, 0.0, 4e4, 4e4]) {
             assert!((got - want).abs() < 1e-9, "{p:?}");
         }
+    }
+
+    /// A physical change `d` of the segment's forces, applied through eq. (7)'s components by
+    /// [`Actuation::add_physical`], changes the chambers' physical wrench (the forces `p_k s` at
+    /// the centroids) by exactly `d`; [`Actuation::physical_rate`] is its derivative away from
+    /// `p_y = 0` and `p_x = 0`.
+    #[test]
+    fn physical_changes_move_the_chamber_wrench_by_themselves() {
+        let a = paper();
+        let inside = (
+            prop_oneof![-4.0e4..-1.0e3f64, 1.0e3..4.0e4f64],
+            prop_oneof![-4.0e4..-1.0e3f64, 1.0e3..4.0e4f64],
+            2.0e4..6.0e4f64,
+            prop::array::uniform3(-1.0..1.0f64),
+        );
+        runner(2000, 23)
+            .run(&inside, |(py, px, pz, d)| {
+                let tau = a.torque_from_components([py, px, pz]);
+                // Small enough to keep the signs of p_y and p_x (|Δp| ≤ 400 Pa).
+                let d = [d[0] * 0.01, d[1] * 0.01, d[2] * 2.0];
+                let (before, s0) = a.pressures(tau);
+                let (after, s1) = a.pressures(a.add_physical(tau, d));
+                prop_assert!(!s0 && !s1);
+                let (w0, w1) = (a.chamber_wrench(before), a.chamber_wrench(after));
+                for k in 0..3 {
+                    prop_assert!(
+                        (w1[k] - w0[k] - d[k]).abs() < 1e-9,
+                        "{k}: {w0:?} {w1:?} {d:?}"
+                    );
+                }
+                let exact = a.add_physical(tau, d);
+                let rate = a.physical_rate(tau, d);
+                for k in 0..3 {
+                    prop_assert!((exact[k] - tau[k] - rate[k]).abs() < 1e-9);
+                }
+                Ok(())
+            })
+            .unwrap();
     }
 
     #[test]

@@ -97,6 +97,8 @@ pub fn to_puj(phi: f64, psi: f64, length: f64, parametrization: Parametrization)
 #[derive(Debug, Clone, PartialEq)]
 pub struct PccArm {
     lengths: Vec<f64>,
+    /// The PUJ joint angles the arm's bends are expressed in ([`PccArm::puj_bend_rates`]).
+    parametrization: Parametrization,
 }
 
 impl PccArm {
@@ -105,6 +107,7 @@ impl PccArm {
         config.validate()?;
         Ok(Self {
             lengths: config.segment_lengths(),
+            parametrization: config.arm.parametrization,
         })
     }
 
@@ -125,6 +128,31 @@ impl PccArm {
     /// Rest lengths (m).
     pub fn segment_lengths(&self) -> &[f64] {
         &self.lengths
+    }
+
+    /// `(Δθ1, Δθ2)` of the PUJ joints of segment i ([`to_puj`] in the arm's parametrization)
+    /// for the PCC step `(Δφ, Δψ)` at `(φ, ψ)`, to first order.
+    #[inline]
+    pub fn puj_bend_rates(&self, phi: f64, psi: f64, dphi: f64, dpsi: f64) -> [f64; 2] {
+        let (sf, cf) = phi.sin_cos();
+        let (sp, cp) = psi.sin_cos();
+        match self.parametrization {
+            // θ1 = atan2(cos φ sin ψ, cos ψ), θ2 = −asin(sin φ sin ψ).
+            Parametrization::Paper => {
+                let (a, b) = (cf * sp, cp);
+                let da = -sf * sp * dphi + cf * cp * dpsi;
+                let db = -sp * dpsi;
+                let root = (1.0 - sf * sf * sp * sp).max(f64::MIN_POSITIVE).sqrt();
+                [
+                    (b * da - a * db) / (a * a + b * b),
+                    -(cf * sp * dphi + sf * cp * dpsi) / root,
+                ]
+            }
+            // (θ1, θ2) = ψ (cos φ, −sin φ).
+            Parametrization::TorsionFree => {
+                [cf * dpsi - psi * sf * dphi, -sf * dpsi - psi * cf * dphi]
+            }
+        }
     }
 
     fn check_c(&self, c: &[f64]) -> Result<()> {

@@ -14,8 +14,10 @@ for both laws. The set is meant to be wide, not kind to either model:
 - ``spiral`` — one segment after another winds up: large, non-constant curvature;
 - ``random`` — smooth random pressure programs per segment (three seeds).
 
-Reported per path, load and law: the tip RMSE and maximum error, and for the closed paths the
-mean chamber pressure of each lap (drift: lap 3 against lap 1).
+A closed path starts with a quarter lap of lead-in, over which its amplitude grows from rest,
+so that its three laps are the same reference. Reported per path, load and law: the tip RMSE
+and maximum error (lead-in included), and for the closed paths the mean chamber pressure of each
+lap (drift: lap 3 against lap 1).
 """
 
 from __future__ import annotations
@@ -33,13 +35,15 @@ from ._closed_loop import MODELS, Plant, controller, run_plant
 from ._common import F64, Timer, markdown_table, prepare, progress, write_json
 
 RECORD_HZ = 50.0
+LEAD_IN = 0.25  # laps of a closed path before lap 1, its amplitude growing from rest
 LOADS_KG = {"0g": 0.0, "200g": 0.2, "500g": 0.5}
 
 
 @dataclass(frozen=True)
 class Program:
     """An open-loop pressure program: ``components(s, n)`` gives the (n, 2) bending components
-    (p_y, p_x) per segment at phase ``s`` in [0, laps), in units of the largest pressure."""
+    (p_y, p_x) per segment at phase ``s`` in [-lead_in, laps), in units of the largest
+    pressure."""
 
     name: str
     lap_s: float
@@ -49,6 +53,11 @@ class Program:
     @property
     def closed(self) -> bool:
         return self.laps > 1
+
+    @property
+    def lead_in(self) -> float:
+        """Laps before the first (closed paths only)."""
+        return LEAD_IN if self.closed else 0.0
 
 
 def _same(n: int, y: float, x: float) -> F64:
@@ -63,8 +72,9 @@ def _halves(n: int, y: float, x: float, upper: float) -> F64:
 
 
 def _ease(s: float) -> float:
-    """Grows the amplitude over the first quarter lap, so that the arm starts at rest."""
-    return min(s / 0.25, 1.0)
+    """Grows the amplitude over the lead-in (phase ``-LEAD_IN`` to 0), so that the arm starts
+    at rest and every lap is the same."""
+    return min(max((s + LEAD_IN) / LEAD_IN, 0.0), 1.0)
 
 
 def _turn(s: float, radius: float) -> tuple[float, float]:
@@ -136,10 +146,10 @@ def record(config: puj.Config, path: Program) -> tuple[F64, F64, F64]:
     p_max = puj.TaskSpaceController(config).pressure_limits[1]
 
     def pressures(t: float) -> F64:
-        comp = path.components(t / path.lap_s, n) * p_max
+        comp = path.components(t / path.lap_s - path.lead_in, n) * p_max
         return np.stack([puj.chambers_from_components(c[0], c[1]) for c in comp])
 
-    count = int(round(path.lap_s * path.laps * RECORD_HZ)) + 1
+    count = int(round(path.lap_s * (path.laps + path.lead_in) * RECORD_HZ)) + 1
     t = np.arange(count) / RECORD_HZ
     sim.reset(sim.solve_static(pressures(0.0)))
     tips = np.empty((count, 3))
@@ -192,7 +202,9 @@ def track(
     }
     if path.closed:
         p = trace.pressures_pa[hold:][ok]
-        lap = np.minimum((t_ticks[ok] // path.lap_s).astype(int), path.laps - 1)
+        lap = np.minimum(
+            np.floor(t_ticks[ok] / path.lap_s - path.lead_in).astype(int), path.laps - 1
+        )
         out["lap_mean_pressure_pa"] = [float(p[lap == k].mean()) for k in range(path.laps)]
     return out
 

@@ -75,7 +75,9 @@ impl TaskSpaceController {
         })
     }
 
-    /// `τ + K Δq` of segment i, with the model's `(Δθ1, Δθ2, Δ(d1 + d2))`.
+    /// `τ + K Δq` of segment i, with the model's `(Δθ1, Δθ2, ΔL)`: `K Δq` is the physical
+    /// change of the segment's generalized forces, so eq. (7)'s `F_z` also takes the axial
+    /// force the bend's pressures change ([`Actuation::add_physical`]).
     #[inline]
     pub(super) fn wanted_torque<M: ControlKinematics>(
         &self,
@@ -87,7 +89,7 @@ impl TaskSpaceController {
     ) -> [f64; 3] {
         let [k1, k2, kd] = self.stiffness[i];
         let [dt1, dt2, dl] = model.actuation_rates(i, q, dq);
-        let t = state.torques[i];
-        [t[0] + k1 * dt1, t[1] + k2 * dt2, t[2] + kd * dl]
+        self.actuation
+            .add_physical(state.torques[i], [k1 * dt1, k2 * dt2, kd * dl])
     }
 }

@@ -481,6 +481,8 @@ impl TaskSpaceController {
 }
 
 #[cfg(test)]
+mod feedforward_tests;
+#[cfg(test)]
 mod redundancy_tests;
 #[cfg(test)]
 mod tests;

@@ -2,7 +2,7 @@
 //! implemented by the PUJ [`Arm`] and by the PCC baseline [`PccArm`]. Everything that differs
 //! between the two lives here; the step is generic over it and dispatched once per tick.
 
-use crate::config::{Config, ControlModel};
+use crate::config::{Config, ControlModel, Parametrization};
 use crate::error::{Result, check_finite, check_len};
 use crate::estimation::Estimator;
 use crate::kinematics::{Arm, ArmData};
@@ -147,17 +147,57 @@ impl ControlKinematics for Arm {
         Some([h, 0.0, 0.0, -h])
     }
 
+    /// `(Δθ1, Δθ2, ΔL)`: the axial stiffness acts on the arc length `L` of the circular
+    /// segment the joints stand for, not on `d1 + d2` (a bent arc's tangent lengths are
+    /// `d1 = d2 = (L/θ) tan(θ/2)`): `L = (d1 + d2) g(θ)` with `g(θ) = (θ/2) cot(θ/2)`, so
+    /// `ΔL = g Δ(d1 + d2) + (d1 + d2) g'(θ) Δθ` (`docs/math.md`, Controller).
     #[inline]
-    fn actuation_rates(&self, i: usize, _q: &[f64], dq: &[f64]) -> [f64; 3] {
-        let d = &dq[4 * i..4 * i + 4];
-        [d[1], d[2], d[0] + d[3]]
+    fn actuation_rates(&self, i: usize, q: &[f64], dq: &[f64]) -> [f64; 3] {
+        let (a, d) = (&q[4 * i..4 * i + 4], &dq[4 * i..4 * i + 4]);
+        let (sum, dsum) = (a[0] + a[3], d[0] + d[3]);
+        let (g, bend_rate) = arc_factor(a[1], a[2], d[1], d[2], self.parametrization());
+        [d[1], d[2], g * dsum + sum * bend_rate]
     }
 }
 
+/// `g(θ) = (θ/2) cot(θ/2)` of a segment bent by `(θ1, θ2)`, and `g'(θ) Δθ` for the bend step
+/// `(Δθ1, Δθ2)`; θ is the angle between the segment's base and tip axes (`cos θ = cos θ1 cos θ2`
+/// for the paper's `Ry(θ1) Rx(θ2)`, `θ = |(θ1, θ2)|` torsion-free).
+#[inline]
+fn arc_factor(t1: f64, t2: f64, dt1: f64, dt2: f64, p: Parametrization) -> (f64, f64) {
+    // θ, and `θ'·Δθ`-like products: for the paper `sin θ Δθ = s1 c2 Δθ1 + c1 s2 Δθ2`, torsion-
+    // free `θ Δθ = θ1 Δθ1 + θ2 Δθ2`; `h` is g'(θ) over sin θ (resp. θ), smooth through 0.
+    let (theta, weighted) = match p {
+        Parametrization::Paper => {
+            let ((s1, c1), (s2, c2)) = (t1.sin_cos(), t2.sin_cos());
+            let (sin, cos) = ((s1 * c2).hypot(s2), c1 * c2);
+            (sin.atan2(cos), s1 * c2 * dt1 + c1 * s2 * dt2)
+        }
+        Parametrization::TorsionFree => (t1.hypot(t2), t1 * dt1 + t2 * dt2),
+    };
+    let half = 0.5 * theta;
+    if theta < 1e-3 {
+        let t2 = theta * theta;
+        let h = match p {
+            Parametrization::Paper => -1.0 / 6.0 - t2 / 30.0,
+            Parametrization::TorsionFree => -1.0 / 6.0 - t2 / 180.0,
+        };
+        return (1.0 - t2 / 12.0, h * weighted);
+    }
+    let (s, c) = half.sin_cos();
+    let g = half * c / s;
+    let dg = 0.5 * c / s - 0.25 * theta / (s * s);
+    let norm = match p {
+        Parametrization::Paper => theta.sin(),
+        Parametrization::TorsionFree => theta,
+    };
+    (g, dg / norm * weighted)
+}
+
 /// The PCC baseline: `c = (φ, ψ, l)` per segment, the PCC Jacobian, and the PCC rates mapped to
-/// `(θ1, θ2, d1 + d2)` rates by linearising the torsion-free bend vector
-/// `(θ1, θ2) = ψ (cos φ, −sin φ)`, with the arc length `l` standing in for `d1 + d2`; the same
-/// stiffness and actuation as PUJ are then used.
+/// the rates `(θ1, θ2, L)` the stiffness acts on: the PUJ joint angles of the same arc
+/// ([`crate::pcc::to_puj`], linearised) and the arc length `l` itself; the same stiffness and
+/// actuation as PUJ are then used.
 impl ControlKinematics for PccArm {
     #[inline]
     fn estimate(
@@ -213,17 +253,13 @@ impl ControlKinematics for PccArm {
         (3 * i, 3)
     }
 
+    /// The PUJ bend rates of the PCC step (`PccArm::puj_bend_rates`, in the arm's
+    /// parametrization) and the arc length's.
     #[inline]
     fn actuation_rates(&self, i: usize, q: &[f64], dq: &[f64]) -> [f64; 3] {
-        let (phi, psi) = (q[3 * i], q[3 * i + 1]);
         let d = &dq[3 * i..3 * i + 3];
-        let (s, co) = phi.sin_cos();
-        // (θ1, θ2) = ψ (cos φ, −sin φ), linearised; d1 + d2 ↔ arc length.
-        [
-            co * d[1] - psi * s * d[0],
-            -s * d[1] - psi * co * d[0],
-            d[2],
-        ]
+        let [t1, t2] = self.puj_bend_rates(q[3 * i], q[3 * i + 1], d[0], d[1]);
+        [t1, t2, d[2]]
     }
 }
 

@@ -136,9 +136,10 @@ fn the_puj_step_has_no_idle_component() {
 }
 
 /// The solve's column scale is the pressure of a unit bend over that of a unit step of the
-/// column, by hand: PUJ's bends 1 (equal stiffness in every segment), each elongation column
-/// `w_bend / (√2 · k_d / (4 s))` (it moves along `(1, 0, 0, 1)/√2`); the PCC bend direction
-/// of a straight segment is capped at 10³.
+/// column, by hand, on straight segments at rest (where `L = d1 + d2` and no bending pressure
+/// couples into the axial force): PUJ's bends 1 (equal stiffness in every segment), each
+/// elongation column `w_bend / (√2 · k_d / (4 s))` (it moves along `(1, 0, 0, 1)/√2`); the PCC
+/// bend direction of a straight segment is capped at 10³.
 #[test]
 fn effort_scale_by_hand() {
     for model in [ControlModel::Puj, ControlModel::Pcc] {
@@ -151,13 +152,13 @@ fn effort_scale_by_hand() {
         let mut s = ctl.scratch();
         let (q, scale) = match &ctl.model {
             Model::Puj(m) => {
-                let q = [0.075, 0.2, -0.1, 0.075].repeat(4);
-                ctl.effort_scale(m, &q, &mut s.unit, &mut s.scale);
+                let q = [0.075, 0.0, 0.0, 0.075].repeat(4);
+                ctl.effort_scale(m, &ctl.state(), &q, &mut s.unit, &mut s.scale);
                 (q, s.scale.clone())
             }
             Model::Pcc(m) => {
                 let q = [0.3, 0.0, 0.15].repeat(4);
-                ctl.effort_scale(m, &q, &mut s.unit, &mut s.scale);
+                ctl.effort_scale(m, &ctl.state(), &q, &mut s.unit, &mut s.scale);
                 (q, s.scale.clone())
             }
         };

@@ -33,6 +33,7 @@ impl TaskSpaceController {
         let mut uw = u * dt;
         self.effort_scale(
             model,
+            state,
             &scratch.predicted,
             &mut scratch.unit,
             &mut scratch.scale,
@@ -98,8 +99,14 @@ impl TaskSpaceController {
                         continue;
                     }
                     let now = self.actuation.components_from_torque(state.torques[i]);
-                    let mut g =
-                        self.face_gradient(model, i, face, &scratch.predicted, &mut scratch.unit);
+                    let mut g = self.face_gradient(
+                        model,
+                        i,
+                        face,
+                        state.torques[i],
+                        &scratch.predicted,
+                        &mut scratch.unit,
+                    );
                     let (start, len) = (scratch.limits[i].start, scratch.limits[i].len);
                     for (gc, s) in g.iter_mut().zip(&scratch.scale[start..start + len]) {
                         *gc *= s; // in the solve's (effort-scaled) coordinates
@@ -149,6 +156,7 @@ impl TaskSpaceController {
     pub(super) fn effort_scale<M: ControlKinematics>(
         &self,
         model: &M,
+        state: &ControllerState,
         q: &[f64],
         unit: &mut [f64],
         scale: &mut [f64],
@@ -166,9 +174,7 @@ impl TaskSpaceController {
                 .enumerate()
                 .take(len)
             {
-                let dc = self
-                    .actuation
-                    .components_from_torque([k1 * r[0], k2 * r[1], kd * r[2]]);
+                let dc = self.component_rate(state.torques[i], [k1 * r[0], k2 * r[1], kd * r[2]]);
                 let length = (1.0 - idle[c] * idle[c]).sqrt();
                 let w = (dc[0] * dc[0] + dc[1] * dc[1] + dc[2] * dc[2]).sqrt() / length;
                 scale[start + c] = bend / w.max(1e-3 * bend);
@@ -203,6 +209,7 @@ impl TaskSpaceController {
         model: &M,
         i: usize,
         face: Face,
+        torque: [f64; 3],
         q: &[f64],
         unit: &mut [f64],
     ) -> [f64; MAX_COLUMNS] {
@@ -215,12 +222,18 @@ impl TaskSpaceController {
             .zip(Self::rate_columns(model, i, q, unit))
             .take(len)
         {
-            let dc = self
-                .actuation
-                .components_from_torque([k1 * r[0], k2 * r[1], kd * r[2]]);
+            let dc = self.component_rate(torque, [k1 * r[0], k2 * r[1], kd * r[2]]);
             *gc = n[0] * dc[0] + n[1] * dc[1] + n[2] * dc[2];
         }
         g
+    }
+
+    /// The change of the pressure components `(p_y, p_x, p_z)` (Pa) for the physical change `d`
+    /// of a segment's generalized forces at its eq. (7) torque `torque`, to first order.
+    #[inline]
+    fn component_rate(&self, torque: [f64; 3], d: [f64; 3]) -> [f64; 3] {
+        let a = &self.actuation;
+        a.components_from_torque(a.physical_rate(torque, d))
     }
 
     /// The minimum-norm step of segment i's columns that scales its actuation
@@ -238,8 +251,11 @@ impl TaskSpaceController {
     ) -> [f64; MAX_COLUMNS] {
         let (_, len) = model.segment_columns(i);
         let [k1, k2, kd] = self.stiffness[i];
+        // Scaling eq. (7)'s τ by 1 − a scales every pressure, so the physical forces too
+        // (the axial force of the bending pressures is homogeneous in them).
         let t = state.torques[i];
-        let want = Vector3::new(-a * t[0] / k1, -a * t[1] / k2, -a * t[2] / kd);
+        let f = t[2] + self.actuation.bending_axial_force(t);
+        let want = Vector3::new(-a * t[0] / k1, -a * t[1] / k2, -a * f / kd);
         let r = Self::rate_columns(model, i, q, unit); // R (3 × len), column by column
         let mut rrt = nalgebra::Matrix3::zeros();
         for rc in &r[..len] {

@@ -8,10 +8,13 @@ use crate::kinematics::Arm;
 use crate::testing::runner;
 use proptest::prelude::*;
 
-/// A static linear plant `q = q_rest + K⁻¹ τ` (d1 = d2 share the elongation), observed
-/// through its PUJ forward kinematics.
+/// A static plant that is linear in the physical generalized forces: bends `θ = K⁻¹ τ`, and
+/// the arc length `L = l + F / k_d` under the chambers' whole axial force `F` (eq. (7)'s `F_z`
+/// and that of the bending pressures); each segment is the circular arc of those, as PUJ joints
+/// (`d1 = d2 = (L/θ) tan(θ/2)`), observed through its PUJ forward kinematics.
 pub(super) struct LinearPlant {
     arm: Arm,
+    actuation: Actuation,
     stiffness: Vec<[f64; 3]>,
     frames: Vec<Pose>,
 }
@@ -21,6 +24,7 @@ impl LinearPlant {
         let arm = Arm::from_config(config).unwrap();
         let n = arm.n_segments();
         Self {
+            actuation: Actuation::from_config(&config.actuation).unwrap(),
             stiffness: config.controller.stiffness_per_segment(n),
             frames: vec![Pose::identity(); n + 1],
             arm,
@@ -31,8 +35,19 @@ impl LinearPlant {
         let mut q = Vec::new();
         for (i, (t, k)) in torques.iter().zip(&self.stiffness).enumerate() {
             let l = self.arm.segment_lengths()[i];
-            let d = 0.5 * (l + t[2] / k[2]);
-            q.extend_from_slice(&[d, t[0] / k[0], t[1] / k[1], d]);
+            let (t1, t2) = (t[0] / k[0], t[1] / k[1]);
+            let arc = l + (t[2] + self.actuation.bending_axial_force(*t)) / k[2];
+            // The angle between the segment's end axes (paper: cos θ = cos θ1 cos θ2).
+            let theta = match self.arm.parametrization() {
+                Parametrization::Paper => (t1.cos() * t2.cos()).clamp(-1.0, 1.0).acos(),
+                Parametrization::TorsionFree => t1.hypot(t2),
+            };
+            let d = if theta < 1e-8 {
+                0.5 * arc
+            } else {
+                arc / theta * (0.5 * theta).tan()
+            };
+            q.extend_from_slice(&[d, t1, t2, d]);
         }
         q
     }
