@@ -6,7 +6,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::config::{EstimationConfig, EstimationMethod, Parametrization};
 use crate::error::{Error, Result, check_len};
-use crate::kinematics::{Arm, segment_rotation};
+use crate::kinematics::{Arm, CachedTrig, SegmentTrig, paper_trig, segment_rotation};
 use crate::so3::{self, Pose};
 
 /// How well one segment's measured transform fits the model.
@@ -34,6 +34,24 @@ pub fn tip_axis_angles(z: &Vector3<f64>, parametrization: Parametrization) -> (f
             (k * z.x, -k * z.y)
         }
     }
+}
+
+/// The [`SegmentTrig`] of the paper angles [`tip_axis_angles`] gives for the tip axis `z`,
+/// from `z` itself: `θ1 = atan2(z_x, z_z)` has `(sin, cos) = (z_x, z_z)/√(z_x² + z_z²)` and
+/// `θ2 = −asin(z_y)` has `(−z_y, √((1 − z_y)(1 + z_y)))` (`z_y` clamped to [−1, 1]), whatever
+/// `|z|`. Exact up to rounding (a few ulps; libm's `sin_cos` of the rounded angles differs from
+/// these by as much), and four square roots and two divisions instead of two `sin_cos`.
+/// `z_x = z_z = 0` (an undefined θ1) falls back to `sin_cos` of the angle.
+#[inline]
+pub(crate) fn tip_axis_trig(z: &Vector3<f64>, theta1: f64) -> SegmentTrig {
+    let y = z.y.clamp(-1.0, 1.0);
+    let h = (z.x * z.x + z.z * z.z).sqrt();
+    let (s1, c1) = if h > 0.0 && h.is_finite() {
+        (z.x / h, z.z / h)
+    } else {
+        theta1.sin_cos()
+    };
+    [s1, c1, 0.0 - y, ((1.0 - y) * (1.0 + y)).sqrt()]
 }
 
 /// `(d1, d2)` from the segment translation `l` and modelled tip axis `z`. Least squares on
@@ -124,6 +142,7 @@ pub fn estimate_segment(
     Ok((q, d))
 }
 
+/// One segment's `(d1, θ1, θ2, d2)`.
 #[inline]
 fn segment_configuration(
     t: &Pose,
@@ -133,10 +152,39 @@ fn segment_configuration(
     cos_epsilon: f64,
     position_noise_m: f64,
 ) -> Result<[f64; 4]> {
+    segment_configuration_trig(
+        t,
+        parametrization,
+        method,
+        epsilon,
+        cos_epsilon,
+        position_noise_m,
+        None,
+    )
+}
+
+/// [`segment_configuration`]; with `trig`, also the sines and cosines of its paper angles
+/// (`parametrization` paper only).
+#[inline]
+fn segment_configuration_trig(
+    t: &Pose,
+    parametrization: Parametrization,
+    method: EstimationMethod,
+    epsilon: f64,
+    cos_epsilon: f64,
+    position_noise_m: f64,
+    trig: Option<&mut SegmentTrig>,
+) -> Result<[f64; 4]> {
     let r = t.rotation.matrix();
     let l = &t.translation.vector;
     match (method, parametrization) {
-        (EstimationMethod::Paper, Parametrization::Paper) => Ok(paper_eq3(r, l, epsilon)),
+        (EstimationMethod::Paper, Parametrization::Paper) => {
+            let q = paper_eq3(r, l, epsilon);
+            if let Some(t) = trig {
+                *t = paper_trig(q[1], q[2]);
+            }
+            Ok(q)
+        }
         (EstimationMethod::Paper, Parametrization::TorsionFree) => Err(Error::Incompatible(
             "method \"paper\" (the paper's eq. 3) is defined for parametrization \"paper\"; \
              use method \"regularized\" or \"robust\" for \"torsion_free\""
@@ -145,12 +193,18 @@ fn segment_configuration(
         (EstimationMethod::Regularized, p) => {
             let z = r.column(2).into_owned();
             let (t1, t2) = tip_axis_angles(&z, p);
+            if let Some(t) = trig {
+                *t = tip_axis_trig(&z, t1);
+            }
             let (d1, d2) = lengths_regularized(l, &z, position_noise_m);
             Ok([d1, t1, t2, d2])
         }
         (EstimationMethod::Robust, p) => {
             let z = r.column(2).into_owned();
             let (t1, t2) = tip_axis_angles(&z, p);
+            if let Some(t) = trig {
+                *t = tip_axis_trig(&z, t1);
+            }
             let (d1, d2) = lengths_least_squares(l, &z, cos_epsilon);
             Ok([d1, t1, t2, d2])
         }
@@ -252,7 +306,35 @@ impl Arm {
         frames: &[Pose],
         estimator: &Estimator,
         q: &mut [f64],
+        diagnostics: Option<&mut [SegmentDiagnostics]>,
+    ) -> Result<()> {
+        self.estimate_impl(frames, estimator, q, diagnostics, None)
+    }
+
+    /// [`Arm::estimate_with`] without diagnostics that also writes each segment's estimated
+    /// paper angles with their sines and cosines into `trig` (n entries), which FK and the
+    /// Jacobian at the same angles reuse (the fused tick, [`Arm::jacobian_with_trig`]). The
+    /// paper parametrization without the twist only ([`Arm::takes_trig`]). No allocation.
+    pub(crate) fn estimate_with_trig(
+        &self,
+        frames: &[Pose],
+        estimator: &Estimator,
+        q: &mut [f64],
+        trig: &mut [CachedTrig],
+    ) -> Result<()> {
+        debug_assert!(self.takes_trig());
+        check_len("trig", trig.len(), self.n_segments())?;
+        self.estimate_impl(frames, estimator, q, None, Some(trig))
+    }
+
+    #[inline]
+    fn estimate_impl(
+        &self,
+        frames: &[Pose],
+        estimator: &Estimator,
+        q: &mut [f64],
         mut diagnostics: Option<&mut [SegmentDiagnostics]>,
+        mut trig: Option<&mut [CachedTrig]>,
     ) -> Result<()> {
         let n = self.n_segments();
         check_len("frames", frames.len(), n + 1)?;
@@ -266,14 +348,19 @@ impl Arm {
         let cos_epsilon = estimator.epsilon_rad.cos();
         for i in 0..n {
             let rel = frames[i].inverse() * frames[i + 1];
-            let qi = segment_configuration(
+            let mut t = [0.0; 4];
+            let qi = segment_configuration_trig(
                 &rel,
                 self.parametrization(),
                 estimator.method,
                 estimator.epsilon_rad,
                 cos_epsilon,
                 estimator.position_noise_m,
+                trig.is_some().then_some(&mut t),
             )?;
+            if let Some(c) = trig.as_deref_mut() {
+                c[i] = CachedTrig::new(qi[1], qi[2], t);
+            }
             let k = self.segment_dof();
             q[k * i..k * i + 4].copy_from_slice(&qi);
             if self.has_twist() {

@@ -23,12 +23,7 @@ pub fn segment_rotation(
     parametrization: Parametrization,
 ) -> Matrix3<f64> {
     match parametrization {
-        Parametrization::Paper => {
-            let (s1, c1) = theta1.sin_cos();
-            let (s2, c2) = theta2.sin_cos();
-            // Ry(θ1)·Rx(θ2), the rotation block of eq. (2).
-            Matrix3::new(c1, s1 * s2, s1 * c2, 0.0, c2, -s2, -s1, c1 * s2, c1 * c2)
-        }
+        Parametrization::Paper => paper_rotation(paper_trig(theta1, theta2)),
         Parametrization::TorsionFree => {
             // exp([w]×) for w = (θ2, θ1, 0): I + a [w]× + b [w]×², written out.
             let (wx, wy) = (theta2, theta1);
@@ -47,6 +42,63 @@ pub fn segment_rotation(
             )
         }
     }
+}
+
+/// `[sin θ1, cos θ1, sin θ2, cos θ2]` of one segment: all the trigonometry of its paper
+/// rotation.
+pub type SegmentTrig = [f64; 4];
+
+/// [`SegmentTrig`] of `(θ1, θ2)` by libm's `sin_cos`.
+#[inline]
+pub fn paper_trig(theta1: f64, theta2: f64) -> SegmentTrig {
+    let (s1, c1) = theta1.sin_cos();
+    let (s2, c2) = theta2.sin_cos();
+    [s1, c1, s2, c2]
+}
+
+/// One segment's paper angles `(θ1, θ2)` with their [`SegmentTrig`]: what the estimate
+/// computed, reused by FK and the Jacobian at the same angles (the fused tick). Empty
+/// (matching no angles) until filled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct CachedTrig {
+    angles: [f64; 2],
+    trig: SegmentTrig,
+}
+
+impl Default for CachedTrig {
+    fn default() -> Self {
+        Self {
+            angles: [f64::NAN; 2],
+            trig: [f64::NAN; 4],
+        }
+    }
+}
+
+impl CachedTrig {
+    /// The entry of `(θ1, θ2)` with its sines and cosines `trig`.
+    pub(crate) fn new(theta1: f64, theta2: f64, trig: SegmentTrig) -> Self {
+        Self {
+            angles: [theta1, theta2],
+            trig,
+        }
+    }
+
+    /// The sines and cosines of `(θ1, θ2)`: the cached ones when the angles are those of the
+    /// entry bit for bit, else [`paper_trig`] (then cached).
+    #[inline]
+    pub(crate) fn get(&mut self, theta1: f64, theta2: f64) -> SegmentTrig {
+        let [a1, a2] = self.angles;
+        if a1.to_bits() != theta1.to_bits() || a2.to_bits() != theta2.to_bits() {
+            *self = Self::new(theta1, theta2, paper_trig(theta1, theta2));
+        }
+        self.trig
+    }
+}
+
+/// `Ry(θ1)·Rx(θ2)`, the rotation block of eq. (2), from the angles' sines and cosines.
+#[inline]
+pub fn paper_rotation([s1, c1, s2, c2]: SegmentTrig) -> Matrix3<f64> {
+    Matrix3::new(c1, s1 * s2, s1 * c2, 0.0, c2, -s2, -s1, c1 * s2, c1 * c2)
 }
 
 /// Columns `J_l(w)·e_y` and `J_l(w)·e_x` of the SO(3) left Jacobian at `w = (θ2, θ1, 0)`: the
@@ -304,6 +356,39 @@ impl Arm {
             self.jacobian_unchecked::<4, 4>(q, data);
         }
         Ok(())
+    }
+
+    /// [`Arm::jacobian`] of the paper-parametrized arm without the twist, with each
+    /// segment's sines and cosines taken from `trig` (n entries) where it holds that
+    /// segment's angles of `q` ([`CachedTrig::get`]: the estimate's, in the fused tick), else
+    /// computed: the same products as `Arm::jacobian`, so with an empty cache the same frames
+    /// and Jacobian bit for bit. `q` is checked as there. No allocation.
+    pub(crate) fn jacobian_with_trig(
+        &self,
+        q: &[f64],
+        trig: &mut [CachedTrig],
+        data: &mut ArmData,
+    ) -> Result<()> {
+        debug_assert!(self.parametrization == Parametrization::Paper && !self.twist);
+        self.check_q(q)?;
+        let n = self.n_segments();
+        check_len("trig", trig.len(), n)?;
+        check_len("frames", data.frames.len(), n + 1)?;
+        check_len("jacobian columns", data.jacobian.ncols(), self.dof())?;
+        data.frames[0] = Pose::identity();
+        for i in 0..n {
+            let (d1, d2) = (q[4 * i], q[4 * i + 3]);
+            let r = paper_rotation(trig[i].get(q[4 * i + 1], q[4 * i + 2]));
+            let p = Vector3::new(0.0, 0.0, d1) + r.column(2) * d2;
+            data.frames[i + 1] = data.frames[i] * so3::pose(r, p);
+        }
+        self.jacobian_unchecked::<4, 4>(q, data);
+        Ok(())
+    }
+
+    /// Whether [`Arm::jacobian_with_trig`] applies: the paper parametrization, no twist.
+    pub(crate) fn takes_trig(&self) -> bool {
+        self.parametrization == Parametrization::Paper && !self.twist
     }
 
     /// The 6×4n Jacobian of the actuated joints `(d1, θ1, θ2, d2)` of every segment at a

@@ -60,7 +60,7 @@ use crate::config::Config;
 use crate::dls::DampedLeastSquares;
 use crate::error::{Error, Result, check_finite, check_len};
 use crate::estimation::Estimator;
-use crate::kinematics::ArmData;
+use crate::kinematics::{ArmData, CachedTrig};
 use crate::so3::{self, Pose};
 use model::{ControlKinematics, Model};
 
@@ -98,6 +98,8 @@ pub struct TaskSpaceController {
     /// The pressure a unit bend takes, averaged over the segments (Pa/rad): the unit of the
     /// solve's effort norm (`solve.rs`).
     bend_effort: f64,
+    /// The solve's rate-only quantities when the model's rates do not depend on `q` (PUJ).
+    fixed: Option<solve::FixedRates>,
 }
 
 /// The measured inputs of one tick.
@@ -133,7 +135,7 @@ impl TaskSpaceController {
             .map(|&[k1, _, _]| actuation.components_from_torque([k1, 0.0, 0.0])[0].abs())
             .sum::<f64>()
             / stiffness.len() as f64;
-        Ok(Self {
+        let mut ctl = Self {
             dof: model.dof(),
             model,
             n: config.arm.segments,
@@ -144,7 +146,17 @@ impl TaskSpaceController {
             dls,
             orientation_scale: c.orientation_weight,
             config: c.clone(),
-        })
+            fixed: None,
+        };
+        ctl.fixed = ctl.fixed_rates_of_model();
+        Ok(ctl)
+    }
+
+    fn fixed_rates_of_model(&self) -> Option<solve::FixedRates> {
+        match &self.model {
+            Model::Puj(m) => self.fixed_rates(m),
+            Model::Pcc(m) => self.fixed_rates(m),
+        }
     }
 
     /// Number of segments n.
@@ -197,6 +209,7 @@ impl TaskSpaceController {
             predicted: vec![0.0; dof],
             remembered: vec![0.0; dof],
             twisted: vec![0.0; self.model.twisted_dof()],
+            trig: vec![CachedTrig::default(); self.n],
         }
     }
 
@@ -208,6 +221,7 @@ impl TaskSpaceController {
             self.model = Model::Puj(arm.with_twist(twist));
         }
         self.dof = self.model.dof();
+        self.fixed = self.fixed_rates_of_model();
         self
     }
 
@@ -230,6 +244,7 @@ impl TaskSpaceController {
         check_len("scratch.scale", s.scale.len(), dof)?;
         check_len("scratch.predicted", s.predicted.len(), dof)?;
         check_len("scratch.remembered", s.remembered.len(), dof)?;
+        check_len("scratch.trig", s.trig.len(), self.n)?;
         check_len("scratch.frames", s.data.frames.len(), self.n + 1)
     }
 
@@ -356,7 +371,13 @@ impl TaskSpaceController {
         scratch: &mut Scratch,
         frames: &[Pose],
     ) -> Result<()> {
-        model.estimate(frames, estimator, &mut scratch.q, &mut scratch.twisted)
+        model.estimate(
+            frames,
+            estimator,
+            &mut scratch.q,
+            &mut scratch.twisted,
+            &mut scratch.trig,
+        )
     }
 
     /// The pure step: reads `state` and the tick's `input`, and writes the next state into
@@ -432,7 +453,12 @@ impl TaskSpaceController {
             scratch.predicted.copy_from_slice(&scratch.q);
             scratch.remembered.copy_from_slice(&scratch.q);
         }
-        model.jacobian_at(&scratch.predicted, &mut scratch.data, &mut scratch.twisted)
+        model.jacobian_at(
+            &scratch.predicted,
+            &mut scratch.data,
+            &mut scratch.twisted,
+            &mut scratch.trig,
+        )
     }
 
     /// Stages 2–6 on one model (monomorphized per model), inputs checked.

@@ -5,7 +5,7 @@
 use crate::config::{Config, ControlModel};
 use crate::error::{Result, check_finite, check_len};
 use crate::estimation::Estimator;
-use crate::kinematics::{Arm, ArmData};
+use crate::kinematics::{Arm, ArmData, CachedTrig};
 use crate::pcc::PccArm;
 use crate::so3::Pose;
 
@@ -13,21 +13,34 @@ use super::limits::{MAX_COLUMNS, SegmentLimits};
 
 /// What the controller step needs of a kinematic model with configuration vector `q`.
 pub(super) trait ControlKinematics {
+    /// Whether [`ControlKinematics::actuation_rates`] depends on `q` (else the solve's
+    /// rate-only quantities are computed once per controller).
+    const RATES_DEPEND_ON_Q: bool;
+
     /// `q` from the measured frames `{S0..Sn}` (rejecting non-finite estimates). `twisted` is
     /// the buffer of a model with unactuated variables (the twist-aware PUJ: its full 5n
     /// configuration, estimated with `q`); empty otherwise.
+    /// `trig` (n entries) is the cache of sines and cosines a model may fill for
+    /// [`ControlKinematics::jacobian_at`] (the paper PUJ arm: the fused tick).
     fn estimate(
         &self,
         frames: &[Pose],
         estimator: &Estimator,
         q: &mut [f64],
         twisted: &mut [f64],
+        trig: &mut [CachedTrig],
     ) -> Result<()>;
 
     /// The 6×dof tip Jacobian at `q` into `data.jacobian` (and the model frames into
     /// `data.frames`); a model with unactuated variables takes them from `twisted` (as
     /// [`ControlKinematics::estimate`] left them) and its actuated part from `q`.
-    fn jacobian_at(&self, q: &[f64], data: &mut ArmData, twisted: &mut [f64]) -> Result<()>;
+    fn jacobian_at(
+        &self,
+        q: &[f64],
+        data: &mut ArmData,
+        twisted: &mut [f64],
+        trig: &mut [CachedTrig],
+    ) -> Result<()>;
 
     /// `out = q + f (q − previous)`: the configuration `f` periods ahead of `q`, from the
     /// change over the last period, in coordinates where that change is smooth; `memory` is
@@ -68,6 +81,8 @@ pub(super) trait ControlKinematics {
 /// estimated in full into `twisted` and the Jacobian's actuated columns are taken at that
 /// measured, twisted configuration; `q` is then its actuated part `(d1, θ1, θ2, d2)`.
 impl ControlKinematics for Arm {
+    const RATES_DEPEND_ON_Q: bool = false;
+
     #[inline]
     fn estimate(
         &self,
@@ -75,7 +90,12 @@ impl ControlKinematics for Arm {
         estimator: &Estimator,
         q: &mut [f64],
         twisted: &mut [f64],
+        trig: &mut [CachedTrig],
     ) -> Result<()> {
+        if self.takes_trig() {
+            self.estimate_with_trig(frames, estimator, q, trig)?;
+            return check_finite("q (estimated from frames)", q);
+        }
         if self.has_twist() {
             check_len("scratch.twisted", twisted.len(), self.dof())?;
             self.estimate_with(frames, estimator, twisted, None)?;
@@ -89,8 +109,19 @@ impl ControlKinematics for Arm {
         check_finite("q (estimated from frames)", q)
     }
 
+    /// The paper arm reuses the estimate's sines and cosines for the segments whose predicted
+    /// angles are the estimated ones (all of them at rest).
     #[inline]
-    fn jacobian_at(&self, q: &[f64], data: &mut ArmData, twisted: &mut [f64]) -> Result<()> {
+    fn jacobian_at(
+        &self,
+        q: &[f64],
+        data: &mut ArmData,
+        twisted: &mut [f64],
+        trig: &mut [CachedTrig],
+    ) -> Result<()> {
+        if self.takes_trig() {
+            return self.jacobian_with_trig(q, trig, data);
+        }
         if self.has_twist() {
             for (t, a) in twisted.chunks_exact_mut(5).zip(q.chunks_exact(4)) {
                 t[..4].copy_from_slice(a);
@@ -159,6 +190,8 @@ impl ControlKinematics for Arm {
 /// `(θ1, θ2) = ψ (cos φ, −sin φ)`, with the arc length `l` standing in for `d1 + d2`; the same
 /// stiffness and actuation as PUJ are then used.
 impl ControlKinematics for PccArm {
+    const RATES_DEPEND_ON_Q: bool = true;
+
     #[inline]
     fn estimate(
         &self,
@@ -166,13 +199,20 @@ impl ControlKinematics for PccArm {
         estimator: &Estimator,
         q: &mut [f64],
         _twisted: &mut [f64],
+        _trig: &mut [CachedTrig],
     ) -> Result<()> {
         self.estimate_into(frames, estimator.orthonormality_tolerance, q)?;
         check_finite("c (PCC fit of frames)", q)
     }
 
     #[inline]
-    fn jacobian_at(&self, q: &[f64], data: &mut ArmData, _twisted: &mut [f64]) -> Result<()> {
+    fn jacobian_at(
+        &self,
+        q: &[f64],
+        data: &mut ArmData,
+        _twisted: &mut [f64],
+        _trig: &mut [CachedTrig],
+    ) -> Result<()> {
         self.jacobian_into(q, &mut data.frames, &mut data.jacobian)
     }
 

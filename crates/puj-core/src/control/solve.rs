@@ -6,13 +6,31 @@
 //! `controller.effort_relaxation` > 0, the actuation the task leaves free relaxed toward zero
 //! in the exact null space of the task rows (`docs/math.md`, Controller step 4).
 
-use nalgebra::{Matrix6, Matrix6xX, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6xX, Vector3, Vector6};
 
 use super::limits::{self, Face, MAX_COLUMNS};
 use super::model::ControlKinematics;
 use super::task::TaskError;
 use super::{ControllerState, Scratch, TaskSpaceController};
 use crate::error::{Result, check_finite};
+
+/// What the solve takes of a model's rates when they do not depend on `q` (PUJ's
+/// `(Δθ1, Δθ2, Δ(d1 + d2))` are fixed columns of `Δq`): the column scale of
+/// [`TaskSpaceController::effort_scale`] and each segment's relaxation factor, computed once
+/// per controller by the same functions a tick would call, so a tick that uses them computes
+/// the same values.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct FixedRates {
+    scale: Vec<f64>,
+    relax: Vec<RelaxFactor>,
+}
+
+/// One segment's rate columns and `(R Rᵀ)⁻¹` (none where `R Rᵀ` is singular).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct RelaxFactor {
+    rates: [Vector3<f64>; MAX_COLUMNS],
+    inverse: Option<Matrix3<f64>>,
+}
 
 impl TaskSpaceController {
     /// Writes `Δq` into `scratch.dq` for the task command `u` (base frame, m/s and rad/s) of the
@@ -31,12 +49,15 @@ impl TaskSpaceController {
         let (orientation, active) = (err.orientation, err.active);
         let w = self.orientation_scale;
         let mut uw = u * dt;
-        self.effort_scale(
-            model,
-            &scratch.predicted,
-            &mut scratch.unit,
-            &mut scratch.scale,
-        );
+        match &self.fixed {
+            Some(f) => scratch.scale.copy_from_slice(&f.scale),
+            None => self.effort_scale(
+                model,
+                &scratch.predicted,
+                &mut scratch.unit,
+                &mut scratch.scale,
+            ),
+        }
         // Inactive rows are ignored by the solve, so only active orientation rows are scaled.
         weigh(
             model,
@@ -240,22 +261,57 @@ impl TaskSpaceController {
         let [k1, k2, kd] = self.stiffness[i];
         let t = state.torques[i];
         let want = Vector3::new(-a * t[0] / k1, -a * t[1] / k2, -a * t[2] / kd);
-        let r = Self::rate_columns(model, i, q, unit); // R (3 × len), column by column
-        let mut rrt = nalgebra::Matrix3::zeros();
-        for rc in &r[..len] {
-            rrt += rc * rc.transpose();
-        }
+        let computed;
+        let f = match &self.fixed {
+            Some(fixed) => &fixed.relax[i],
+            None => {
+                computed = Self::relax_factor(model, i, q, unit);
+                &computed
+            }
+        };
         let mut out = [0.0; MAX_COLUMNS];
-        if let Some(inv) = rrt
-            .try_inverse()
-            .filter(|_| rrt.determinant().abs() > 1e-12)
-        {
+        if let Some(inv) = f.inverse {
             let y = inv * want;
-            for (o, rc) in out.iter_mut().zip(&r[..len]) {
+            for (o, rc) in out.iter_mut().zip(&f.rates[..len]) {
                 *o = rc.dot(&y);
             }
         }
         out
+    }
+
+    /// Segment i's rate columns `R` (3 × len) and `(R Rᵀ)⁻¹` where it is well defined: what
+    /// [`TaskSpaceController::relax_step`] solves with.
+    fn relax_factor<M: ControlKinematics>(
+        model: &M,
+        i: usize,
+        q: &[f64],
+        unit: &mut [f64],
+    ) -> RelaxFactor {
+        let (_, len) = model.segment_columns(i);
+        let rates = Self::rate_columns(model, i, q, unit); // R (3 × len), column by column
+        let mut rrt = Matrix3::zeros();
+        for rc in &rates[..len] {
+            rrt += rc * rc.transpose();
+        }
+        let inverse = rrt
+            .try_inverse()
+            .filter(|_| rrt.determinant().abs() > 1e-12);
+        RelaxFactor { rates, inverse }
+    }
+
+    /// The solve's rate-only quantities of a model whose rates do not depend on `q` (PUJ),
+    /// computed once; `None` for one whose rates do (PCC).
+    pub(super) fn fixed_rates<M: ControlKinematics>(&self, model: &M) -> Option<FixedRates> {
+        if M::RATES_DEPEND_ON_Q {
+            return None;
+        }
+        let (q, mut unit) = (vec![0.0; self.dof], vec![0.0; self.dof]);
+        let mut scale = vec![1.0; self.dof];
+        self.effort_scale(model, &q, &mut unit, &mut scale);
+        let relax = (0..self.n)
+            .map(|i| Self::relax_factor(model, i, &q, &mut unit))
+            .collect();
+        Some(FixedRates { scale, relax })
     }
 }
 
@@ -278,10 +334,15 @@ fn weigh<M: ControlKinematics>(
     w: f64,
     out: &mut Matrix6xX<f64>,
 ) {
+    // Column by column over the contiguous storage, the same products in the same order as
+    // row by row.
     out.copy_from(j);
+    let data = out.as_mut_slice();
     if orientation {
-        for r in 3..6 {
-            out.row_mut(r).scale_mut(w);
+        for col in data.chunks_exact_mut(6) {
+            for v in &mut col[3..] {
+                *v *= w;
+            }
         }
     }
     for i in 0..model.n_segments() {
@@ -289,16 +350,23 @@ fn weigh<M: ControlKinematics>(
             continue;
         };
         let (start, len) = model.segment_columns(i);
-        for r in 0..6 {
-            let mut row = out.fixed_view_mut::<1, MAX_COLUMNS>(r, start);
-            let d: f64 = (0..len).map(|c| row[c] * u[c]).sum();
-            for c in 0..len {
-                row[c] -= d * u[c];
+        let seg = &mut data[6 * start..6 * (start + len)];
+        let mut d = [0.0f64; 6];
+        for (col, uc) in seg.chunks_exact(6).zip(u) {
+            for (dr, v) in d.iter_mut().zip(col) {
+                *dr += v * uc;
+            }
+        }
+        for (col, uc) in seg.chunks_exact_mut(6).zip(u) {
+            for (v, dr) in col.iter_mut().zip(d) {
+                *v -= dr * uc;
             }
         }
     }
-    for (mut col, s) in out.column_iter_mut().zip(scale) {
-        col *= *s;
+    for (col, s) in data.chunks_exact_mut(6).zip(scale) {
+        for v in col {
+            *v *= *s;
+        }
     }
 }
 
@@ -324,26 +392,92 @@ fn add_relaxation(scratch: &mut Scratch, active: &[bool; 6]) {
 
 /// `r ← (I − Jᵀ(J Jᵀ)⁻¹J) r` over the active rows of `j`: the part of `r` that moves no
 /// active task row. Where `J Jᵀ` is not positive definite (a rank-deficient task), `r` is set to
-/// zero: no relaxation that tick. No allocation.
+/// zero: no relaxation that tick. Fixed size over the contiguous column storage (the controller's
+/// two masks get their rows as constants); no allocation.
 fn relax_in_null_space(j: &Matrix6xX<f64>, active: &[bool; 6], r: &mut [f64]) {
-    let mut g = Matrix6::identity();
-    let mut jr = Vector6::zeros();
-    for a in (0..6).filter(|&a| active[a]) {
-        jr[a] = j.row(a).iter().zip(r.iter()).map(|(x, y)| x * y).sum();
-        for b in (0..6).filter(|&b| active[b]) {
-            g[(a, b)] = j.row(a).dot(&j.row(b));
-        }
-    }
-    match g.cholesky() {
-        Some(ch) => {
-            let y = ch.solve(&jr);
-            for (c, rc) in r.iter_mut().enumerate() {
-                *rc -= (0..6)
-                    .filter(|&a| active[a])
-                    .map(|a| j[(a, c)] * y[a])
-                    .sum::<f64>();
+    const POSITION: [bool; 6] = [true, true, true, false, false, false];
+    let data = j.as_slice();
+    match *active {
+        POSITION => project_out::<3>(data, [0, 1, 2], r),
+        [true, true, true, true, true, true] => project_out::<6>(data, [0, 1, 2, 3, 4, 5], r),
+        _ => {
+            let mut rows = [0; 6];
+            let mut m = 0;
+            for a in (0..6).filter(|&a| active[a]) {
+                rows[m] = a;
+                m += 1;
+            }
+            match m {
+                0 => {}
+                1 => project_out::<1>(data, [rows[0]], r),
+                2 => project_out::<2>(data, [rows[0], rows[1]], r),
+                3 => project_out::<3>(data, [rows[0], rows[1], rows[2]], r),
+                4 => project_out::<4>(data, [rows[0], rows[1], rows[2], rows[3]], r),
+                5 => project_out::<5>(data, [rows[0], rows[1], rows[2], rows[3], rows[4]], r),
+                _ => project_out::<6>(data, [0, 1, 2, 3, 4, 5], r),
             }
         }
-        None => r.fill(0.0),
+    }
+}
+
+/// [`relax_in_null_space`] on the `M` rows `rows` of the column-major 6×m `data`: the Gram
+/// matrix `G = J Jᵀ` and `J r` in one pass over the columns, `G = L Lᵀ` (Cholesky, as
+/// nalgebra's: fails on a pivot that is not > 0), `y = G⁻¹ J r`, `r −= Jᵀ y`.
+#[inline(always)]
+// Index loops on purpose: they spell out the factorization.
+#[allow(clippy::needless_range_loop)]
+fn project_out<const M: usize>(data: &[f64], rows: [usize; M], r: &mut [f64]) {
+    let mut g = [[0.0f64; M]; M];
+    let mut jr = [0.0f64; M];
+    for (col, rc) in data.chunks_exact(6).zip(r.iter()) {
+        let v: [f64; M] = std::array::from_fn(|a| col[rows[a]]);
+        for a in 0..M {
+            jr[a] += v[a] * rc;
+            for b in a..M {
+                g[a][b] += v[a] * v[b];
+            }
+        }
+    }
+    let mut l = [[0.0f64; M]; M];
+    for c in 0..M {
+        let mut d = g[c][c];
+        for k in 0..c {
+            d -= l[c][k] * l[c][k];
+        }
+        if d.is_nan() || d <= 0.0 {
+            r.fill(0.0);
+            return;
+        }
+        let d = d.sqrt();
+        l[c][c] = d;
+        for rr in c + 1..M {
+            let mut s = g[c][rr];
+            for k in 0..c {
+                s -= l[rr][k] * l[c][k];
+            }
+            l[rr][c] = s / d;
+        }
+    }
+    let mut y = jr;
+    for i in 0..M {
+        let mut s = y[i];
+        for k in 0..i {
+            s -= l[i][k] * y[k];
+        }
+        y[i] = s / l[i][i];
+    }
+    for i in (0..M).rev() {
+        let mut s = y[i];
+        for k in i + 1..M {
+            s -= l[k][i] * y[k];
+        }
+        y[i] = s / l[i][i];
+    }
+    for (col, rc) in data.chunks_exact(6).zip(r.iter_mut()) {
+        let mut s = 0.0;
+        for a in 0..M {
+            s += col[rows[a]] * y[a];
+        }
+        *rc -= s;
     }
 }

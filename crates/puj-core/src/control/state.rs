@@ -5,7 +5,7 @@ use nalgebra::{Matrix6xX, Vector6};
 
 use crate::actuation::Actuation;
 use crate::error::{Error, Result, check_len};
-use crate::kinematics::ArmData;
+use crate::kinematics::{ArmData, CachedTrig};
 
 #[cfg(doc)]
 use super::TaskSpaceController;
@@ -144,6 +144,10 @@ pub struct Scratch {
     pub(super) remembered: Vec<f64>,
     /// The measured twist-aware configuration (5n) when the PUJ model carries the twist.
     pub(super) twisted: Vec<f64>,
+    /// Per segment, the estimated paper angles with their sines and cosines (n entries): the
+    /// paper PUJ model's FK and Jacobian reuse them where the predicted angles are the
+    /// estimated ones (the fused tick).
+    pub(super) trig: Vec<CachedTrig>,
 }
 
 /// Diagnostics of one tick.
