@@ -507,6 +507,8 @@ impl TaskSpaceController {
 }
 
 #[cfg(test)]
+mod fused_tests;
+#[cfg(test)]
 mod redundancy_tests;
 #[cfg(test)]
 mod tests;

@@ -384,17 +384,32 @@ fn add_relaxation(scratch: &mut Scratch, active: &[bool; 6]) {
             scratch.weighted.column_mut(c).fill(0.0);
         }
     }
+    #[cfg(test)]
+    if super::fused_tests::REFERENCE.with(|r| r.get()) {
+        super::fused_tests::reference_relax_in_null_space(
+            &scratch.weighted,
+            active,
+            &mut scratch.projected,
+        );
+    } else {
+        relax_in_null_space(&scratch.weighted, active, &mut scratch.projected);
+    }
+    #[cfg(not(test))]
     relax_in_null_space(&scratch.weighted, active, &mut scratch.projected);
     for (d, r) in scratch.dq.iter_mut().zip(&scratch.projected) {
         *d += r;
     }
 }
 
+/// A Cholesky pivot of `J Jᵀ` at most this fraction of its trace marks a rank-deficient task
+/// (σ_min/σ_max ≲ 10⁻⁵) in the relaxation's projection.
+pub(super) const RANK_TOLERANCE: f64 = 1e-10;
+
 /// `r ← (I − Jᵀ(J Jᵀ)⁻¹J) r` over the active rows of `j`: the part of `r` that moves no
-/// active task row. Where `J Jᵀ` is not positive definite (a rank-deficient task), `r` is set to
-/// zero: no relaxation that tick. Fixed size over the contiguous column storage (the controller's
+/// active task row. Where `J Jᵀ` is not positive definite (a rank-deficient task: a Cholesky
+/// pivot at most [`RANK_TOLERANCE`] of its trace), `r` is set to zero: no relaxation that tick. Fixed size over the contiguous column storage (the controller's
 /// two masks get their rows as constants); no allocation.
-fn relax_in_null_space(j: &Matrix6xX<f64>, active: &[bool; 6], r: &mut [f64]) {
+pub(super) fn relax_in_null_space(j: &Matrix6xX<f64>, active: &[bool; 6], r: &mut [f64]) {
     const POSITION: [bool; 6] = [true, true, true, false, false, false];
     let data = j.as_slice();
     match *active {
@@ -421,8 +436,9 @@ fn relax_in_null_space(j: &Matrix6xX<f64>, active: &[bool; 6], r: &mut [f64]) {
 }
 
 /// [`relax_in_null_space`] on the `M` rows `rows` of the column-major 6×m `data`: the Gram
-/// matrix `G = J Jᵀ` and `J r` in one pass over the columns, `G = L Lᵀ` (Cholesky, as
-/// nalgebra's: fails on a pivot that is not > 0), `y = G⁻¹ J r`, `r −= Jᵀ y`.
+/// matrix `G = J Jᵀ` and `J r` in one pass over the columns, `G = L Lᵀ`, `y = G⁻¹ J r`,
+/// `r −= Jᵀ y`. The same operations in the same order as nalgebra's `row · row`, Cholesky and
+/// its solve on the padded 6×6 (the former code), so the same values bit for bit.
 #[inline(always)]
 // Index loops on purpose: they spell out the factorization.
 #[allow(clippy::needless_range_loop)]
@@ -438,17 +454,21 @@ fn project_out<const M: usize>(data: &[f64], rows: [usize; M], r: &mut [f64]) {
             }
         }
     }
+    // A pivot at rounding level against the trace is a rank-deficient task (a pivot decided by
+    // the sign of rounding noise gave a different relaxation for each order of the sums).
+    let floor = RANK_TOLERANCE * (0..M).map(|a| g[a][a]).sum::<f64>();
     let mut l = [[0.0f64; M]; M];
     for c in 0..M {
         let mut d = g[c][c];
         for k in 0..c {
             d -= l[c][k] * l[c][k];
         }
-        if d.is_nan() || d <= 0.0 {
+        // As the square of the factor's diagonal: the decision the reference test takes.
+        let d = d.sqrt();
+        if d.is_nan() || d * d <= floor {
             r.fill(0.0);
             return;
         }
-        let d = d.sqrt();
         l[c][c] = d;
         for rr in c + 1..M {
             let mut s = g[c][rr];
@@ -467,11 +487,11 @@ fn project_out<const M: usize>(data: &[f64], rows: [usize; M], r: &mut [f64]) {
         y[i] = s / l[i][i];
     }
     for i in (0..M).rev() {
-        let mut s = y[i];
+        let mut dot = 0.0;
         for k in i + 1..M {
-            s -= l[k][i] * y[k];
+            dot += l[k][i] * y[k];
         }
-        y[i] = s / l[i][i];
+        y[i] = (y[i] - dot) / l[i][i];
     }
     for (col, rc) in data.chunks_exact(6).zip(r.iter_mut()) {
         let mut s = 0.0;
