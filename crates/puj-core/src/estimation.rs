@@ -345,7 +345,11 @@ impl Arm {
         for (i, f) in frames.iter().enumerate() {
             so3::check_rotation(f, estimator.orthonormality_tolerance, "frames", i)?;
         }
-        let cos_epsilon = estimator.epsilon_rad.cos();
+        // Only the gated estimator reads cos ε (a libm call per tick otherwise).
+        let cos_epsilon = match estimator.method {
+            EstimationMethod::Robust => estimator.epsilon_rad.cos(),
+            _ => f64::NAN,
+        };
         for i in 0..n {
             let rel = frames[i].inverse() * frames[i + 1];
             let mut t = [0.0; 4];

@@ -100,9 +100,11 @@ impl SegmentLimits {
         }
     }
 
-    /// No active face.
+    /// No active face. The normals, offsets, fixed step and basis are read only while a face
+    /// is active, and adding one rewrites them, so only the faces and the free count are reset.
     pub(super) fn clear(&mut self) {
-        *self = Self::new(self.start, self.len, self.idle);
+        self.faces = [None; 2];
+        self.free = self.len - usize::from(self.idle.is_some());
     }
 
     pub(super) fn is_active(&self) -> bool {

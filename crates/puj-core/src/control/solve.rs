@@ -334,38 +334,41 @@ fn weigh<M: ControlKinematics>(
     w: f64,
     out: &mut Matrix6xX<f64>,
 ) {
-    // Column by column over the contiguous storage, the same products in the same order as
-    // row by row.
+    // Segment by segment over the contiguous column storage, the same products in the same
+    // order as row by row; the idle direction's zero entries add and remove nothing.
     out.copy_from(j);
     let data = out.as_mut_slice();
-    if orientation {
-        for col in data.chunks_exact_mut(6) {
-            for v in &mut col[3..] {
-                *v *= w;
-            }
-        }
-    }
     for i in 0..model.n_segments() {
-        let Some(u) = model.idle_direction(i) else {
-            continue;
-        };
         let (start, len) = model.segment_columns(i);
         let seg = &mut data[6 * start..6 * (start + len)];
-        let mut d = [0.0f64; 6];
-        for (col, uc) in seg.chunks_exact(6).zip(u) {
-            for (dr, v) in d.iter_mut().zip(col) {
-                *dr += v * uc;
+        if orientation {
+            for col in seg.chunks_exact_mut(6) {
+                for v in &mut col[3..] {
+                    *v *= w;
+                }
             }
         }
-        for (col, uc) in seg.chunks_exact_mut(6).zip(u) {
-            for (v, dr) in col.iter_mut().zip(d) {
-                *v -= dr * uc;
+        if let Some(u) = model.idle_direction(i) {
+            let mut d = [0.0f64; 6];
+            for (col, &uc) in seg.chunks_exact(6).zip(&u) {
+                if uc != 0.0 {
+                    for (dr, v) in d.iter_mut().zip(col) {
+                        *dr += v * uc;
+                    }
+                }
+            }
+            for (col, &uc) in seg.chunks_exact_mut(6).zip(&u) {
+                if uc != 0.0 {
+                    for (v, dr) in col.iter_mut().zip(d) {
+                        *v -= dr * uc;
+                    }
+                }
             }
         }
-    }
-    for (col, s) in data.chunks_exact_mut(6).zip(scale) {
-        for v in col {
-            *v *= *s;
+        for (col, s) in seg.chunks_exact_mut(6).zip(&scale[start..start + len]) {
+            for v in col {
+                *v *= s;
+            }
         }
     }
 }
