@@ -51,6 +51,22 @@ use crate::error::{Error, Result, check_finite, check_len};
 /// Components are kept within ±this (Pa) before scaling, so overflowing inputs stay finite.
 const HUGE_PA: f64 = 1.0e300;
 
+/// Within this much of zero (Pa) a bending component's share of the axial force is rounded
+/// off ([`Actuation::bending_axial_force`]).
+pub const COUPLING_ROUNDING_PA: f64 = 2.0e3;
+
+/// `√(p² + ε²) − ε` with ε = [`COUPLING_ROUNDING_PA`]: `|p|` less ε away from zero.
+#[inline(always)]
+fn rounded_abs(p: f64) -> f64 {
+    p.hypot(COUPLING_ROUNDING_PA) - COUPLING_ROUNDING_PA
+}
+
+/// The derivative of [`rounded_abs`], `p / √(p² + ε²)`.
+#[inline(always)]
+fn rounded_sign(p: f64) -> f64 {
+    p / p.hypot(COUPLING_ROUNDING_PA)
+}
+
 /// Relative change (of `p_max − p_min`) below which [`Actuation::clamp`] reports no saturation.
 pub const SATURATION_TOLERANCE: f64 = 1e-9;
 
@@ -252,15 +268,18 @@ impl Actuation {
 
     /// The axial force of the bending pressures that eq. (7)'s `F_z` leaves out,
     /// `2 s (|p_y| + |p_x|)` (N), for eq. (7)'s `tau`: the chambers' physical axial force is
-    /// `F_z + bending_axial_force(tau)` ([`Actuation::chamber_wrench`]).
+    /// `F_z + bending_axial_force(tau)` ([`Actuation::chamber_wrench`]). The magnitudes are
+    /// rounded off within [`COUPLING_ROUNDING_PA`] of zero (`√(p² + ε²) − ε`): a component
+    /// dithering about zero (a planar task's other bend, under marker noise) would otherwise
+    /// pump the axial force on every sign change.
     #[inline]
     pub fn bending_axial_force(&self, tau: [f64; 3]) -> f64 {
         let c = self.components_from_torque(tau);
-        2.0 * self.area * (c[0].abs() + c[1].abs())
+        2.0 * self.area * (rounded_abs(c[0]) + rounded_abs(c[1]))
     }
 
     /// Eq. (7)'s `tau` after the *physical* change `d = (Δτ_y, Δτ_x, ΔF)`: a bend also changes
-    /// the axial force of the bending pressures, so `F_z` takes the rest, exactly
+    /// the axial force of the bending pressures, so `F_z` takes the rest
     /// (`docs/math.md`, "Actuation": the axial coupling).
     #[inline]
     pub fn add_physical(&self, tau: [f64; 3], d: [f64; 3]) -> [f64; 3] {
@@ -270,24 +289,15 @@ impl Actuation {
         [y, x, f]
     }
 
-    /// [`Actuation::add_physical`] to first order at `tau`: the change of eq. (7)'s components
-    /// `τ` for the physical change `d` (linear in `d`; at `p_y = 0` or `p_x = 0` the mean of the
-    /// two one-sided slopes).
+    /// [`Actuation::add_physical`] to first order at `tau`: the change of eq. (7)'s `τ` for the
+    /// physical change `d` (linear in `d`).
     #[inline]
     pub fn physical_rate(&self, tau: [f64; 3], d: [f64; 3]) -> [f64; 3] {
-        let sign = |v: f64| {
-            if v > 0.0 {
-                1.0
-            } else if v < 0.0 {
-                -1.0
-            } else {
-                0.0
-            }
-        };
+        let c = self.components_from_torque(tau);
         [
             d[0],
             d[1],
-            d[2] - sign(tau[0]) * d[0] / self.ly - sign(tau[1]) * d[1] / self.lx,
+            d[2] - rounded_sign(c[0]) * d[0] / self.ly - rounded_sign(c[1]) * d[1] / self.lx,
         ]
     }
 
@@ -375,14 +385,14 @@ mod tests {
 
     /// A physical change `d` of the segment's forces, applied through eq. (7)'s components by
     /// [`Actuation::add_physical`], changes the chambers' physical wrench (the forces `p_k s` at
-    /// the centroids) by exactly `d`; [`Actuation::physical_rate`] is its derivative away from
-    /// `p_y = 0` and `p_x = 0`.
+    /// the centroids) by `d` (exactly in the moments; in the axial force up to the rounding off
+    /// within [`COUPLING_ROUNDING_PA`] of zero); [`Actuation::physical_rate`] is its derivative.
     #[test]
     fn physical_changes_move_the_chamber_wrench_by_themselves() {
         let a = paper();
         let inside = (
-            prop_oneof![-4.0e4..-1.0e3f64, 1.0e3..4.0e4f64],
-            prop_oneof![-4.0e4..-1.0e3f64, 1.0e3..4.0e4f64],
+            prop_oneof![-4.0e4..-2.0e4f64, 2.0e4..4.0e4f64],
+            prop_oneof![-4.0e4..-2.0e4f64, 2.0e4..4.0e4f64],
             2.0e4..6.0e4f64,
             prop::array::uniform3(-1.0..1.0f64),
         );
@@ -395,16 +405,22 @@ mod tests {
                 let (after, s1) = a.pressures(a.add_physical(tau, d));
                 prop_assert!(!s0 && !s1);
                 let (w0, w1) = (a.chamber_wrench(before), a.chamber_wrench(after));
+                // The rounding off near zero leaves out ≤ ε²/(2 p²) of a bend's axial share
+                // (0.5 % at 20 kPa).
+                let share = 2.0 * a.area() * (d[0].abs() / (2.0 * a.area() * a.ly))
+                    + 2.0 * a.area() * (d[1].abs() / (2.0 * a.area() * a.lx));
                 for k in 0..3 {
+                    let tol = if k == 2 { 1e-9 + 0.01 * share } else { 1e-9 };
                     prop_assert!(
-                        (w1[k] - w0[k] - d[k]).abs() < 1e-9,
+                        (w1[k] - w0[k] - d[k]).abs() < tol,
                         "{k}: {w0:?} {w1:?} {d:?}"
                     );
                 }
+                // The rate is the change to first order (the change is ≤ 1 % of ε).
                 let exact = a.add_physical(tau, d);
                 let rate = a.physical_rate(tau, d);
                 for k in 0..3 {
-                    prop_assert!((exact[k] - tau[k] - rate[k]).abs() < 1e-9);
+                    prop_assert!((exact[k] - tau[k] - rate[k]).abs() < 1e-4 * (1.0 + share));
                 }
                 Ok(())
             })

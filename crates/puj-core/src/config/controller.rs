@@ -153,6 +153,13 @@ pub struct ControllerConfig {
     /// prediction: no pressure moves it and the motion capture resolves it poorly, so the
     /// Jacobian takes it smoothed. No effect on the PCC baseline, which has no split.
     pub split_time_constant_s: f64,
+    /// Whether the model counts the axial force of the bending pressures (default true): the
+    /// chambers push `F = s Σp`, while eq. (7)'s `F_z` counts the common mode only, so with
+    /// `false` every bend also stretches the arm unmodelled (the paper's eq. (7) as printed).
+    /// With it the feed-forward is right (half the tracking error on the held-out paths); on
+    /// targets that need large bends against the arm's own lengthening it can stall where the
+    /// printed form pushes through (`docs/math.md`, "Actuation").
+    pub axial_coupling: bool,
 }
 
 impl Default for ControllerConfig {
@@ -178,6 +185,7 @@ impl Default for ControllerConfig {
             measurement_latency_s: 0.01,
             actuation_lag_s: 0.05,
             split_time_constant_s: 0.5,
+            axial_coupling: true,
         }
     }
 }

@@ -77,7 +77,8 @@ impl TaskSpaceController {
 
     /// `τ + K Δq` of segment i, with the model's `(Δθ1, Δθ2, ΔL)`: `K Δq` is the physical
     /// change of the segment's generalized forces, so eq. (7)'s `F_z` also takes the axial
-    /// force the bend's pressures change ([`Actuation::add_physical`]).
+    /// force the bend's pressures change ([`Actuation::add_physical`], with
+    /// `controller.axial_coupling`).
     #[inline]
     pub(super) fn wanted_torque<M: ControlKinematics>(
         &self,
@@ -89,7 +90,11 @@ impl TaskSpaceController {
     ) -> [f64; 3] {
         let [k1, k2, kd] = self.stiffness[i];
         let [dt1, dt2, dl] = model.actuation_rates(i, q, dq);
-        self.actuation
-            .add_physical(state.torques[i], [k1 * dt1, k2 * dt2, kd * dl])
+        let (t, d) = (state.torques[i], [k1 * dt1, k2 * dt2, kd * dl]);
+        if self.config.axial_coupling {
+            self.actuation.add_physical(t, d)
+        } else {
+            [t[0] + d[0], t[1] + d[1], t[2] + d[2]]
+        }
     }
 }

@@ -60,7 +60,7 @@ use crate::config::Config;
 use crate::dls::DampedLeastSquares;
 use crate::error::{Error, Result, check_finite, check_len};
 use crate::estimation::Estimator;
-use crate::kinematics::ArmData;
+use crate::kinematics::{ArmData, CachedTrig};
 use crate::so3::{self, Pose};
 use model::{ControlKinematics, Model};
 
@@ -197,6 +197,7 @@ impl TaskSpaceController {
             predicted: vec![0.0; dof],
             remembered: vec![0.0; dof],
             twisted: vec![0.0; self.model.twisted_dof()],
+            trig: vec![CachedTrig::default(); self.n],
         }
     }
 
@@ -230,6 +231,7 @@ impl TaskSpaceController {
         check_len("scratch.scale", s.scale.len(), dof)?;
         check_len("scratch.predicted", s.predicted.len(), dof)?;
         check_len("scratch.remembered", s.remembered.len(), dof)?;
+        check_len("scratch.trig", s.trig.len(), self.n)?;
         check_len("scratch.frames", s.data.frames.len(), self.n + 1)
     }
 
@@ -356,7 +358,13 @@ impl TaskSpaceController {
         scratch: &mut Scratch,
         frames: &[Pose],
     ) -> Result<()> {
-        model.estimate(frames, estimator, &mut scratch.q, &mut scratch.twisted)
+        model.estimate(
+            frames,
+            estimator,
+            &mut scratch.q,
+            &mut scratch.twisted,
+            &mut scratch.trig,
+        )
     }
 
     /// The pure step: reads `state` and the tick's `input`, and writes the next state into
@@ -432,7 +440,12 @@ impl TaskSpaceController {
             scratch.predicted.copy_from_slice(&scratch.q);
             scratch.remembered.copy_from_slice(&scratch.q);
         }
-        model.jacobian_at(&scratch.predicted, &mut scratch.data, &mut scratch.twisted)
+        model.jacobian_at(
+            &scratch.predicted,
+            &mut scratch.data,
+            &mut scratch.twisted,
+            &mut scratch.trig,
+        )
     }
 
     /// Stages 2–6 on one model (monomorphized per model), inputs checked.
@@ -482,6 +495,8 @@ impl TaskSpaceController {
 
 #[cfg(test)]
 mod feedforward_tests;
+#[cfg(test)]
+mod fused_tests;
 #[cfg(test)]
 mod redundancy_tests;
 #[cfg(test)]

@@ -6,13 +6,20 @@
 //! `controller.effort_relaxation` > 0, the actuation the task leaves free relaxed toward zero
 //! in the exact null space of the task rows (`docs/math.md`, Controller step 4).
 
-use nalgebra::{Matrix6, Matrix6xX, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6xX, Vector3, Vector6};
 
 use super::limits::{self, Face, MAX_COLUMNS};
 use super::model::ControlKinematics;
 use super::task::TaskError;
 use super::{ControllerState, Scratch, TaskSpaceController};
 use crate::error::{Result, check_finite};
+
+/// One segment's rate columns and `(R Rᵀ)⁻¹` (none where `R Rᵀ` is singular).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RelaxFactor {
+    rates: [Vector3<f64>; MAX_COLUMNS],
+    inverse: Option<Matrix3<f64>>,
+}
 
 impl TaskSpaceController {
     /// Writes `Δq` into `scratch.dq` for the task command `u` (base frame, m/s and rad/s) of the
@@ -233,7 +240,11 @@ impl TaskSpaceController {
     #[inline]
     fn component_rate(&self, torque: [f64; 3], d: [f64; 3]) -> [f64; 3] {
         let a = &self.actuation;
-        a.components_from_torque(a.physical_rate(torque, d))
+        if self.config.axial_coupling {
+            a.components_from_torque(a.physical_rate(torque, d))
+        } else {
+            a.components_from_torque(d)
+        }
     }
 
     /// The minimum-norm step of segment i's columns that scales its actuation
@@ -254,24 +265,40 @@ impl TaskSpaceController {
         // Scaling eq. (7)'s τ by 1 − a scales every pressure, so the physical forces too
         // (the axial force of the bending pressures is homogeneous in them).
         let t = state.torques[i];
-        let f = t[2] + self.actuation.bending_axial_force(t);
+        let f = match self.config.axial_coupling {
+            true => t[2] + self.actuation.bending_axial_force(t),
+            false => t[2],
+        };
         let want = Vector3::new(-a * t[0] / k1, -a * t[1] / k2, -a * f / kd);
-        let r = Self::rate_columns(model, i, q, unit); // R (3 × len), column by column
-        let mut rrt = nalgebra::Matrix3::zeros();
-        for rc in &r[..len] {
-            rrt += rc * rc.transpose();
-        }
+        let f = Self::relax_factor(model, i, q, unit);
         let mut out = [0.0; MAX_COLUMNS];
-        if let Some(inv) = rrt
-            .try_inverse()
-            .filter(|_| rrt.determinant().abs() > 1e-12)
-        {
+        if let Some(inv) = f.inverse {
             let y = inv * want;
-            for (o, rc) in out.iter_mut().zip(&r[..len]) {
+            for (o, rc) in out.iter_mut().zip(&f.rates[..len]) {
                 *o = rc.dot(&y);
             }
         }
         out
+    }
+
+    /// Segment i's rate columns `R` (3 × len) and `(R Rᵀ)⁻¹` where it is well defined: what
+    /// [`TaskSpaceController::relax_step`] solves with.
+    fn relax_factor<M: ControlKinematics>(
+        model: &M,
+        i: usize,
+        q: &[f64],
+        unit: &mut [f64],
+    ) -> RelaxFactor {
+        let (_, len) = model.segment_columns(i);
+        let rates = Self::rate_columns(model, i, q, unit); // R (3 × len), column by column
+        let mut rrt = Matrix3::zeros();
+        for rc in &rates[..len] {
+            rrt += rc * rc.transpose();
+        }
+        let inverse = rrt
+            .try_inverse()
+            .filter(|_| rrt.determinant().abs() > 1e-12);
+        RelaxFactor { rates, inverse }
     }
 }
 
@@ -294,27 +321,42 @@ fn weigh<M: ControlKinematics>(
     w: f64,
     out: &mut Matrix6xX<f64>,
 ) {
+    // Segment by segment over the contiguous column storage, the same products in the same
+    // order as row by row; the idle direction's zero entries add and remove nothing.
     out.copy_from(j);
-    if orientation {
-        for r in 3..6 {
-            out.row_mut(r).scale_mut(w);
-        }
-    }
+    let data = out.as_mut_slice();
     for i in 0..model.n_segments() {
-        let Some(u) = model.idle_direction(i) else {
-            continue;
-        };
         let (start, len) = model.segment_columns(i);
-        for r in 0..6 {
-            let mut row = out.fixed_view_mut::<1, MAX_COLUMNS>(r, start);
-            let d: f64 = (0..len).map(|c| row[c] * u[c]).sum();
-            for c in 0..len {
-                row[c] -= d * u[c];
+        let seg = &mut data[6 * start..6 * (start + len)];
+        if orientation {
+            for col in seg.chunks_exact_mut(6) {
+                for v in &mut col[3..] {
+                    *v *= w;
+                }
             }
         }
-    }
-    for (mut col, s) in out.column_iter_mut().zip(scale) {
-        col *= *s;
+        if let Some(u) = model.idle_direction(i) {
+            let mut d = [0.0f64; 6];
+            for (col, &uc) in seg.chunks_exact(6).zip(&u) {
+                if uc != 0.0 {
+                    for (dr, v) in d.iter_mut().zip(col) {
+                        *dr += v * uc;
+                    }
+                }
+            }
+            for (col, &uc) in seg.chunks_exact_mut(6).zip(&u) {
+                if uc != 0.0 {
+                    for (v, dr) in col.iter_mut().zip(d) {
+                        *v -= dr * uc;
+                    }
+                }
+            }
+        }
+        for (col, s) in seg.chunks_exact_mut(6).zip(&scale[start..start + len]) {
+            for v in col {
+                *v *= s;
+            }
+        }
     }
 }
 
@@ -332,34 +374,120 @@ fn add_relaxation(scratch: &mut Scratch, active: &[bool; 6]) {
             scratch.weighted.column_mut(c).fill(0.0);
         }
     }
+    #[cfg(test)]
+    if super::fused_tests::REFERENCE.with(|r| r.get()) {
+        super::fused_tests::reference_relax_in_null_space(
+            &scratch.weighted,
+            active,
+            &mut scratch.projected,
+        );
+    } else {
+        relax_in_null_space(&scratch.weighted, active, &mut scratch.projected);
+    }
+    #[cfg(not(test))]
     relax_in_null_space(&scratch.weighted, active, &mut scratch.projected);
     for (d, r) in scratch.dq.iter_mut().zip(&scratch.projected) {
         *d += r;
     }
 }
 
+/// A Cholesky pivot of `J Jᵀ` at most this fraction of its trace marks a rank-deficient task
+/// (σ_min/σ_max ≲ 10⁻⁵) in the relaxation's projection.
+pub(super) const RANK_TOLERANCE: f64 = 1e-10;
+
 /// `r ← (I − Jᵀ(J Jᵀ)⁻¹J) r` over the active rows of `j`: the part of `r` that moves no
-/// active task row. Where `J Jᵀ` is not positive definite (a rank-deficient task), `r` is set to
-/// zero: no relaxation that tick. No allocation.
-fn relax_in_null_space(j: &Matrix6xX<f64>, active: &[bool; 6], r: &mut [f64]) {
-    let mut g = Matrix6::identity();
-    let mut jr = Vector6::zeros();
-    for a in (0..6).filter(|&a| active[a]) {
-        jr[a] = j.row(a).iter().zip(r.iter()).map(|(x, y)| x * y).sum();
-        for b in (0..6).filter(|&b| active[b]) {
-            g[(a, b)] = j.row(a).dot(&j.row(b));
-        }
-    }
-    match g.cholesky() {
-        Some(ch) => {
-            let y = ch.solve(&jr);
-            for (c, rc) in r.iter_mut().enumerate() {
-                *rc -= (0..6)
-                    .filter(|&a| active[a])
-                    .map(|a| j[(a, c)] * y[a])
-                    .sum::<f64>();
+/// active task row. Where `J Jᵀ` is not positive definite (a rank-deficient task: a Cholesky
+/// pivot at most [`RANK_TOLERANCE`] of its trace), `r` is set to zero: no relaxation that tick. Fixed size over the contiguous column storage (the controller's
+/// two masks get their rows as constants); no allocation.
+pub(super) fn relax_in_null_space(j: &Matrix6xX<f64>, active: &[bool; 6], r: &mut [f64]) {
+    const POSITION: [bool; 6] = [true, true, true, false, false, false];
+    let data = j.as_slice();
+    match *active {
+        POSITION => project_out::<3>(data, [0, 1, 2], r),
+        [true, true, true, true, true, true] => project_out::<6>(data, [0, 1, 2, 3, 4, 5], r),
+        _ => {
+            let mut rows = [0; 6];
+            let mut m = 0;
+            for a in (0..6).filter(|&a| active[a]) {
+                rows[m] = a;
+                m += 1;
+            }
+            match m {
+                0 => {}
+                1 => project_out::<1>(data, [rows[0]], r),
+                2 => project_out::<2>(data, [rows[0], rows[1]], r),
+                3 => project_out::<3>(data, [rows[0], rows[1], rows[2]], r),
+                4 => project_out::<4>(data, [rows[0], rows[1], rows[2], rows[3]], r),
+                5 => project_out::<5>(data, [rows[0], rows[1], rows[2], rows[3], rows[4]], r),
+                _ => project_out::<6>(data, [0, 1, 2, 3, 4, 5], r),
             }
         }
-        None => r.fill(0.0),
+    }
+}
+
+/// [`relax_in_null_space`] on the `M` rows `rows` of the column-major 6×m `data`: the Gram
+/// matrix `G = J Jᵀ` and `J r` in one pass over the columns, `G = L Lᵀ`, `y = G⁻¹ J r`,
+/// `r −= Jᵀ y`. The same operations in the same order as nalgebra's `row · row`, Cholesky and
+/// its solve on the padded 6×6 (the former code), so the same values bit for bit.
+#[inline(always)]
+// Index loops on purpose: they spell out the factorization.
+#[allow(clippy::needless_range_loop)]
+fn project_out<const M: usize>(data: &[f64], rows: [usize; M], r: &mut [f64]) {
+    let mut g = [[0.0f64; M]; M];
+    let mut jr = [0.0f64; M];
+    for (col, rc) in data.chunks_exact(6).zip(r.iter()) {
+        let v: [f64; M] = std::array::from_fn(|a| col[rows[a]]);
+        for a in 0..M {
+            jr[a] += v[a] * rc;
+            for b in a..M {
+                g[a][b] += v[a] * v[b];
+            }
+        }
+    }
+    // A pivot at rounding level against the trace is a rank-deficient task (a pivot decided by
+    // the sign of rounding noise gave a different relaxation for each order of the sums).
+    let floor = RANK_TOLERANCE * (0..M).map(|a| g[a][a]).sum::<f64>();
+    let mut l = [[0.0f64; M]; M];
+    for c in 0..M {
+        let mut d = g[c][c];
+        for k in 0..c {
+            d -= l[c][k] * l[c][k];
+        }
+        // As the square of the factor's diagonal: the decision the reference test takes.
+        let d = d.sqrt();
+        if d.is_nan() || d * d <= floor {
+            r.fill(0.0);
+            return;
+        }
+        l[c][c] = d;
+        for rr in c + 1..M {
+            let mut s = g[c][rr];
+            for k in 0..c {
+                s -= l[rr][k] * l[c][k];
+            }
+            l[rr][c] = s / d;
+        }
+    }
+    let mut y = jr;
+    for i in 0..M {
+        let mut s = y[i];
+        for k in 0..i {
+            s -= l[i][k] * y[k];
+        }
+        y[i] = s / l[i][i];
+    }
+    for i in (0..M).rev() {
+        let mut dot = 0.0;
+        for k in i + 1..M {
+            dot += l[k][i] * y[k];
+        }
+        y[i] = (y[i] - dot) / l[i][i];
+    }
+    for (col, rc) in data.chunks_exact(6).zip(r.iter_mut()) {
+        let mut s = 0.0;
+        for a in 0..M {
+            s += col[rows[a]] * y[a];
+        }
+        *rc -= s;
     }
 }

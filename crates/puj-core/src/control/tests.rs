@@ -507,7 +507,7 @@ fn estimate_then_update_estimated_is_update() {
         let ctl = TaskSpaceController::from_config(&c).unwrap();
         let mut plant = LinearPlant::new(&c);
         let mut goal = reachable(&mut plant, &ctl);
-        goal.translation.vector.x += 0.2; // far enough that the limits act on some ticks
+        goal.translation.vector.x += 0.3; // far enough that the limits act on some ticks
         let target = Target::Pose(goal);
         let v = Vector6::new(0.01, 0.0, -0.01, 0.0, 0.01, 0.0);
         let (mut a, mut b) = (ctl.state(), ctl.state());
