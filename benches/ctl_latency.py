@@ -6,7 +6,12 @@ and Modbus TCP, on ephemeral 127.0.0.1 ports).
     cargo build -p puj-ctl --release
     .venv/bin/python benches/ctl_latency.py [--duration 60] [--rates 200,1000]
                                             [--mocap-rate 1000] [--read-back] [--realtime]
-                                            [--out F.json]
+                                            [--variants "--wait sleep;--wait spin --cpu 1"]
+                                            [--repeat N] [--no-puj-run] [--out F.json]
+
+``--variants`` runs ``puj-ctl`` once per set of extra flags (``;``-separated; an empty set is
+the defaults), each set ``--repeat`` times, the sets interleaved so that a change of the
+machine's load spreads over all of them; ``--no-puj-run`` leaves out the Python front end.
 
 Both front ends get the same config (``configs/emulated.toml`` at the emulator's ports with
 ``[controller] rate_hz`` set to the rate and, unless ``--read-back``, ``[valves.modbus]
@@ -26,7 +31,10 @@ code path for both, per tick:
 * the write round trip: the write stage, one Modbus FC16 request and its response (with
   ``--read-back``, then one FC4 read of the actual pressures as well).
 
-Ticks and overruns are those the front end prints. The script checks the binary's goal: the
+Ticks and overruns are those the front end prints; ``puj-ctl``'s loop thread CPU share (its CPU
+time over the run's wall time, the cost of a wait that spins) and its involuntary context
+switches come from its ``--summary-json``. The emulator's own CPU time over the whole bench is
+printed beside the load average. The script checks the binary's goal: the
 loop's share p99 ≤ 20 µs, and no overrun at 1 kHz.
 """
 
@@ -102,6 +110,16 @@ def stop_emulator(p: subprocess.Popen[str]) -> str:
     return lines[-1] if lines else "(no closing line)"
 
 
+def process_cpu_s(pid: int) -> float:
+    """User + system CPU time of a live process and its reaped children (s); NaN if unknown."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    # Fields 14-17 of proc(5) (utime, stime, cutime, cstime), here from index 11 on.
+    return sum(int(f) for f in fields[11:15]) / os.sysconf("SC_CLK_TCK")
+
+
 def quantiles_us(values_ns: np.ndarray) -> dict[str, float]:
     if values_ns.size == 0:
         return {k: float("nan") for k in [*QUANTILES, "max"]}
@@ -144,10 +162,12 @@ def from_recording(path: Path, rate_hz: float) -> dict[str, Any]:
 def run_one(
     front_end: str, config: Path, rate: float, target: str, duration: float, work: Path
 ) -> dict[str, Any]:
-    rec = work / f"{front_end.replace(' ', '_')}-{rate:g}.mcap"
+    rec = work / f"{re.sub(r'[^A-Za-z0-9]+', '_', front_end)}-{rate:g}.mcap"
     common = ["--config", str(config), "--target", target, "--duration", f"{duration:g}"]
+    summary = rec.with_suffix(".json")
     if front_end.startswith("puj-ctl"):
         cmd = [str(ctl_binary()), "run", *common, "--rate", f"{rate:g}", "--record", str(rec)]
+        cmd += ["--summary-json", str(summary)]
         cmd += front_end.split()[1:]  # "puj-ctl --realtime"
     else:
         cmd = [*PUJ, "run", *common, "--record", str(rec)]
@@ -178,7 +198,12 @@ def run_one(
             [float(g) for g in printed.groups() if g is not None] if printed else None
         ),
     }
+    loop = json.loads(summary.read_text())["loop_thread"] if summary.exists() else {}
+    row["loop_cpu_share"] = loop.get("cpu_share")
+    row["loop_involuntary_switches"] = loop.get("involuntary_switches")
+    row["load_average_1min"] = os.getloadavg()[0]
     row.update(from_recording(rec, rate))
+    rec.unlink()
     return row
 
 
@@ -190,16 +215,22 @@ def table(rows: list[dict[str, Any]]) -> str:
     lines = [
         "| front end | rate (Hz) | ticks | overruns | holds | period jitter p50 / p99 / p99.9 / "
         "max (µs) | input → write p50 / p99 (µs) | of it, loop read → write start p50 / p99 "
-        "(µs) | write round trip p50 / p99 (µs) |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "(µs) | update p50 / p99 (µs) | write round trip p50 / p99 (µs) | loop CPU (% of a "
+        "core) | preempted | load |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
+        share = r.get("loop_cpu_share")
         lines.append(
             f"| {r['front_end']} | {r['rate_hz']:g} | {r['ticks']} | {r['overruns']} | "
             f"{r['holds']} | {cell(r['jitter_us'], ('p50', 'p99', 'p99.9', 'max'))} | "
             f"{cell(r['input_to_write_us'], ('p50', 'p99'))} | "
             f"{cell(r['loop_us'], ('p50', 'p99'))} | "
-            f"{cell(r['write_round_trip_us'], ('p50', 'p99'))} |"
+            f"{cell(r['stages_us']['update'], ('p50', 'p99'))} | "
+            f"{cell(r['write_round_trip_us'], ('p50', 'p99'))} | "
+            f"{'—' if share is None else f'{100 * share:.1f}'} | "
+            f"{r.get('loop_involuntary_switches') if share is not None else '—'} | "
+            f"{r['load_average_1min']:.1f} |"
         )
     return "\n".join(lines)
 
@@ -251,11 +282,25 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="run puj-ctl with --realtime (memory lock, SCHED_FIFO, a pinned CPU, as permitted)",
     )
+    ap.add_argument(
+        "--variants",
+        default=None,
+        help="puj-ctl's extra flags, one set per run, ';'-separated (default: none, or --realtime)",
+    )
+    ap.add_argument("--repeat", type=int, default=1, help="runs of each front end (default 1)")
+    ap.add_argument("--no-puj-run", action="store_true", help="leave out the Python front end")
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
     args = ap.parse_args(argv)
     rates = [float(r) for r in args.rates.split(",") if r.strip()]
     exe = ctl_binary()
-    front_ends = ["puj-ctl --realtime" if args.realtime else "puj-ctl", "puj run"]
+    if args.variants is not None:
+        sets = [v.strip() for v in args.variants.split(";")]
+    else:
+        sets = ["--realtime" if args.realtime else ""]
+    front_ends = [f"puj-ctl {v}".strip() for v in sets]
+    if not args.no_puj_run:
+        front_ends.append("puj run")
+    front_ends = front_ends * max(args.repeat, 1)
     emulator_s = len(rates) * len(front_ends) * (args.duration * 3 + 30) + 60
     load_before = os.getloadavg()
     emu, ports = start_emulator(args.mocap_rate, emulator_s)
@@ -280,6 +325,7 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"{fe} at {rate:g} Hz for {args.duration:g} s …", file=sys.stderr)
                     rows.append(run_one(fe, config, rate, target, args.duration, work))
     finally:
+        emulator_cpu_s = process_cpu_s(emu.pid)
         emulator_line = stop_emulator(emu)
     load_after = os.getloadavg()
     print(table(rows))
@@ -288,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
         print(v)
     print(
         f"\n{args.duration:g} s per run; emulator at {args.mocap_rate:g} frames/s "
-        f"({emulator_line}); "
+        f"({emulator_line}; its CPU time {emulator_cpu_s:.1f} s); "
         f"{os.cpu_count()} CPUs, load average {load_before[0]:.2f} before, "
         f"{load_after[0]:.2f} after; {exe}"
     )
@@ -300,6 +346,7 @@ def main(argv: list[str] | None = None) -> int:
                     "mocap_rate_hz": args.mocap_rate,
                     "read_back": args.read_back,
                     "emulator": emulator_line,
+                    "emulator_cpu_s": emulator_cpu_s,
                     "cpus": os.cpu_count(),
                     "load_average": {"before": load_before, "after": load_after},
                     "runs": rows,

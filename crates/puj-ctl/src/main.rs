@@ -9,7 +9,7 @@ use clap::{Args, Parser, Subcommand};
 use nalgebra::Vector3;
 use puj_core::Config;
 use puj_core::control::Target;
-use puj_ctl::realtime::RealtimeOptions;
+use puj_ctl::realtime::{Pin, RealtimeOptions};
 use puj_ctl::session;
 use puj_ctl::{Error, Exit, LiveTarget, LoopOptions, RecordTo};
 use puj_io::clock::Paced;
@@ -46,7 +46,7 @@ struct Cli {
 enum Command {
     /// Run the closed loop (--sim: on the simulated arm; else on the configured drivers).
     #[command(after_help = EXIT_CODES)]
-    Run(RunArgs),
+    Run(Box<RunArgs>),
     /// Validate the configuration and connect to each configured device once.
     #[command(after_help = EXIT_CODES)]
     Check(CheckArgs),
@@ -91,15 +91,26 @@ struct RunArgs {
     /// default 127.0.0.1); the summary counts the messages dropped.
     #[arg(long, value_name = "[HOST:]PORT")]
     live: Option<String>,
-    /// Lock memory, ask for SCHED_FIFO and pin the loop to one CPU; says so and continues
-    /// when not permitted.
+    /// How the loop waits for each tick: sleep (all the way; frees the core, wakes tens of µs
+    /// late), hybrid:US (sleep to US µs before the deadline, then spin; default hybrid:200),
+    /// spin (never sleep: keeps the core and its caches the loop's, costs a whole core). The
+    /// summary states the loop thread's CPU use.
+    #[arg(long, value_name = "MODE", value_parser = WallClock::parse, default_value = "hybrid:200")]
+    wait: WallClock,
+    /// Lock memory, ask for SCHED_FIFO and pin the loop to one CPU (--mlock, --rt-priority 50
+    /// and --cpu together); says so and continues when not permitted.
     #[arg(long)]
     realtime: bool,
-    /// SCHED_FIFO priority with --realtime (1-99).
-    #[arg(long, default_value_t = 50, value_name = "P", requires = "realtime")]
-    rt_priority: i32,
-    /// CPU to pin the loop to with --realtime (default: the highest-numbered allowed CPU).
-    #[arg(long, value_name = "N", requires = "realtime")]
+    /// Lock the process's memory (mlockall); says so and continues when not permitted.
+    #[arg(long)]
+    mlock: bool,
+    /// Run the loop's thread at SCHED_FIFO priority P (1-99; with --realtime default 50); says
+    /// so and continues when not permitted.
+    #[arg(long, value_name = "P")]
+    rt_priority: Option<i32>,
+    /// Pin the loop's thread to CPU N (with --realtime default the highest-numbered allowed
+    /// CPU); says so and continues when refused.
+    #[arg(long, value_name = "N")]
     cpu: Option<usize>,
     /// Accept run-time targets as UDP datagrams on 127.0.0.1:PORT (x,y,z or
     /// x,y,z,qx,qy,qz,qw; see docs/puj-ctl.md).
@@ -148,6 +159,29 @@ fn parse_positive(text: &str) -> Result<f64, String> {
     match text.trim().parse::<f64>() {
         Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
         _ => Err(format!("{text:?}: expected a finite number > 0")),
+    }
+}
+
+/// The steps `--realtime`, `--mlock`, `--rt-priority` and `--cpu` ask for.
+fn realtime_options(args: &RunArgs) -> RealtimeOptions {
+    if args.realtime {
+        return RealtimeOptions::all(args.rt_priority.unwrap_or(50), args.cpu);
+    }
+    RealtimeOptions {
+        lock_memory: args.mlock,
+        priority: args.rt_priority,
+        cpu: args.cpu.map(Pin::Cpu),
+    }
+}
+
+/// The flag that asked for the step `name` (as [`puj_ctl::realtime::RealtimeReport::steps`]
+/// names it).
+fn step_flag(realtime: bool, name: &str) -> &'static str {
+    match (realtime, name) {
+        (true, _) => "--realtime",
+        (_, "mlockall") => "--mlock",
+        (_, "SCHED_FIFO") => "--rt-priority",
+        _ => "--cpu",
     }
 }
 
@@ -203,17 +237,15 @@ fn run(args: RunArgs) -> Result<Exit, Error> {
             .map_err(|e| Error::device("signals", e.to_string()))?;
     }
 
+    let realtime_flag = args.realtime;
     let options = LoopOptions {
         duration_s,
         record: args.record.clone().map(|path| RecordTo {
             path,
             truth: args.sim,
         }),
-        realtime: args.realtime.then_some(RealtimeOptions {
-            priority: args.rt_priority,
-            cpu: args.cpu,
-            lock_memory: true,
-        }),
+        realtime: Some(realtime_options(&args)).filter(RealtimeOptions::any),
+        wait: (!args.sim || args.pace).then_some(args.wait),
     };
     let view_options = args
         .live
@@ -251,7 +283,7 @@ fn run(args: RunArgs) -> Result<Exit, Error> {
         let rig = Shared::new(rig);
         let (mut source, mut sink) = (rig.clone(), rig.clone());
         let mut clock: Box<dyn Clock> = if args.pace {
-            Box::new(Paced::new(rig.clone()))
+            Box::new(Paced::with_wait(rig.clone(), args.wait))
         } else {
             Box::new(rig.clone())
         };
@@ -271,7 +303,7 @@ fn run(args: RunArgs) -> Result<Exit, Error> {
     } else {
         let (mut source, mut sink) = session::open_drivers(&config)?;
         let mut runner = puj_io::Runner::new(&config)?;
-        let mut clock = WallClock::default();
+        let mut clock = args.wait;
         started(1.0 / runner.period_s());
         if stop.load(Ordering::Relaxed) {
             eprintln!("puj-ctl: stopped before the start (nothing was commanded)");
@@ -290,7 +322,8 @@ fn run(args: RunArgs) -> Result<Exit, Error> {
         for (name, step) in rt.steps() {
             if !step.applied() {
                 eprintln!(
-                    "puj-ctl: --realtime: {name}: {}; continuing without it",
+                    "puj-ctl: {}: {name}: {}; continuing without it",
+                    step_flag(realtime_flag, name),
                     step.text()
                 );
             }
@@ -391,7 +424,7 @@ fn replay(args: ReplayArgs) -> Result<Exit, Error> {
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run(a) => run(a),
+        Command::Run(a) => run(*a),
         Command::Check(a) => check(a),
         Command::Replay(a) => replay(a),
     };

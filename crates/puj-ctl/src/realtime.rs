@@ -1,27 +1,46 @@
-//! `--realtime`: lock memory, ask for `SCHED_FIFO` and pin the loop's thread to one CPU. Each
-//! step that the system refuses is reported with what would permit it, and the run continues.
+//! The loop thread's real-time options, each on its own (`--mlock`, `--rt-priority`, `--cpu`)
+//! or all three (`--realtime`): lock memory, ask for `SCHED_FIFO`, pin the loop's thread to one
+//! CPU. Each step that the system refuses is reported with what would permit it, and the run
+//! continues. Also the loop thread's CPU use over a run ([`ThreadUsage`]), the cost of a wait
+//! that spins.
 //!
 //! Applied on the loop's thread after the devices and the recorder started their threads, so
 //! only the loop runs at real-time priority on the chosen CPU (`mlockall` is process-wide).
 
-/// What `--realtime` asks for.
+/// Which CPU to pin the loop to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct RealtimeOptions {
-    /// `SCHED_FIFO` priority (1–99).
-    pub priority: i32,
-    /// The CPU to pin the loop to; `None`: the highest-numbered CPU the process may use.
-    pub cpu: Option<usize>,
-    /// Whether to lock the process's memory (`mlockall`).
-    pub lock_memory: bool,
+pub enum Pin {
+    /// The highest-numbered CPU the process may use.
+    Highest,
+    /// This CPU.
+    Cpu(usize),
 }
 
-impl Default for RealtimeOptions {
-    fn default() -> Self {
+/// What to apply; each step only when asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RealtimeOptions {
+    /// Lock the process's memory (`mlockall`).
+    pub lock_memory: bool,
+    /// `SCHED_FIFO` at this priority (1–99).
+    pub priority: Option<i32>,
+    /// Pin the loop's thread.
+    pub cpu: Option<Pin>,
+}
+
+impl RealtimeOptions {
+    /// What `--realtime` asks for: all three, `SCHED_FIFO` at `priority`, pinned to `cpu`
+    /// (default the highest-numbered allowed CPU).
+    pub fn all(priority: i32, cpu: Option<usize>) -> Self {
         Self {
-            priority: 50,
-            cpu: None,
             lock_memory: true,
+            priority: Some(priority),
+            cpu: Some(cpu.map_or(Pin::Highest, Pin::Cpu)),
         }
+    }
+
+    /// Whether any step is asked for.
+    pub fn any(&self) -> bool {
+        self.lock_memory || self.priority.is_some() || self.cpu.is_some()
     }
 }
 
@@ -48,25 +67,28 @@ impl Step {
     }
 }
 
-/// The outcome of `--realtime`: memory lock, scheduler, CPU.
+/// The outcome of the steps asked for (`None`: not asked for).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RealtimeReport {
-    pub memory: Step,
-    pub scheduler: Step,
-    pub cpu: Step,
+    pub memory: Option<Step>,
+    pub scheduler: Option<Step>,
+    pub cpu: Option<Step>,
 }
 
 impl RealtimeReport {
-    /// The three steps with their names.
-    pub fn steps(&self) -> [(&'static str, &Step); 3] {
+    /// The steps asked for, with their names.
+    pub fn steps(&self) -> Vec<(&'static str, &Step)> {
         [
             ("mlockall", &self.memory),
             ("SCHED_FIFO", &self.scheduler),
             ("CPU affinity", &self.cpu),
         ]
+        .into_iter()
+        .filter_map(|(name, s)| s.as_ref().map(|s| (name, s)))
+        .collect()
     }
 
-    /// Whether every step was applied.
+    /// Whether every step asked for was applied.
     pub fn complete(&self) -> bool {
         self.steps().iter().all(|(_, s)| s.applied())
     }
@@ -151,88 +173,132 @@ fn lock_memory() -> Step {
 /// Applies `options` to the calling thread (memory: the whole process).
 #[cfg(target_os = "linux")]
 pub fn apply(options: &RealtimeOptions) -> RealtimeReport {
-    let memory = if options.lock_memory {
-        lock_memory()
-    } else {
-        Step::Refused("not requested".into())
-    };
+    RealtimeReport {
+        memory: options.lock_memory.then(lock_memory),
+        scheduler: options.priority.map(fifo),
+        cpu: options.cpu.map(pin),
+    }
+}
+
+/// `SCHED_FIFO` at `priority` for the calling thread.
+#[cfg(target_os = "linux")]
+fn fifo(priority: i32) -> Step {
     // SAFETY: plain system calls on this thread with valid arguments; no memory is handed to
-    // the kernel except the local structs, which outlive the calls.
-    let scheduler = unsafe {
+    // the kernel except the local struct, which outlives the call.
+    unsafe {
         let (lo, hi) = (
             libc::sched_get_priority_min(libc::SCHED_FIFO),
             libc::sched_get_priority_max(libc::SCHED_FIFO),
         );
-        if options.priority < lo || options.priority > hi {
-            Step::Refused(format!(
-                "priority {} is outside [{lo}, {hi}]",
-                options.priority
-            ))
-        } else {
-            let param = libc::sched_param {
-                sched_priority: options.priority,
-            };
-            if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 {
-                Step::Applied(format!("priority {}", options.priority))
-            } else {
-                let (code, text) = errno_text();
-                Step::Refused(format!(
-                    "priority {} not permitted ({text}){}",
-                    options.priority,
-                    if code == libc::EPERM {
-                        "; needs CAP_SYS_NICE (setcap cap_sys_nice+ep on the binary) or an RLIMIT_RTPRIO at least this high (ulimit -r)"
-                    } else {
-                        ""
-                    }
-                ))
-            }
+        if priority < lo || priority > hi {
+            return Step::Refused(format!("priority {priority} is outside [{lo}, {hi}]"));
         }
-    };
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
+        if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 {
+            Step::Applied(format!("priority {priority}"))
+        } else {
+            let (code, text) = errno_text();
+            Step::Refused(format!(
+                "priority {priority} not permitted ({text}){}",
+                if code == libc::EPERM {
+                    "; needs CAP_SYS_NICE (setcap cap_sys_nice+ep on the binary) or an RLIMIT_RTPRIO at least this high (ulimit -r)"
+                } else {
+                    ""
+                }
+            ))
+        }
+    }
+}
+
+/// Pins the calling thread to one CPU.
+#[cfg(target_os = "linux")]
+fn pin(which: Pin) -> Step {
     // SAFETY: as above; `cpu_set_t` is plain data, zeroed is its empty set.
-    let cpu = unsafe {
+    unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         let size = std::mem::size_of::<libc::cpu_set_t>();
         if libc::sched_getaffinity(0, size, &mut set) != 0 {
             let (_, text) = errno_text();
-            Step::Refused(format!("cannot read the CPU set ({text})"))
-        } else {
-            let allowed: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
-                .filter(|&c| libc::CPU_ISSET(c, &set))
-                .collect();
-            let want = options.cpu.or(allowed.last().copied());
-            match want {
-                Some(c) if allowed.contains(&c) => {
-                    let mut one: libc::cpu_set_t = std::mem::zeroed();
-                    libc::CPU_SET(c, &mut one);
-                    if libc::sched_setaffinity(0, size, &one) == 0 {
-                        Step::Applied(format!("pinned to CPU {c}"))
-                    } else {
-                        let (_, text) = errno_text();
-                        Step::Refused(format!("CPU {c} refused ({text})"))
-                    }
-                }
-                Some(c) => Step::Refused(format!(
-                    "CPU {c} is not one this process may use ({allowed:?})"
-                )),
-                None => Step::Refused("no CPU in this process's set".into()),
-            }
+            return Step::Refused(format!("cannot read the CPU set ({text})"));
         }
-    };
-    RealtimeReport {
-        memory,
-        scheduler,
-        cpu,
+        let allowed: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| libc::CPU_ISSET(c, &set))
+            .collect();
+        let want = match which {
+            Pin::Cpu(c) => Some(c),
+            Pin::Highest => allowed.last().copied(),
+        };
+        match want {
+            Some(c) if allowed.contains(&c) => {
+                let mut one: libc::cpu_set_t = std::mem::zeroed();
+                libc::CPU_SET(c, &mut one);
+                if libc::sched_setaffinity(0, size, &one) == 0 {
+                    Step::Applied(format!("pinned to CPU {c}"))
+                } else {
+                    let (_, text) = errno_text();
+                    Step::Refused(format!("CPU {c} refused ({text})"))
+                }
+            }
+            Some(c) => Step::Refused(format!(
+                "CPU {c} is not one this process may use ({allowed:?})"
+            )),
+            None => Step::Refused("no CPU in this process's set".into()),
+        }
     }
 }
 
 /// Applies `options`: not supported off Linux (every step refused, the run continues).
 #[cfg(not(target_os = "linux"))]
-pub fn apply(_options: &RealtimeOptions) -> RealtimeReport {
+pub fn apply(options: &RealtimeOptions) -> RealtimeReport {
     let no = || Step::Refused("not supported on this operating system".into());
     RealtimeReport {
-        memory: no(),
-        scheduler: no(),
-        cpu: no(),
+        memory: options.lock_memory.then(no),
+        scheduler: options.priority.map(|_| no()),
+        cpu: options.cpu.map(|_| no()),
+    }
+}
+
+/// The calling thread's CPU time and context switches (`getrusage(RUSAGE_THREAD)`).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ThreadUsage {
+    /// User + system CPU time (s).
+    pub cpu_s: f64,
+    /// Times the thread gave up its CPU (slept, waited).
+    pub voluntary_switches: u64,
+    /// Times the scheduler took its CPU away (preempted).
+    pub involuntary_switches: u64,
+}
+
+impl ThreadUsage {
+    /// Now, for the calling thread; `None` off Linux or if the call fails.
+    pub fn now() -> Option<Self> {
+        #[cfg(target_os = "linux")]
+        {
+            // SAFETY: getrusage with a valid pointer to a local struct.
+            let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+            if unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut u) } != 0 {
+                return None;
+            }
+            let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+            Some(Self {
+                cpu_s: s(u.ru_utime) + s(u.ru_stime),
+                voluntary_switches: u.ru_nvcsw as u64,
+                involuntary_switches: u.ru_nivcsw as u64,
+            })
+        }
+        #[cfg(not(target_os = "linux"))]
+        None
+    }
+
+    /// What was used between `earlier` and `self`.
+    pub fn since(&self, earlier: &Self) -> Self {
+        Self {
+            cpu_s: self.cpu_s - earlier.cpu_s,
+            voluntary_switches: self.voluntary_switches - earlier.voluntary_switches,
+            involuntary_switches: self.involuntary_switches - earlier.involuntary_switches,
+        }
     }
 }
 
@@ -245,17 +311,79 @@ mod tests {
         // Run on a thread of its own: whatever is applied stays on that thread.
         let r = std::thread::spawn(|| {
             apply(&RealtimeOptions {
-                priority: 1000,
-                cpu: Some(100_000),
                 lock_memory: false,
+                priority: Some(1000),
+                cpu: Some(Pin::Cpu(100_000)),
             })
         })
         .join()
         .unwrap();
-        assert!(!r.scheduler.applied());
-        assert!(r.scheduler.text().contains("1000"), "{r:?}");
-        assert!(!r.cpu.applied());
-        assert!(r.cpu.text().contains("100000"), "{r:?}");
+        let scheduler = r.scheduler.as_ref().unwrap();
+        assert!(!scheduler.applied());
+        assert!(scheduler.text().contains("1000"), "{r:?}");
+        let cpu = r.cpu.as_ref().unwrap();
+        assert!(!cpu.applied());
+        assert!(cpu.text().contains("100000"), "{r:?}");
+        assert!(r.memory.is_none());
         assert!(!r.complete());
+        let names: Vec<_> = r.steps().iter().map(|(n, _)| *n).collect();
+        assert_eq!(names, ["SCHED_FIFO", "CPU affinity"]);
+    }
+
+    /// Each option alone applies (or refuses) that step only.
+    #[test]
+    fn each_step_is_applied_only_when_asked_for() {
+        let r = std::thread::spawn(|| {
+            apply(&RealtimeOptions {
+                cpu: Some(Pin::Highest),
+                ..RealtimeOptions::default()
+            })
+        })
+        .join()
+        .unwrap();
+        assert!(r.memory.is_none() && r.scheduler.is_none());
+        // Pinning to a CPU of the process's own set is always permitted.
+        let cpu = r.cpu.as_ref().unwrap();
+        assert!(
+            cpu.applied() && cpu.text().starts_with("pinned to CPU "),
+            "{r:?}"
+        );
+        assert!(r.complete());
+        let none = apply(&RealtimeOptions::default());
+        assert!(none.steps().is_empty() && !RealtimeOptions::default().any());
+        assert_eq!(
+            RealtimeOptions::all(50, None),
+            RealtimeOptions {
+                lock_memory: true,
+                priority: Some(50),
+                cpu: Some(Pin::Highest)
+            }
+        );
+    }
+
+    /// A thread that spins for a while used CPU time; one that sleeps as long used little of it
+    /// and gave its CPU up.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn thread_usage_tells_spinning_from_sleeping() {
+        let measure = |spin: bool| {
+            std::thread::spawn(move || {
+                let a = ThreadUsage::now().unwrap();
+                let t = std::time::Instant::now();
+                while t.elapsed() < std::time::Duration::from_millis(60) {
+                    if spin {
+                        std::hint::spin_loop();
+                    } else {
+                        std::thread::sleep(std::time::Duration::from_millis(5));
+                    }
+                }
+                ThreadUsage::now().unwrap().since(&a)
+            })
+            .join()
+            .unwrap()
+        };
+        let (spun, slept) = (measure(true), measure(false));
+        assert!(spun.cpu_s > slept.cpu_s, "{spun:?} vs {slept:?}");
+        assert!(slept.voluntary_switches >= 10, "{slept:?}");
     }
 }

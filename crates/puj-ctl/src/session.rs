@@ -1,5 +1,5 @@
 //! One run of `puj-ctl run`: the devices (the simulated rig of `puj run --sim`, or the
-//! configured drivers), the recorder, `--realtime`, and the shared loop
+//! configured drivers), the recorder, the real-time steps, and the shared loop
 //! ([`puj_io::Runner::run`]) between them. The binary's `main` only parses arguments and prints;
 //! everything it runs is here, so tests (and benchmarks) call the same code with devices of
 //! their own.
@@ -10,6 +10,7 @@ use std::sync::atomic::AtomicBool;
 use puj_core::Config;
 use puj_core::config::mocap::MocapBackend;
 use puj_drivers::natnet::NatNetSource;
+use puj_io::clock::WallClock;
 use puj_io::live::LiveView;
 use puj_io::runner::{Devices, EventRecord, Observer, RunOptions, RunReport, Runner};
 use puj_io::session::Observed;
@@ -17,7 +18,7 @@ use puj_io::{Sink, Source};
 
 use crate::error::{Error, Result};
 use crate::live::{LiveTarget, TargetStats};
-use crate::realtime::{RealtimeOptions, RealtimeReport};
+use crate::realtime::{RealtimeOptions, RealtimeReport, ThreadUsage};
 
 pub use puj_io::session::{sim_setup, start_live};
 
@@ -60,8 +61,11 @@ pub struct LoopOptions {
     pub duration_s: f64,
     /// Record to this file.
     pub record: Option<RecordTo>,
-    /// Apply `--realtime` to the loop's thread before the first tick.
+    /// Apply these real-time steps to the loop's thread before the first tick.
     pub realtime: Option<RealtimeOptions>,
+    /// How the clock in the devices waits between ticks (`--wait`), for the summary; `None`
+    /// on simulated time.
+    pub wait: Option<WallClock>,
 }
 
 /// What a run did: the loop's report, the run-time target counts, what `--realtime` achieved.
@@ -70,6 +74,12 @@ pub struct Outcome {
     pub report: RunReport,
     pub targets: TargetStats,
     pub realtime: Option<RealtimeReport>,
+    /// How the loop waited between ticks (`None`: simulated time).
+    pub wait: Option<WallClock>,
+    /// The loop thread's CPU time and context switches over the run (`None` off Linux).
+    pub loop_usage: Option<ThreadUsage>,
+    /// Wall time of the run (s), from the first tick to the vent.
+    pub wall_s: f64,
     /// Control rate (Hz).
     pub rate_hz: f64,
     /// The recording, if one was made.
@@ -116,6 +126,8 @@ pub fn execute_with_view(
         other: None,
     };
     let realtime = options.realtime.as_ref().map(crate::realtime::apply);
+    let usage0 = ThreadUsage::now();
+    let wall0 = std::time::Instant::now();
     let result = puj_io::session::run(
         runner,
         devices,
@@ -128,6 +140,8 @@ pub fn execute_with_view(
         observed,
         stop,
     );
+    let wall_s = wall0.elapsed().as_secs_f64();
+    let loop_usage = ThreadUsage::now().zip(usage0).map(|(b, a)| b.since(&a));
     let report = match result {
         Ok(r) => r,
         Err(e) => {
@@ -143,6 +157,9 @@ pub fn execute_with_view(
         report,
         targets: reference.stats(),
         realtime,
+        wait: options.wait,
+        loop_usage,
+        wall_s,
         rate_hz: 1.0 / runner.period_s(),
         recorded: options.record.as_ref().map(|r| r.path.clone()),
         end_s,

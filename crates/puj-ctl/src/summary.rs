@@ -1,7 +1,7 @@
 //! The summary of a run: printed on exit and recorded as the last event of the recording
 //! (JSON). Deadline statistics (ticks, overruns, the HDR histograms of the report: period
 //! jitter, tick lateness, the age of a fresh measurement when its write starts), compute time
-//! per stage, run-time target counts, safety events, what `--realtime` achieved.
+//! per stage, run-time target counts, safety events, what the real-time steps achieved, the loop thread's wait and CPU use.
 
 use hdrhistogram::Histogram;
 use puj_io::runner::{RunReport, STAGES};
@@ -39,6 +39,20 @@ fn histogram_json(h: &Histogram<u64>) -> Value {
 
 fn finite(x: f64) -> Value {
     if x.is_finite() { json!(x) } else { Value::Null }
+}
+
+/// How the loop waited and what its thread used: CPU time, its share of one core over the
+/// run's wall time, context switches (given up: slept; taken away: preempted).
+fn loop_thread_json(o: &Outcome) -> Value {
+    let u = o.loop_usage;
+    json!({
+        "wait": o.wait.map(|w| w.name()),
+        "wall_s": finite(o.wall_s),
+        "cpu_s": u.map(|u| u.cpu_s),
+        "cpu_share": u.map(|u| finite(u.cpu_s / o.wall_s)),
+        "voluntary_switches": u.map(|u| u.voluntary_switches),
+        "involuntary_switches": u.map(|u| u.involuntary_switches),
+    })
 }
 
 /// The summary as JSON (the recorded summary event's payload, `--summary-json`).
@@ -87,6 +101,7 @@ pub fn json(o: &Outcome) -> Value {
             "last_bad": t.last_bad.map(|(c, e)| format!("{}: {e}", c.name())),
         },
         "live_view": o.report.live_dropped.map(|d| json!({"dropped": d})),
+        "loop_thread": loop_thread_json(o),
         "realtime": o.realtime.as_ref().map(|rt| {
             let m: serde_json::Map<String, Value> = rt
                 .steps()
@@ -155,6 +170,17 @@ pub fn text(o: &Outcome) -> String {
             s.push_str(&format!("; last bad ({}): {e}", c.name()));
         }
         lines.push(s);
+    }
+    if let Some(u) = o.loop_usage {
+        lines.push(format!(
+            "loop thread: wait {}, CPU {:.2} s in {:.2} s ({:.1} % of a core), {} voluntary and {} involuntary context switches",
+            o.wait.map_or("simulated time".into(), |w| w.name()),
+            u.cpu_s,
+            o.wall_s,
+            100.0 * u.cpu_s / o.wall_s,
+            u.voluntary_switches,
+            u.involuntary_switches
+        ));
     }
     if let Some(d) = o.report.live_dropped {
         lines.push(format!("live view: {d} messages dropped (queue full)"));
@@ -265,6 +291,9 @@ mod tests {
             report,
             targets: TargetStats::default(),
             realtime: None,
+            wait: None,
+            loop_usage: None,
+            wall_s: 0.0,
             rate_hz: 20.0,
             recorded: None,
             end_s: 0.2,

@@ -547,6 +547,131 @@ fn realtime_is_applied_or_refused_with_a_reason_and_the_run_continues() {
     assert_eq!(s["ticks"], 10);
 }
 
+/// Each step asked for on its own is applied or refused alone, the refusal named by its own
+/// flag, and the run continues; the other steps are not attempted.
+#[test]
+fn each_realtime_step_alone_is_reported_by_its_flag_and_the_run_continues() {
+    let dir = scratch("realtime-alone");
+    let summary = dir.join("summary.json");
+    let out = ctl(&[
+        "run",
+        "--sim",
+        "--target",
+        "0,0,0.6",
+        "--duration",
+        "0.5",
+        "--cpu",
+        "100000",
+        "--summary-json",
+        summary.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("puj-ctl: --cpu: CPU affinity: CPU 100000 is not one this process may use")
+            && stderr.contains("continuing without it"),
+        "{stderr}"
+    );
+    let s = json(&summary);
+    let rt = s["realtime"].as_object().unwrap();
+    assert_eq!(rt.keys().collect::<Vec<_>>(), ["CPU affinity"]);
+    assert_eq!(rt["CPU affinity"]["applied"], false);
+    assert_eq!(s["ticks"], 10);
+
+    // A priority out of range is refused by --rt-priority alone; nothing else is attempted.
+    let out = ctl(&[
+        "run",
+        "--sim",
+        "--target",
+        "0,0,0.6",
+        "--duration",
+        "0.5",
+        "--rt-priority",
+        "1000",
+        "--summary-json",
+        summary.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr)
+            .contains("puj-ctl: --rt-priority: SCHED_FIFO: priority 1000 is outside [1, 99]"),
+        "{}",
+        text(&out.stderr)
+    );
+    let s = json(&summary);
+    let rt = s["realtime"].as_object().unwrap();
+    assert_eq!(rt.keys().collect::<Vec<_>>(), ["SCHED_FIFO"]);
+
+    // Nothing asked for: no real-time section at all.
+    let out = ctl(&[
+        "run",
+        "--sim",
+        "--target",
+        "0,0,0.6",
+        "--duration",
+        "0.5",
+        "--summary-json",
+        summary.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    assert!(json(&summary)["realtime"].is_null());
+}
+
+/// `--wait` reaches the clock and the summary states it with the loop thread's CPU use; a bad
+/// mode is a usage error naming the flag and what it takes.
+#[test]
+fn the_wait_mode_is_applied_stated_and_checked() {
+    let dir = scratch("wait");
+    let summary = dir.join("summary.json");
+    for mode in ["sleep", "hybrid:100", "spin"] {
+        let out = ctl(&[
+            "run",
+            "--sim",
+            "--pace",
+            "--target",
+            "0,0,0.6",
+            "--duration",
+            "0.2",
+            "--wait",
+            mode,
+            "--summary-json",
+            summary.to_str().unwrap(),
+        ]);
+        assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+        let stdout = text(&out.stdout);
+        assert!(
+            stdout.contains(&format!("loop thread: wait {mode}, CPU ")),
+            "{stdout}"
+        );
+        let s = json(&summary);
+        let l = &s["loop_thread"];
+        assert_eq!(l["wait"], mode);
+        assert!(l["cpu_s"].as_f64().unwrap() >= 0.0);
+        // Paced: the last of the 4 ticks at 20 Hz starts 3 periods after the first.
+        assert!(l["wall_s"].as_f64().unwrap() >= 0.15, "{l}");
+        assert_eq!(s["ticks"], 4);
+    }
+    // On simulated time there is no wait.
+    let out = ctl(&[
+        "run",
+        "--sim",
+        "--target",
+        "0,0,0.6",
+        "--duration",
+        "0.2",
+        "--summary-json",
+        summary.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    assert!(json(&summary)["loop_thread"]["wait"].is_null());
+    for bad in ["warm", "hybrid:-5"] {
+        let out = ctl(&["run", "--sim", "--target", "0,0,0.6", "--wait", bad]);
+        assert_eq!(out.status.code(), Some(2));
+        let e = text(&out.stderr);
+        assert!(e.contains("--wait") && e.contains("hybrid:US"), "{e}");
+    }
+}
+
 /// The uid and gid of `nobody`.
 const NOBODY: u32 = 65534;
 

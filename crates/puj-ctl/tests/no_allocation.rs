@@ -96,6 +96,7 @@ fn counted_run(
             truth,
         }),
         realtime: None,
+        wait: None,
     };
     start_counting();
     let outcome =

@@ -43,17 +43,65 @@ pub fn monotonic_s() -> f64 {
     EPOCH.get_or_init(Instant::now).elapsed().as_secs_f64()
 }
 
-/// The monotonic clock of real runs: sleeps until absolute deadlines (no drift). The last
-/// stretch of a wait spins, so the wake-up error is a few µs rather than the scheduler's slack.
-#[derive(Debug, Clone, Copy)]
+/// The monotonic clock of real runs: waits until absolute deadlines (no drift), in one of three
+/// ways (`puj-ctl run --wait`, `docs/realtime.md`):
+///
+/// * **sleep** (`spin_s` 0): the thread sleeps all the way; the core is free for others, and the
+///   wake-up is late by the scheduler's slack (tens of µs);
+/// * **hybrid** (the default, `spin_s` 200 µs): sleeps to within `spin_s` of the deadline and
+///   spins the rest, so the wake-up error is a few µs; costs `spin_s / period` of a core;
+/// * **spin** (`spin_s` infinite): never sleeps. The core stays the loop's between ticks, so
+///   nothing else runs there to evict the loop's caches (the warm wait); costs a whole core.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WallClock {
-    /// Sleep until this long before a deadline, then spin (s); 0 sleeps all the way.
+    /// Sleep until this long before a deadline, then spin (s); 0 sleeps all the way, infinite
+    /// never sleeps.
     pub spin_s: f64,
 }
 
 impl Default for WallClock {
     fn default() -> Self {
         Self { spin_s: 200e-6 }
+    }
+}
+
+impl WallClock {
+    /// Sleeps all the way to each deadline.
+    pub const SLEEP: Self = Self { spin_s: 0.0 };
+    /// Spins all the way to each deadline (the warm wait).
+    pub const SPIN: Self = Self {
+        spin_s: f64::INFINITY,
+    };
+
+    /// Parses a wait mode: `sleep`, `spin`, `hybrid` (a 200 µs margin) or `hybrid:US` (a margin
+    /// of US microseconds, finite and ≥ 0). The error says what was expected.
+    pub fn parse(text: &str) -> std::result::Result<Self, String> {
+        let t = text.trim();
+        let bad = || {
+            format!(
+                "{text:?}: expected sleep, spin, hybrid or hybrid:US (the spin margin in µs, a finite number ≥ 0)"
+            )
+        };
+        match t {
+            "sleep" => Ok(Self::SLEEP),
+            "spin" => Ok(Self::SPIN),
+            "hybrid" => Ok(Self::default()),
+            _ => match t.strip_prefix("hybrid:").map(|us| us.trim().parse::<f64>()) {
+                Some(Ok(us)) if us.is_finite() && us >= 0.0 => Ok(Self { spin_s: us / 1e6 }),
+                _ => Err(bad()),
+            },
+        }
+    }
+
+    /// The mode as [`WallClock::parse`] reads it.
+    pub fn name(&self) -> String {
+        if self.spin_s == 0.0 {
+            "sleep".into()
+        } else if self.spin_s.is_infinite() {
+            "spin".into()
+        } else {
+            format!("hybrid:{}", (self.spin_s * 1e9).round() / 1e3)
+        }
     }
 }
 
@@ -100,11 +148,16 @@ pub struct Paced<C> {
 }
 
 impl<C: Clock> Paced<C> {
-    /// Paces `inner`.
+    /// Paces `inner` with the default wait.
     pub fn new(inner: C) -> Self {
+        Self::with_wait(inner, WallClock::default())
+    }
+
+    /// Paces `inner`, waiting for wall time as `wall` does.
+    pub fn with_wait(inner: C, wall: WallClock) -> Self {
         Self {
             inner,
-            wall: WallClock::default(),
+            wall,
             origin: None,
         }
     }
@@ -194,12 +247,62 @@ mod tests {
         assert!(b >= a && a >= 0.0);
     }
 
+    /// Every mode returns at or after each deadline, never before: deadlines in the sleep part,
+    /// in the spin margin, at the margin's edge and already past.
     #[test]
-    fn wall_clock_reaches_its_deadline() {
-        let mut c = WallClock::default();
-        let deadline = c.now() + 2e-3;
-        c.wait_until(deadline);
-        assert!(c.now() >= deadline);
+    fn every_wait_reaches_its_deadline_and_never_returns_early() {
+        for clock in [
+            WallClock::SLEEP,
+            WallClock::default(),
+            WallClock { spin_s: 50e-6 },
+            WallClock::SPIN,
+        ] {
+            let mut c = clock;
+            for ahead in [2e-3, 300e-6, 200e-6, 50e-6, 1e-6, 0.0, -1e-3] {
+                for _ in 0..5 {
+                    let deadline = c.now() + ahead;
+                    c.wait_until(deadline);
+                    let now = monotonic_s();
+                    assert!(
+                        now >= deadline,
+                        "{}: {ahead} s ahead, {} s early",
+                        c.name(),
+                        deadline - now
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn wait_modes_parse_and_bad_ones_say_what_is_expected() {
+        assert_eq!(WallClock::parse("sleep"), Ok(WallClock::SLEEP));
+        assert_eq!(WallClock::parse("spin"), Ok(WallClock::SPIN));
+        assert_eq!(WallClock::parse("hybrid"), Ok(WallClock::default()));
+        assert_eq!(
+            WallClock::parse(" hybrid:50 "),
+            Ok(WallClock { spin_s: 50e-6 })
+        );
+        assert_eq!(WallClock::parse("hybrid:0"), Ok(WallClock::SLEEP));
+        assert_eq!(WallClock::default().name(), "hybrid:200");
+        for name in ["sleep", "spin", "hybrid:350", "hybrid:12.5"] {
+            assert_eq!(WallClock::parse(name).unwrap().name(), name);
+        }
+        for bad in [
+            "",
+            "warm",
+            "hybrid:",
+            "hybrid:-1",
+            "hybrid:inf",
+            "hybrid:NaN",
+            "spin:3",
+        ] {
+            let e = WallClock::parse(bad).unwrap_err();
+            assert!(
+                e.contains(&format!("{bad:?}")) && e.contains("hybrid:US"),
+                "{e}"
+            );
+        }
     }
 
     /// The inner clock reaches each deadline, and wall time has passed as much simulated time
