@@ -1,7 +1,7 @@
 """Loop latency of the two front ends on the emulated arm: ``puj-ctl run`` (the standalone
 binary) and ``puj run`` (the Python command line), one after the other, each at every control
-rate of ``--rates``, against one ``puj emulate`` (NatNet at ``--mocap-rate`` frames per second
-and Modbus TCP, on ephemeral 127.0.0.1 ports).
+rate of ``--rates``, each run against a ``puj emulate`` of its own (NatNet at ``--mocap-rate``
+frames per second and Modbus TCP, on ephemeral 127.0.0.1 ports).
 
     cargo build -p puj-ctl --release
     .venv/bin/python benches/ctl_latency.py [--duration 60] [--rates 200,1000]
@@ -33,8 +33,8 @@ code path for both, per tick:
 
 Ticks and overruns are those the front end prints; ``puj-ctl``'s loop thread CPU share (its CPU
 time over the run's wall time, the cost of a wait that spins) and its involuntary context
-switches come from its ``--summary-json``. The emulator's own CPU time over the whole bench is
-printed beside the load average. The script checks the binary's goal: the
+switches come from its ``--summary-json``. Each run's emulator line (ticks, skipped steps)
+and its CPU time are printed beside the load average. The script checks the binary's goal: the
 loop's share p99 ≤ 20 µs, and no overrun at 1 kHz.
 """
 
@@ -301,40 +301,45 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_puj_run:
         front_ends.append("puj run")
     front_ends = front_ends * max(args.repeat, 1)
-    emulator_s = len(rates) * len(front_ends) * (args.duration * 3 + 30) + 60
     load_before = os.getloadavg()
-    emu, ports = start_emulator(args.mocap_rate, emulator_s)
     rows: list[dict[str, Any]] = []
-    try:
-        base = puj.Config.load(EMULATED)
-        target = reachable_target(base)
-        with tempfile.TemporaryDirectory(prefix="puj-ctl-latency-") as tmp:
-            work = Path(tmp)
-            for rate in rates:
-                config = work / f"rate-{rate:g}.toml"
-                config.write_text(
-                    base.merged(
-                        f"[controller]\nrate_hz = {rate!r}\n"
-                        f"[mocap]\ncommand_port = {ports['command']}\n"
-                        f"data_port = {ports['data']}\n"
-                        f"[valves.modbus]\nport = {ports['modbus']}\n"
-                        f"read_back = {'true' if args.read_back else 'false'}\n"
-                    ).to_toml()
-                )
-                for fe in front_ends:
+    base = puj.Config.load(EMULATED)
+    target = reachable_target(base)
+    with tempfile.TemporaryDirectory(prefix="puj-ctl-latency-") as tmp:
+        work = Path(tmp)
+        for rate in rates:
+            for fe in front_ends:
+                # An emulator of its own for every run: the runs do not share its state (and a
+                # Modbus server that stopped during one run cannot fail the next).
+                emu, ports = start_emulator(args.mocap_rate, args.duration * 3 + 30)
+                try:
+                    config = work / f"rate-{rate:g}.toml"
+                    config.write_text(
+                        base.merged(
+                            f"[controller]\nrate_hz = {rate!r}\n"
+                            f"[mocap]\ncommand_port = {ports['command']}\n"
+                            f"data_port = {ports['data']}\n"
+                            f"[valves.modbus]\nport = {ports['modbus']}\n"
+                            f"read_back = {'true' if args.read_back else 'false'}\n"
+                        ).to_toml()
+                    )
                     print(f"{fe} at {rate:g} Hz for {args.duration:g} s …", file=sys.stderr)
-                    rows.append(run_one(fe, config, rate, target, args.duration, work))
-    finally:
-        emulator_cpu_s = process_cpu_s(emu.pid)
-        emulator_line = stop_emulator(emu)
+                    row = run_one(fe, config, rate, target, args.duration, work)
+                finally:
+                    emulator_cpu_s = process_cpu_s(emu.pid)
+                    emulator_line = stop_emulator(emu)
+                row["emulator"] = emulator_line
+                row["emulator_cpu_s"] = emulator_cpu_s
+                rows.append(row)
     load_after = os.getloadavg()
     print(table(rows))
     print()
     for v in verdicts(rows):
         print(v)
+    for r in rows:
+        print(f"{r['front_end']}: {r['emulator']}; its CPU time {r['emulator_cpu_s']:.1f} s")
     print(
-        f"\n{args.duration:g} s per run; emulator at {args.mocap_rate:g} frames/s "
-        f"({emulator_line}; its CPU time {emulator_cpu_s:.1f} s); "
+        f"\n{args.duration:g} s per run; emulator at {args.mocap_rate:g} frames/s; "
         f"{os.cpu_count()} CPUs, load average {load_before[0]:.2f} before, "
         f"{load_after[0]:.2f} after; {exe}"
     )
@@ -345,8 +350,6 @@ def main(argv: list[str] | None = None) -> int:
                     "duration_s": args.duration,
                     "mocap_rate_hz": args.mocap_rate,
                     "read_back": args.read_back,
-                    "emulator": emulator_line,
-                    "emulator_cpu_s": emulator_cpu_s,
                     "cpus": os.cpu_count(),
                     "load_average": {"before": load_before, "after": load_after},
                     "runs": rows,
