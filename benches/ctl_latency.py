@@ -31,9 +31,11 @@ code path for both, per tick:
 * the write round trip: the write stage, one Modbus FC16 request and its response (with
   ``--read-back``, then one FC4 read of the actual pressures as well).
 
-Ticks and overruns are those the front end prints; ``puj-ctl``'s loop thread CPU share (its CPU
-time over the run's wall time, the cost of a wait that spins) and its involuntary context
-switches come from its ``--summary-json``. Each run's emulator line (ticks, skipped steps)
+``[safety] max_overrun_streak`` is ``--max-overrun-streak`` (default 10⁶, so that a run on a
+loaded machine lasts its duration and its overruns are counted rather than ending it in a
+fault). Ticks and overruns are those the front end prints; ``puj-ctl``'s loop thread CPU share
+(its CPU time over the run's wall time, the cost of a wait that spins) and its involuntary
+context switches come from its ``--summary-json``. Each run's emulator line (ticks, skipped steps)
 and its CPU time are printed beside the load average. The script checks the binary's goal: the
 loop's share p99 ≤ 20 µs, and no overrun at 1 kHz.
 """
@@ -287,6 +289,13 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="puj-ctl's extra flags, one set per run, ';'-separated (default: none, or --realtime)",
     )
+    ap.add_argument(
+        "--max-overrun-streak",
+        type=int,
+        default=1_000_000,
+        help="[safety] max_overrun_streak of the runs (default 1000000: a loaded machine's "
+        "overruns are counted, not a fault that ends the run; the shipped default is 5)",
+    )
     ap.add_argument("--repeat", type=int, default=1, help="runs of each front end (default 1)")
     ap.add_argument("--no-puj-run", action="store_true", help="leave out the Python front end")
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
@@ -321,6 +330,7 @@ def main(argv: list[str] | None = None) -> int:
                             f"data_port = {ports['data']}\n"
                             f"[valves.modbus]\nport = {ports['modbus']}\n"
                             f"read_back = {'true' if args.read_back else 'false'}\n"
+                            f"[safety]\nmax_overrun_streak = {args.max_overrun_streak}\n"
                         ).to_toml()
                     )
                     print(f"{fe} at {rate:g} Hz for {args.duration:g} s …", file=sys.stderr)

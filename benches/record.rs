@@ -3,7 +3,10 @@
 //! `tick_loop_side_*` time the loop's side of `Recorder::record_tick` (encode + hand-over to the
 //! writer thread), with the writer thread draining between batches of 50 ticks (untimed), as
 //! between the ticks of a real loop; `mcap_write_*` time the writer thread's per-message work
-//! (the `mcap` crate's chunk writer, with and without CRCs and message indexes).
+//! (the `mcap` crate's chunk writer, with and without CRCs and message indexes);
+//! `tick_through_writer_dev_null` the loop's side and the writer thread's whole work per tick
+//! (the puj message and the standard channels), one after the other: its inverse is the most
+//! ticks per second the recorder keeps up with.
 //!
 //! ```text
 //! cargo bench -p puj-io --bench record -- --warm-up-time 1 --measurement-time 3
@@ -72,6 +75,36 @@ fn record(c: &mut Criterion) {
     loop_side(c, "record/tick_loop_side_sink", sink, &mut tick);
     let file = Recorder::create("/dev/null", N, "", options()).unwrap();
     loop_side(c, "record/tick_loop_side_dev_null", file, &mut tick);
+    // The whole recorder: the loop's side and the writer thread's work (the puj message and
+    // the standard channels) of every tick, one after the other (each batch's flush waits for
+    // the writer). Its inverse is the most ticks per second the recorder keeps up with.
+    let file = Recorder::create("/dev/null", N, "", options()).unwrap();
+    through_writer(c, "record/tick_through_writer_dev_null", file, &mut tick);
+}
+
+fn through_writer<W: Write + Send + 'static>(
+    c: &mut Criterion,
+    label: &str,
+    mut rec: Recorder<W>,
+    tick: &mut TickRecord,
+) {
+    c.bench_function(label, |b| {
+        b.iter_custom(|iters| {
+            let start = Instant::now();
+            let mut left = iters;
+            while left > 0 {
+                let k = left.min(FLUSH_EVERY);
+                for _ in 0..k {
+                    tick.tick += 1;
+                    rec.record_tick(black_box(&*tick)).unwrap();
+                }
+                rec.flush().unwrap();
+                left -= k;
+            }
+            start.elapsed()
+        })
+    });
+    rec.finish().unwrap();
 }
 
 /// The options every `mcap_write_*` case shares: uncompressed, no seeking, no chunk size.

@@ -7,6 +7,14 @@
 //! subscribed to every channel and never reads ([`Live`]). The observers are the front ends' own ([`puj_io::session::run`]
 //! with [`Observed`]).
 //!
+//! Every case, the bare tick included, pauses [`GAP`] after every [`GAP_EVERY`] ticks (a spin
+//! on the loop's thread, not timed): the time between the ticks of a real loop, in which the
+//! recorder's writer thread and the live view's thread do their work on the other core. At a
+//! real rate they have ≥ 1 ms per tick; here 20 µs per tick (a 50 kHz loop), which is enough
+//! for them to keep up, so the figures are the loop's side. `*_back_to_back` cases run without
+//! the pauses (the bench before 2026-12-22): there the threads cannot keep up with ≈ 500 000
+//! ticks per second, their backlog grows without bound and the loop pays for its memory.
+//!
 //! ```text
 //! cargo bench -p puj-io --bench runner -- --warm-up-time 1 --measurement-time 3
 //! ```
@@ -18,6 +26,7 @@ use std::time::{Duration, Instant};
 use criterion::{Criterion, criterion_group, criterion_main};
 use puj_core::control::{Target, TaskSpaceController};
 use puj_core::{Arm, Config, Pose};
+use puj_io::Clock;
 use puj_io::clock::ManualClock;
 use puj_io::device::{NullSink, Source};
 use puj_io::live::{LiveOptions, LiveView};
@@ -41,6 +50,52 @@ fn frames(config: &Config) -> Vec<Pose> {
     let mut f = vec![Pose::identity(); 5];
     arm.forward_into(&Q, &mut f).unwrap();
     f
+}
+
+/// Ticks between two pauses.
+const GAP_EVERY: u64 = 10;
+/// One pause: the time the other threads get, 20 µs per tick on average.
+const GAP: Duration = Duration::from_micros(200);
+
+/// Spins `GAP` (untimed: returns how long it took) every `GAP_EVERY` calls when `on`.
+#[derive(Default)]
+struct Pauses {
+    on: bool,
+    calls: u64,
+    paused: Duration,
+}
+
+impl Pauses {
+    fn tick(&mut self) {
+        if !self.on {
+            return;
+        }
+        self.calls += 1;
+        if self.calls % GAP_EVERY == 0 {
+            let t = Instant::now();
+            while t.elapsed() < GAP {
+                std::hint::spin_loop();
+            }
+            self.paused += t.elapsed();
+        }
+    }
+}
+
+/// The mock clock, pausing after each tick's wait as [`Pauses`] says.
+struct Gapped {
+    clock: ManualClock,
+    pauses: Pauses,
+}
+
+impl Clock for Gapped {
+    fn now(&mut self) -> f64 {
+        self.clock.now()
+    }
+
+    fn wait_until(&mut self, deadline_s: f64) {
+        self.clock.wait_until(deadline_s);
+        self.pauses.tick();
+    }
 }
 
 /// The same frames every tick, stamped on the tick's time.
@@ -77,6 +132,10 @@ fn overhead(c: &mut Criterion) {
         b.iter_custom(|iters| {
             let mut state = ctl.state();
             let mut scratch = ctl.scratch();
+            let mut pauses = Pauses {
+                on: true,
+                ..Pauses::default()
+            };
             let t = Instant::now();
             for _ in 0..iters {
                 let _ = black_box(ctl.update(
@@ -87,19 +146,33 @@ fn overhead(c: &mut Criterion) {
                     None,
                     period,
                 ));
+                pauses.tick();
             }
-            t.elapsed()
+            (t.elapsed() - pauses.paused).max(Duration::from_nanos(1))
         })
     });
 
-    for (name, recording, live) in [
-        ("runner_tick", false, None),
-        ("runner_tick_recording", true, None),
-        ("runner_tick_recording_live", true, Some(Live::NoClient)),
+    for (name, recording, live, gaps) in [
+        ("runner_tick", false, None, true),
+        ("runner_tick_recording", true, None, true),
+        (
+            "runner_tick_recording_live",
+            true,
+            Some(Live::NoClient),
+            true,
+        ),
         (
             "runner_tick_recording_live_idle_client",
             true,
             Some(Live::IdleClient),
+            true,
+        ),
+        ("runner_tick_recording_back_to_back", true, None, false),
+        (
+            "runner_tick_recording_live_idle_client_back_to_back",
+            true,
+            Some(Live::IdleClient),
+            false,
         ),
     ] {
         c.bench_function(name, |b| {
@@ -111,7 +184,13 @@ fn overhead(c: &mut Criterion) {
                     seq: 0,
                 };
                 let mut sink = NullSink::default();
-                let mut clock = ManualClock::at(0.0);
+                let mut clock = Gapped {
+                    clock: ManualClock::at(0.0),
+                    pauses: Pauses {
+                        on: gaps,
+                        ..Pauses::default()
+                    },
+                };
                 let mut reference = target;
                 let mut recorder = recording.then(|| {
                     Recorder::new(
@@ -159,7 +238,7 @@ fn overhead(c: &mut Criterion) {
                     observed,
                     None,
                 );
-                let elapsed = t.elapsed();
+                let elapsed = t.elapsed() - clock.pauses.paused;
                 let r = r.unwrap();
                 assert_eq!(r.ticks, iters);
                 assert_eq!(r.live_dropped.unwrap_or(0), 0);
