@@ -31,7 +31,7 @@ use puj_io::clock::ManualClock;
 use puj_io::device::{NullSink, Source};
 use puj_io::live::{LiveOptions, LiveView};
 use puj_io::record::{Recorder, RecorderOptions};
-use puj_io::runner::{Devices, Observer, RunOptions, Runner};
+use puj_io::runner::{Devices, Observer, RunOptions, Runner, STAGES};
 use puj_io::session::Observed;
 use puj_io::{Measurement, Result};
 use tungstenite::client::IntoClientRequest;
@@ -175,6 +175,7 @@ fn overhead(c: &mut Criterion) {
             false,
         ),
     ] {
+        let mut stages = Vec::new();
         c.bench_function(name, |b| {
             b.iter_custom(|iters| {
                 let mut runner = Runner::new(&config).unwrap();
@@ -242,9 +243,19 @@ fn overhead(c: &mut Criterion) {
                 let r = r.unwrap();
                 assert_eq!(r.ticks, iters);
                 assert_eq!(r.live_dropped.unwrap_or(0), 0);
+                stages = r.stages.to_vec();
                 elapsed.max(Duration::from_nanos(1))
             })
         });
+        // The runner's own per-stage medians of the last sample: unlike the mean per tick
+        // above, a median does not move when the thread loses its core for a while (a loaded
+        // machine); the record stage is the observers' loop side (recorder, view).
+        let p50: Vec<String> = STAGES
+            .iter()
+            .zip(&stages)
+            .map(|(n, s)| format!("{n} {}", s.p50_ns))
+            .collect();
+        println!("{name}: stage p50 (ns): {}", p50.join(", "));
     }
 }
 
