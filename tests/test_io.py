@@ -107,6 +107,21 @@ def test_devices_without_the_methods_are_rejected_by_name():
         Runner(CFG, rig, rig).run(np.zeros(3), float("nan"))
 
 
+def test_the_wait_mode_reaches_the_runner_and_a_bad_one_is_named():
+    # Paced: the simulated arm on wall time, waiting as `wait` says; every mode reaches every
+    # deadline, so each run has its ticks.
+    for mode in ["sleep", "hybrid:50", "spin", None]:
+        rig = SimulatedRig(CFG)
+        report = Runner(CFG, rig, rig, pace=True, wait=mode).run(np.array([0.0, 0.0, 0.6]), 0.2)
+        assert report.ticks == 4 and report.overruns == 0, mode
+    for bad in ["warm", "hybrid:-1", ""]:
+        with pytest.raises(ValueError, match=r"wait: .*expected sleep, spin, hybrid or hybrid:US"):
+            Runner(CFG, SimulatedRig(CFG), SimulatedRig(CFG), wait=bad)
+    r = puj_cli("run", "--sim", "--pace", "--target", "0,0,0.6", "--wait", "warm", timeout=60)
+    assert r.returncode == 2 and '"warm": expected sleep, spin' in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+
+
 def test_trajectory_reference_and_bad_csv(tmp_path):
     rig = SimulatedRig(CFG)
     csv = tmp_path / "t.csv"

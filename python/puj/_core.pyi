@@ -422,6 +422,7 @@ class Runner:
         record: str | os.PathLike[str] | None = None,
         live: str | None = None,
         pace: bool = False,
+        wait: str | None = None,
     ) -> Runner: ...
     @property
     def live_address(self) -> tuple[str, int] | None: ...

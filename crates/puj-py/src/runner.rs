@@ -35,6 +35,8 @@ pub struct PyRunner {
     clock: Option<Py<PyAny>>,
     record: Option<PathBuf>,
     pace: bool,
+    /// How the wall clock waits between ticks (`puj-ctl run --wait`).
+    wait: WallClock,
     /// The live view (its host and port), serving from construction until the runner is
     /// deleted.
     live: Option<(String, u16, Mutex<LiveView>)>,
@@ -51,10 +53,12 @@ impl PyRunner {
     /// recording's standard channels over the Foxglove WebSocket protocol, host default
     /// `127.0.0.1`, port 0 for any free one; see `live_address`), serving from now until the
     /// runner is deleted; `pace`: hold the clock (a simulated one) to wall time, so the
-    /// simulated arm moves in real time.
+    /// simulated arm moves in real time; `wait`: how the wall clock (and `pace`) waits for each
+    /// tick, `"sleep"`, `"hybrid:US"` (default `"hybrid:200"`) or `"spin"` (as `puj-ctl run
+    /// --wait`).
     #[new]
     #[pyo3(signature = (config, source, sink, *, clock=None, controller=None, record=None,
-        live=None, pace=false))]
+        live=None, pace=false, wait=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -66,7 +70,14 @@ impl PyRunner {
         record: Option<PathBuf>,
         live: Option<&str>,
         pace: bool,
+        wait: Option<&str>,
     ) -> PyResult<Self> {
+        let wait = match wait {
+            Some(text) => {
+                WallClock::parse(text).map_err(|e| PyValueError::new_err(format!("wait: {e}")))?
+            }
+            None => WallClock::default(),
+        };
         let c = crate::config::resolve(Some(config), None, None)?;
         let runner = match controller {
             Some(ctl) => {
@@ -121,6 +132,7 @@ impl PyRunner {
             clock: clock.map(|c| c.clone().unbind()),
             record,
             pace,
+            wait,
             live,
         })
     }
@@ -248,10 +260,10 @@ impl PyRunner {
                 Device::Py(o) => Box::new(PyClock(o)),
             },
             (None, Device::Rig(r)) => Box::new(r),
-            (None, Device::Py(_)) => Box::new(WallClock::default()),
+            (None, Device::Py(_)) => Box::new(self.wait),
         };
         if self.pace {
-            clock = Box::new(Paced::new(clock));
+            clock = Box::new(Paced::with_wait(clock, self.wait));
         }
         let is_rig = matches!(device(self.source.bind(py)), Device::Rig(_));
         let mut recorder = match &self.record {

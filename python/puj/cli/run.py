@@ -56,12 +56,14 @@ def run(
     valves_status: dict[str, Any] | None = None,
     live: str | None = None,
     pace: bool = False,
+    wait: str | None = None,
 ) -> RunReport:
     """One run of the loop; the summary is printed by :func:`summary`.
 
     ``live``: ``"[HOST:]PORT"``, serve the run to Foxglove over its WebSocket protocol (the
     address is printed on stderr once it listens). ``pace`` (with ``sim``): hold simulated time
-    to wall time.
+    to wall time. ``wait``: how the loop waits for each tick on the wall clock, ``"sleep"``,
+    ``"hybrid:US"`` (default ``"hybrid:200"``) or ``"spin"`` (as ``puj-ctl run --wait``).
 
     ``sim``: on the simulated rig (simulated time). Otherwise on the drivers of the config:
     ``[mocap]`` (``puj.drivers.sources.open``: NatNet natively) and ``[valves]``
@@ -76,11 +78,11 @@ def run(
         raise ValueError("--pace: paces the simulated arm; give --sim too")
     if sim:
         rig = sim_rig(config)
-        runner = _runner(config, rig, rig, record, live, pace)
+        runner = _runner(config, rig, rig, record, live, pace, wait)
         return _run(runner, config, reference, duration_s, progress)
     source, valves = open_devices(config)
     try:
-        runner = _runner(config, source, valves, record, live, pace)
+        runner = _runner(config, source, valves, record, live, pace, wait)
         report = _run(runner, config, reference, duration_s, progress)
     finally:
         try:
@@ -113,9 +115,15 @@ def open_devices(config: Config) -> tuple[Any, Valves]:
 
 
 def _runner(
-    config: Config, source: Any, sink: Any, record: Path | None, live: str | None, pace: bool
+    config: Config,
+    source: Any,
+    sink: Any,
+    record: Path | None,
+    live: str | None,
+    pace: bool,
+    wait: str | None,
 ) -> Runner:
-    runner = Runner(config, source, sink, record=record, live=live, pace=pace)
+    runner = Runner(config, source, sink, record=record, live=live, pace=pace, wait=wait)
     if runner.live_address is not None:
         host, port = runner.live_address
         print(f"puj: live view on ws://{host}:{port} (Foxglove WebSocket)", file=sys.stderr)
@@ -318,6 +326,7 @@ def _run_command(args: argparse.Namespace) -> int:
             valves_status=valves,
             live=args.live,
             pace=args.pace,
+            wait=args.wait,
         )
         print(summary(report, args.record, valves), flush=True)
     if vent_failed(report, valves):
@@ -359,6 +368,14 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     )
     r.add_argument(
         "--pace", action="store_true", help="with --sim: run the simulated arm in real time"
+    )
+    r.add_argument(
+        "--wait",
+        metavar="MODE",
+        default=None,
+        help="how the loop waits for each tick on the wall clock: sleep, hybrid:US (sleep to US "
+        "µs before the deadline, then spin; default hybrid:200) or spin (never sleep; a whole "
+        "core); as puj-ctl run --wait",
     )
     r.set_defaults(func=_run_command)
 
