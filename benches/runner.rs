@@ -10,10 +10,13 @@
 //! Every case, the bare tick included, pauses [`GAP`] after every [`GAP_EVERY`] ticks (a spin
 //! on the loop's thread, not timed): the time between the ticks of a real loop, in which the
 //! recorder's writer thread and the live view's thread do their work on the other core. At a
-//! real rate they have ≥ 1 ms per tick; here 20 µs per tick (a 50 kHz loop), which is enough
-//! for them to keep up, so the figures are the loop's side. `*_back_to_back` cases run without
-//! the pauses (the bench before 2026-12-22): there the threads cannot keep up with ≈ 500 000
-//! ticks per second, their backlog grows without bound and the loop pays for its memory.
+//! real rate they have ≥ 1 ms per tick; here 20 µs per tick (a 50 kHz loop), enough for the
+//! recorder (13.8 µs per tick, `benches/record.rs`). `*_back_to_back` cases run without the
+//! pauses (the bench before 2026-12-22): there the threads cannot keep up with ≈ 500 000 ticks
+//! per second, their backlog grows without bound and the loop pays for its memory. Each case
+//! also prints the runner's own median per stage over its last sample (the record stage is the
+//! observers' loop side): on a loaded machine criterion's means move with every preemption, the
+//! medians do not (`BENCHMARKS.md`, "The loop").
 //!
 //! ```text
 //! cargo bench -p puj-io --bench runner -- --warm-up-time 1 --measurement-time 3
