@@ -13,16 +13,16 @@ step "cargo clippy -D warnings"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 step "cargo doc -D warnings"
 RUSTDOCFLAGS="-D warnings" cargo doc -p puj-core -p puj-sim -p puj-io -p puj-drivers -p puj-emu -p puj-ctl --no-deps --locked
-step "cargo test (puj-core, puj-sim, puj-io, puj-drivers, puj-emu, puj-ctl; release)"
-cargo test -p puj-core -p puj-sim -p puj-io -p puj-drivers -p puj-emu -p puj-ctl --release --locked
+step "cargo test (puj-core, puj-sim, puj-io, puj-drivers, puj-emu, puj-ctl; profile ci: release without LTO)"
+cargo test -p puj-core -p puj-sim -p puj-io -p puj-drivers -p puj-emu -p puj-ctl --profile ci --locked
 step "ruff"
 "$PY" -m ruff check python tests benches examples
 "$PY" -m ruff format --check python tests benches examples
 step "stub check and type check"
 "$PY" -m mypy.stubtest puj._core
 "$PY" -m mypy python/puj
-step "puj-ctl (release; tests/test_ctl.py runs it)"
-cargo build -p puj-ctl --release --locked
+step "puj-ctl (profile ci; tests/test_ctl.py runs it)"
+cargo build -p puj-ctl --profile ci --locked
 step "pytest (4 workers: most of its time is spent waiting on emulators in real time)"
 "$PY" -m pytest -q -n 4
 step "done"

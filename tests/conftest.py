@@ -96,14 +96,16 @@ GOAL = reachable_target([6.0e4, 1.0e4, 7.0e4, 0.0])
 
 
 def ctl_binary() -> Path:
-    """target/release/puj-ctl (scripts/check.sh builds it); skipped only outside CI."""
+    """The newest puj-ctl built under target/ (scripts/check.sh builds it with profile ``ci``;
+    a ``--release`` build serves too); skipped only outside CI."""
     target = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    exe = target / "release" / ("puj-ctl.exe" if os.name == "nt" else "puj-ctl")
-    if exe.exists():
-        return exe
+    name = "puj-ctl.exe" if os.name == "nt" else "puj-ctl"
+    built = [p for p in (target / "ci" / name, target / "release" / name) if p.exists()]
+    if built:
+        return max(built, key=lambda p: p.stat().st_mtime)
     if os.environ.get("CI", "").lower() == "true":
-        pytest.fail(f"{exe} is missing: cargo build -p puj-ctl --release --locked")
-    pytest.skip(f"{exe} is not built (cargo build -p puj-ctl --release)")
+        pytest.fail(f"puj-ctl is not built under {target}: cargo build -p puj-ctl --profile ci")
+    pytest.skip(f"puj-ctl is not built under {target} (cargo build -p puj-ctl --profile ci)")
 
 
 def puj_cli(

@@ -98,7 +98,8 @@ def writer() -> str:
         "write_synthetic",
         "--features",
         "test-util",
-        "--release",
+        "--profile",
+        "ci",  # scripts/check.sh's test build: its dependencies are built already
         "--locked",
         "--message-format=json-render-diagnostics",
     ]

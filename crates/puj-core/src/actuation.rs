@@ -28,9 +28,10 @@
 //! `(−l_y, −l_x)`, p4 at `(+l_y, −l_x)`), the moments of the chamber forces `p_k·s` about the
 //! segment axis are exactly `τ_y` and `τ_x` of eq. (7). Note that eq. (7)'s `F_z = 4 s p_z`
 //! counts only the common-mode pressure: the bending pressures add a further axial force
-//! `2 s (|p_y| + |p_x|)` ([`Actuation::chamber_wrench`] returns the physical total). We keep
-//! eq. (7) as printed; the closed loop absorbs this coupling and stiffness calibration uses the
-//! same inverse, so the two stay consistent.
+//! `2 s (|p_y| + |p_x|)` ([`Actuation::chamber_wrench`] returns the physical total). The
+//! mapping keeps eq. (7) as printed; the controller applies its physical changes through
+//! [`Actuation::add_physical`], which accounts for that axial force (`docs/math.md`,
+//! "Actuation": the axial coupling).
 //!
 //! ## Limits (the clamping rule)
 //!
