@@ -194,7 +194,9 @@ def test_resume_skips_finished_runs_and_redoes_a_cut_line(tmp_path):
 
 
 def test_ctrl_c_stops_cleanly_and_the_rest_resumes(tmp_path):
-    path = write(tmp_path, NOOP_SPEC + "[fixed]\nsleep_s = 0.4\n")
+    # 1 s a run: after the second, ≥ 3 s for the signal to land even on a loaded machine
+    # (at 0.4 s a run, all six once finished first under the parallel suite).
+    path = write(tmp_path, NOOP_SPEC + "[fixed]\nsleep_s = 1.0\n")
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     cmd = [*PUJ, "sweep", str(path), "--out", str(out), "--workers", "1"]
