@@ -294,12 +294,21 @@ impl Actuation {
     /// physical change `d` (linear in `d`).
     #[inline]
     pub fn physical_rate(&self, tau: [f64; 3], d: [f64; 3]) -> [f64; 3] {
+        Self::physical_rate_with(self.coupling_slopes(tau), d)
+    }
+
+    /// The slopes `(∂F_bend/∂τ_y, ∂F_bend/∂τ_x)` of the bending pressures' axial force at
+    /// `tau`, for [`Actuation::physical_rate_with`] (one segment's, reused over its columns).
+    #[inline]
+    pub fn coupling_slopes(&self, tau: [f64; 3]) -> [f64; 2] {
         let c = self.components_from_torque(tau);
-        [
-            d[0],
-            d[1],
-            d[2] - rounded_sign(c[0]) * d[0] / self.ly - rounded_sign(c[1]) * d[1] / self.lx,
-        ]
+        [rounded_sign(c[0]) / self.ly, rounded_sign(c[1]) / self.lx]
+    }
+
+    /// [`Actuation::physical_rate`] with the slopes of [`Actuation::coupling_slopes`].
+    #[inline]
+    pub fn physical_rate_with(slopes: [f64; 2], d: [f64; 3]) -> [f64; 3] {
+        [d[0], d[1], d[2] - slopes[0] * d[0] - slopes[1] * d[1]]
     }
 
     /// Batch over segments: `tau` (3n, per segment `τ_y, τ_x, F_z`) → `pressures` (4n, per

@@ -2,6 +2,9 @@
 //! (limits `[0, max_pressure_pa]`), the slew-rate limit `|Δp| ≤ max_pressure_rate_pa_s · dt`,
 //! and back-calculation: the stored `τ` is what the commanded pressures produce.
 
+use nalgebra::Vector3;
+
+use super::limits::MAX_COLUMNS;
 use super::model::ControlKinematics;
 use super::{ControllerState, Scratch, TaskSpaceController};
 use crate::error::{Error, Result};
@@ -34,7 +37,7 @@ impl TaskSpaceController {
         let mut rate_limited = false;
         // Every field of `next` is written below, so nothing is copied from `state`.
         for i in 0..self.n {
-            let wanted = self.wanted_torque(model, i, state, &scratch.predicted, &scratch.dq);
+            let wanted = self.wanted_torque(model, i, state, &scratch.rates[i], &scratch.dq);
             if !wanted.iter().all(|v| v.is_finite()) {
                 return Err(Error::NonFinite {
                     argument: "τ",
@@ -85,11 +88,16 @@ impl TaskSpaceController {
         model: &M,
         i: usize,
         state: &ControllerState,
-        q: &[f64],
+        rates: &[Vector3<f64>; MAX_COLUMNS],
         dq: &[f64],
     ) -> [f64; 3] {
         let [k1, k2, kd] = self.stiffness[i];
-        let [dt1, dt2, dl] = model.actuation_rates(i, q, dq);
+        let (start, len) = model.segment_columns(i);
+        let mut r = Vector3::zeros();
+        for (c, col) in rates.iter().enumerate().take(len) {
+            r += col * dq[start + c];
+        }
+        let [dt1, dt2, dl] = [r[0], r[1], r[2]];
         let (t, d) = (state.torques[i], [k1 * dt1, k2 * dt2, kd * dl]);
         if self.config.axial_coupling {
             self.actuation.add_physical(t, d)

@@ -14,7 +14,7 @@ use proptest::prelude::*;
 
 /// PUJ's axial rate is the rate of the arc length of the circular segment its joints stand
 /// for: along a path of PCC arcs `(φ, ψ, L)(t)` converted to PUJ joints ([`pcc::to_puj`]),
-/// `actuation_rates(q, q̇)` gives `(θ̇1, θ̇2, L̇)` (central differences, 1e-7 relative).
+/// the rate columns times `q̇` give `(θ̇1, θ̇2, L̇)` (central differences, 1e-7 relative).
 #[test]
 fn puj_axial_rate_is_the_arc_length_rate() {
     for p in [Parametrization::Paper, Parametrization::TorsionFree] {
@@ -38,7 +38,9 @@ fn puj_axial_rate_is_the_arc_length_rate() {
                     .collect();
                 let q = q.repeat(4);
                 let dq = [dq.clone(), vec![0.0; 12]].concat();
-                let [t1, t2, dl] = arm.actuation_rates(0, &q, &dq);
+                let cols = arm.rate_columns(0, &q);
+                let r: Vector3<f64> = (0..4).map(|c| cols[c] * dq[c]).sum();
+                let [t1, t2, dl] = [r[0], r[1], r[2]];
                 prop_assert!((dl - v[2]).abs() < 1e-7, "{p:?}: L̇ {dl} against {}", v[2]);
                 prop_assert!((t1 - dq[1]).abs() < 1e-12 && (t2 - dq[2]).abs() < 1e-12);
                 Ok(())

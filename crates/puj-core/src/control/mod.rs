@@ -190,10 +190,10 @@ impl TaskSpaceController {
             dq: vec![0.0; dof],
             candidate: self.state(),
             limits: (0..self.n).map(|i| self.model.segment_limits(i)).collect(),
-            unit: vec![0.0; dof],
             relax: vec![0.0; dof],
             projected: vec![0.0; dof],
             scale: vec![1.0; dof],
+            rates: vec![[nalgebra::Vector3::zeros(); limits::MAX_COLUMNS]; self.n],
             predicted: vec![0.0; dof],
             remembered: vec![0.0; dof],
             twisted: vec![0.0; self.model.twisted_dof()],
@@ -225,10 +225,10 @@ impl TaskSpaceController {
         check_len("scratch.jacobian columns", s.data.jacobian.ncols(), dof)?;
         check_len("scratch.weighted columns", s.weighted.ncols(), dof)?;
         check_len("scratch.limits", s.limits.len(), self.n)?;
-        check_len("scratch.unit", s.unit.len(), dof)?;
         check_len("scratch.relax", s.relax.len(), dof)?;
         check_len("scratch.projected", s.projected.len(), dof)?;
         check_len("scratch.scale", s.scale.len(), dof)?;
+        check_len("scratch.rates", s.rates.len(), self.n)?;
         check_len("scratch.predicted", s.predicted.len(), dof)?;
         check_len("scratch.remembered", s.remembered.len(), dof)?;
         check_len("scratch.trig", s.trig.len(), self.n)?;

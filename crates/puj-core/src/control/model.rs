@@ -2,6 +2,8 @@
 //! implemented by the PUJ [`Arm`] and by the PCC baseline [`PccArm`]. Everything that differs
 //! between the two lives here; the step is generic over it and dispatched once per tick.
 
+use nalgebra::Vector3;
+
 use crate::config::{Config, ControlModel, Parametrization};
 use crate::error::{Result, check_finite, check_len};
 use crate::estimation::Estimator;
@@ -68,9 +70,9 @@ pub(super) trait ControlKinematics {
         None
     }
 
-    /// The changes `(Δθ1, Δθ2, Δ(d1 + d2))` of segment i that the stiffness acts on, for the
-    /// step `dq` taken at `q` (linear in `dq`).
-    fn actuation_rates(&self, i: usize, q: &[f64], dq: &[f64]) -> [f64; 3];
+    /// The rates `(Δθ1, Δθ2, ΔL)` that the stiffness acts on of a unit step of each of
+    /// segment i's columns at `q` (the first `segment_columns(i).1` entries).
+    fn rate_columns(&self, i: usize, q: &[f64]) -> [Vector3<f64>; MAX_COLUMNS];
 }
 
 /// The PUJ arm. With the twist (`(d1, θ1, θ2, d2, γ)` per segment) the configuration is
@@ -177,46 +179,53 @@ impl ControlKinematics for Arm {
     /// `d1 = d2 = (L/θ) tan(θ/2)`): `L = (d1 + d2) g(θ)` with `g(θ) = (θ/2) cot(θ/2)`, so
     /// `ΔL = g Δ(d1 + d2) + (d1 + d2) g'(θ) Δθ` (`docs/math.md`, Controller).
     #[inline]
-    fn actuation_rates(&self, i: usize, q: &[f64], dq: &[f64]) -> [f64; 3] {
-        let (a, d) = (&q[4 * i..4 * i + 4], &dq[4 * i..4 * i + 4]);
-        let (sum, dsum) = (a[0] + a[3], d[0] + d[3]);
-        let (g, bend_rate) = arc_factor(a[1], a[2], d[1], d[2], self.parametrization());
-        [d[1], d[2], g * dsum + sum * bend_rate]
+    fn rate_columns(&self, i: usize, q: &[f64]) -> [Vector3<f64>; MAX_COLUMNS] {
+        let a = &q[4 * i..4 * i + 4];
+        let sum = a[0] + a[3];
+        let (g, [w1, w2]) = arc_factor(a[1], a[2], self.parametrization());
+        let mut r = [Vector3::zeros(); MAX_COLUMNS];
+        r[0] = Vector3::new(0.0, 0.0, g);
+        r[1] = Vector3::new(1.0, 0.0, sum * w1);
+        r[2] = Vector3::new(0.0, 1.0, sum * w2);
+        r[3] = Vector3::new(0.0, 0.0, g);
+        r
     }
 }
 
-/// `g(θ) = (θ/2) cot(θ/2)` of a segment bent by `(θ1, θ2)`, and `g'(θ) Δθ` for the bend step
-/// `(Δθ1, Δθ2)`; θ is the angle between the segment's base and tip axes (`cos θ = cos θ1 cos θ2`
-/// for the paper's `Ry(θ1) Rx(θ2)`, `θ = |(θ1, θ2)|` torsion-free).
+/// `g(θ) = (θ/2) cot(θ/2)` of a segment bent by `(θ1, θ2)`, and `(w1, w2)` with
+/// `g'(θ) Δθ = w1 Δθ1 + w2 Δθ2`; θ is the angle between the segment's base and tip axes
+/// (`cos θ = cos θ1 cos θ2` for the paper's `Ry(θ1) Rx(θ2)`, `θ = |(θ1, θ2)|` torsion-free).
 #[inline]
-fn arc_factor(t1: f64, t2: f64, dt1: f64, dt2: f64, p: Parametrization) -> (f64, f64) {
-    // θ, and `θ'·Δθ`-like products: for the paper `sin θ Δθ = s1 c2 Δθ1 + c1 s2 Δθ2`, torsion-
-    // free `θ Δθ = θ1 Δθ1 + θ2 Δθ2`; `h` is g'(θ) over sin θ (resp. θ), smooth through 0.
-    let (theta, weighted) = match p {
+fn arc_factor(t1: f64, t2: f64, p: Parametrization) -> (f64, [f64; 2]) {
+    // θ and the gradient of a function of it: for the paper `sin θ ∇θ = (s1 c2, c1 s2)`,
+    // torsion-free `θ ∇θ = (θ1, θ2)`; `h` is g'(θ) over sin θ (resp. θ), smooth through 0.
+    let (theta, grad) = match p {
         Parametrization::Paper => {
             let ((s1, c1), (s2, c2)) = (t1.sin_cos(), t2.sin_cos());
             let (sin, cos) = ((s1 * c2).hypot(s2), c1 * c2);
-            (sin.atan2(cos), s1 * c2 * dt1 + c1 * s2 * dt2)
+            (sin.atan2(cos), [s1 * c2, c1 * s2])
         }
-        Parametrization::TorsionFree => (t1.hypot(t2), t1 * dt1 + t2 * dt2),
+        Parametrization::TorsionFree => (t1.hypot(t2), [t1, t2]),
     };
-    let half = 0.5 * theta;
-    if theta < 1e-3 {
+    let (g, h) = if theta < 1e-3 {
         let t2 = theta * theta;
         let h = match p {
             Parametrization::Paper => -1.0 / 6.0 - t2 / 30.0,
             Parametrization::TorsionFree => -1.0 / 6.0 - t2 / 180.0,
         };
-        return (1.0 - t2 / 12.0, h * weighted);
-    }
-    let (s, c) = half.sin_cos();
-    let g = half * c / s;
-    let dg = 0.5 * c / s - 0.25 * theta / (s * s);
-    let norm = match p {
-        Parametrization::Paper => theta.sin(),
-        Parametrization::TorsionFree => theta,
+        (1.0 - t2 / 12.0, h)
+    } else {
+        let half = 0.5 * theta;
+        let (s, c) = half.sin_cos();
+        let dg = 0.5 * c / s - 0.25 * theta / (s * s);
+        let norm = match p {
+            // sin θ = 2 sin(θ/2) cos(θ/2)
+            Parametrization::Paper => 2.0 * s * c,
+            Parametrization::TorsionFree => theta,
+        };
+        (half * c / s, dg / norm)
     };
-    (g, dg / norm * weighted)
+    (g, [h * grad[0], h * grad[1]])
 }
 
 /// The PCC baseline: `c = (φ, ψ, l)` per segment, the PCC Jacobian, and the PCC rates mapped to
@@ -288,10 +297,15 @@ impl ControlKinematics for PccArm {
     /// The PUJ bend rates of the PCC step (`PccArm::puj_bend_rates`, in the arm's
     /// parametrization) and the arc length's.
     #[inline]
-    fn actuation_rates(&self, i: usize, q: &[f64], dq: &[f64]) -> [f64; 3] {
-        let d = &dq[3 * i..3 * i + 3];
-        let [t1, t2] = self.puj_bend_rates(q[3 * i], q[3 * i + 1], d[0], d[1]);
-        [t1, t2, d[2]]
+    fn rate_columns(&self, i: usize, q: &[f64]) -> [Vector3<f64>; MAX_COLUMNS] {
+        let (phi, psi) = (q[3 * i], q[3 * i + 1]);
+        let [a1, a2] = self.puj_bend_rates(phi, psi, 1.0, 0.0);
+        let [b1, b2] = self.puj_bend_rates(phi, psi, 0.0, 1.0);
+        let mut r = [Vector3::zeros(); MAX_COLUMNS];
+        r[0] = Vector3::new(a1, a2, 0.0);
+        r[1] = Vector3::new(b1, b2, 0.0);
+        r[2] = Vector3::new(0.0, 0.0, 1.0);
+        r
     }
 }
 

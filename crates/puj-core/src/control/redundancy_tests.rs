@@ -153,12 +153,14 @@ fn effort_scale_by_hand() {
         let (q, scale) = match &ctl.model {
             Model::Puj(m) => {
                 let q = [0.075, 0.0, 0.0, 0.075].repeat(4);
-                ctl.effort_scale(m, &ctl.state(), &q, &mut s.unit, &mut s.scale);
+                let rates: Vec<_> = (0..4).map(|i| m.rate_columns(i, &q)).collect();
+                ctl.effort_scale(m, &ctl.state(), &rates, &mut s.scale);
                 (q, s.scale.clone())
             }
             Model::Pcc(m) => {
                 let q = [0.3, 0.0, 0.15].repeat(4);
-                ctl.effort_scale(m, &ctl.state(), &q, &mut s.unit, &mut s.scale);
+                let rates: Vec<_> = (0..4).map(|i| m.rate_columns(i, &q)).collect();
+                ctl.effort_scale(m, &ctl.state(), &rates, &mut s.scale);
                 (q, s.scale.clone())
             }
         };

@@ -12,13 +12,29 @@ use super::limits::{self, Face, MAX_COLUMNS};
 use super::model::ControlKinematics;
 use super::task::TaskError;
 use super::{ControllerState, Scratch, TaskSpaceController};
+use crate::actuation::Actuation;
 use crate::error::{Result, check_finite};
 
-/// One segment's rate columns and `(R Rᵀ)⁻¹` (none where `R Rᵀ` is singular).
+/// One segment's rate columns `R` (3 × len) and `(R Rᵀ)⁻¹` (none where `R Rᵀ` is singular):
+/// what [`TaskSpaceController::relax_step`] solves with.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct RelaxFactor {
     rates: [Vector3<f64>; MAX_COLUMNS],
     inverse: Option<Matrix3<f64>>,
+}
+
+fn relax_factor(rates: &[Vector3<f64>; MAX_COLUMNS], len: usize) -> RelaxFactor {
+    let mut rrt = Matrix3::zeros();
+    for rc in &rates[..len] {
+        rrt += rc * rc.transpose();
+    }
+    let inverse = rrt
+        .try_inverse()
+        .filter(|_| rrt.determinant().abs() > 1e-12);
+    RelaxFactor {
+        rates: *rates,
+        inverse,
+    }
 }
 
 impl TaskSpaceController {
@@ -38,13 +54,12 @@ impl TaskSpaceController {
         let (orientation, active) = (err.orientation, err.active);
         let w = self.orientation_scale;
         let mut uw = u * dt;
-        self.effort_scale(
-            model,
-            state,
-            &scratch.predicted,
-            &mut scratch.unit,
-            &mut scratch.scale,
-        );
+        // Each segment's rate columns at the predicted configuration, once per tick: the
+        // effort scale, the relaxation, the faces and the command all use them.
+        for (i, r) in scratch.rates.iter_mut().enumerate() {
+            *r = model.rate_columns(i, &scratch.predicted);
+        }
+        self.effort_scale(model, state, &scratch.rates, &mut scratch.scale);
         // Inactive rows are ignored by the solve, so only active orientation rows are scaled.
         weigh(
             model,
@@ -66,7 +81,7 @@ impl TaskSpaceController {
         if relaxing {
             let a = -(-c.effort_relaxation * dt).exp_m1();
             for i in 0..self.n {
-                let r = self.relax_step(model, i, a, state, &scratch.predicted, &mut scratch.unit);
+                let r = self.relax_step(model, i, a, state, &scratch.rates[i]);
                 let (start, len) = model.segment_columns(i);
                 scratch.relax[start..start + len].copy_from_slice(&r[..len]);
             }
@@ -96,7 +111,7 @@ impl TaskSpaceController {
         for _pass in 0..2 * self.n {
             let mut added = false;
             for i in 0..self.n {
-                let wanted = self.wanted_torque(model, i, state, &scratch.predicted, &scratch.dq);
+                let wanted = self.wanted_torque(model, i, state, &scratch.rates[i], &scratch.dq);
                 let want = self.actuation.components_from_torque(wanted);
                 if !want.iter().all(|v| v.is_finite()) {
                     continue; // reported below as a non-finite τ
@@ -106,14 +121,8 @@ impl TaskSpaceController {
                         continue;
                     }
                     let now = self.actuation.components_from_torque(state.torques[i]);
-                    let mut g = self.face_gradient(
-                        model,
-                        i,
-                        face,
-                        state.torques[i],
-                        &scratch.predicted,
-                        &mut scratch.unit,
-                    );
+                    let mut g =
+                        self.face_gradient(model, i, face, state.torques[i], &scratch.rates[i]);
                     let (start, len) = (scratch.limits[i].start, scratch.limits[i].len);
                     for (gc, s) in g.iter_mut().zip(&scratch.scale[start..start + len]) {
                         *gc *= s; // in the solve's (effort-scaled) coordinates
@@ -164,48 +173,25 @@ impl TaskSpaceController {
         &self,
         model: &M,
         state: &ControllerState,
-        q: &[f64],
-        unit: &mut [f64],
+        rates: &[[Vector3<f64>; MAX_COLUMNS]],
         scale: &mut [f64],
     ) {
         let bend = self.bend_effort;
-        for i in 0..self.n {
+        for (i, segment_rates) in rates.iter().enumerate().take(self.n) {
             let (start, len) = model.segment_columns(i);
             let [k1, k2, kd] = self.stiffness[i];
             // The solve moves a column only along its part off the idle direction u
             // (`weigh`), `e_j − u u_j`, of length √(1 − u_j²), whose rates are those of e_j
             // (no actuation moves u): its effort per unit length is w_j / √(1 − u_j²).
             let idle = model.idle_direction(i).unwrap_or_default();
-            for (c, r) in Self::rate_columns(model, i, q, unit)
-                .iter()
-                .enumerate()
-                .take(len)
-            {
-                let dc = self.component_rate(state.torques[i], [k1 * r[0], k2 * r[1], kd * r[2]]);
+            let slopes = self.slopes(state.torques[i]);
+            for (c, r) in segment_rates.iter().enumerate().take(len) {
+                let dc = self.component_rate(slopes, [k1 * r[0], k2 * r[1], kd * r[2]]);
                 let length = (1.0 - idle[c] * idle[c]).sqrt();
                 let w = (dc[0] * dc[0] + dc[1] * dc[1] + dc[2] * dc[2]).sqrt() / length;
                 scale[start + c] = bend / w.max(1e-3 * bend);
             }
         }
-    }
-
-    /// The model's `(Δθ1, Δθ2, Δ(d1 + d2))` per unit step of each of segment i's columns (the
-    /// rates are linear in `Δq`); `unit` is a zero vector of `q`'s length, left zero.
-    #[inline]
-    fn rate_columns<M: ControlKinematics>(
-        model: &M,
-        i: usize,
-        q: &[f64],
-        unit: &mut [f64],
-    ) -> [Vector3<f64>; MAX_COLUMNS] {
-        let (start, len) = model.segment_columns(i);
-        let mut r = [Vector3::zeros(); MAX_COLUMNS];
-        for (c, rc) in r.iter_mut().enumerate().take(len) {
-            unit[start + c] = 1.0;
-            *rc = Vector3::from(model.actuation_rates(i, q, unit));
-            unit[start + c] = 0.0;
-        }
-        r
     }
 
     /// `∂(normal · Δc)/∂Δq_j` of segment i over its columns: how each column moves the
@@ -217,19 +203,15 @@ impl TaskSpaceController {
         i: usize,
         face: Face,
         torque: [f64; 3],
-        q: &[f64],
-        unit: &mut [f64],
+        rates: &[Vector3<f64>; MAX_COLUMNS],
     ) -> [f64; MAX_COLUMNS] {
         let (_, len) = model.segment_columns(i);
         let [k1, k2, kd] = self.stiffness[i];
         let n = face.normal();
+        let slopes = self.slopes(torque);
         let mut g = [0.0; MAX_COLUMNS];
-        for (gc, r) in g
-            .iter_mut()
-            .zip(Self::rate_columns(model, i, q, unit))
-            .take(len)
-        {
-            let dc = self.component_rate(torque, [k1 * r[0], k2 * r[1], kd * r[2]]);
+        for (gc, r) in g.iter_mut().zip(rates).take(len) {
+            let dc = self.component_rate(slopes, [k1 * r[0], k2 * r[1], kd * r[2]]);
             *gc = n[0] * dc[0] + n[1] * dc[1] + n[2] * dc[2];
         }
         g
@@ -238,12 +220,19 @@ impl TaskSpaceController {
     /// The change of the pressure components `(p_y, p_x, p_z)` (Pa) for the physical change `d`
     /// of a segment's generalized forces at its eq. (7) torque `torque`, to first order.
     #[inline]
-    fn component_rate(&self, torque: [f64; 3], d: [f64; 3]) -> [f64; 3] {
-        let a = &self.actuation;
+    fn component_rate(&self, slopes: [f64; 2], d: [f64; 3]) -> [f64; 3] {
+        self.actuation
+            .components_from_torque(Actuation::physical_rate_with(slopes, d))
+    }
+
+    /// Segment `torque`'s coupling slopes ([`Actuation::coupling_slopes`]; zero without
+    /// `controller.axial_coupling`).
+    #[inline]
+    fn slopes(&self, torque: [f64; 3]) -> [f64; 2] {
         if self.config.axial_coupling {
-            a.components_from_torque(a.physical_rate(torque, d))
+            self.actuation.coupling_slopes(torque)
         } else {
-            a.components_from_torque(d)
+            [0.0; 2]
         }
     }
 
@@ -257,8 +246,7 @@ impl TaskSpaceController {
         i: usize,
         a: f64,
         state: &ControllerState,
-        q: &[f64],
-        unit: &mut [f64],
+        rates: &[Vector3<f64>; MAX_COLUMNS],
     ) -> [f64; MAX_COLUMNS] {
         let (_, len) = model.segment_columns(i);
         let [k1, k2, kd] = self.stiffness[i];
@@ -270,7 +258,7 @@ impl TaskSpaceController {
             false => t[2],
         };
         let want = Vector3::new(-a * t[0] / k1, -a * t[1] / k2, -a * f / kd);
-        let f = Self::relax_factor(model, i, q, unit);
+        let f = relax_factor(rates, len);
         let mut out = [0.0; MAX_COLUMNS];
         if let Some(inv) = f.inverse {
             let y = inv * want;
@@ -279,26 +267,6 @@ impl TaskSpaceController {
             }
         }
         out
-    }
-
-    /// Segment i's rate columns `R` (3 × len) and `(R Rᵀ)⁻¹` where it is well defined: what
-    /// [`TaskSpaceController::relax_step`] solves with.
-    fn relax_factor<M: ControlKinematics>(
-        model: &M,
-        i: usize,
-        q: &[f64],
-        unit: &mut [f64],
-    ) -> RelaxFactor {
-        let (_, len) = model.segment_columns(i);
-        let rates = Self::rate_columns(model, i, q, unit); // R (3 × len), column by column
-        let mut rrt = Matrix3::zeros();
-        for rc in &rates[..len] {
-            rrt += rc * rc.transpose();
-        }
-        let inverse = rrt
-            .try_inverse()
-            .filter(|_| rrt.determinant().abs() > 1e-12);
-        RelaxFactor { rates, inverse }
     }
 }
 

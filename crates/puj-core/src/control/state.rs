@@ -126,13 +126,14 @@ pub struct Scratch {
     pub(super) candidate: ControllerState,
     /// The pressure-limit faces active in this tick's solve, per segment.
     pub(super) limits: Vec<super::limits::SegmentLimits>,
-    /// A zero vector of `q`'s length (one entry set at a time).
-    pub(super) unit: Vec<f64>,
     /// The effort-relaxation step of each segment, in the solve's coordinates (`q`'s length;
     /// unused when `controller.effort_relaxation` is 0).
     pub(super) relax: Vec<f64>,
     /// Its part in the null space of the (reduced) task, added to `Δq`.
     pub(super) projected: Vec<f64>,
+    /// Each segment's rate columns at the predicted configuration (n; filled by the solve,
+    /// used by the command).
+    pub(super) rates: Vec<[nalgebra::Vector3<f64>; super::limits::MAX_COLUMNS]>,
     /// The solve's column scale (`q`'s length): the effort of a unit bend over that of a
     /// unit step of each column.
     pub(super) scale: Vec<f64>,
