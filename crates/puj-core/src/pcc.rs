@@ -97,7 +97,7 @@ pub fn to_puj(phi: f64, psi: f64, length: f64, parametrization: Parametrization)
 #[derive(Debug, Clone, PartialEq)]
 pub struct PccArm {
     lengths: Vec<f64>,
-    /// The PUJ joint angles the arm's bends are expressed in ([`PccArm::puj_bend_rates`]).
+    /// The PUJ joint angles the arm's bends are expressed in ([`PccArm::puj_bend_jacobian`]).
     parametrization: Parametrization,
 }
 
@@ -130,28 +130,26 @@ impl PccArm {
         &self.lengths
     }
 
-    /// `(Δθ1, Δθ2)` of the PUJ joints of segment i ([`to_puj`] in the arm's parametrization)
-    /// for the PCC step `(Δφ, Δψ)` at `(φ, ψ)`, to first order.
+    /// `∂(θ1, θ2)/∂(φ, ψ)` of the PUJ joints of an arc ([`to_puj`] in the arm's
+    /// parametrization) at `(φ, ψ)`: the columns `[∂/∂φ, ∂/∂ψ]`.
     #[inline]
-    pub fn puj_bend_rates(&self, phi: f64, psi: f64, dphi: f64, dpsi: f64) -> [f64; 2] {
+    pub fn puj_bend_jacobian(&self, phi: f64, psi: f64) -> [[f64; 2]; 2] {
         let (sf, cf) = phi.sin_cos();
         let (sp, cp) = psi.sin_cos();
         match self.parametrization {
             // θ1 = atan2(cos φ sin ψ, cos ψ), θ2 = −asin(sin φ sin ψ).
             Parametrization::Paper => {
                 let (a, b) = (cf * sp, cp);
-                let da = -sf * sp * dphi + cf * cp * dpsi;
-                let db = -sp * dpsi;
+                let norm = a * a + b * b;
                 let root = (1.0 - sf * sf * sp * sp).max(f64::MIN_POSITIVE).sqrt();
+                // ∂a/∂φ = −sf sp, ∂a/∂ψ = cf cp, ∂b/∂φ = 0, ∂b/∂ψ = −sp.
                 [
-                    (b * da - a * db) / (a * a + b * b),
-                    -(cf * sp * dphi + sf * cp * dpsi) / root,
+                    [b * (-sf * sp) / norm, -(cf * sp) / root],
+                    [(b * cf * cp + a * sp) / norm, -(sf * cp) / root],
                 ]
             }
             // (θ1, θ2) = ψ (cos φ, −sin φ).
-            Parametrization::TorsionFree => {
-                [cf * dpsi - psi * sf * dphi, -sf * dpsi - psi * cf * dphi]
-            }
+            Parametrization::TorsionFree => [[-psi * sf, -psi * cf], [cf, -sf]],
         }
     }
 
@@ -255,6 +253,30 @@ mod tests {
         }
         let t = transform(0.3, 0.0, 0.2);
         assert!((t.translation.vector - Vector3::new(0.0, 0.0, 0.2)).norm() < 1e-16);
+    }
+
+    /// `puj_bend_jacobian` is the derivative of `to_puj`'s angles (central differences), in
+    /// both parametrizations, bent and nearly straight.
+    #[test]
+    fn puj_bend_jacobian_is_the_derivative_of_to_puj() {
+        for p in [Parametrization::Paper, Parametrization::TorsionFree] {
+            let arm = PccArm::from_config(&Config::with_segments(4, p).unwrap()).unwrap();
+            for (phi, psi) in [(0.3, 0.8), (-2.5, 0.4), (1.9, 1e-3), (0.0, 1.1)] {
+                let j = arm.puj_bend_jacobian(phi, psi);
+                let h = 1e-6;
+                for (k, (dphi, dpsi)) in [(h, 0.0), (0.0, h)].into_iter().enumerate() {
+                    let plus = to_puj(phi + dphi, psi + dpsi, 0.15, p);
+                    let minus = to_puj(phi - dphi, psi - dpsi, 0.15, p);
+                    for a in 0..2 {
+                        let fd = (plus[1 + a] - minus[1 + a]) / (2.0 * h);
+                        assert!(
+                            (j[k][a] - fd).abs() < 1e-8,
+                            "{p:?} ({phi}, {psi}) col {k}: {j:?} vs {fd}"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -67,15 +67,21 @@ pub fn allocations(f: impl FnOnce()) -> usize {
     stop_counting()
 }
 
+/// A seeded generator, the same on every machine (what [`runner`] draws from).
+pub fn rng(seed: u8) -> proptest::test_runner::TestRng {
+    use proptest::test_runner::{RngAlgorithm, TestRng};
+    TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32])
+}
+
 /// A proptest runner with `cases` cases and a fixed seed, no failure files.
 pub fn runner(cases: u32, seed: u8) -> proptest::test_runner::TestRunner {
-    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+    use proptest::test_runner::{Config, TestRunner};
     TestRunner::new_with_rng(
         Config {
             cases,
             failure_persistence: None,
             ..Config::default()
         },
-        TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
+        rng(seed),
     )
 }

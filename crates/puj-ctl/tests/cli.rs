@@ -29,6 +29,25 @@ fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
 
+/// `puj-ctl run --sim --target 0,0,0.6 --duration D --summary-json S` with `flags`, which must
+/// exit 0.
+fn sim_run(duration: &str, summary: &Path, flags: &[&str]) -> Output {
+    let summary = summary.to_str().unwrap();
+    let mut args = vec![
+        "run",
+        "--sim",
+        "--target",
+        "0,0,0.6",
+        "--duration",
+        duration,
+    ];
+    args.extend_from_slice(flags);
+    args.extend_from_slice(&["--summary-json", summary]);
+    let out = ctl(&args);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    out
+}
+
 fn json(path: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
@@ -518,18 +537,7 @@ fn stdin_targets_set_the_pose_target() {
 fn realtime_is_applied_or_refused_with_a_reason_and_the_run_continues() {
     let dir = scratch("realtime");
     let summary = dir.join("summary.json");
-    let out = ctl(&[
-        "run",
-        "--sim",
-        "--target",
-        "0,0,0.6",
-        "--duration",
-        "0.5",
-        "--realtime",
-        "--summary-json",
-        summary.to_str().unwrap(),
-    ]);
-    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let out = sim_run("0.5", &summary, &["--realtime"]);
     let s = json(&summary);
     let rt = &s["realtime"];
     let stderr = text(&out.stderr);
@@ -553,19 +561,7 @@ fn realtime_is_applied_or_refused_with_a_reason_and_the_run_continues() {
 fn each_realtime_step_alone_is_reported_by_its_flag_and_the_run_continues() {
     let dir = scratch("realtime-alone");
     let summary = dir.join("summary.json");
-    let out = ctl(&[
-        "run",
-        "--sim",
-        "--target",
-        "0,0,0.6",
-        "--duration",
-        "0.5",
-        "--cpu",
-        "100000",
-        "--summary-json",
-        summary.to_str().unwrap(),
-    ]);
-    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let out = sim_run("0.5", &summary, &["--cpu", "100000"]);
     let stderr = text(&out.stderr);
     assert!(
         stderr.contains("puj-ctl: --cpu: CPU affinity: CPU 100000 is not one this process may use")
@@ -579,19 +575,7 @@ fn each_realtime_step_alone_is_reported_by_its_flag_and_the_run_continues() {
     assert_eq!(s["ticks"], 10);
 
     // A priority out of range is refused by --rt-priority alone; nothing else is attempted.
-    let out = ctl(&[
-        "run",
-        "--sim",
-        "--target",
-        "0,0,0.6",
-        "--duration",
-        "0.5",
-        "--rt-priority",
-        "1000",
-        "--summary-json",
-        summary.to_str().unwrap(),
-    ]);
-    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let out = sim_run("0.5", &summary, &["--rt-priority", "1000"]);
     assert!(
         text(&out.stderr)
             .contains("puj-ctl: --rt-priority: SCHED_FIFO: priority 1000 is outside [1, 99]"),
@@ -603,17 +587,7 @@ fn each_realtime_step_alone_is_reported_by_its_flag_and_the_run_continues() {
     assert_eq!(rt.keys().collect::<Vec<_>>(), ["SCHED_FIFO"]);
 
     // Nothing asked for: no real-time section at all.
-    let out = ctl(&[
-        "run",
-        "--sim",
-        "--target",
-        "0,0,0.6",
-        "--duration",
-        "0.5",
-        "--summary-json",
-        summary.to_str().unwrap(),
-    ]);
-    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let out = sim_run("0.5", &summary, &[]);
     assert!(json(&summary)["realtime"].is_null());
 }
 
@@ -624,20 +598,7 @@ fn the_wait_mode_is_applied_stated_and_checked() {
     let dir = scratch("wait");
     let summary = dir.join("summary.json");
     for mode in ["sleep", "hybrid:100", "spin"] {
-        let out = ctl(&[
-            "run",
-            "--sim",
-            "--pace",
-            "--target",
-            "0,0,0.6",
-            "--duration",
-            "0.2",
-            "--wait",
-            mode,
-            "--summary-json",
-            summary.to_str().unwrap(),
-        ]);
-        assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+        let out = sim_run("0.2", &summary, &["--pace", "--wait", mode]);
         let stdout = text(&out.stdout);
         assert!(
             stdout.contains(&format!("loop thread: wait {mode}, CPU ")),
@@ -652,17 +613,7 @@ fn the_wait_mode_is_applied_stated_and_checked() {
         assert_eq!(s["ticks"], 4);
     }
     // On simulated time there is no wait.
-    let out = ctl(&[
-        "run",
-        "--sim",
-        "--target",
-        "0,0,0.6",
-        "--duration",
-        "0.2",
-        "--summary-json",
-        summary.to_str().unwrap(),
-    ]);
-    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let out = sim_run("0.2", &summary, &[]);
     assert!(json(&summary)["loop_thread"]["wait"].is_null());
     for bad in ["warm", "hybrid:-5"] {
         let out = ctl(&["run", "--sim", "--target", "0,0,0.6", "--wait", bad]);

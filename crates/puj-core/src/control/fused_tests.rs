@@ -56,17 +56,16 @@ pub(super) fn reference_relax_in_null_space(j: &Matrix6xX<f64>, active: &[bool; 
     }
 }
 
-/// SplitMix64: seeded, the same on every machine.
-struct Rng(u64);
+/// The seeded generator of `testing` ([`crate::testing::rng`]), with the draws below.
+struct Rng(proptest::test_runner::TestRng);
 
 impl Rng {
+    fn new(seed: u8) -> Self {
+        Self(crate::testing::rng(seed))
+    }
     fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
+        use proptest::prelude::RngCore;
+        (self.0.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
     fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * self.next_f64()
@@ -139,7 +138,7 @@ const ILL_CONDITIONED_BOUND: f64 = 5e-5;
 #[test]
 fn fused_tick_equals_the_straightforward_tick() {
     const CASES: usize = 100_000;
-    let mut rng = Rng(0x21_F05E);
+    let mut rng = Rng::new(0x21);
     // The default estimator ("regularized") with σ = 0 splits a numerically straight segment's
     // length at random (0/0: d1 − d2 of ±10¹⁴ m seen), so every input here has σ > 0 or the
     // gated "robust" estimator.
@@ -313,7 +312,7 @@ fn fused_tick_equals_the_straightforward_tick() {
 /// whole sphere, the bends near the pole and near `z_y = ±1` included.
 #[test]
 fn tip_axis_trig_is_sin_cos_of_the_angles() {
-    let mut rng = Rng(0x7A1C);
+    let mut rng = Rng::new(0x7A);
     let mut worst = 0.0f64;
     for k in 0..100_000 {
         let z = match k % 4 {
@@ -346,7 +345,7 @@ fn tip_axis_trig_is_sin_cos_of_the_angles() {
 /// mask.
 #[test]
 fn null_space_projection_equals_the_reference() {
-    let mut rng = Rng(0x4E55);
+    let mut rng = Rng::new(0x4E);
     for k in 0..100_000 {
         let cols = 12 + 4 * rng.below(2);
         let mut j = Matrix6xX::from_fn(cols, |_, _| rng.uniform(-1.0, 1.0));

@@ -294,13 +294,12 @@ impl ControlKinematics for PccArm {
         (3 * i, 3)
     }
 
-    /// The PUJ bend rates of the PCC step (`PccArm::puj_bend_rates`, in the arm's
+    /// The PUJ bend rates of the PCC step (`PccArm::puj_bend_jacobian`, in the arm's
     /// parametrization) and the arc length's.
     #[inline]
     fn rate_columns(&self, i: usize, q: &[f64]) -> [Vector3<f64>; MAX_COLUMNS] {
         let (phi, psi) = (q[3 * i], q[3 * i + 1]);
-        let [a1, a2] = self.puj_bend_rates(phi, psi, 1.0, 0.0);
-        let [b1, b2] = self.puj_bend_rates(phi, psi, 0.0, 1.0);
+        let [[a1, a2], [b1, b2]] = self.puj_bend_jacobian(phi, psi);
         let mut r = [Vector3::zeros(); MAX_COLUMNS];
         r[0] = Vector3::new(a1, a2, 0.0);
         r[1] = Vector3::new(b1, b2, 0.0);
