@@ -587,7 +587,7 @@ fn each_realtime_step_alone_is_reported_by_its_flag_and_the_run_continues() {
     assert_eq!(rt.keys().collect::<Vec<_>>(), ["SCHED_FIFO"]);
 
     // Nothing asked for: no real-time section at all.
-    let out = sim_run("0.5", &summary, &[]);
+    sim_run("0.5", &summary, &[]);
     assert!(json(&summary)["realtime"].is_null());
 }
 
@@ -613,7 +613,7 @@ fn the_wait_mode_is_applied_stated_and_checked() {
         assert_eq!(s["ticks"], 4);
     }
     // On simulated time there is no wait.
-    let out = sim_run("0.2", &summary, &[]);
+    sim_run("0.2", &summary, &[]);
     assert!(json(&summary)["loop_thread"]["wait"].is_null());
     for bad in ["warm", "hybrid:-5"] {
         let out = ctl(&["run", "--sim", "--target", "0,0,0.6", "--wait", bad]);
