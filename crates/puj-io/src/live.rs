@@ -3,17 +3,18 @@
 //! so Foxglove shows the run as it happens. The protocol is `foxglove.websocket.v1` under its
 //! current subprotocol name `foxglove.sdk.v1`, which a client must offer.
 //!
-//! [`LiveView`] is an [`Observer`]: per tick the loop encodes the record (the recording's tick
-//! layout) into a free slot of a bounded pool and queues it, under an uncontended lock, with no
+//! [`LiveView`] is an [`Observer`]: per tick the loop copies the record into a free slot of a
+//! bounded pool ([`TickRecord::copy_from`]) and queues it, under an uncontended lock, with no
 //! allocation and no system call. A thread of its own takes the queued ticks every
-//! [`LiveOptions::poll_interval_s`], decodes them, encodes the standard messages (only while a
-//! client is subscribed) and hands them to the server (an async runtime with one worker thread), which queues them per client (its
-//! backlog drops the oldest for a client that does not read). When no slot is free, the tick is
+//! [`LiveOptions::poll_interval_s`], encodes the standard messages (only while a client is
+//! subscribed) and hands them to the server (an async runtime with one worker thread), which
+//! queues them per client (its backlog drops the oldest for a client that does not read). When no slot is free, the tick is
 //! dropped and counted ([`LiveView::dropped`]): a slow or absent client, or a stalled thread,
 //! never delays a tick.
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, channel};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -21,9 +22,10 @@ use foxglove::{PartialMetadata, RawChannel, Schema};
 
 use crate::error::{Error, Result};
 use crate::record::foxglove::{StandardEncoder, standard_channels};
-use crate::record::{TickLayout, check_shape, decode_tick, encode_tick};
+use crate::record::{TickLayout, check_shape};
 use crate::runner::Observer;
 use crate::runner::{EventRecord, TickRecord};
+use crate::thread::{StoppableThread, lock};
 
 /// The device name in the live view's errors.
 const DEVICE: &str = "live view";
@@ -81,13 +83,15 @@ impl LiveOptions {
 }
 
 enum Item {
-    Tick(Vec<u8>),
+    Tick(Box<TickRecord>),
     Event(EventRecord),
 }
 
 struct Queue {
-    /// Slots of `layout.size` bytes not in use.
-    free: Vec<Vec<u8>>,
+    /// Tick records of the run's shape not in use; boxed, so that a slot moves between the
+    /// pool and the queue without allocating or copying.
+    #[allow(clippy::vec_box)]
+    free: Vec<Box<TickRecord>>,
     /// Ticks and events waiting for the server thread, oldest first (capacity reserved).
     ready: VecDeque<Item>,
 }
@@ -95,11 +99,6 @@ struct Queue {
 struct Shared {
     queue: Mutex<Queue>,
     dropped: AtomicU64,
-    stop: AtomicBool,
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 /// Serves a run's standard channels over the Foxglove WebSocket protocol: see the
@@ -108,7 +107,7 @@ pub struct LiveView {
     layout: TickLayout,
     shared: Arc<Shared>,
     port: u16,
-    thread: Option<std::thread::JoinHandle<()>>,
+    thread: StoppableThread,
 }
 
 impl LiveView {
@@ -173,39 +172,34 @@ impl LiveView {
             )
             .map_err(|e| device_error(e.to_string()))?;
         let port = server.port();
+        let slot = Box::new(TickRecord::new(n_segments, truth).with_q_hat(q_hat_len));
         let shared = Arc::new(Shared {
             queue: Mutex::new(Queue {
-                // Written now (a non-zero fill, which the allocator cannot leave to fresh zero
-                // pages), so the loop's first use of a slot does not fault its pages in.
-                free: (0..options.queue_ticks)
-                    .map(|_| vec![u8::MAX; layout.size])
-                    .collect(),
+                free: vec![slot; options.queue_ticks],
                 ready: VecDeque::with_capacity(options.queue_ticks),
             }),
             dropped: AtomicU64::new(0),
-            stop: AtomicBool::new(false),
         });
         let drain = Drain {
             _context: context,
             shared: shared.clone(),
             channels,
             encoder: StandardEncoder::new(n_segments),
-            layout: layout.clone(),
-            tick: TickRecord::new(n_segments, truth),
         };
-        let wake = Duration::from_secs_f64(interval);
-        let thread = std::thread::Builder::new()
-            .name("puj-live".into())
-            .spawn(move || {
-                drain.run(wake);
-                runtime.block_on(server.stop().wait());
-            })
-            .map_err(|e| device_error(e.to_string()))?;
+        let period = Duration::from_secs_f64(interval);
+        // Stopping drops the sender, which wakes the thread at once (not a period later).
+        let (wake, woken) = channel::<()>();
+        let thread = StoppableThread::spawn("puj-live", move |stop| {
+            drain.run(stop, &woken, period);
+            runtime.block_on(server.stop().wait());
+        })
+        .map_err(|e| device_error(e.to_string()))?
+        .on_stop(move || drop(wake));
         Ok(Self {
             layout,
             shared,
             port,
-            thread: Some(thread),
+            thread,
         })
     }
 
@@ -232,7 +226,7 @@ impl LiveView {
         let mut q = lock(&self.shared.queue);
         match q.free.pop() {
             Some(mut slot) => {
-                encode_tick(&self.layout, rec, &mut slot);
+                slot.copy_from(rec);
                 q.ready.push_back(Item::Tick(slot));
             }
             None => {
@@ -254,22 +248,8 @@ impl LiveView {
 
     /// Sends what is queued, stops the server and returns the number of dropped messages.
     pub fn stop(mut self) -> u64 {
-        self.join();
+        self.thread.stop();
         self.dropped()
-    }
-
-    fn join(&mut self) {
-        self.shared.stop.store(true, Ordering::Release);
-        if let Some(t) = self.thread.take() {
-            t.thread().unpark();
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for LiveView {
-    fn drop(&mut self) {
-        self.join();
     }
 }
 
@@ -291,15 +271,14 @@ struct Drain {
     shared: Arc<Shared>,
     channels: Vec<Arc<RawChannel>>,
     encoder: StandardEncoder,
-    layout: TickLayout,
-    tick: TickRecord,
 }
 
 impl Drain {
-    fn run(mut self, wake: Duration) {
+    /// Drains the queue every `period` until `stop` is set; `woken` ends a wait early.
+    fn run(mut self, stop: &AtomicBool, woken: &Receiver<()>, period: Duration) {
         let mut taken = VecDeque::with_capacity(lock(&self.shared.queue).ready.capacity());
         loop {
-            let stop = self.shared.stop.load(Ordering::Acquire);
+            let stop = stop.load(Ordering::Relaxed);
             std::mem::swap(&mut lock(&self.shared.queue).ready, &mut taken);
             let mut done = Vec::with_capacity(taken.len());
             for item in taken.drain(..) {
@@ -311,29 +290,28 @@ impl Drain {
             if stop {
                 return;
             }
-            // Woken early by `LiveView::stop` (unpark), so stopping does not wait a period.
-            std::thread::park_timeout(wake);
+            // Returns at once when stopping (the flag is set before the sender is dropped).
+            let _ = woken.recv_timeout(period);
         }
     }
 
     /// Logs the standard messages of one item; returns a tick's slot for reuse.
-    fn send(&mut self, item: Item) -> Option<Vec<u8>> {
+    fn send(&mut self, item: Item) -> Option<Box<TickRecord>> {
         let log_time = |now_s: f64| PartialMetadata {
             log_time: Some(crate::record::log_time_ns(now_s)),
         };
         match item {
-            Item::Tick(slot) => {
+            Item::Tick(tick) => {
                 // With no client subscribed there is nothing to encode: the slot goes back.
                 if self.channels.iter().any(|c| c.has_sinks()) {
-                    decode_tick(&self.layout, &slot, &mut self.tick);
-                    let meta = log_time(self.tick.now_s);
+                    let meta = log_time(tick.now_s);
                     let channels = &self.channels;
-                    let _ = self.encoder.tick(&self.tick, |topic, data| {
+                    let _ = self.encoder.tick(&tick, |topic, data| {
                         channels[topic as usize].log_with_meta(data, meta);
                         Ok::<(), ()>(())
                     });
                 }
-                Some(slot)
+                Some(tick)
             }
             Item::Event(ev) => {
                 let meta = log_time(ev.now_s);

@@ -10,6 +10,7 @@ use pyo3::prelude::*;
 use puj_core::estimation::Estimator;
 use puj_core::kinematics::write_row_major;
 use puj_core::{Arm, ArmData, DampedLeastSquares, EstimationMethod, Pose, SegmentDiagnostics};
+use puj_io::thread::lock;
 
 use crate::convert::{
     IntoPy, array, new_array, read_poses, shape_error, to_vec, with_slice, write_pose, write_poses,
@@ -51,11 +52,7 @@ fn batch_of(argument: &str, shape: &[usize], item: &[usize]) -> PyResult<Option<
 
 impl PyArm {
     fn with_data<R>(&self, f: impl FnOnce(&mut ArmData) -> R) -> R {
-        let mut guard = match self.data.lock() {
-            Ok(g) => g,
-            Err(poisoned) => poisoned.into_inner(),
-        };
-        f(&mut guard)
+        f(&mut lock(&self.data))
     }
 
     fn frames_shape(&self, batch: Option<usize>) -> Vec<usize> {

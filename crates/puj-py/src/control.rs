@@ -12,6 +12,7 @@ use pyo3::prelude::*;
 
 use puj_core::Pose;
 use puj_core::control::{ControllerState, Scratch, StepInfo, Target, TaskSpaceController};
+use puj_io::thread::lock;
 
 use crate::convert::{IntoPy, array, new_array, shape_error, with_slice};
 
@@ -81,11 +82,7 @@ impl PyTaskSpaceController {
     }
 
     fn with_inner<R>(&self, f: impl FnOnce(&mut Inner) -> R) -> R {
-        let mut guard = match self.inner.lock() {
-            Ok(g) => g,
-            Err(poisoned) => poisoned.into_inner(),
-        };
-        f(&mut guard)
+        f(&mut lock(&self.inner))
     }
 }
 

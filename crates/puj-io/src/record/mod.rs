@@ -39,7 +39,7 @@ use crate::{Error, Result};
 
 // The live view queues ticks in the recording's layout.
 #[cfg(feature = "live")]
-pub(crate) use codec::{check_shape, decode_tick, encode_tick, log_time_ns};
+pub(crate) use codec::{check_shape, log_time_ns};
 pub use layout::{Field, TickLayout};
 pub use reader::Recording;
 #[cfg(any(test, feature = "test-util"))]

@@ -134,6 +134,48 @@ impl TickRecord {
     pub fn n_segments(&self) -> usize {
         self.command.len()
     }
+
+    /// Copies `other` into `self`, without allocating when their shapes agree (a buffer
+    /// [`TickRecord::new`] made for the same run).
+    pub fn copy_from(&mut self, other: &TickRecord) {
+        // Destructured, so that a new field cannot be left out.
+        let TickRecord {
+            tick,
+            now_s,
+            dt_s,
+            lateness_s,
+            fresh,
+            measurement,
+            target,
+            target_is_pose,
+            target_velocity,
+            controller_ran,
+            q_hat,
+            command_raw,
+            command,
+            safety_state,
+            step,
+            timings_ns,
+            truth,
+        } = other;
+        self.tick = *tick;
+        self.now_s = *now_s;
+        self.dt_s = *dt_s;
+        self.lateness_s = *lateness_s;
+        self.fresh = *fresh;
+        self.measurement.copy_from(measurement);
+        self.target = *target;
+        self.target_is_pose = *target_is_pose;
+        self.target_velocity = *target_velocity;
+        self.controller_ran = *controller_ran;
+        self.q_hat.clone_from(q_hat);
+        self.command_raw.clone_from(command_raw);
+        self.command.clone_from(command);
+        self.safety_state = *safety_state;
+        self.step = *step;
+        self.timings_ns = *timings_ns;
+        self.truth.clone_from(truth);
+    }
 }
 
 /// A safety-state transition or another notable event.
@@ -436,5 +478,62 @@ impl<'o> Observing<'o> {
         {
             self.error.get_or_insert(err);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, Vector3};
+
+    /// A record of `n` segments in which every field differs from [`TickRecord::new`]'s.
+    fn filled(n: usize) -> TickRecord {
+        let mut r = TickRecord::new(n, true).with_q_hat(4 * n);
+        r.tick = 7;
+        r.now_s = 1.25;
+        r.dt_s = 0.05;
+        r.lateness_s = 1e-4;
+        r.fresh = true;
+        r.measurement.stamp_s = 1.24;
+        r.measurement.device_stamp_s = Some(3.5);
+        r.measurement.seq = 99;
+        r.measurement.valid.fill(true);
+        for (k, f) in r.measurement.frames.iter_mut().enumerate() {
+            f.translation = Translation3::new(0.0, 0.01 * k as f64, 0.15 * k as f64);
+        }
+        r.target.translation = Translation3::new(0.1, 0.0, 0.55);
+        r.target_is_pose = true;
+        r.target_velocity = Some([0.01, 0.0, -0.02, 0.0, 0.0, 0.1]);
+        r.controller_ran = true;
+        r.q_hat.as_mut().unwrap().fill(0.2);
+        r.command_raw.fill([1.0e4, 2.0e4, 3.0e4, 4.0e4]);
+        r.command.fill([1.0e4, 2.0e4, 3.0e4, 0.0]);
+        r.safety_state = 1;
+        r.step.position_error_m = 0.003;
+        r.timings_ns = [1, 2, 3, 4, 5, 6, 7];
+        for (k, f) in r.truth.as_mut().unwrap().iter_mut().enumerate() {
+            f.translation.vector = Vector3::new(0.001, 0.0, 0.15 * k as f64);
+        }
+        r
+    }
+
+    #[test]
+    fn copy_from_copies_every_field_into_the_same_buffers() {
+        let source = filled(4);
+        let mut slot = TickRecord::new(4, true).with_q_hat(16);
+        assert_ne!(slot, source);
+        let buffers = |r: &TickRecord| {
+            (
+                r.measurement.frames.as_ptr() as usize,
+                r.command.as_ptr() as usize,
+                r.command_raw.as_ptr() as usize,
+                r.q_hat.as_ref().unwrap().as_ptr() as usize,
+                r.truth.as_ref().unwrap().as_ptr() as usize,
+            )
+        };
+        let before = buffers(&slot);
+        slot.copy_from(&source);
+        assert_eq!(slot, source);
+        assert_eq!(buffers(&slot), before, "copied in place, not reallocated");
     }
 }
