@@ -23,20 +23,28 @@ Rows
                       singularity-adaptive damping, one call);
                       Pinocchio ``computeFrameJacobian`` + ``numpy.linalg.pinv``;
                       numpy: FD Jacobian + ``numpy.linalg.pinv``.
-  control tick        the whole tick of the paper's eq. (5) controller, measured frames (5, 4, 4)
-                      and a tip target in, chamber pressures (4, 4) out: frame → q, Jacobian,
-                      pseudo-inverse, PID, K, the one-sided eq. (6)/(7) mapping, limits;
+  control tick        the whole tick of today's controller, measured frames (5, 4, 4) and a
+                      tip target in, chamber pressures (4, 4) out, with puj's defaults
+                      (docs/math.md, "Controller" and "Actuation"): frame → q (paper eq. 3),
+                      the prediction over the loop's delays, the PID, the damped least squares
+                      in the effort metric (d1 − d2 projected out, columns weighed by the
+                      pressure they take) with the effort relaxation in the exact null space
+                      of the task, K on the rates (θ1, θ2, arc length), the axial coupling, the
+                      one-sided eq. (6)/(7) mapping, limits and back-calculation;
                       puj one call ``ctl.update(frames, target, dt)``;
-                      Pinocchio + numpy: q from frames in numpy (paper eq. 3, ZYX Euler),
-                      ``computeFrameJacobian`` (LOCAL_WORLD_ALIGNED), ``numpy.linalg.pinv``,
-                      PID, mapping and limits in numpy;
+                      Pinocchio + numpy: the same law in numpy (``TickModel``, ``np_tick``,
+                      written from the docs, no puj call inside) with
+                      ``computeFrameJacobian`` (LOCAL_WORLD_ALIGNED) at the predicted q and one
+                      SVD for the damped solve and the null-space projector;
                       numpy: the same with the FD Jacobian and ``numpy.linalg.inv`` for the
                       relative frames.
-                      Before timing, the three are run side by side for several ticks from
-                      several start states and must command the same pressures (Pinocchio to
-                      1e-9 of the pressure change, the FD one to 1e-4). The numpy ticks leave
-                      out puj's saturation-aware second solve, so the check and the timing run
-                      where no limit is active (asserted).
+                      Before timing, the three are run side by side for three ticks on a
+                      moving arm from each of several start states, once as timed and once
+                      with the damping forced on (``singular_threshold`` 2), and must command
+                      the same pressures (Pinocchio to 1e-9 of the pressure change, the FD one
+                      to 1e-4). The numpy ticks leave out puj's pressure faces inside the
+                      solve, so the check and the timing run where no limit is active
+                      (asserted).
 """
 
 from __future__ import annotations
@@ -129,12 +137,15 @@ def bent_configuration(rng: np.random.Generator, segments: int) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------------
-# The control tick in numpy (paper eq. 5 with puj's conventions: docs/math.md,
-# "Controller" and "Actuation").
+# The control tick in numpy: paper eq. (5) with what puj adds (docs/math.md, "Controller" and
+# "Actuation"), written from the docs, with no puj call inside the tick.
 # --------------------------------------------------------------------------------------------
 
 
 # The tick's settings, written into the TOML that puj reads, and used as-is by the numpy ticks.
+# Every key of today's law is set here (puj's defaults, the stiffness rounded, and a PID with
+# all three terms), so both sides run the default controller: the effort relaxation, the
+# prediction over the loop's delays and the axial coupling are all on.
 TICK = {
     "epsilon_rad": 0.05,
     "kp": 0.8,
@@ -143,58 +154,81 @@ TICK = {
     "integral_limit": 0.05,
     "max_pressure_rate_pa_s": 5.0e5,
     "stiffness": [55.6, 55.6, 6.67e4],
+    "damping": 0.02,
+    "singular_threshold": 0.05,
+    "effort_relaxation": 1.0,
+    "measurement_latency_s": 0.01,
+    "actuation_lag_s": 0.05,
+    "split_time_constant_s": 0.5,
+    "axial_coupling": True,
     "a1_m": 0.05,
     "a2_m": 0.10,
     "chamber_area_m2": 5.0e-3,
     "max_pressure_pa": 2.5e5,
 }
+CONTROLLER_KEYS = (
+    "kp ki kd integral_limit max_pressure_rate_pa_s stiffness damping singular_threshold"
+    " effort_relaxation measurement_latency_s actuation_lag_s split_time_constant_s"
+    " axial_coupling"
+).split()
+
+# Within this much of zero (Pa) a bending component's share of the axial force is rounded off,
+# |p| → √(p² + ε²) − ε (docs/math.md, "The axial coupling": "within 2 kPa of zero").
+COUPLING_ROUNDING_PA = 2.0e3
 
 
-def tick_config() -> puj.Config:
-    t = TICK
+def toml_value(v) -> str:
+    return ("true" if v else "false") if isinstance(v, bool) else repr(v)
+
+
+def tick_config(t: dict = TICK) -> puj.Config:
+    controller = "".join(f"{k} = {toml_value(t[k])}\n" for k in CONTROLLER_KEYS)
     return puj.Config.from_toml(
         '[arm]\nsegments = 4\nparametrization = "paper"\n'
         f'[estimation]\nmethod = "paper"\nepsilon_rad = {t["epsilon_rad"]!r}\n'
         f"[actuation]\na1_m = {t['a1_m']!r}\na2_m = {t['a2_m']!r}\n"
         f"chamber_area_m2 = {t['chamber_area_m2']!r}\nmax_pressure_pa = {t['max_pressure_pa']!r}\n"
-        f'[controller]\ntask = "position"\nmodel = "puj"\nkp = {t["kp"]!r}\nki = {t["ki"]!r}\n'
-        f"kd = {t['kd']!r}\nintegral_limit = {t['integral_limit']!r}\n"
-        f"max_pressure_rate_pa_s = {t['max_pressure_rate_pa_s']!r}\n"
-        f"stiffness = {t['stiffness']!r}\n"
+        f'[controller]\ntask = "position"\nmodel = "puj"\n{controller}'
     )
 
 
 class TickModel:
     """The constants of :data:`TICK` in the form the numpy ticks use (docs/conventions.md,
-    "Chambers": ``l_x = a1/2``, ``l_y = (a2 − a1)/2``; commands in ``[0, max_pressure_pa]``)."""
+    "Chambers": ``l_x = a1/2``, ``l_y = (a2 − a1)/2``; commands in ``[0, max_pressure_pa]``),
+    and the per-segment pieces of the law. Arrays are per segment: ``q`` (n, 4) as
+    ``(d1, θ1, θ2, d2)``, torques ``τ = (τ_y, τ_x, F_z)`` (n, 3) of eq. (7)."""
 
-    def __init__(self) -> None:
-        t = TICK
+    def __init__(self, t: dict = TICK) -> None:
         self.n = SEGMENTS
         self.epsilon = t["epsilon_rad"]
         self.kp, self.ki, self.kd = t["kp"], t["ki"], t["kd"]
         self.integral_limit = t["integral_limit"]
         self.rate = t["max_pressure_rate_pa_s"]
         self.stiffness = np.broadcast_to(np.array(t["stiffness"]), (self.n, 3)).copy()
+        self.lambda_max, self.sigma0 = t["damping"], t["singular_threshold"]
+        self.beta = t["effort_relaxation"]
+        self.delay = t["measurement_latency_s"] + t["actuation_lag_s"]
+        self.split_tau = t["split_time_constant_s"]
+        self.coupling = t["axial_coupling"]
         self.lx = t["a1_m"] / 2
         self.ly = (t["a2_m"] - t["a1_m"]) / 2
         self.s = t["chamber_area_m2"]
         self.p_min, self.p_max = 0.0, t["max_pressure_pa"]
+        # eq. (7): τ = diag(2 s l_y, 2 s l_x, 4 s) · (p_y, p_x, p_z)
+        self.eq7 = np.array([2 * self.s * self.ly, 2 * self.s * self.lx, 4 * self.s])
+        # The unit of the effort metric: the pressure of a unit bend (Pa/rad), over segments.
+        self.bend_effort = float(np.mean(self.stiffness[:, 0] / self.eq7[0]))
 
     # eq. (7) and the one-sided eq. (6), vectorized over segments
     def torque(self, p: np.ndarray) -> np.ndarray:
         py = ((p[:, 0] + p[:, 2]) - (p[:, 1] + p[:, 3])) * 0.5
         px = ((p[:, 0] + p[:, 1]) - (p[:, 2] + p[:, 3])) * 0.5
         pz = (p.sum(axis=1) - 2 * np.abs(py) - 2 * np.abs(px)) * 0.25
-        return np.stack(
-            [2 * self.s * self.ly * py, 2 * self.s * self.lx * px, 4 * self.s * pz], axis=1
-        )
+        return np.stack([py, px, pz], axis=1) * self.eq7
 
     def pressures(self, tau: np.ndarray) -> tuple[np.ndarray, bool]:
-        py = tau[:, 0] / (2 * self.s * self.ly)
-        px = tau[:, 1] / (2 * self.s * self.lx)
-        pz = tau[:, 2] / (4 * self.s)
-        want = np.stack([py, px, pz], axis=1)
+        want = tau / self.eq7
+        py, px, pz = want.T
         span = self.p_max - self.p_min
         bend = np.abs(py) + np.abs(px)
         k = np.where(bend > span, span / np.where(bend > 0, bend, 1.0), 1.0)
@@ -206,6 +240,95 @@ class TickModel:
         yp, ym, xp, xm = (np.maximum(v, 0.0) for v in (py, -py, px, -px))
         p = np.stack([pz + yp + xp, pz + ym + xp, pz + yp + xm, pz + ym + xm], axis=1)
         return np.clip(p, self.p_min, self.p_max), limited
+
+    # ---- the axial coupling (docs/math.md, "Actuation") ------------------------------------
+    def bending_axial_force(self, tau: np.ndarray) -> np.ndarray:
+        """``2 s (|p_y| + |p_x|)`` with the magnitudes rounded off near zero, (n,)."""
+        c = tau[:, :2] / self.eq7[:2]
+        rounded = np.hypot(c, COUPLING_ROUNDING_PA) - COUPLING_ROUNDING_PA
+        return 2 * self.s * rounded.sum(axis=1) if self.coupling else np.zeros(len(tau))
+
+    def coupling_slopes(self, tau: np.ndarray) -> np.ndarray:
+        """``(∂F_bend/∂τ_y, ∂F_bend/∂τ_x)`` per segment, (n, 2)."""
+        c = tau[:, :2] / self.eq7[:2]
+        slopes = c / np.hypot(c, COUPLING_ROUNDING_PA) / np.array([self.ly, self.lx])
+        return slopes if self.coupling else np.zeros_like(slopes)
+
+    def add_physical(self, tau: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Eq. (7)'s ``τ`` after the physical change ``d``: ``F_z`` gives up what the bend's
+        pressures add to the axial force."""
+        out = tau + d
+        out[:, 2] += self.bending_axial_force(tau) - self.bending_axial_force(out)
+        return out
+
+    # ---- the rates the stiffness acts on (docs/math.md, Controller step 5) ----------------
+    def rates(self, q: np.ndarray) -> np.ndarray:
+        """``∂(θ1, θ2, L)/∂(d1, θ1, θ2, d2)`` per segment, (n, 3, 4), with the arc length
+        ``L = (d1 + d2) g(θ)``, ``g(θ) = (θ/2) cot(θ/2)``, ``cos θ = cos θ1 cos θ2``. The
+        closed form only: every pose here is bent (θ ≥ 0.2 rad)."""
+        d1, t1, t2, d2 = q.T
+        s1, c1, s2, c2 = np.sin(t1), np.cos(t1), np.sin(t2), np.cos(t2)
+        theta = np.arccos(np.clip(c1 * c2, -1.0, 1.0))
+        sin_theta, half = np.sin(theta), theta / 2
+        g = half / np.tan(half)
+        dg = 0.5 / np.tan(half) - 0.25 * theta / np.sin(half) ** 2
+        # sin θ ∂θ/∂θ1 = sin θ1 cos θ2, sin θ ∂θ/∂θ2 = cos θ1 sin θ2
+        dl1, dl2 = (d1 + d2) * dg * s1 * c2 / sin_theta, (d1 + d2) * dg * c1 * s2 / sin_theta
+        r = np.zeros((len(q), 3, 4))
+        r[:, 0, 1] = r[:, 1, 2] = 1.0
+        r[:, 2, 0] = r[:, 2, 3] = g
+        r[:, 2, 1], r[:, 2, 2] = dl1, dl2
+        return r
+
+    # ---- prediction over the loop's delays (Controller step 1) -----------------------------
+    def predict(self, q: np.ndarray, previous: np.ndarray | None, dt: float):
+        """``(q_p, memory)``: ``(θ1, θ2, d1 + d2)`` carried ahead by ``h = delay + dt`` along
+        their change since ``previous`` (the last tick's memory), the split ``d1 − d2``
+        low-passed with ``split_time_constant_s``; ``q_p = q`` on a first tick."""
+        if previous is None:
+            return q, q
+        f = self.delay / dt + 1.0
+        smoothing = dt / (self.split_tau + dt)
+        total, split = q[:, 0] + q[:, 3], q[:, 0] - q[:, 3]
+        old_total, old_split = previous[:, 0] + previous[:, 3], previous[:, 0] - previous[:, 3]
+        split = old_split + smoothing * (split - old_split)
+        ahead = total + f * (total - old_total)
+        angles = q[:, 1:3] + f * (q[:, 1:3] - previous[:, 1:3])
+        qp = np.column_stack([(ahead + split) / 2, angles, (ahead - split) / 2])
+        memory = np.column_stack([(total + split) / 2, q[:, 1:3], (total - split) / 2])
+        return qp, memory
+
+    # ---- the solve in the actuation's metric (Controller step 4) ---------------------------
+    def solve(self, j: np.ndarray, rates: np.ndarray, tau: np.ndarray, task_step, dt: float):
+        """``Δq`` (n, 4) for the task step ``u·dt`` with the 3×4n position Jacobian ``j``: the
+        damped least squares over the columns without ``d1 − d2`` and scaled by the effort
+        metric, plus the effort relaxation in the exact null space of the task."""
+        k = self.stiffness[:, :, None]  # (n, 3, 1)
+        # The pressure components a unit step of each column takes, (n, 3, 4).
+        d = k * rates
+        d[:, 2] -= np.einsum("ni,nic->nc", self.coupling_slopes(tau), d[:, :2])
+        dc = d / self.eq7[None, :, None]
+        idle = np.array([1.0, 0.0, 0.0, -1.0]) / np.sqrt(2.0)
+        w = np.linalg.norm(dc, axis=1) / np.sqrt(1.0 - idle**2)  # (n, 4)
+        scale = (self.bend_effort / np.maximum(w, 1e-3 * self.bend_effort)).ravel()
+        # J̃ = J P S: the idle direction projected out of each segment's columns, then scaled.
+        proj = np.kron(np.eye(self.n), np.eye(4) - np.outer(idle, idle))
+        jw = j @ proj * scale
+        # Nakamura–Hanafusa damping on the smallest singular value of J̃, by one SVD.
+        uu, sigma, vt = np.linalg.svd(jw, full_matrices=False)
+        smin = sigma[-1]
+        lam2 = self.lambda_max**2 * (1 - (smin / self.sigma0) ** 2) if smin < self.sigma0 else 0.0
+        z = vt.T @ (sigma / (sigma**2 + lam2) * (uu.T @ task_step))
+        if self.beta > 0 and sigma[-1] ** 2 > 1e-10 * np.sum(sigma**2):
+            # r per segment: the minimum-norm step whose physical forces K·rates(r) scale the
+            # actuation (τ_y, τ_x, F_phys) by e^{−β dt}; r_z = S⁻¹ r, projected by I − J̃⁺J̃.
+            a = -np.expm1(-self.beta * dt)
+            force = tau.copy()
+            force[:, 2] += self.bending_axial_force(tau)
+            want = -a * force / self.stiffness  # (n, 3) rates (Δθ1, Δθ2, ΔL)
+            r = np.einsum("nij,nj->ni", np.linalg.pinv(rates), want).ravel() / scale
+            z += r - vt.T @ (vt @ r)
+        return (scale * z).reshape(self.n, 4)
 
 
 def np_eq3(t: np.ndarray, epsilon: float) -> list[float]:
@@ -245,8 +368,9 @@ def np_tick(
     """One tick from ``state``; returns (pressures (n, 4), next state). ``jacobian(q)`` gives
     the 6×4n tip Jacobian in the base frame; ``naive`` inverts the frames with
     ``numpy.linalg.inv``."""
-    q = q_from_frames(frames, m.epsilon, naive)
-    j = jacobian(q)[:3]
+    q = q_from_frames(frames, m.epsilon, naive).reshape(m.n, 4)
+    qp, memory = m.predict(q, state["q"], dt)
+    j = jacobian(qp.ravel())[:3]
     r0t = frames[0][:3, :3].T
     e = r0t @ (np.asarray(target) - frames[-1][:3, 3])
     de = (e - state["e"]) / dt if state["active"] else np.zeros(3)
@@ -255,11 +379,11 @@ def np_tick(
     integral = np.where(state["saturated"] & grows, integral, integral + e * dt)
     integral = np.clip(integral, -m.integral_limit, m.integral_limit)
     u = m.kp * e + m.kd * de + m.ki * integral
-    dq = np.linalg.pinv(j) @ (u * dt)
-    dq = dq.reshape(m.n, 4)
-    wanted = state["torques"] + m.stiffness * np.stack(
-        [dq[:, 1], dq[:, 2], dq[:, 0] + dq[:, 3]], axis=1
-    )
+    rates = m.rates(qp)
+    tau = state["torques"]
+    dq = m.solve(j, rates, tau, u * dt, dt)
+    # K·Δq is the physical change of (τ_y, τ_x, F) on the rates (Δθ1, Δθ2, ΔL).
+    wanted = m.add_physical(tau, m.stiffness * np.einsum("nij,nj->ni", rates, dq))
     p, limited = m.pressures(wanted)
     last = state["pressures"]
     biggest = np.max(np.abs(p - last), axis=1, keepdims=True)
@@ -275,6 +399,7 @@ def np_tick(
         "torques": m.torque(p),  # back-calculation
         "pressures": p,
         "limited": limited,
+        "q": memory,
     }
     return p, nxt
 
@@ -288,6 +413,7 @@ def np_start_state(m: TickModel, p0: np.ndarray) -> dict:
         "torques": m.torque(p0),
         "pressures": p0.copy(),
         "limited": False,
+        "q": None,
     }
 
 
@@ -309,20 +435,24 @@ def start_pressures(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.stack([pz + yp + xp, pz + ym + xp, pz + yp + xm, pz + ym + xm], axis=1)
 
 
-def check_tick_equivalence(arm, chain, rng, count: int) -> tuple[float, float]:
-    """Several ticks from several start states: puj vs the two numpy ticks. Returns the worst
-    relative differences (Pinocchio + numpy, naive numpy) of the commanded pressure change."""
-    m, config = TickModel(), tick_config()
+def check_tick_equivalence(arm, chain, rng, count: int, t: dict = TICK) -> tuple[float, float]:
+    """Several ticks from several start states: puj vs the two numpy ticks, on the settings
+    ``t``. Returns the worst relative differences (Pinocchio + numpy, naive numpy) of the
+    commanded pressure change."""
+    m, config = TickModel(t), tick_config(t)
     worst_pin = worst_np = 0.0
     for _ in range(count):
         q = bent_configuration(rng, SEGMENTS)
+        # The arm moves between ticks (so that the prediction carries q ahead and the split's
+        # low-pass acts): per tick ±2 mrad on each angle, ±0.5 mm on each length.
+        motion = rng.uniform(-1.0, 1.0, q.shape) * np.tile([5e-4, 2e-3, 2e-3, 5e-4], SEGMENTS)
         world = random_pose(rng)
-        frames = np.einsum("ij,njk->nik", world, arm.forward(q))
         p0 = start_pressures(rng, SEGMENTS)
         ctl = puj.TaskSpaceController(config)
         ctl.reset(p0)
         s_pin, s_np = np_start_state(m, p0), np_start_state(m, p0)
-        for _tick in range(3):
+        for tick in range(3):
+            frames = np.einsum("ij,njk->nik", world, arm.forward(q + tick * motion))
             target = frames[-1][:3, 3] + rng.uniform(-0.003, 0.003, 3)
             last = ctl.pressures
             p = ctl.update(frames, target, 0.05)
@@ -452,7 +582,13 @@ def main() -> None:
     ]
 
     # The control tick: the paper estimator (as the numpy ticks), a PID with all three terms.
-    tick_pin, tick_np = check_tick_equivalence(arm, chain, rng, 5 if args.quick else 40)
+    # Once on the timed settings (σ_min of the weighted Jacobian ≈ 0.12–0.17 there, no damping)
+    # and once with the damping on at every tick (σ₀ = 2, λ² ≈ 2 % of σ_min²).
+    checks = [
+        check_tick_equivalence(arm, chain, rng, 5 if args.quick else 40, t)
+        for t in (TICK, {**TICK, "singular_threshold": 2.0})
+    ]
+    tick_pin, tick_np = (max(c) for c in zip(*checks, strict=True))
     tm = TickModel()
     tick_frames = np.einsum("ij,njk->nik", random_pose(rng), arm.forward(q))
     tick_target = tick_frames[-1][:3, 3] + np.array([0.001, -0.0005, 0.0003])
@@ -505,8 +641,9 @@ def main() -> None:
     )
     print(
         f"# control tick: frames (5, 4, 4) → pressures (4, 4), position task, PID"
-        f" (kp 0.8, ki 0.2, kd 0.05), no limit active; equivalence of the commanded pressure"
-        f" change: Pinocchio + numpy {tick_pin:.1e}, FD numpy {tick_np:.1e} (relative)"
+        f" (kp 0.8, ki 0.2, kd 0.05), puj's defaults otherwise, no limit active; equivalence of"
+        f" the commanded pressure change (undamped and damped): Pinocchio + numpy"
+        f" {tick_pin:.1e}, FD numpy {tick_np:.1e} (relative)"
     )
     print(
         f"# 16-DoF chain; equivalence checked (max |Δ| = {worst:.1e});"
