@@ -176,6 +176,10 @@ CONTROLLER_KEYS = (
 # |p| → √(p² + ε²) − ε (docs/math.md, "The axial coupling": "within 2 kPa of zero").
 COUPLING_ROUNDING_PA = 2.0e3
 
+# PUJ's idle direction d1 − d2 of a segment's columns (no pressure moves it), and I − u uᵀ.
+IDLE = np.array([1.0, 0.0, 0.0, -1.0]) / np.sqrt(2.0)
+IDLE_PROJECTION = np.eye(4) - np.outer(IDLE, IDLE)
+
 
 def toml_value(v) -> str:
     return ("true" if v else "false") if isinstance(v, bool) else repr(v)
@@ -308,12 +312,10 @@ class TickModel:
         d = k * rates
         d[:, 2] -= np.einsum("ni,nic->nc", self.coupling_slopes(tau), d[:, :2])
         dc = d / self.eq7[None, :, None]
-        idle = np.array([1.0, 0.0, 0.0, -1.0]) / np.sqrt(2.0)
-        w = np.linalg.norm(dc, axis=1) / np.sqrt(1.0 - idle**2)  # (n, 4)
+        w = np.linalg.norm(dc, axis=1) / np.sqrt(1.0 - IDLE**2)  # (n, 4)
         scale = (self.bend_effort / np.maximum(w, 1e-3 * self.bend_effort)).ravel()
         # J̃ = J P S: the idle direction projected out of each segment's columns, then scaled.
-        proj = np.kron(np.eye(self.n), np.eye(4) - np.outer(idle, idle))
-        jw = j @ proj * scale
+        jw = (j.reshape(3, self.n, 4) @ IDLE_PROJECTION).reshape(3, -1) * scale
         # Nakamura–Hanafusa damping on the smallest singular value of J̃, by one SVD.
         uu, sigma, vt = np.linalg.svd(jw, full_matrices=False)
         smin = sigma[-1]
@@ -326,7 +328,8 @@ class TickModel:
             force = tau.copy()
             force[:, 2] += self.bending_axial_force(tau)
             want = -a * force / self.stiffness  # (n, 3) rates (Δθ1, Δθ2, ΔL)
-            r = np.einsum("nij,nj->ni", np.linalg.pinv(rates), want).ravel() / scale
+            y = np.linalg.solve(rates @ rates.transpose(0, 2, 1), want[..., None])
+            r = (rates.transpose(0, 2, 1) @ y).ravel() / scale
             z += r - vt.T @ (vt @ r)
         return (scale * z).reshape(self.n, 4)
 
@@ -658,8 +661,8 @@ def main() -> None:
     print("|---|---:|---:|---:|---:|---:|")
     for name, t_puj, t_pin, t_np in results:
         print(
-            f"| {name} | {t_puj:.3f} | {t_pin:.3f} | {t_np:.1f} | {t_puj / t_pin:.2f}×"
-            f" | {t_puj / t_np:.4f}× |"
+            f"| {name} | {t_puj:.3f} | {t_pin:.3f} | {t_np:.1f} | {t_puj / t_pin:.2g}×"
+            f" | {t_puj / t_np:.2g}× |"
         )
     print()
     print("| also measured | median (µs) |")
