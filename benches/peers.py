@@ -306,7 +306,10 @@ class TickModel:
     def solve(self, j: np.ndarray, rates: np.ndarray, tau: np.ndarray, task_step, dt: float):
         """``Δq`` (n, 4) for the task step ``u·dt`` with the 3×4n position Jacobian ``j``: the
         damped least squares over the columns without ``d1 − d2`` and scaled by the effort
-        metric, plus the effort relaxation in the exact null space of the task."""
+        metric, plus the effort relaxation in the exact null space of the task. A rank-deficient
+        task skips the relaxation here when σ_min² ≤ 1e-10 Σσ² (puj tests its Cholesky pivots
+        against the trace: the same decision except within rounding of that bound; never
+        reached on the bent arms here)."""
         k = self.stiffness[:, :, None]  # (n, 3, 1)
         # The pressure components a unit step of each column takes, (n, 3, 4).
         d = k * rates
