@@ -123,21 +123,21 @@ impl ModbusServer {
         let service = registers.clone();
         let thread = StoppableThread::spawn(format!("modbus-server-{}", addr.port()), move |_| {
             runtime.block_on(async move {
-                        let Ok(listener) = tokio::net::TcpListener::from_std(listener) else {
-                            return;
-                        };
-                        let on_connected = |stream, peer| {
-                            let service = service.clone();
-                            async move {
-                                accept_tcp_connection(stream, peer, |_| Ok(Some(service.clone())))
-                            }
-                        };
-                        let _ = Server::new(listener)
-                            .serve_until(&on_connected, |_| {}, async move {
-                                let _ = stopped.await;
-                            })
-                            .await;
-                    });
+                let Ok(listener) = tokio::net::TcpListener::from_std(listener) else {
+                    return;
+                };
+                let on_connected = |stream, peer| {
+                    let service = service.clone();
+                    async move {
+                        accept_tcp_connection(stream, peer, |_| Ok(Some(service.clone())))
+                    }
+                };
+                let _ = Server::new(listener)
+                    .serve_until(&on_connected, |_| {}, async move {
+                        let _ = stopped.await;
+                    })
+                    .await;
+            });
         })
         .map_err(fail)?
         .on_stop(move || {
