@@ -6,7 +6,11 @@
 //! (the `mcap` crate's chunk writer, with and without CRCs and message indexes);
 //! `tick_through_writer_dev_null` the loop's side and the writer thread's whole work per tick
 //! (the puj message and the standard channels), one after the other: its inverse is the most
-//! ticks per second the recorder keeps up with.
+//! ticks per second the recorder keeps up with. `live_loop_side_no_client` times the loop's side
+//! of the live view (`LiveView::record_tick`: the copy into a pooled record and the hand-over),
+//! in batches of 200 ticks with a 300 µs untimed pause after each, in which its thread (every
+//! 100 µs) hands the slots back, as between the ticks of a real loop (no client: nothing is
+//! encoded).
 //!
 //! ```text
 //! cargo bench -p puj-io --bench record -- --warm-up-time 1 --measurement-time 3
@@ -18,6 +22,7 @@ use std::time::{Duration, Instant};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::io::Write;
 
+use puj_io::live::{LiveOptions, LiveView};
 use puj_io::record::{Recorder, RecorderOptions, synthetic_tick};
 use puj_io::runner::TickRecord;
 
@@ -80,6 +85,44 @@ fn record(c: &mut Criterion) {
     // the writer). Its inverse is the most ticks per second the recorder keeps up with.
     let file = Recorder::create("/dev/null", N, "", options()).unwrap();
     through_writer(c, "record/tick_through_writer_dev_null", file, &mut tick);
+    live_loop_side(c, "record/live_loop_side_no_client", &mut tick);
+}
+
+/// The live view's loop side with no client, on 127.0.0.1 at a free port. Its pool (4096
+/// ticks) outlasts many batches; drops, if its thread lost its core for that long, are
+/// printed (a dropped tick costs less than a queued one, so the figure is then too low).
+fn live_loop_side(c: &mut Criterion, label: &str, tick: &mut TickRecord) {
+    const BATCH: u64 = 200;
+    const PAUSE: Duration = Duration::from_micros(300);
+    let options = LiveOptions {
+        port: 0,
+        queue_ticks: 4096,
+        poll_interval_s: 1e-4,
+        ..LiveOptions::default()
+    };
+    let mut view = LiveView::start(N, true, 4 * N, &options).unwrap();
+    c.bench_function(label, |b| {
+        b.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            let mut left = iters;
+            while left > 0 {
+                let k = left.min(BATCH);
+                let start = Instant::now();
+                for _ in 0..k {
+                    tick.tick += 1;
+                    view.record_tick(black_box(&*tick)).unwrap();
+                }
+                total += start.elapsed();
+                left -= k;
+                let pause = Instant::now();
+                while pause.elapsed() < PAUSE {
+                    std::hint::spin_loop();
+                }
+            }
+            total
+        })
+    });
+    println!("{label}: {} ticks dropped", view.stop());
 }
 
 fn through_writer<W: Write + Send + 'static>(
