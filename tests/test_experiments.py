@@ -97,6 +97,35 @@ def test_reach_under_unknown_loads(reach):
     assert (out / "fig8_reach.png").stat().st_size > 1000
 
 
+def test_along_and_cross_split_a_lag_from_a_path_offset():
+    """A tip 3 mm behind a reference moving along x and 2 mm beside it: 3 mm along (mean −3,
+    behind), 2 mm across; where the reference stands still, all of the error is across."""
+    from puj.experiments._common import along_and_cross
+
+    n = 50
+    velocity = np.tile([0.02, 0.0, 0.0], (n, 1))
+    error = np.tile([-3e-3, 2e-3, 0.0], (n, 1))
+    s = along_and_cross(error, velocity)
+    assert s["along_rmse_m"] == pytest.approx(3e-3)
+    assert s["along_mean_m"] == pytest.approx(-3e-3)
+    assert s["cross_rmse_m"] == pytest.approx(2e-3)
+    # A stop at the last 10 samples (a vertex): their 3.6 mm error is all across.
+    velocity[-10:] = 0.0
+    s = along_and_cross(error, velocity)
+    assert s["along_rmse_m"] == pytest.approx(3e-3 * np.sqrt(40 / 50))
+    assert s["along_mean_m"] == pytest.approx(-3e-3)
+    rmse = np.sqrt(np.mean(np.sum(error**2, axis=1)))
+    assert s["along_rmse_m"] ** 2 + s["cross_rmse_m"] ** 2 == pytest.approx(rmse**2)
+    # Any direction of travel: the split does not depend on the frame.
+    rng = np.random.default_rng(3)
+    v, e = rng.normal(size=(n, 3)), rng.normal(size=(n, 3)) * 1e-3
+    a = along_and_cross(e, v)
+    assert a["along_rmse_m"] ** 2 + a["cross_rmse_m"] ** 2 == pytest.approx(np.mean(e**2) * 3)
+    r = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    b = along_and_cross(e @ r.T, v @ r.T)
+    assert b == pytest.approx(a)
+
+
 def test_track_and_drawer(tmp_path):
     puj_cli("experiment", "track", "--out", str(tmp_path / "t"), "--quick")
     t = json.loads((tmp_path / "t" / "summary.json").read_text())
@@ -105,6 +134,9 @@ def test_track_and_drawer(tmp_path):
     for per in t["loads"].values():
         # Tracking lags the moving reference, but stays within a fraction of the star's size.
         assert per["puj"]["rmse_m"] < 0.15 * extent
+        for m in per.values():
+            parts = m["along_rmse_m"] ** 2 + m["cross_rmse_m"] ** 2
+            assert parts == pytest.approx(m["rmse_m"] ** 2, rel=1e-9)
     puj_cli("experiment", "drawer", "--out", str(tmp_path / "d"), "--quick")
     d = json.loads((tmp_path / "d" / "summary.json").read_text())
     pull = np.linalg.norm(np.subtract(d["target2_m"], d["handle_m"]))

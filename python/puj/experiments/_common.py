@@ -53,6 +53,25 @@ def tip_errors(measured_tip: F64, model_tip: F64) -> tuple[F64, F64]:
     return pos, ang
 
 
+def along_and_cross(error: F64, velocity: F64, still: float = 0.05) -> dict[str, float]:
+    """Tracking errors (N, 3) split along and across the path, with the reference's velocity
+    (N, 3) at the same samples: ``along = e·t`` for the unit tangent ``t`` (negative: behind
+    the reference) and ``cross = e − along·t``. Where the reference moves slower than
+    ``still`` of its top speed (a vertex it stops at) the tangent is undefined and all of the
+    error counts as cross. ``along_rmse² + cross_rmse² = rmse²`` exactly."""
+    speed = np.linalg.norm(velocity, axis=1)
+    moving = speed > still * speed.max() if speed.size and speed.max() > 0 else speed > 0
+    tangent = np.zeros_like(velocity)
+    tangent[moving] = velocity[moving] / speed[moving, None]
+    along = np.sum(error * tangent, axis=1)
+    cross = error - along[:, None] * tangent
+    return {
+        "along_rmse_m": float(np.sqrt(np.mean(along**2))),
+        "along_mean_m": float(np.mean(along[moving])) if moving.any() else 0.0,
+        "cross_rmse_m": float(np.sqrt(np.mean(np.sum(cross**2, axis=1)))),
+    }
+
+
 class Timer:
     def __init__(self) -> None:
         self.start = time.perf_counter()

@@ -16,7 +16,16 @@ import numpy as np
 import puj
 
 from ._closed_loop import LOADS_KG, MODELS, Plant, controller, run_plant
-from ._common import F64, Timer, markdown_table, prepare, progress, write_csv, write_json
+from ._common import (
+    F64,
+    Timer,
+    along_and_cross,
+    markdown_table,
+    prepare,
+    progress,
+    write_csv,
+    write_json,
+)
 
 RECORD_HZ = 50.0
 
@@ -102,10 +111,12 @@ def run(
         ).tip_m
         tracked = tips[hold:]
         # Compare the tip after tick k with the reference of tick k + 1.
-        err = np.linalg.norm(tracked[:-1] - xs[1:], axis=1)
+        e = tracked[:-1] - xs[1:]
+        err = np.linalg.norm(e, axis=1)
         results["loads"].setdefault(load, {})[model] = {
             "rmse_m": float(np.sqrt(np.mean(err**2))),
             "max_error_m": float(err.max()),
+            **along_and_cross(e, vel[1:]),
         }
         paths.setdefault(load, {})[model] = tracked
         write_csv(
@@ -158,7 +169,9 @@ def plot(path: Path, xs: F64, paths: dict[str, dict[str, F64]]) -> None:
 
 def report(results: dict[str, Any]) -> str:
     rows = [
-        [load, model, f"{m['rmse_m'] * 1e3:.2f}", f"{m['max_error_m'] * 1e3:.2f}"]
+        [load, model]
+        + [f"{m[k] * 1e3:.2f}" for k in ("rmse_m", "max_error_m", "along_rmse_m")]
+        + [f"{m['along_mean_m'] * 1e3:+.2f}", f"{m['cross_rmse_m'] * 1e3:.2f}"]
         for load, per in results["loads"].items()
         for model, m in per.items()
     ]
@@ -169,6 +182,17 @@ def report(results: dict[str, Any]) -> str:
         f"{s['poses']} reference poses recorded at {s['record_hz']:g} Hz, tracked at "
         f"{s['rate_hz']:g} Hz ({s['duration_s']:.0f} s) after a {s['hold_s']:g} s hold at the top "
         f"vertex; the star spans {ext[0] * 1e3:.0f} × {ext[1] * 1e3:.0f} mm in x–y.\n\n"
-        + markdown_table(["load", "controller", "RMSE (mm)", "max error (mm)"], rows)
+        + markdown_table(
+            [
+                "load",
+                "controller",
+                "RMSE (mm)",
+                "max error (mm)",
+                "along the path, RMS (mm)",
+                "along, mean (mm; < 0 behind)",
+                "across the path, RMS (mm)",
+            ],
+            rows,
+        )
         + "\n"
     )
