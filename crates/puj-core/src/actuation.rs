@@ -56,16 +56,40 @@ const HUGE_PA: f64 = 1.0e300;
 /// off ([`Actuation::bending_axial_force`]).
 pub const COUPLING_ROUNDING_PA: f64 = 2.0e3;
 
-/// `√(p² + ε²) − ε` with ε = [`COUPLING_ROUNDING_PA`]: `|p|` less ε away from zero.
+/// `√(p² + ε²)` with ε = [`COUPLING_ROUNDING_PA`], by one square root (no `hypot`: `p²`
+/// cannot overflow below 10¹⁵⁰ Pa, and beyond that the root is `|p|` to the last bit).
 #[inline(always)]
-fn rounded_abs(p: f64) -> f64 {
-    p.hypot(COUPLING_ROUNDING_PA) - COUPLING_ROUNDING_PA
+fn rounded_norm(p: f64) -> f64 {
+    const E2: f64 = COUPLING_ROUNDING_PA * COUPLING_ROUNDING_PA;
+    if p.abs() < 1e150 {
+        (p * p + E2).sqrt()
+    } else {
+        p.abs()
+    }
 }
 
-/// The derivative of [`rounded_abs`], `p / √(p² + ε²)`.
+/// `√(p² + ε²) − ε` of the [`rounded_norm`] `h` of `p`, as `p² / (h + ε)`: `|p|` less ε away
+/// from zero, without the cancellation near it.
 #[inline(always)]
-fn rounded_sign(p: f64) -> f64 {
-    p / p.hypot(COUPLING_ROUNDING_PA)
+fn rounded_abs(p: f64, h: f64) -> f64 {
+    p / (h + COUPLING_ROUNDING_PA) * p
+}
+
+/// The derivative of [`rounded_abs`], `p / √(p² + ε²)`, of the [`rounded_norm`] `h` of `p`.
+#[inline(always)]
+fn rounded_sign(p: f64, h: f64) -> f64 {
+    p / h
+}
+
+/// The coupling of a segment's bending pressures into its axial force at one eq. (7) torque:
+/// [`Actuation::bending_axial_force`] and [`Actuation::coupling_slopes`] together (two square
+/// roots), what the controller takes once per segment and tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Coupling {
+    /// The axial force of the bending pressures (N).
+    pub force: f64,
+    /// Its slopes `(∂F_bend/∂τ_y, ∂F_bend/∂τ_x)` (1/m).
+    pub slopes: [f64; 2],
 }
 
 /// Relative change (of `p_max − p_min`) below which [`Actuation::clamp`] reports no saturation.
@@ -275,8 +299,7 @@ impl Actuation {
     /// pump the axial force on every sign change.
     #[inline]
     pub fn bending_axial_force(&self, tau: [f64; 3]) -> f64 {
-        let c = self.components_from_torque(tau);
-        2.0 * self.area * (rounded_abs(c[0]) + rounded_abs(c[1]))
+        self.coupling(tau).force
     }
 
     /// Eq. (7)'s `tau` after the *physical* change `d = (Δτ_y, Δτ_x, ΔF)`: a bend also changes
@@ -284,9 +307,15 @@ impl Actuation {
     /// (`docs/math.md`, "Actuation": the axial coupling).
     #[inline]
     pub fn add_physical(&self, tau: [f64; 3], d: [f64; 3]) -> [f64; 3] {
+        self.add_physical_at(tau, self.bending_axial_force(tau), d)
+    }
+
+    /// [`Actuation::add_physical`] with `force`, the [`Actuation::bending_axial_force`] of
+    /// `tau` (one segment's, reused over a tick).
+    #[inline]
+    pub fn add_physical_at(&self, tau: [f64; 3], force: f64, d: [f64; 3]) -> [f64; 3] {
         let (y, x) = (tau[0] + d[0], tau[1] + d[1]);
-        let f =
-            tau[2] + d[2] + self.bending_axial_force(tau) - self.bending_axial_force([y, x, 0.0]);
+        let f = tau[2] + d[2] + force - self.bending_axial_force([y, x, 0.0]);
         [y, x, f]
     }
 
@@ -298,11 +327,24 @@ impl Actuation {
     }
 
     /// The slopes `(∂F_bend/∂τ_y, ∂F_bend/∂τ_x)` of the bending pressures' axial force at
-    /// `tau`, for [`Actuation::physical_rate_with`] (one segment's, reused over its columns).
+    /// `tau`, for [`Actuation::physical_rate_with`].
     #[inline]
     pub fn coupling_slopes(&self, tau: [f64; 3]) -> [f64; 2] {
+        self.coupling(tau).slopes
+    }
+
+    /// The force and slopes of the bending pressures' axial force at `tau` ([`Coupling`]).
+    #[inline]
+    pub fn coupling(&self, tau: [f64; 3]) -> Coupling {
         let c = self.components_from_torque(tau);
-        [rounded_sign(c[0]) / self.ly, rounded_sign(c[1]) / self.lx]
+        let (hy, hx) = (rounded_norm(c[0]), rounded_norm(c[1]));
+        Coupling {
+            force: 2.0 * self.area * (rounded_abs(c[0], hy) + rounded_abs(c[1], hx)),
+            slopes: [
+                rounded_sign(c[0], hy) / self.ly,
+                rounded_sign(c[1], hx) / self.lx,
+            ],
+        }
     }
 
     /// [`Actuation::physical_rate`] with the slopes of [`Actuation::coupling_slopes`].

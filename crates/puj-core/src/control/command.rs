@@ -7,6 +7,7 @@ use nalgebra::Vector3;
 use super::limits::MAX_COLUMNS;
 use super::model::ControlKinematics;
 use super::{ControllerState, Scratch, TaskSpaceController};
+use crate::actuation::Coupling;
 use crate::error::{Error, Result};
 
 /// Which limits the command of one tick hit.
@@ -19,12 +20,11 @@ pub(super) struct Saturation {
 }
 
 impl TaskSpaceController {
-    /// Writes the pressures and torques of `next` from `Δq` in `scratch` and the previous
-    /// `state`, at period `dt` (s).
+    /// Writes the pressures and torques of `next` from the solve's `τ + K Δq` in `scratch`
+    /// and the previous `state`, at period `dt` (s).
     #[inline]
-    pub(super) fn command<M: ControlKinematics>(
+    pub(super) fn command(
         &self,
-        model: &M,
         state: &ControllerState,
         next: &mut ControllerState,
         scratch: &Scratch,
@@ -37,7 +37,7 @@ impl TaskSpaceController {
         let mut rate_limited = false;
         // Every field of `next` is written below, so nothing is copied from `state`.
         for i in 0..self.n {
-            let wanted = self.wanted_torque(model, i, state, &scratch.rates[i], &scratch.dq);
+            let wanted = scratch.wanted[i];
             if !wanted.iter().all(|v| v.is_finite()) {
                 return Err(Error::NonFinite {
                     argument: "τ",
@@ -81,13 +81,14 @@ impl TaskSpaceController {
     /// `τ + K Δq` of segment i, with the model's `(Δθ1, Δθ2, ΔL)`: `K Δq` is the physical
     /// change of the segment's generalized forces, so eq. (7)'s `F_z` also takes the axial
     /// force the bend's pressures change ([`Actuation::add_physical`], with
-    /// `controller.axial_coupling`).
+    /// `controller.axial_coupling`; `coupling` is the segment's at `state`'s torque).
     #[inline]
     pub(super) fn wanted_torque<M: ControlKinematics>(
         &self,
         model: &M,
         i: usize,
         state: &ControllerState,
+        coupling: &Coupling,
         rates: &[Vector3<f64>; MAX_COLUMNS],
         dq: &[f64],
     ) -> [f64; 3] {
@@ -100,7 +101,7 @@ impl TaskSpaceController {
         let [dt1, dt2, dl] = [r[0], r[1], r[2]];
         let (t, d) = (state.torques[i], [k1 * dt1, k2 * dt2, kd * dl]);
         if self.config.axial_coupling {
-            self.actuation.add_physical(t, d)
+            self.actuation.add_physical_at(t, coupling.force, d)
         } else {
             [t[0] + d[0], t[1] + d[1], t[2] + d[2]]
         }

@@ -8,6 +8,7 @@ use super::model::ControlKinematics;
 use super::tests::{LinearPlant, config};
 use super::*;
 use crate::config::Parametrization;
+use crate::kinematics::CachedTrig;
 use crate::pcc;
 use crate::testing::runner;
 use proptest::prelude::*;
@@ -38,7 +39,7 @@ fn puj_axial_rate_is_the_arc_length_rate() {
                     .collect();
                 let q = q.repeat(4);
                 let dq = [dq.clone(), vec![0.0; 12]].concat();
-                let cols = arm.rate_columns(0, &q);
+                let cols = arm.rate_columns(0, &q, &mut CachedTrig::default());
                 let r: Vector3<f64> = (0..4).map(|c| cols[c] * dq[c]).sum();
                 let [t1, t2, dl] = [r[0], r[1], r[2]];
                 prop_assert!((dl - v[2]).abs() < 1e-7, "{p:?}: L̇ {dl} against {}", v[2]);

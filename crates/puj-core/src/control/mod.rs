@@ -194,6 +194,8 @@ impl TaskSpaceController {
             projected: vec![0.0; dof],
             scale: vec![1.0; dof],
             rates: vec![[nalgebra::Vector3::zeros(); limits::MAX_COLUMNS]; self.n],
+            coupling: vec![Default::default(); self.n],
+            wanted: vec![[0.0; 3]; self.n],
             predicted: vec![0.0; dof],
             remembered: vec![0.0; dof],
             twisted: vec![0.0; self.model.twisted_dof()],
@@ -229,6 +231,8 @@ impl TaskSpaceController {
         check_len("scratch.projected", s.projected.len(), dof)?;
         check_len("scratch.scale", s.scale.len(), dof)?;
         check_len("scratch.rates", s.rates.len(), self.n)?;
+        check_len("scratch.coupling", s.coupling.len(), self.n)?;
+        check_len("scratch.wanted", s.wanted.len(), self.n)?;
         check_len("scratch.predicted", s.predicted.len(), dof)?;
         check_len("scratch.remembered", s.remembered.len(), dof)?;
         check_len("scratch.trig", s.trig.len(), self.n)?;
@@ -468,7 +472,7 @@ impl TaskSpaceController {
         )?;
         let cmd = pid::pid(&self.config, state, &err, input.target_velocity, dt)?;
         let lambda = self.solve(model, state, scratch, &err, &cmd.u, dt)?;
-        let sat = self.command(model, state, next, scratch, dt)?;
+        let sat = self.command(state, next, scratch, dt)?;
         next.previous_q[..self.dof].copy_from_slice(&scratch.remembered);
         next.has_previous_q = true;
         next.integral = cmd.integral;

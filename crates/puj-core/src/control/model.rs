@@ -71,8 +71,15 @@ pub(super) trait ControlKinematics {
     }
 
     /// The rates `(Δθ1, Δθ2, ΔL)` that the stiffness acts on of a unit step of each of
-    /// segment i's columns at `q` (the first `segment_columns(i).1` entries).
-    fn rate_columns(&self, i: usize, q: &[f64]) -> [Vector3<f64>; MAX_COLUMNS];
+    /// segment i's columns at `q` (the first `segment_columns(i).1` entries). `trig` is
+    /// segment i's cache of sines and cosines (the paper PUJ arm's: as
+    /// [`ControlKinematics::jacobian_at`] left it at the same `q`, so no trigonometry here).
+    fn rate_columns(
+        &self,
+        i: usize,
+        q: &[f64],
+        trig: &mut CachedTrig,
+    ) -> [Vector3<f64>; MAX_COLUMNS];
 }
 
 /// The PUJ arm. With the twist (`(d1, θ1, θ2, d2, γ)` per segment) the configuration is
@@ -179,10 +186,15 @@ impl ControlKinematics for Arm {
     /// `d1 = d2 = (L/θ) tan(θ/2)`): `L = (d1 + d2) g(θ)` with `g(θ) = (θ/2) cot(θ/2)`, so
     /// `ΔL = g Δ(d1 + d2) + (d1 + d2) g'(θ) Δθ` (`docs/math.md`, Controller).
     #[inline]
-    fn rate_columns(&self, i: usize, q: &[f64]) -> [Vector3<f64>; MAX_COLUMNS] {
+    fn rate_columns(
+        &self,
+        i: usize,
+        q: &[f64],
+        trig: &mut CachedTrig,
+    ) -> [Vector3<f64>; MAX_COLUMNS] {
         let a = &q[4 * i..4 * i + 4];
         let sum = a[0] + a[3];
-        let (g, [w1, w2]) = arc_factor(a[1], a[2], self.parametrization());
+        let (g, [w1, w2]) = arc_factor(a[1], a[2], self.parametrization(), trig);
         let mut r = [Vector3::zeros(); MAX_COLUMNS];
         r[0] = Vector3::new(0.0, 0.0, g);
         r[1] = Vector3::new(1.0, 0.0, sum * w1);
@@ -195,17 +207,20 @@ impl ControlKinematics for Arm {
 /// `g(θ) = (θ/2) cot(θ/2)` of a segment bent by `(θ1, θ2)`, and `(w1, w2)` with
 /// `g'(θ) Δθ = w1 Δθ1 + w2 Δθ2`; θ is the angle between the segment's base and tip axes
 /// (`cos θ = cos θ1 cos θ2` for the paper's `Ry(θ1) Rx(θ2)`, `θ = |(θ1, θ2)|` torsion-free).
+/// The paper's sines and cosines of `(θ1, θ2)` come from `trig` ([`CachedTrig::get`]), and
+/// those of θ/2 from sin θ and cos θ (θ in [0, π]), so its only libm call is one `atan2`.
 #[inline]
-fn arc_factor(t1: f64, t2: f64, p: Parametrization) -> (f64, [f64; 2]) {
+fn arc_factor(t1: f64, t2: f64, p: Parametrization, trig: &mut CachedTrig) -> (f64, [f64; 2]) {
     // θ and the gradient of a function of it: for the paper `sin θ ∇θ = (s1 c2, c1 s2)`,
     // torsion-free `θ ∇θ = (θ1, θ2)`; `h` is g'(θ) over sin θ (resp. θ), smooth through 0.
-    let (theta, grad) = match p {
+    let (theta, [sin, cos], grad) = match p {
         Parametrization::Paper => {
-            let ((s1, c1), (s2, c2)) = (t1.sin_cos(), t2.sin_cos());
-            let (sin, cos) = ((s1 * c2).hypot(s2), c1 * c2);
-            (sin.atan2(cos), [s1 * c2, c1 * s2])
+            let [s1, c1, s2, c2] = trig.get(t1, t2);
+            let x = s1 * c2;
+            let (sin, cos) = ((x * x + s2 * s2).sqrt(), c1 * c2);
+            (sin.atan2(cos), [sin, cos], [x, c1 * s2])
         }
-        Parametrization::TorsionFree => (t1.hypot(t2), [t1, t2]),
+        Parametrization::TorsionFree => (t1.hypot(t2), [0.0; 2], [t1, t2]),
     };
     let (g, h) = if theta < 1e-3 {
         let t2 = theta * theta;
@@ -216,13 +231,21 @@ fn arc_factor(t1: f64, t2: f64, p: Parametrization) -> (f64, [f64; 2]) {
         (1.0 - t2 / 12.0, h)
     } else {
         let half = 0.5 * theta;
-        let (s, c) = half.sin_cos();
-        let dg = 0.5 * c / s - 0.25 * theta / (s * s);
-        let norm = match p {
-            // sin θ = 2 sin(θ/2) cos(θ/2)
-            Parametrization::Paper => 2.0 * s * c,
-            Parametrization::TorsionFree => theta,
+        let ((s, c), norm) = match p {
+            // The half angle in [0, π/2] by the better conditioned of
+            // cos²(θ/2) = (1 + cos θ)/2 and sin²(θ/2) = (1 − cos θ)/2, with
+            // sin θ = 2 sin(θ/2) cos(θ/2).
+            Parametrization::Paper if cos >= 0.0 => {
+                let c = (0.5 * (1.0 + cos)).sqrt();
+                ((sin / (2.0 * c), c), sin)
+            }
+            Parametrization::Paper => {
+                let s = (0.5 * (1.0 - cos)).sqrt();
+                ((s, sin / (2.0 * s)), sin)
+            }
+            Parametrization::TorsionFree => (half.sin_cos(), theta),
         };
+        let dg = 0.5 * c / s - 0.25 * theta / (s * s);
         (half * c / s, dg / norm)
     };
     (g, [h * grad[0], h * grad[1]])
@@ -297,7 +320,12 @@ impl ControlKinematics for PccArm {
     /// The PUJ bend rates of the PCC step (`PccArm::puj_bend_jacobian`, in the arm's
     /// parametrization) and the arc length's.
     #[inline]
-    fn rate_columns(&self, i: usize, q: &[f64]) -> [Vector3<f64>; MAX_COLUMNS] {
+    fn rate_columns(
+        &self,
+        i: usize,
+        q: &[f64],
+        _trig: &mut CachedTrig,
+    ) -> [Vector3<f64>; MAX_COLUMNS] {
         let (phi, psi) = (q[3 * i], q[3 * i + 1]);
         let [[a1, a2], [b1, b2]] = self.puj_bend_jacobian(phi, psi);
         let mut r = [Vector3::zeros(); MAX_COLUMNS];

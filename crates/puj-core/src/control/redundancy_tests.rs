@@ -7,6 +7,7 @@ use super::model::{ControlKinematics, Model};
 use super::tests::{LinearPlant, config, holding, reachable};
 use super::*;
 use crate::config::Parametrization;
+use crate::kinematics::CachedTrig;
 use crate::testing::runner;
 use proptest::prelude::*;
 
@@ -153,14 +154,18 @@ fn effort_scale_by_hand() {
         let (q, scale) = match &ctl.model {
             Model::Puj(m) => {
                 let q = [0.075, 0.0, 0.0, 0.075].repeat(4);
-                let rates: Vec<_> = (0..4).map(|i| m.rate_columns(i, &q)).collect();
-                ctl.effort_scale(m, &ctl.state(), &rates, &mut s.scale);
+                let rates: Vec<_> = (0..4)
+                    .map(|i| m.rate_columns(i, &q, &mut CachedTrig::default()))
+                    .collect();
+                ctl.effort_scale(m, &[Default::default(); 4], &rates, &mut s.scale);
                 (q, s.scale.clone())
             }
             Model::Pcc(m) => {
                 let q = [0.3, 0.0, 0.15].repeat(4);
-                let rates: Vec<_> = (0..4).map(|i| m.rate_columns(i, &q)).collect();
-                ctl.effort_scale(m, &ctl.state(), &rates, &mut s.scale);
+                let rates: Vec<_> = (0..4)
+                    .map(|i| m.rate_columns(i, &q, &mut CachedTrig::default()))
+                    .collect();
+                ctl.effort_scale(m, &[Default::default(); 4], &rates, &mut s.scale);
                 (q, s.scale.clone())
             }
         };

@@ -12,28 +12,27 @@ use super::limits::{self, Face, MAX_COLUMNS};
 use super::model::ControlKinematics;
 use super::task::TaskError;
 use super::{ControllerState, Scratch, TaskSpaceController};
-use crate::actuation::Actuation;
+use crate::actuation::{Actuation, Coupling};
 use crate::error::{Result, check_finite};
 
-/// One segment's rate columns `R` (3 × len) and `(R Rᵀ)⁻¹` (none where `R Rᵀ` is singular):
-/// what [`TaskSpaceController::relax_step`] solves with.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct RelaxFactor {
-    rates: [Vector3<f64>; MAX_COLUMNS],
-    inverse: Option<Matrix3<f64>>,
-}
-
-fn relax_factor(rates: &[Vector3<f64>; MAX_COLUMNS], len: usize) -> RelaxFactor {
-    let mut rrt = Matrix3::zeros();
-    for rc in &rates[..len] {
-        rrt += rc * rc.transpose();
+/// `(R Rᵀ)⁻¹` of one segment's rate columns `R` (3 × len), none where `|det R Rᵀ| ≤ 10⁻¹²`:
+/// what [`TaskSpaceController::relax_step`] solves with. The symmetric adjugate over the
+/// determinant, which takes the adjugate's first row.
+fn rate_gram_inverse(rates: &[Vector3<f64>; MAX_COLUMNS], len: usize) -> Option<Matrix3<f64>> {
+    // The six distinct entries of R Rᵀ.
+    let [mut a, mut b, mut c, mut d, mut e, mut f] = [0.0; 6];
+    for r in &rates[..len] {
+        (a, b, c) = (a + r[0] * r[0], b + r[0] * r[1], c + r[0] * r[2]);
+        (d, e, f) = (d + r[1] * r[1], e + r[1] * r[2], f + r[2] * r[2]);
     }
-    let inverse = rrt
-        .try_inverse()
-        .filter(|_| rrt.determinant().abs() > 1e-12);
-    RelaxFactor {
-        rates: *rates,
-        inverse,
+    let (ca, cb, cc) = (d * f - e * e, c * e - b * f, b * e - c * d);
+    let det = a * ca + b * cb + c * cc;
+    // NaN fails the test too.
+    if det.abs() > 1e-12 {
+        let (cd, ce, cf) = (a * f - c * c, b * c - a * e, a * d - b * b);
+        Some(Matrix3::new(ca, cb, cc, cb, cd, ce, cc, ce, cf) / det)
+    } else {
+        None
     }
 }
 
@@ -56,10 +55,14 @@ impl TaskSpaceController {
         let mut uw = u * dt;
         // Each segment's rate columns at the predicted configuration, once per tick: the
         // effort scale, the relaxation, the faces and the command all use them.
+        // The same for the coupling of each segment's bending pressures at its present torque.
         for (i, r) in scratch.rates.iter_mut().enumerate() {
-            *r = model.rate_columns(i, &scratch.predicted);
+            *r = model.rate_columns(i, &scratch.predicted, &mut scratch.trig[i]);
         }
-        self.effort_scale(model, state, &scratch.rates, &mut scratch.scale);
+        for (c, t) in scratch.coupling.iter_mut().zip(&state.torques) {
+            *c = self.coupling(*t);
+        }
+        self.effort_scale(model, &scratch.coupling, &scratch.rates, &mut scratch.scale);
         // Inactive rows are ignored by the solve, so only active orientation rows are scaled.
         weigh(
             model,
@@ -81,7 +84,8 @@ impl TaskSpaceController {
         if relaxing {
             let a = -(-c.effort_relaxation * dt).exp_m1();
             for i in 0..self.n {
-                let r = self.relax_step(model, i, a, state, &scratch.rates[i]);
+                let r =
+                    self.relax_step(model, i, a, state, &scratch.coupling[i], &scratch.rates[i]);
                 let (start, len) = model.segment_columns(i);
                 scratch.relax[start..start + len].copy_from_slice(&r[..len]);
             }
@@ -107,12 +111,26 @@ impl TaskSpaceController {
         // exactly onto the face, and the solve is repeated over the directions tangent to it,
         // so the other joints take over; each pass adds at least one face, at most two per
         // segment.
+        // Each pass leaves every segment's `τ + K Δq` of the final `Δq` in `scratch.wanted`,
+        // for the command.
         let bounds = self.actuation.limits();
-        for _pass in 0..2 * self.n {
+        for pass in 0..=2 * self.n {
+            for i in 0..self.n {
+                scratch.wanted[i] = self.wanted_torque(
+                    model,
+                    i,
+                    state,
+                    &scratch.coupling[i],
+                    &scratch.rates[i],
+                    &scratch.dq,
+                );
+            }
+            if pass == 2 * self.n {
+                break;
+            }
             let mut added = false;
             for i in 0..self.n {
-                let wanted = self.wanted_torque(model, i, state, &scratch.rates[i], &scratch.dq);
-                let want = self.actuation.components_from_torque(wanted);
+                let want = self.actuation.components_from_torque(scratch.wanted[i]);
                 if !want.iter().all(|v| v.is_finite()) {
                     continue; // reported below as a non-finite τ
                 }
@@ -122,7 +140,7 @@ impl TaskSpaceController {
                     }
                     let now = self.actuation.components_from_torque(state.torques[i]);
                     let mut g =
-                        self.face_gradient(model, i, face, state.torques[i], &scratch.rates[i]);
+                        self.face_gradient(model, i, face, &scratch.coupling[i], &scratch.rates[i]);
                     let (start, len) = (scratch.limits[i].start, scratch.limits[i].len);
                     for (gc, s) in g.iter_mut().zip(&scratch.scale[start..start + len]) {
                         *gc *= s; // in the solve's (effort-scaled) coordinates
@@ -172,7 +190,7 @@ impl TaskSpaceController {
     pub(super) fn effort_scale<M: ControlKinematics>(
         &self,
         model: &M,
-        state: &ControllerState,
+        coupling: &[Coupling],
         rates: &[[Vector3<f64>; MAX_COLUMNS]],
         scale: &mut [f64],
     ) {
@@ -184,7 +202,7 @@ impl TaskSpaceController {
             // (`weigh`), `e_j − u u_j`, of length √(1 − u_j²), whose rates are those of e_j
             // (no actuation moves u): its effort per unit length is w_j / √(1 − u_j²).
             let idle = model.idle_direction(i).unwrap_or_default();
-            let slopes = self.slopes(state.torques[i]);
+            let slopes = coupling[i].slopes;
             for (c, r) in segment_rates.iter().enumerate().take(len) {
                 let dc = self.component_rate(slopes, [k1 * r[0], k2 * r[1], kd * r[2]]);
                 let length = (1.0 - idle[c] * idle[c]).sqrt();
@@ -202,13 +220,13 @@ impl TaskSpaceController {
         model: &M,
         i: usize,
         face: Face,
-        torque: [f64; 3],
+        coupling: &Coupling,
         rates: &[Vector3<f64>; MAX_COLUMNS],
     ) -> [f64; MAX_COLUMNS] {
         let (_, len) = model.segment_columns(i);
         let [k1, k2, kd] = self.stiffness[i];
         let n = face.normal();
-        let slopes = self.slopes(torque);
+        let slopes = coupling.slopes;
         let mut g = [0.0; MAX_COLUMNS];
         for (gc, r) in g.iter_mut().zip(rates).take(len) {
             let dc = self.component_rate(slopes, [k1 * r[0], k2 * r[1], kd * r[2]]);
@@ -225,14 +243,14 @@ impl TaskSpaceController {
             .components_from_torque(Actuation::physical_rate_with(slopes, d))
     }
 
-    /// Segment `torque`'s coupling slopes ([`Actuation::coupling_slopes`]; zero without
-    /// `controller.axial_coupling`).
+    /// The coupling of a segment's bending pressures at its eq. (7) `torque`
+    /// ([`Actuation::coupling`]; none without `controller.axial_coupling`).
     #[inline]
-    fn slopes(&self, torque: [f64; 3]) -> [f64; 2] {
+    fn coupling(&self, torque: [f64; 3]) -> Coupling {
         if self.config.axial_coupling {
-            self.actuation.coupling_slopes(torque)
+            self.actuation.coupling(torque)
         } else {
-            [0.0; 2]
+            Coupling::default()
         }
     }
 
@@ -246,6 +264,7 @@ impl TaskSpaceController {
         i: usize,
         a: f64,
         state: &ControllerState,
+        coupling: &Coupling,
         rates: &[Vector3<f64>; MAX_COLUMNS],
     ) -> [f64; MAX_COLUMNS] {
         let (_, len) = model.segment_columns(i);
@@ -253,16 +272,12 @@ impl TaskSpaceController {
         // Scaling eq. (7)'s τ by 1 − a scales every pressure, so the physical forces too
         // (the axial force of the bending pressures is homogeneous in them).
         let t = state.torques[i];
-        let f = match self.config.axial_coupling {
-            true => t[2] + self.actuation.bending_axial_force(t),
-            false => t[2],
-        };
+        let f = t[2] + coupling.force;
         let want = Vector3::new(-a * t[0] / k1, -a * t[1] / k2, -a * f / kd);
-        let f = relax_factor(rates, len);
         let mut out = [0.0; MAX_COLUMNS];
-        if let Some(inv) = f.inverse {
+        if let Some(inv) = rate_gram_inverse(rates, len) {
             let y = inv * want;
-            for (o, rc) in out.iter_mut().zip(&f.rates[..len]) {
+            for (o, rc) in out.iter_mut().zip(&rates[..len]) {
                 *o = rc.dot(&y);
             }
         }

@@ -134,6 +134,11 @@ pub struct Scratch {
     /// Each segment's rate columns at the predicted configuration (n; filled by the solve,
     /// used by the command).
     pub(super) rates: Vec<[nalgebra::Vector3<f64>; super::limits::MAX_COLUMNS]>,
+    /// Each segment's coupling of its bending pressures at the state's torque (n; filled by
+    /// the solve).
+    pub(super) coupling: Vec<crate::actuation::Coupling>,
+    /// Each segment's `τ + K Δq` of the solve's `Δq` (n): what the command maps to pressures.
+    pub(super) wanted: Vec<[f64; 3]>,
     /// The solve's column scale (`q`'s length): the effort of a unit bend over that of a
     /// unit step of each column.
     pub(super) scale: Vec<f64>,
