@@ -56,6 +56,50 @@ pub fn paper_trig(theta1: f64, theta2: f64) -> SegmentTrig {
     [s1, c1, s2, c2]
 }
 
+/// Largest angle magnitude (rad) given to [`paper_trig_x4`]'s vector `sin_cos`: up to here it
+/// is within 2 ulps (2.3e-16 absolute) of libm's (test `vector_trig_is_libm_to_2_ulps`);
+/// beyond, its range reduction loses digits, and libm is used.
+const VECTOR_TRIG_MAX_RAD: f64 = 1e6;
+
+/// [`SegmentTrig`] of four segments' angles `(θ1[k], θ2[k])` at once, by `wide`'s vectorised
+/// `sin_cos` (a polynomial after a three-part range reduction, both vectors of angles in
+/// one pass), or by [`paper_trig`] when an angle exceeds [`VECTOR_TRIG_MAX_RAD`] (or is not
+/// finite).
+#[inline]
+pub(crate) fn paper_trig_x4(theta1: [f64; 4], theta2: [f64; 4]) -> [SegmentTrig; 4] {
+    let in_range = theta1
+        .iter()
+        .chain(&theta2)
+        .fold(true, |ok, t| ok & (t.abs() <= VECTOR_TRIG_MAX_RAD));
+    if !in_range {
+        return std::array::from_fn(|k| paper_trig(theta1[k], theta2[k]));
+    }
+    let (s1, c1) = wide::f64x4::from(theta1).sin_cos();
+    let (s2, c2) = wide::f64x4::from(theta2).sin_cos();
+    let [s1, c1, s2, c2] = [s1, c1, s2, c2].map(|v| v.to_array());
+    std::array::from_fn(|k| [s1[k], c1[k], s2[k], c2[k]])
+}
+
+/// The paper angles `(θ1, θ2)` of segments `first..first + 4` of `q` (4 values per segment;
+/// zero past the last segment).
+#[inline(always)]
+fn paper_angles_x4(q: &[f64], first: usize, n: usize) -> ([f64; 4], [f64; 4]) {
+    let mut t = ([0.0; 4], [0.0; 4]);
+    for k in 0..(n - first).min(4) {
+        let i = first + k;
+        (t.0[k], t.1[k]) = (q[4 * i + 1], q[4 * i + 2]);
+    }
+    t
+}
+
+/// Transform of one paper segment `(d1, ·, ·, d2)` from its [`SegmentTrig`].
+#[inline(always)]
+fn paper_segment(d1: f64, d2: f64, trig: SegmentTrig) -> Pose {
+    let r = paper_rotation(trig);
+    let p = Vector3::new(0.0, 0.0, d1) + r.column(2) * d2;
+    so3::pose(r, p)
+}
+
 /// One segment's paper angles `(θ1, θ2)` with their [`SegmentTrig`]: what the estimate
 /// computed, reused by FK and the Jacobian at the same angles (the fused tick). Empty
 /// (matching no angles) until filled.
@@ -83,12 +127,18 @@ impl CachedTrig {
         }
     }
 
-    /// The sines and cosines of `(θ1, θ2)`: the cached ones when the angles are those of the
-    /// entry bit for bit, else [`paper_trig`] (then cached).
+    /// Whether the entry is that of `(θ1, θ2)`, bit for bit.
+    #[inline(always)]
+    pub(crate) fn holds(&self, theta1: f64, theta2: f64) -> bool {
+        let [a1, a2] = self.angles;
+        a1.to_bits() == theta1.to_bits() && a2.to_bits() == theta2.to_bits()
+    }
+
+    /// The sines and cosines of `(θ1, θ2)`: the cached ones when the entry
+    /// [holds](CachedTrig::holds) them, else [`paper_trig`] (then cached).
     #[inline]
     pub(crate) fn get(&mut self, theta1: f64, theta2: f64) -> SegmentTrig {
-        let [a1, a2] = self.angles;
-        if a1.to_bits() != theta1.to_bits() || a2.to_bits() != theta2.to_bits() {
+        if !self.holds(theta1, theta2) {
             *self = Self::new(theta1, theta2, paper_trig(theta1, theta2));
         }
         self.trig
@@ -247,7 +297,9 @@ impl Arm {
     }
 
     /// Forward kinematics: fills `frames[0..=n]` with `T_0^i` (`frames[0]` is the identity).
-    /// `frames` must hold `n + 1` poses. No allocation.
+    /// `frames` must hold `n + 1` poses. No allocation. The paper arm without the twist takes
+    /// its sines and cosines four segments at a time from a vectorised `sin_cos` (within 2 ulps
+    /// of libm's, which [`segment_transform`] uses).
     pub fn forward_into(&self, q: &[f64], frames: &mut [Pose]) -> Result<()> {
         self.check_q(q)?;
         check_len("frames", frames.len(), self.n_segments() + 1)?;
@@ -262,8 +314,30 @@ impl Arm {
     #[inline(always)]
     fn forward_unchecked<const S: usize>(&self, q: &[f64], frames: &mut [Pose]) {
         frames[0] = Pose::identity();
+        if S == 4 && self.parametrization == Parametrization::Paper {
+            return self.for_paper_segments(q, |i, t| frames[i + 1] = frames[i] * t);
+        }
         for i in 0..self.n_segments() {
             frames[i + 1] = frames[i] * segment_of::<S>(q, i, self.parametrization);
+        }
+    }
+
+    /// Calls `f(i, T_{i}^{i+1})` for each segment i in order of the paper-parametrized arm
+    /// without the twist at `q`, the sines and cosines four segments at a time
+    /// ([`paper_trig_x4`]).
+    #[inline(always)]
+    fn for_paper_segments(&self, q: &[f64], mut f: impl FnMut(usize, Pose)) {
+        let n = self.n_segments();
+        for first in (0..n).step_by(4) {
+            let (t1, t2) = paper_angles_x4(q, first, n);
+            for (k, trig) in paper_trig_x4(t1, t2)
+                .into_iter()
+                .enumerate()
+                .take(n - first)
+            {
+                let i = first + k;
+                f(i, paper_segment(q[4 * i], q[4 * i + 3], trig));
+            }
         }
     }
 
@@ -285,6 +359,10 @@ impl Arm {
     #[inline(always)]
     fn tip_unchecked<const S: usize>(&self, q: &[f64]) -> Pose {
         let mut t = Pose::identity();
+        if S == 4 && self.parametrization == Parametrization::Paper {
+            self.for_paper_segments(q, |_, s| t *= s);
+            return t;
+        }
         for i in 0..self.n_segments() {
             t *= segment_of::<S>(q, i, self.parametrization);
         }
@@ -375,12 +453,23 @@ impl Arm {
         check_len("trig", trig.len(), n)?;
         check_len("frames", data.frames.len(), n + 1)?;
         check_len("jacobian columns", data.jacobian.ncols(), self.dof())?;
+        // The entries that do not hold their segment's angles, four segments at a time.
+        for first in (0..n).step_by(4) {
+            let m = (n - first).min(4);
+            let (t1, t2) = paper_angles_x4(q, first, n);
+            if (0..m).all(|k| trig[first + k].holds(t1[k], t2[k])) {
+                continue;
+            }
+            for (k, x) in paper_trig_x4(t1, t2).into_iter().enumerate().take(m) {
+                if !trig[first + k].holds(t1[k], t2[k]) {
+                    trig[first + k] = CachedTrig::new(t1[k], t2[k], x);
+                }
+            }
+        }
         data.frames[0] = Pose::identity();
-        for i in 0..n {
-            let (d1, d2) = (q[4 * i], q[4 * i + 3]);
-            let r = paper_rotation(trig[i].get(q[4 * i + 1], q[4 * i + 2]));
-            let p = Vector3::new(0.0, 0.0, d1) + r.column(2) * d2;
-            data.frames[i + 1] = data.frames[i] * so3::pose(r, p);
+        for (i, t) in trig.iter().enumerate() {
+            let segment = paper_segment(q[4 * i], q[4 * i + 3], t.trig);
+            data.frames[i + 1] = data.frames[i] * segment;
         }
         self.jacobian_unchecked::<4, 4>(q, data);
         Ok(())
@@ -542,6 +631,7 @@ pub(crate) fn set_column(j: &mut Matrix6xX<f64>, c: usize, v: Vector3<f64>, w: V
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::{FRAC_PI_2, PI};
 
     /// The matrix printed as eq. (2) of the paper, entry by entry.
     fn eq2(d1: f64, t1: f64, t2: f64, d2: f64) -> [[f64; 4]; 3] {
@@ -551,6 +641,49 @@ mod tests {
             [0.0, c2, -s2, -d2 * s2],
             [-s1, c1 * s2, c1 * c2, d1 + d2 * c1 * c2],
         ]
+    }
+
+    /// [`paper_trig_x4`]'s vector `sin_cos` against libm's, on 4·10⁵ seeded angles: within
+    /// 2 ulps of the value for |θ| ≤ 2π (the arm's range, the points next to the multiples of
+    /// π/2 included), and within 2⁻⁵² absolute (1 ulp of 1) up to [`VECTOR_TRIG_MAX_RAD`],
+    /// where, next to a multiple of π/2, the range reduction leaves tens of ulps of a tiny value.
+    /// Beyond it, and for non-finite angles, libm's own values.
+    #[test]
+    fn vector_trig_is_libm_to_2_ulps() {
+        use proptest::prelude::RngCore;
+        let mut rng = crate::testing::rng(0x57);
+        let mut uniform = |lo: f64, hi: f64| {
+            lo + (hi - lo) * ((rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
+        };
+        let ulp = |v: f64| (v.abs().next_up() - v.abs()).max(f64::from_bits(1));
+        let (mut relative, mut absolute) = (0.0f64, 0.0f64);
+        for case in 0..100_000 {
+            let angle = |u: &mut dyn FnMut(f64, f64) -> f64| match case % 5 {
+                0 => u(-2.0 * PI, 2.0 * PI),
+                1 => u(-1.0, 1.0) * 10f64.powf(u(-300.0, 0.0)),
+                2 => (u(0.0, 4.0).floor() * FRAC_PI_2) * (1.0 + u(-1e-12, 1e-12)),
+                3 => (u(0.0, 6.3e5).floor() * FRAC_PI_2) * (1.0 + u(-1e-12, 1e-12)),
+                _ => u(-VECTOR_TRIG_MAX_RAD, VECTOR_TRIG_MAX_RAD),
+            };
+            let t1: [f64; 4] = std::array::from_fn(|_| angle(&mut uniform));
+            let t2: [f64; 4] = std::array::from_fn(|_| angle(&mut uniform));
+            for (k, got) in paper_trig_x4(t1, t2).iter().enumerate() {
+                for (g, w) in got.iter().zip(paper_trig(t1[k], t2[k])) {
+                    absolute = absolute.max((g - w).abs());
+                    if case % 5 < 3 {
+                        relative = relative.max((g - w).abs() / ulp(w));
+                    }
+                }
+            }
+        }
+        assert!(relative <= 2.0, "{relative} ulps for |θ| ≤ 2π");
+        assert!(absolute <= f64::EPSILON, "{absolute:e} absolute");
+        let far = [2e6, -1e300, f64::INFINITY, f64::NAN];
+        let got = paper_trig_x4(far, [0.1; 4]);
+        for (k, g) in got.iter().enumerate() {
+            let w = paper_trig(far[k], 0.1);
+            assert_eq!(g.map(f64::to_bits), w.map(f64::to_bits), "{}", far[k]);
+        }
     }
 
     #[test]

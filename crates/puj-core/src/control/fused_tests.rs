@@ -2,7 +2,8 @@
 //! cosines of the paper angles from the estimate (`estimation::tip_axis_trig`) wherever the
 //! predicted angles are the estimated ones, and projects the relaxation onto the null space
 //! with a fixed-size factorization (`solve::relax_in_null_space`). The straightforward tick,
-//! kept here as the reference: `sin_cos` of every angle (an empty trig cache, so
+//! kept here as the reference: FK's own `sin_cos` of every angle (`kinematics::paper_trig_x4`,
+//! vectorised, within 2 ulps of libm's; an empty trig cache, so
 //! `Arm::jacobian_with_trig` is `Arm::jacobian` bit for bit) and the former projection by
 //! nalgebra's generic Cholesky of the padded 6×6 Gram matrix ([`reference_relax_in_null_space`],
 //! switched in by [`REFERENCE`]). The rest of the tick is the same code on both sides.
@@ -131,7 +132,7 @@ const ILL_CONDITIONED_BOUND: f64 = 5e-5;
 /// predicted angles are the estimated ones: the estimate's sines and cosines are used) and
 /// moving (they are not), with pressures on a limit and far targets that put segments on the
 /// faces, with and without the relaxation. Given the same sines and cosines, command, next
-/// state and diagnostics are the same bit for bit; with libm's, they differ (relative,
+/// state and diagnostics are the same bit for bit; with FK's, they differ (relative,
 /// absolute below 1) by at most [`WELL_CONDITIONED_BOUND`], or [`ILL_CONDITIONED_BOUND`] on
 /// the faces and damped ticks, as much as the straightforward tick moves between inputs an ulp
 /// apart (printed with `--nocapture`).
@@ -218,7 +219,7 @@ fn fused_tick_equals_the_straightforward_tick() {
             used += usize::from(reused == 4);
             moved += usize::from(reused < 4);
         }
-        // The straightforward tick on `frames`: libm's trig (an empty cache), or, with
+        // The straightforward tick on `frames`: FK's trig (an empty cache), or, with
         // `same_trig`, the estimate's (then only the reimplemented solve pieces can differ).
         let straightforward = |frames: &[Pose], same_trig: bool| {
             let mut next = ctl.state();
