@@ -101,16 +101,40 @@ impl Error {
 }
 
 /// Fails with [`Error::Shape`] unless `got == expected`.
+#[inline]
 pub fn check_len(argument: &'static str, got: usize, expected: usize) -> Result<()> {
     if got == expected {
         Ok(())
     } else {
-        Err(Error::Shape {
-            argument,
-            expected: format!("length {expected}"),
-            got: format!("length {got}"),
-        })
+        Err(shape_error(argument, got, expected))
     }
+}
+
+#[cold]
+#[inline(never)]
+fn shape_error(argument: &'static str, got: usize, expected: usize) -> Error {
+    Error::Shape {
+        argument,
+        expected: format!("length {expected}"),
+        got: format!("length {got}"),
+    }
+}
+
+/// Bits of `v` that are set, folded over the values, iff some value is NaN or ±∞: its
+/// exponent field plus one carries into the sign bit exactly when the field is all ones.
+/// An OR over the values, with no branch (the compiler vectorises it); see [`all_finite`].
+#[inline(always)]
+pub(crate) fn non_finite_bits(values: &[f64]) -> u64 {
+    const EXP: u64 = 0x7FF0_0000_0000_0000;
+    values
+        .iter()
+        .fold(0, |acc, v| acc | (v.to_bits() & EXP).wrapping_add(1 << 52))
+}
+
+/// Whether every value is finite, by [`non_finite_bits`] (branch-free).
+#[inline(always)]
+pub(crate) fn all_finite(values: &[f64]) -> bool {
+    non_finite_bits(values) >> 63 == 0
 }
 
 /// Fails with [`Error::OutOfRange`] (bounds `[0, ∞)`) unless `value` is finite and ≥ 0.
@@ -129,7 +153,17 @@ pub fn check_non_negative(argument: &'static str, value: f64) -> Result<()> {
 }
 
 /// Fails with [`Error::NonFinite`] naming the first non-finite entry of `values`.
+#[inline]
 pub fn check_finite(argument: &'static str, values: &[f64]) -> Result<()> {
+    if all_finite(values) {
+        return Ok(());
+    }
+    non_finite_error(argument, values)
+}
+
+#[cold]
+#[inline(never)]
+fn non_finite_error(argument: &'static str, values: &[f64]) -> Result<()> {
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
         Some(i) => Err(Error::NonFinite {
@@ -137,5 +171,45 @@ pub fn check_finite(argument: &'static str, values: &[f64]) -> Result<()> {
             index: format!("[{i}]"),
             value: values[i],
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::RngCore;
+
+    /// [`all_finite`] is `iter().all(is_finite)`: on the edge values (every NaN sign, ±∞,
+    /// ±MAX, subnormals, ±0) and on 10⁵ seeded random bit patterns, in slices of every length
+    /// up to 9 (the vector body and the scalar tail).
+    #[test]
+    fn all_finite_is_is_finite() {
+        let edges = [
+            f64::NAN,
+            -f64::NAN,
+            f64::from_bits(0x7FF0_0000_0000_0001),
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MAX,
+            f64::MIN,
+            f64::from_bits(1),
+            f64::MIN_POSITIVE,
+            0.0,
+            -0.0,
+            1.0,
+        ];
+        let mut rng = crate::testing::rng(0xF1);
+        for case in 0..100_000 {
+            let len = case % 10;
+            let v: Vec<f64> = (0..len)
+                .map(|_| match rng.next_u32() % 4 {
+                    0 => edges[rng.next_u32() as usize % edges.len()],
+                    // Finite more often than not: an exponent field below all ones.
+                    1 | 2 => f64::from_bits(rng.next_u64() & !0x4000_0000_0000_0000),
+                    _ => f64::from_bits(rng.next_u64()),
+                })
+                .collect();
+            assert_eq!(all_finite(&v), v.iter().all(|x| x.is_finite()), "{v:?}");
+        }
     }
 }

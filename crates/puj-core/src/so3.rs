@@ -188,17 +188,9 @@ pub fn check_rotation(
 ) -> Result<()> {
     let r = p.rotation.matrix();
     let t = &p.translation.vector;
-    // One branch-free pass over the 12 numbers (exponent bits all ones ⇔ NaN or ±∞); the
-    // culprit is located only on failure.
-    const EXP: u64 = 0x7FF0_0000_0000_0000;
-    let bad = r
-        .as_slice()
-        .iter()
-        .chain(t.as_slice())
-        .fold(0u64, |acc, v| acc | u64::from(v.to_bits() & EXP == EXP));
-    if bad != 0
-        && let Some(k) = r.iter().chain(t.iter()).position(|v| !v.is_finite())
-    {
+    // One branch-free pass over the 12 numbers; the culprit is located only on failure.
+    let finite = crate::error::all_finite(r.as_slice()) & crate::error::all_finite(t.as_slice());
+    if !finite && let Some(k) = r.iter().chain(t.iter()).position(|v| !v.is_finite()) {
         // Column-major 3×3 block first, then the translation column.
         let (row, col) = if k < 9 { (k % 3, k / 3) } else { (k - 9, 3) };
         let value = if k < 9 { r[(row, col)] } else { t[row] };

@@ -4,7 +4,7 @@
 use nalgebra::{Matrix6xX, Vector6};
 
 use crate::actuation::Actuation;
-use crate::error::{Error, Result, check_len};
+use crate::error::{Error, Result, check_len, non_finite_bits};
 use crate::kinematics::{ArmData, CachedTrig};
 
 #[cfg(doc)]
@@ -99,15 +99,13 @@ impl ControllerState {
     }
 
     pub(super) fn is_finite(&self) -> bool {
-        // Branch-free (exponent bits all ones ⇔ NaN or ±∞): this runs twice per tick.
-        const EXP: u64 = 0x7FF0_0000_0000_0000;
-        let bad = |acc: u64, v: &f64| acc | u64::from(v.to_bits() & EXP == EXP);
-        let mut acc = self.integral.as_slice().iter().fold(0, bad);
-        acc = self.previous_error.as_slice().iter().fold(acc, bad);
-        acc = self.torques.as_flattened().iter().fold(acc, bad);
-        acc = self.pressures.as_flattened().iter().fold(acc, bad);
-        acc = self.previous_q.iter().fold(acc, bad);
-        acc == 0
+        // Branch-free (`non_finite_bits`): this runs twice per tick.
+        let bits = non_finite_bits(self.integral.as_slice())
+            | non_finite_bits(self.previous_error.as_slice())
+            | non_finite_bits(self.torques.as_flattened())
+            | non_finite_bits(self.pressures.as_flattened())
+            | non_finite_bits(&self.previous_q);
+        bits >> 63 == 0
     }
 }
 
