@@ -39,7 +39,9 @@ fn puj_axial_rate_is_the_arc_length_rate() {
                     .collect();
                 let q = q.repeat(4);
                 let dq = [dq.clone(), vec![0.0; 12]].concat();
-                let cols = arm.rate_columns(0, &q, &mut CachedTrig::default());
+                let mut cols = [[Vector3::zeros(); 4]; 4];
+                arm.rate_columns(&q, &mut [CachedTrig::default(); 4], &mut cols);
+                let cols = cols[0];
                 let r: Vector3<f64> = (0..4).map(|c| cols[c] * dq[c]).sum();
                 let [t1, t2, dl] = [r[0], r[1], r[2]];
                 prop_assert!((dl - v[2]).abs() < 1e-7, "{p:?}: L̇ {dl} against {}", v[2]);
@@ -48,6 +50,35 @@ fn puj_axial_rate_is_the_arc_length_rate() {
             })
             .unwrap();
     }
+}
+
+/// The bend angle of PUJ's rate columns comes from `wide`'s vector `atan2` of (sin θ, cos θ):
+/// within 2 ulps of libm's over θ in [0, π] (10⁵ seeded angles, bent, nearly straight and
+/// nearly folded), exact at the ends.
+#[test]
+fn bend_angle_is_libm_atan2_to_2_ulps() {
+    use proptest::prelude::RngCore;
+    let mut rng = crate::testing::rng(0xA7);
+    let mut unit = || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+    let pi = std::f64::consts::PI;
+    let mut worst = 0.0f64;
+    for case in 0..25_000 {
+        let theta: [f64; 4] = std::array::from_fn(|_| match case % 3 {
+            0 => unit() * pi,
+            1 => 1e-3 * 10f64.powf(-12.0 * unit()),
+            _ => pi - 1e-3 * 10f64.powf(-12.0 * unit()),
+        });
+        let (y, x) = (theta.map(f64::sin), theta.map(f64::cos));
+        let got = wide::f64x4::from(y).atan2(wide::f64x4::from(x)).to_array();
+        for k in 0..4 {
+            let want = y[k].atan2(x[k]);
+            worst = worst.max((got[k] - want).abs() / (want.next_up() - want));
+        }
+    }
+    assert!(worst <= 2.0, "{worst} ulps");
+    let ends =
+        wide::f64x4::from([0.0, 0.0, 1.0, 1e-300]).atan2(wide::f64x4::from([1.0, -1.0, 0.0, -1.0]));
+    assert_eq!(ends.to_array(), [0.0, pi, pi / 2.0, pi]);
 }
 
 /// A segment of segment-level forces inside the pressure limits, no component zero (the

@@ -70,16 +70,16 @@ pub(super) trait ControlKinematics {
         None
     }
 
-    /// The rates `(Δθ1, Δθ2, ΔL)` that the stiffness acts on of a unit step of each of
-    /// segment i's columns at `q` (the first `segment_columns(i).1` entries). `trig` is
-    /// segment i's cache of sines and cosines (the paper PUJ arm's: as
-    /// [`ControlKinematics::jacobian_at`] left it at the same `q`, so no trigonometry here).
+    /// Per segment i, into `out[i]`, the rates `(Δθ1, Δθ2, ΔL)` that the stiffness acts on of
+    /// a unit step of each of its columns at `q` (the first `segment_columns(i).1` entries).
+    /// `trig` (n entries) is the cache of sines and cosines (the paper PUJ arm's: as
+    /// [`ControlKinematics::jacobian_at`] left it at the same `q`, so no `sin_cos` here).
     fn rate_columns(
         &self,
-        i: usize,
         q: &[f64],
-        trig: &mut CachedTrig,
-    ) -> [Vector3<f64>; MAX_COLUMNS];
+        trig: &mut [CachedTrig],
+        out: &mut [[Vector3<f64>; MAX_COLUMNS]],
+    );
 }
 
 /// The PUJ arm. With the twist (`(d1, θ1, θ2, d2, γ)` per segment) the configuration is
@@ -184,44 +184,89 @@ impl ControlKinematics for Arm {
     /// `(Δθ1, Δθ2, ΔL)`: the axial stiffness acts on the arc length `L` of the circular
     /// segment the joints stand for, not on `d1 + d2` (a bent arc's tangent lengths are
     /// `d1 = d2 = (L/θ) tan(θ/2)`): `L = (d1 + d2) g(θ)` with `g(θ) = (θ/2) cot(θ/2)`, so
-    /// `ΔL = g Δ(d1 + d2) + (d1 + d2) g'(θ) Δθ` (`docs/math.md`, Controller).
+    /// `ΔL = g Δ(d1 + d2) + (d1 + d2) g'(θ) Δθ` (`docs/math.md`, Controller). Four segments
+    /// at a time: their bend angles θ by one vector `atan2`.
     #[inline]
     fn rate_columns(
         &self,
-        i: usize,
         q: &[f64],
-        trig: &mut CachedTrig,
-    ) -> [Vector3<f64>; MAX_COLUMNS] {
-        let a = &q[4 * i..4 * i + 4];
-        let sum = a[0] + a[3];
-        let (g, [w1, w2]) = arc_factor(a[1], a[2], self.parametrization(), trig);
-        let mut r = [Vector3::zeros(); MAX_COLUMNS];
-        r[0] = Vector3::new(0.0, 0.0, g);
-        r[1] = Vector3::new(1.0, 0.0, sum * w1);
-        r[2] = Vector3::new(0.0, 1.0, sum * w2);
-        r[3] = Vector3::new(0.0, 0.0, g);
-        r
+        trig: &mut [CachedTrig],
+        out: &mut [[Vector3<f64>; MAX_COLUMNS]],
+    ) {
+        let (n, p) = (Arm::n_segments(self), self.parametrization());
+        for first in (0..n).step_by(4) {
+            let m = (n - first).min(4);
+            // Padding past the last segment: a straight bend (θ = 0).
+            let mut bends = [Bend {
+                sin_cos: [0.0, 1.0],
+                ..Bend::default()
+            }; 4];
+            for (k, b) in bends.iter_mut().enumerate().take(m) {
+                let i = first + k;
+                *b = bend(q[4 * i + 1], q[4 * i + 2], p, &mut trig[i]);
+            }
+            if p == Parametrization::Paper {
+                let theta = wide::f64x4::from(bends.map(|b| b.sin_cos[0]))
+                    .atan2(wide::f64x4::from(bends.map(|b| b.sin_cos[1])));
+                for (b, t) in bends.iter_mut().zip(theta.to_array()) {
+                    b.theta = t;
+                }
+            }
+            for (k, b) in bends.iter().enumerate().take(m) {
+                let i = first + k;
+                let sum = q[4 * i] + q[4 * i + 3];
+                let (g, [w1, w2]) = arc_factor(b, p);
+                let r = &mut out[i];
+                r[0] = Vector3::new(0.0, 0.0, g);
+                r[1] = Vector3::new(1.0, 0.0, sum * w1);
+                r[2] = Vector3::new(0.0, 1.0, sum * w2);
+                r[3] = Vector3::new(0.0, 0.0, g);
+            }
+        }
     }
 }
 
-/// `g(θ) = (θ/2) cot(θ/2)` of a segment bent by `(θ1, θ2)`, and `(w1, w2)` with
-/// `g'(θ) Δθ = w1 Δθ1 + w2 Δθ2`; θ is the angle between the segment's base and tip axes
-/// (`cos θ = cos θ1 cos θ2` for the paper's `Ry(θ1) Rx(θ2)`, `θ = |(θ1, θ2)|` torsion-free).
-/// The paper's sines and cosines of `(θ1, θ2)` come from `trig` ([`CachedTrig::get`]), and
-/// those of θ/2 from sin θ and cos θ (θ in [0, π]), so its only libm call is one `atan2`.
-#[inline]
-fn arc_factor(t1: f64, t2: f64, p: Parametrization, trig: &mut CachedTrig) -> (f64, [f64; 2]) {
-    // θ and the gradient of a function of it: for the paper `sin θ ∇θ = (s1 c2, c1 s2)`,
-    // torsion-free `θ ∇θ = (θ1, θ2)`; `h` is g'(θ) over sin θ (resp. θ), smooth through 0.
-    let (theta, [sin, cos], grad) = match p {
+/// A segment's bend: the angle θ between its base and tip axes (`cos θ = cos θ1 cos θ2` for
+/// the paper's `Ry(θ1) Rx(θ2)`, `θ = |(θ1, θ2)|` torsion-free), for the paper its sine and
+/// cosine, and `grad`, the gradient of θ times sin θ (paper: `(s1 c2, c1 s2)`) or times θ
+/// (torsion-free: `(θ1, θ2)`).
+#[derive(Debug, Clone, Copy, Default)]
+struct Bend {
+    theta: f64,
+    sin_cos: [f64; 2],
+    grad: [f64; 2],
+}
+
+/// The [`Bend`] of `(θ1, θ2)`; for the paper without θ (left to one vector `atan2` of
+/// `sin_cos`, θ in [0, π]), the sines and cosines of `(θ1, θ2)` from `trig`
+/// ([`CachedTrig::get`]) and sin θ by one square root.
+#[inline(always)]
+fn bend(t1: f64, t2: f64, p: Parametrization, trig: &mut CachedTrig) -> Bend {
+    match p {
         Parametrization::Paper => {
             let [s1, c1, s2, c2] = trig.get(t1, t2);
             let x = s1 * c2;
-            let (sin, cos) = ((x * x + s2 * s2).sqrt(), c1 * c2);
-            (sin.atan2(cos), [sin, cos], [x, c1 * s2])
+            Bend {
+                theta: f64::NAN,
+                sin_cos: [(x * x + s2 * s2).sqrt(), c1 * c2],
+                grad: [x, c1 * s2],
+            }
         }
-        Parametrization::TorsionFree => (t1.hypot(t2), [0.0; 2], [t1, t2]),
-    };
+        Parametrization::TorsionFree => Bend {
+            theta: t1.hypot(t2),
+            sin_cos: [0.0; 2],
+            grad: [t1, t2],
+        },
+    }
+}
+
+/// `g(θ) = (θ/2) cot(θ/2)` of a segment's [`Bend`], and `(w1, w2)` with
+/// `g'(θ) Δθ = w1 Δθ1 + w2 Δθ2`. The paper's sine and cosine of θ/2 follow from sin θ and
+/// cos θ (θ in [0, π]): no libm call.
+#[inline(always)]
+fn arc_factor(b: &Bend, p: Parametrization) -> (f64, [f64; 2]) {
+    // `h` is g'(θ) over sin θ (paper) or over θ (torsion-free), smooth through 0.
+    let (theta, [sin, cos], grad) = (b.theta, b.sin_cos, b.grad);
     let (g, h) = if theta < 1e-3 {
         let t2 = theta * theta;
         let h = match p {
@@ -322,17 +367,17 @@ impl ControlKinematics for PccArm {
     #[inline]
     fn rate_columns(
         &self,
-        i: usize,
         q: &[f64],
-        _trig: &mut CachedTrig,
-    ) -> [Vector3<f64>; MAX_COLUMNS] {
-        let (phi, psi) = (q[3 * i], q[3 * i + 1]);
-        let [[a1, a2], [b1, b2]] = self.puj_bend_jacobian(phi, psi);
-        let mut r = [Vector3::zeros(); MAX_COLUMNS];
-        r[0] = Vector3::new(a1, a2, 0.0);
-        r[1] = Vector3::new(b1, b2, 0.0);
-        r[2] = Vector3::new(0.0, 0.0, 1.0);
-        r
+        _trig: &mut [CachedTrig],
+        out: &mut [[Vector3<f64>; MAX_COLUMNS]],
+    ) {
+        for (i, r) in out.iter_mut().enumerate().take(self.n_segments()) {
+            let (phi, psi) = (q[3 * i], q[3 * i + 1]);
+            let [[a1, a2], [b1, b2]] = self.puj_bend_jacobian(phi, psi);
+            r[0] = Vector3::new(a1, a2, 0.0);
+            r[1] = Vector3::new(b1, b2, 0.0);
+            r[2] = Vector3::new(0.0, 0.0, 1.0);
+        }
     }
 }
 

@@ -154,17 +154,15 @@ fn effort_scale_by_hand() {
         let (q, scale) = match &ctl.model {
             Model::Puj(m) => {
                 let q = [0.075, 0.0, 0.0, 0.075].repeat(4);
-                let rates: Vec<_> = (0..4)
-                    .map(|i| m.rate_columns(i, &q, &mut CachedTrig::default()))
-                    .collect();
+                let mut rates = [[Vector3::zeros(); 4]; 4];
+                m.rate_columns(&q, &mut [CachedTrig::default(); 4], &mut rates);
                 ctl.effort_scale(m, &[Default::default(); 4], &rates, &mut s.scale);
                 (q, s.scale.clone())
             }
             Model::Pcc(m) => {
                 let q = [0.3, 0.0, 0.15].repeat(4);
-                let rates: Vec<_> = (0..4)
-                    .map(|i| m.rate_columns(i, &q, &mut CachedTrig::default()))
-                    .collect();
+                let mut rates = [[Vector3::zeros(); 4]; 4];
+                m.rate_columns(&q, &mut [CachedTrig::default(); 4], &mut rates);
                 ctl.effort_scale(m, &[Default::default(); 4], &rates, &mut s.scale);
                 (q, s.scale.clone())
             }

@@ -56,9 +56,7 @@ impl TaskSpaceController {
         // Each segment's rate columns at the predicted configuration, once per tick: the
         // effort scale, the relaxation, the faces and the command all use them.
         // The same for the coupling of each segment's bending pressures at its present torque.
-        for (i, r) in scratch.rates.iter_mut().enumerate() {
-            *r = model.rate_columns(i, &scratch.predicted, &mut scratch.trig[i]);
-        }
+        model.rate_columns(&scratch.predicted, &mut scratch.trig, &mut scratch.rates);
         for (c, t) in scratch.coupling.iter_mut().zip(&state.torques) {
             *c = self.coupling(*t);
         }
