@@ -15,10 +15,15 @@ use super::{ControllerState, Scratch, TaskSpaceController};
 use crate::actuation::{Actuation, Coupling};
 use crate::error::{Result, check_finite};
 
-/// `(R Rᵀ)⁻¹` of one segment's rate columns `R` (3 × len), none where `|det R Rᵀ| ≤ 10⁻¹²`:
-/// what [`TaskSpaceController::relax_step`] solves with. The symmetric adjugate over the
-/// determinant, which takes the adjugate's first row.
-fn rate_gram_inverse(rates: &[Vector3<f64>; MAX_COLUMNS], len: usize) -> Option<Matrix3<f64>> {
+/// `y = (R Rᵀ)⁻¹ w` of one segment's rate columns `R` (3 × len), none where
+/// `|det R Rᵀ| ≤ 10⁻¹²`: what [`TaskSpaceController::relax_step`] solves. By the symmetric
+/// adjugate (whose first row also gives the determinant) and one division.
+#[inline]
+fn rate_gram_solve(
+    rates: &[Vector3<f64>; MAX_COLUMNS],
+    len: usize,
+    w: Vector3<f64>,
+) -> Option<Vector3<f64>> {
     // The six distinct entries of R Rᵀ.
     let [mut a, mut b, mut c, mut d, mut e, mut f] = [0.0; 6];
     for r in &rates[..len] {
@@ -30,7 +35,8 @@ fn rate_gram_inverse(rates: &[Vector3<f64>; MAX_COLUMNS], len: usize) -> Option<
     // NaN fails the test too.
     if det.abs() > 1e-12 {
         let (cd, ce, cf) = (a * f - c * c, b * c - a * e, a * d - b * b);
-        Some(Matrix3::new(ca, cb, cc, cb, cd, ce, cc, ce, cf) / det)
+        let adj = Matrix3::new(ca, cb, cc, cb, cd, ce, cc, ce, cf);
+        Some(adj * w * (1.0 / det))
     } else {
         None
     }
@@ -273,8 +279,7 @@ impl TaskSpaceController {
         let f = t[2] + coupling.force;
         let want = Vector3::new(-a * t[0] / k1, -a * t[1] / k2, -a * f / kd);
         let mut out = [0.0; MAX_COLUMNS];
-        if let Some(inv) = rate_gram_inverse(rates, len) {
-            let y = inv * want;
+        if let Some(y) = rate_gram_solve(rates, len, want) {
             for (o, rc) in out.iter_mut().zip(&rates[..len]) {
                 *o = rc.dot(&y);
             }
