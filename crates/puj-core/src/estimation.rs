@@ -160,12 +160,24 @@ fn segment_configuration(
         cos_epsilon,
         position_noise_m,
         None,
+        None,
     )
 }
 
+/// [`tip_axis_angles`], with the paper's `θ1 = atan2(z_x, z_z)` given when `theta1` is.
+#[inline(always)]
+fn axis_angles(z: &Vector3<f64>, p: Parametrization, theta1: Option<f64>) -> (f64, f64) {
+    match (p, theta1) {
+        (Parametrization::Paper, Some(t1)) => (t1, 0.0 - z.y.clamp(-1.0, 1.0).asin()),
+        _ => tip_axis_angles(z, p),
+    }
+}
+
 /// [`segment_configuration`]; with `trig`, also the sines and cosines of its paper angles
-/// (`parametrization` paper only).
+/// (`parametrization` paper only); `theta1`, the paper's θ1 of the tip axis when already
+/// computed (by `estimate_impl`, four segments at a time).
 #[inline]
+#[allow(clippy::too_many_arguments)]
 fn segment_configuration_trig(
     t: &Pose,
     parametrization: Parametrization,
@@ -173,6 +185,7 @@ fn segment_configuration_trig(
     epsilon: f64,
     cos_epsilon: f64,
     position_noise_m: f64,
+    theta1: Option<f64>,
     trig: Option<&mut SegmentTrig>,
 ) -> Result<[f64; 4]> {
     let r = t.rotation.matrix();
@@ -192,7 +205,7 @@ fn segment_configuration_trig(
         )),
         (EstimationMethod::Regularized, p) => {
             let z = r.column(2).into_owned();
-            let (t1, t2) = tip_axis_angles(&z, p);
+            let (t1, t2) = axis_angles(&z, p, theta1);
             if let Some(t) = trig {
                 *t = tip_axis_trig(&z, t1);
             }
@@ -201,7 +214,7 @@ fn segment_configuration_trig(
         }
         (EstimationMethod::Robust, p) => {
             let z = r.column(2).into_owned();
-            let (t1, t2) = tip_axis_angles(&z, p);
+            let (t1, t2) = axis_angles(&z, p, theta1);
             if let Some(t) = trig {
                 *t = tip_axis_trig(&z, t1);
             }
@@ -350,37 +363,85 @@ impl Arm {
             EstimationMethod::Robust => estimator.epsilon_rad.cos(),
             _ => f64::NAN,
         };
-        for i in 0..n {
-            let rel = frames[i].inverse() * frames[i + 1];
-            let mut t = [0.0; 4];
-            let qi = segment_configuration_trig(
-                &rel,
+        // The paper's θ1 = atan2(z_x, z_z) of the tip axes by one vector `atan2` per four
+        // segments (within 2 ulps of libm's, test `vector_atan2_is_libm_to_2_ulps`).
+        let vector_theta1 = self.parametrization() == Parametrization::Paper
+            && estimator.method != EstimationMethod::Paper;
+        for first in (0..n).step_by(4) {
+            let m = (n - first).min(4);
+            let rels: [Pose; 4] = std::array::from_fn(|k| match k < m {
+                true => frames[first + k].inverse() * frames[first + k + 1],
+                false => Pose::identity(),
+            });
+            let theta1 = vector_theta1.then(|| {
+                let z = rels.map(|r| {
+                    let m = r.rotation.matrix();
+                    (m[(0, 2)], m[(2, 2)])
+                });
+                let x = wide::f64x4::from(z.map(|z| z.0));
+                x.atan2(wide::f64x4::from(z.map(|z| z.1))).to_array()
+            });
+            for (k, rel) in rels.iter().enumerate().take(m) {
+                let i = first + k;
+                self.estimate_segment_into(
+                    i,
+                    rel,
+                    estimator,
+                    cos_epsilon,
+                    theta1.map(|t| t[k]),
+                    q,
+                    diagnostics.as_deref_mut(),
+                    trig.as_deref_mut(),
+                )?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Segment i of [`Arm::estimate_impl`] from its relative pose `rel` into `q` (and its
+    /// diagnostics, trig cache entry).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn estimate_segment_into(
+        &self,
+        i: usize,
+        rel: &Pose,
+        estimator: &Estimator,
+        cos_epsilon: f64,
+        theta1: Option<f64>,
+        q: &mut [f64],
+        diagnostics: Option<&mut [SegmentDiagnostics]>,
+        trig: Option<&mut [CachedTrig]>,
+    ) -> Result<()> {
+        let mut t = [0.0; 4];
+        let qi = segment_configuration_trig(
+            rel,
+            self.parametrization(),
+            estimator.method,
+            estimator.epsilon_rad,
+            cos_epsilon,
+            estimator.position_noise_m,
+            theta1,
+            trig.is_some().then_some(&mut t),
+        )?;
+        if let Some(c) = trig {
+            c[i] = CachedTrig::new(qi[1], qi[2], t);
+        }
+        let k = self.segment_dof();
+        q[k * i..k * i + 4].copy_from_slice(&qi);
+        if self.has_twist() {
+            let r_model = segment_rotation(qi[1], qi[2], self.parametrization());
+            q[k * i + 4] = twist_about_tip(&r_model, rel.rotation.matrix());
+        }
+        if let Some(d) = diagnostics {
+            d[i] = diagnose(
+                rel.rotation.matrix(),
+                &rel.translation.vector,
+                qi,
                 self.parametrization(),
-                estimator.method,
-                estimator.epsilon_rad,
-                cos_epsilon,
-                estimator.position_noise_m,
-                trig.is_some().then_some(&mut t),
-            )?;
-            if let Some(c) = trig.as_deref_mut() {
-                c[i] = CachedTrig::new(qi[1], qi[2], t);
-            }
-            let k = self.segment_dof();
-            q[k * i..k * i + 4].copy_from_slice(&qi);
+            );
             if self.has_twist() {
-                let r_model = segment_rotation(qi[1], qi[2], self.parametrization());
-                q[k * i + 4] = twist_about_tip(&r_model, rel.rotation.matrix());
-            }
-            if let Some(d) = diagnostics.as_deref_mut() {
-                d[i] = diagnose(
-                    rel.rotation.matrix(),
-                    &rel.translation.vector,
-                    qi,
-                    self.parametrization(),
-                );
-                if self.has_twist() {
-                    d[i].twist_rad = 0.0;
-                }
+                d[i].twist_rad = 0.0;
             }
         }
         Ok(())
@@ -391,6 +452,40 @@ impl Arm {
 mod tests {
     use super::*;
     use crate::kinematics::segment_transform;
+
+    /// The estimate's θ1 = atan2(z_x, z_z), by `wide`'s vector `atan2`, against libm's on 10⁵
+    /// seeded tip axes over the sphere (near the poles and near z_x = z_z = 0 included): within
+    /// 2 ulps (of π where the result is ±π), and the edge cases exact.
+    #[test]
+    fn vector_atan2_is_libm_to_2_ulps() {
+        use proptest::prelude::RngCore;
+        let mut rng = crate::testing::rng(0xE5);
+        let mut u = || 2.0 * ((rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64) - 1.0;
+        let mut worst = 0.0f64;
+        for case in 0..25_000 {
+            let (x, z): ([f64; 4], [f64; 4]) = match case % 3 {
+                0 => (std::array::from_fn(|_| u()), std::array::from_fn(|_| u())),
+                1 => (
+                    std::array::from_fn(|_| 1e-9 * u()),
+                    std::array::from_fn(|_| u()),
+                ),
+                _ => (
+                    std::array::from_fn(|_| u()),
+                    std::array::from_fn(|_| 1e-9 * u()),
+                ),
+            };
+            let got = wide::f64x4::from(x).atan2(wide::f64x4::from(z)).to_array();
+            for k in 0..4 {
+                let want = x[k].atan2(z[k]);
+                let ulp = want.abs().next_up() - want.abs();
+                worst = worst.max((got[k] - want).abs() / ulp);
+            }
+        }
+        assert!(worst <= 2.0, "{worst} ulps");
+        let (x, z) = ([0.0, 0.0, 1.0, -1.0], [1.0, -1.0, 0.0, 0.0]);
+        let got = wide::f64x4::from(x).atan2(wide::f64x4::from(z)).to_array();
+        assert_eq!(got, std::array::from_fn(|k| x[k].atan2(z[k])));
+    }
 
     #[test]
     fn paper_gates_compare_magnitudes() {
