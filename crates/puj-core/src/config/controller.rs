@@ -48,9 +48,9 @@ pub enum ControlModel {
     #[default]
     Puj,
     /// The PCC model (our baseline): `c = (φ, ψ, l)` per segment, PCC Jacobian; the PCC rates
-    /// are mapped to `(θ1, θ2, d1 + d2)` rates by linearising the torsion-free bend vector
-    /// `(θ1, θ2) = ψ (cos φ, −sin φ)` and taking the arc length `l` for `d1 + d2`, then the
-    /// same stiffness and actuation are used.
+    /// are mapped to the rates `(θ1, θ2, L)` the stiffness acts on by the exact derivative of
+    /// the PUJ angles of the same arc (`pcc::to_puj`, in the arm's parametrization), with the
+    /// arc length `l` for `L`; then the same stiffness and actuation are used.
     Pcc,
 }
 
@@ -77,8 +77,9 @@ impl ControlModel {
     }
 }
 
-/// Per-segment stiffness `(k_θ1, k_θ2, k_d)` in (N·m/rad, N·m/rad, N/m), `k_d` acting on
-/// `d1 + d2`: one triple for every segment or one triple per segment.
+/// Per-segment stiffness `(k_θ1, k_θ2, k_d)` in (N·m/rad, N·m/rad, N/m), `k_d` acting on the
+/// segment's arc length (`docs/math.md`, Controller): one triple for every segment or one
+/// triple per segment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum Stiffness {

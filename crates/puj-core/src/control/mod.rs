@@ -23,7 +23,11 @@
 //!    the actuation's effort metric, and, when `controller.effort_relaxation` > 0, the
 //!    actuation the task leaves free relaxes toward zero in the exact null space of the task
 //!    rows;
-//! 4. `Δτ = K Δq` per segment, `(τ_y, τ_x, F_z) += (k_θ1 Δθ1, k_θ2 Δθ2, k_d (Δd1 + Δd2))`;
+//! 4. `Δτ = K·rates(Δq)` per segment, `(k_θ1 Δθ1, k_θ2 Δθ2, k_d ΔL)`, where `L` is the arc
+//!    length the model's joints stand for (PUJ: `(d1 + d2)(θ/2)cot(θ/2)`; PCC: `l`), taken as
+//!    the change of the segment's *physical* forces: with `controller.axial_coupling` the
+//!    bending pressures' own axial force is counted and `F_z` takes the rest
+//!    ([`Actuation::add_physical`](crate::actuation::Actuation::add_physical));
 //! 5. pressures by the eq. (6)–(7) mapping ([`Actuation`], limits `[0, max_pressure_pa]`), then
 //!    the slew-rate limit `|Δp| ≤ max_pressure_rate_pa_s · dt`;
 //! 6. anti-windup: the stored `τ` is recomputed from the pressures actually commanded
