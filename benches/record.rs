@@ -101,26 +101,14 @@ fn live_loop_side(c: &mut Criterion, label: &str, tick: &mut TickRecord) {
         ..LiveOptions::default()
     };
     let mut view = LiveView::start(N, true, 4 * N, &options).unwrap();
-    c.bench_function(label, |b| {
-        b.iter_custom(|iters| {
-            let mut total = Duration::ZERO;
-            let mut left = iters;
-            while left > 0 {
-                let k = left.min(BATCH);
-                let start = Instant::now();
-                for _ in 0..k {
-                    tick.tick += 1;
-                    view.record_tick(black_box(&*tick)).unwrap();
-                }
-                total += start.elapsed();
-                left -= k;
-                let pause = Instant::now();
-                while pause.elapsed() < PAUSE {
-                    std::hint::spin_loop();
-                }
+    batched(c, label, BATCH, tick, |t| match t {
+        Some(t) => view.record_tick(t).unwrap(),
+        None => {
+            let pause = Instant::now();
+            while pause.elapsed() < PAUSE {
+                std::hint::spin_loop();
             }
-            total
-        })
+        }
     });
     println!("{label}: {} ticks dropped", view.stop());
 }
@@ -193,25 +181,40 @@ fn loop_side<W: Write + Send + 'static>(
     mut rec: Recorder<W>,
     tick: &mut TickRecord,
 ) {
+    batched(c, label, FLUSH_EVERY, tick, |t| match t {
+        Some(t) => rec.record_tick(t).unwrap(),
+        None => rec.flush().unwrap(),
+    });
+    rec.finish().unwrap();
+}
+
+/// Times `step(Some(tick))` over batches of `batch` ticks (the tick number counting up);
+/// `step(None)` runs, untimed, after each batch (the pause between the ticks of a real loop).
+fn batched(
+    c: &mut Criterion,
+    label: &str,
+    batch: u64,
+    tick: &mut TickRecord,
+    mut step: impl FnMut(Option<&TickRecord>),
+) {
     c.bench_function(label, |b| {
         b.iter_custom(|iters| {
             let mut total = Duration::ZERO;
             let mut left = iters;
             while left > 0 {
-                let k = left.min(FLUSH_EVERY);
+                let k = left.min(batch);
                 let start = Instant::now();
                 for _ in 0..k {
                     tick.tick += 1;
-                    rec.record_tick(black_box(&*tick)).unwrap();
+                    step(Some(black_box(&*tick)));
                 }
                 total += start.elapsed();
                 left -= k;
-                rec.flush().unwrap();
+                step(None);
             }
             total
         })
     });
-    rec.finish().unwrap();
 }
 
 criterion_group!(benches, record);
