@@ -200,7 +200,15 @@ def test_ctrl_c_stops_cleanly_and_the_rest_resumes(tmp_path):
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     cmd = [*PUJ, "sweep", str(path), "--out", str(out), "--workers", "1"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    # Ctrl-C as a terminal delivers it, also when this suite was started with SIGINT ignored
+    # (a shell's background job): Python then never installs its KeyboardInterrupt handler.
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     journal = out / "runs.jsonl"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
