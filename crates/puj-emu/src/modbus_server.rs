@@ -93,6 +93,9 @@ impl Service for Registers {
     }
 }
 
+/// The pause after an accept() error before the server accepts again.
+const ACCEPT_RETRY: std::time::Duration = std::time::Duration::from_millis(10);
+
 /// A running server; [`ModbusServer::stop`] (or drop) ends it and closes its connections.
 #[derive(Debug)]
 pub struct ModbusServer {
@@ -112,6 +115,7 @@ impl ModbusServer {
         let addr = listener.local_addr().map_err(fail)?;
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_io()
+            .enable_time()
             .build()
             .map_err(fail)?;
         let registers = Registers(Arc::new(Mutex::new(Banks {
@@ -132,11 +136,23 @@ impl ModbusServer {
                         accept_tcp_connection(stream, peer, |_| Ok(Some(service.clone())))
                     }
                 };
-                let _ = Server::new(listener)
-                    .serve_until(&on_connected, |_| {}, async move {
-                        let _ = stopped.await;
-                    })
-                    .await;
+                let server = Server::new(listener);
+                let mut stopped = stopped;
+                loop {
+                    tokio::select! {
+                        served = server.serve(&on_connected, |_| {}) => {
+                            if served.is_ok() {
+                                return;
+                            }
+                            // `serve` returns on any accept() error (too many open files, a
+                            // connection reset before it was accepted), and its connections
+                            // end with it. The listener stays: serve on after a pause, so that
+                            // clients can connect again.
+                            tokio::time::sleep(ACCEPT_RETRY).await;
+                        }
+                        _ = &mut stopped => return,
+                    }
+                }
             });
         })
         .map_err(fail)?
