@@ -8,9 +8,9 @@
 //! allocation and no system call. A thread of its own takes the queued ticks every
 //! [`LiveOptions::poll_interval_s`], encodes the standard messages (only while a client is
 //! subscribed) and hands them to the server (an async runtime with one worker thread), which
-//! queues them per client (its backlog drops the oldest for a client that does not read). When no slot is free, the tick is
-//! dropped and counted ([`LiveView::dropped`]): a slow or absent client, or a stalled thread,
-//! never delays a tick.
+//! queues them per client (its backlog drops the oldest for a client that does not read). When
+//! no slot is free, the tick is dropped and counted ([`LiveView::dropped`]): a slow or absent
+//! client, or a stalled thread, never delays a tick.
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -276,11 +276,13 @@ struct Drain {
 impl Drain {
     /// Drains the queue every `period` until `stop` is set; `woken` ends a wait early.
     fn run(mut self, stop: &AtomicBool, woken: &Receiver<()>, period: Duration) {
-        let mut taken = VecDeque::with_capacity(lock(&self.shared.queue).ready.capacity());
+        let capacity = lock(&self.shared.queue).ready.capacity();
+        let mut taken = VecDeque::with_capacity(capacity);
+        // The slots going back to the pool (`append` empties it and keeps its room).
+        let mut done = Vec::with_capacity(capacity);
         loop {
             let stop = stop.load(Ordering::Relaxed);
             std::mem::swap(&mut lock(&self.shared.queue).ready, &mut taken);
-            let mut done = Vec::with_capacity(taken.len());
             for item in taken.drain(..) {
                 if let Some(slot) = self.send(item) {
                     done.push(slot);

@@ -60,7 +60,7 @@ def along_and_cross(error: F64, velocity: F64, still: float = 0.05) -> dict[str,
     ``still`` of its top speed (a vertex it stops at) the tangent is undefined and all of the
     error counts as cross. ``along_rmse² + cross_rmse² = rmse²`` exactly."""
     speed = np.linalg.norm(velocity, axis=1)
-    moving = speed > still * speed.max() if speed.size and speed.max() > 0 else speed > 0
+    moving = speed > still * speed.max(initial=0.0)
     tangent = np.zeros_like(velocity)
     tangent[moving] = velocity[moving] / speed[moving, None]
     along = np.sum(error * tangent, axis=1)
