@@ -9,8 +9,10 @@ use puj_core::{Arm, Config, Parametrization, Pose};
 fn twisted_controller_uses_the_actuated_columns_at_the_measured_twist() {
     let config = Config::with_segments(3, Parametrization::Paper).unwrap();
     let twisted = Arm::from_config(&config).unwrap().with_twist(true);
+    // No split (d1 = d2): the bend columns of a split segment turn about its middle, tested
+    // in the controller's feed-forward tests; here only the twist's columns are at stake.
     let q5 = [
-        0.07, 0.3, -0.2, 0.08, 0.4, 0.08, -0.4, 0.1, 0.07, -0.6, 0.075, 0.2, 0.3, 0.075, 0.9,
+        0.07, 0.3, -0.2, 0.07, 0.4, 0.08, -0.4, 0.1, 0.08, -0.6, 0.075, 0.2, 0.3, 0.075, 0.9,
     ];
     let mut frames = vec![Pose::identity(); 4];
     twisted.forward_into(&q5, &mut frames).unwrap();

@@ -2,8 +2,8 @@
 
 The reference is recorded, as in the paper, by inflating the (unloaded) simulated arm with a
 predefined pressure sequence and sampling the tip pose at 50 Hz: 500 poses. The controller then
-tracks it at 20 Hz — one reference pose per tick, about 25 s — with the feed-forward velocity
-``ẋ_t = (x_t − x_{t−1}) / δt``, starting from the star's top vertex, for loads 0/100/200/500 g.
+tracks it at 20 Hz — one reference pose per tick, about 25 s — with the reference's velocity at
+each pose (a central difference), starting from the star's top vertex, for loads 0/100/200/500 g.
 """
 
 from __future__ import annotations
@@ -91,7 +91,9 @@ def run(
     period = 1.0 / rate
     hold = int(round(hold_s * rate))
     xs = reference[:, :3, 3]
-    vel = np.vstack([np.zeros((1, 3)), np.diff(xs, axis=0) / period])
+    # The reference's velocity at each pose (central differences, one-sided at the ends): the
+    # controller times it to the loop's delays itself (`controller.feedforward_lead`).
+    vel = np.gradient(xs, period, axis=0)
     results: dict[str, Any] = {"loads": {}}
     paths: dict[str, dict[str, F64]] = {}
     runs = [(load, model) for load in loads for model in MODELS]

@@ -161,6 +161,13 @@ pub struct ControllerConfig {
     /// targets that need large bends against the arm's own lengthening it can stall where the
     /// printed form pushes through (`docs/math.md`, "Actuation").
     pub axial_coupling: bool,
+    /// Whether the target velocity is timed to the loop's delays (default true; `docs/math.md`,
+    /// Controller step 3): the error is taken against where the reference was when the frames
+    /// were taken (`measurement_latency_s` ago), and the feed-forward is the reference's
+    /// velocity when the command acts, `dt/2 + dt/(e^{dt/τ_v} − 1)` ahead (the held command
+    /// through the valves' lag `τ_v = actuation_lag_s`), with its acceleration from the
+    /// velocities of this tick and the last. `false` is eq. (5) as printed: `ẋ_ref` as given.
+    pub feedforward_lead: bool,
 }
 
 impl Default for ControllerConfig {
@@ -187,6 +194,7 @@ impl Default for ControllerConfig {
             actuation_lag_s: 0.05,
             split_time_constant_s: 0.5,
             axial_coupling: true,
+            feedforward_lead: true,
         }
     }
 }

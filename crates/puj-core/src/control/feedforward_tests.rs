@@ -147,3 +147,237 @@ fn one_tick_of_feed_forward_moves_the_tip_by_v_dt() {
         }
     }
 }
+
+/// The lead of the held, lagged command (`pid::lead_s`) against its limits and against the
+/// staircase it stands for: increments `δ` at every tick, each reaching the arm through a
+/// first-order lag `τ_v`, are at the next tick behind their sum by as much as a ramp would
+/// be `lead − dt/2` later (summed directly over 400 ticks, 1e-12).
+#[test]
+fn the_lead_is_that_of_a_held_command_through_a_first_order_lag() {
+    let dt = 0.05;
+    assert_eq!(pid::lead_s(dt, 0.0), 0.5 * dt);
+    assert!((pid::lead_s(dt, 100.0) - 100.0).abs() < 1e-4);
+    for tau in [0.005, 0.02, 0.05, 0.2] {
+        let a = (-dt / tau).exp();
+        // Σ_{m ≥ 1} a^m: how many increments the lag still owes at the next tick.
+        let owed: f64 = (1..400).map(|m| a.powi(m)).sum();
+        let lead = pid::lead_s(dt, tau);
+        assert!(
+            (lead - 0.5 * dt - owed * dt).abs() < 1e-12,
+            "τ_v {tau}: lead {lead}, staircase {}",
+            0.5 * dt + owed * dt
+        );
+    }
+}
+
+/// With a zero target velocity on this tick and the last, the timed feed-forward adds
+/// nothing: the command is bit for bit the one without a velocity, and the one of
+/// `feedforward_lead = false`.
+#[test]
+fn with_zero_reference_velocity_the_lead_adds_nothing() {
+    for model in [ControlModel::Puj, ControlModel::Pcc] {
+        let c = config(Task::Position, model, Parametrization::Paper);
+        let mut plain = c.clone();
+        plain.controller.feedforward_lead = false;
+        let led = TaskSpaceController::from_config(&c).unwrap();
+        let unled = TaskSpaceController::from_config(&plain).unwrap();
+        let mut plant = LinearPlant::new(&c);
+        let state = bent_state(&led);
+        let frames = plant.observe(&state.torques).to_vec();
+        let target = Target::Position(frames[4].translation.vector + Vector3::new(0.01, 0.0, 0.0));
+        let zero = Vector6::zeros();
+        let run = |ctl: &TaskSpaceController, v: Option<&Vector6<f64>>| {
+            let (mut s, mut scratch) = (state.clone(), ctl.scratch());
+            for _ in 0..2 {
+                ctl.update(&mut s, &mut scratch, &frames, &target, v, 0.05)
+                    .unwrap();
+            }
+            s.pressures
+        };
+        let want = run(&unled, None);
+        assert_eq!(run(&led, Some(&zero)), want, "{model:?}");
+        assert_eq!(run(&led, None), want, "{model:?}");
+    }
+}
+
+/// At a constant target velocity `v` the timed feed-forward is `v` itself (no acceleration),
+/// and the error is taken against the reference `measurement_latency_s` earlier: the command
+/// equals that of eq. (5) as printed given the target `p_ref − v L`.
+#[test]
+fn at_constant_velocity_the_error_is_taken_against_the_reference_when_measured() {
+    let c = config(Task::Position, ControlModel::Puj, Parametrization::Paper);
+    let mut plain = c.clone();
+    plain.controller.feedforward_lead = false;
+    let led = TaskSpaceController::from_config(&c).unwrap();
+    let unled = TaskSpaceController::from_config(&plain).unwrap();
+    let mut plant = LinearPlant::new(&c);
+    let state = bent_state(&led);
+    let frames = plant.observe(&state.torques).to_vec();
+    let p = frames[4].translation.vector + Vector3::new(0.004, -0.002, 0.001);
+    let v = Vector6::new(0.03, 0.01, -0.02, 0.0, 0.0, 0.0);
+    let shifted = p - v.fixed_rows::<3>(0) * c.controller.measurement_latency_s;
+    let run = |ctl: &TaskSpaceController, target: Vector3<f64>| {
+        let (mut s, mut scratch) = (state.clone(), ctl.scratch());
+        for _ in 0..2 {
+            let t = Target::Position(target);
+            ctl.update(&mut s, &mut scratch, &frames, &t, Some(&v), 0.05)
+                .unwrap();
+        }
+        s.pressures
+    };
+    let (a, b) = (run(&led, p), run(&unled, shifted));
+    for (x, y) in a.as_flattened().iter().zip(b.as_flattened()) {
+        assert!((x - y).abs() < 1e-6, "{x} against {y} Pa");
+    }
+}
+
+/// The point of the lead: a smooth reference tracked through the loop's own delays. The
+/// plant is linear in the physical forces (the model is exact), its chambers follow the
+/// command through a first-order lag of `actuation_lag_s` (exact between ticks) and it is
+/// measured `measurement_latency_s` late. Tracking `A (1 − cos ωt)` along x, y and z at
+/// 20 Hz, the timed feed-forward leaves a fifth of the error of eq. (5) as printed, for both
+/// models.
+#[test]
+fn the_lead_tracks_a_smooth_reference_through_latency_and_valve_lag() {
+    let (dt, lag, latency) = (0.05, 0.05, 0.01);
+    let rms = |model: ControlModel, lead: bool, axis: usize| {
+        let mut c = config(Task::Position, model, Parametrization::TorsionFree);
+        c.controller.kp = 0.8;
+        c.controller.feedforward_lead = lead;
+        c.controller.actuation_lag_s = lag;
+        c.controller.measurement_latency_s = latency;
+        let ctl = TaskSpaceController::from_config(&c).unwrap();
+        let mut plant = LinearPlant::new(&c);
+        let mut state = bent_state(&ctl);
+        let mut scratch = ctl.scratch();
+        let act = ctl.actuation();
+        let torques = |p: &[[f64; 4]]| p.iter().map(|p| act.torque(*p)).collect::<Vec<_>>();
+        // The chambers' pressures, relaxing toward the command.
+        let mut chambers = state.pressures.clone();
+        let relax = |from: &[[f64; 4]], to: &[[f64; 4]], t: f64| {
+            let a = (-t / lag).exp();
+            let mix =
+                |f: &[f64; 4], t: &[f64; 4]| std::array::from_fn(|k| t[k] + (f[k] - t[k]) * a);
+            from.iter()
+                .zip(to)
+                .map(|(f, t)| mix(f, t))
+                .collect::<Vec<_>>()
+        };
+        let start = plant.observe(&state.torques)[4].translation.vector;
+        let (amp, w) = (0.015, 2.0 * std::f64::consts::PI * 0.3);
+        let reference = |t: f64| {
+            let mut r = start;
+            r[axis] += amp * (1.0 - (w * t).cos());
+            let mut v = Vector6::zeros();
+            v[axis] = amp * w * (w * t).sin();
+            (r, v)
+        };
+        let mut sum = 0.0;
+        let mut count = 0;
+        for k in 0..80 {
+            let t = k as f64 * dt;
+            // What the motion capture saw `latency` ago.
+            let seen = relax(&chambers, &state.pressures, dt - latency);
+            let seen = if k == 0 { chambers.clone() } else { seen };
+            let frames = plant.observe(&torques(&seen)).to_vec();
+            if k > 0 {
+                chambers = relax(&chambers, &state.pressures, dt);
+            }
+            let (r, v) = reference(t);
+            let info = ctl
+                .update(
+                    &mut state,
+                    &mut scratch,
+                    &frames,
+                    &Target::Position(r),
+                    Some(&v),
+                    dt,
+                )
+                .unwrap();
+            assert!(!info.pressure_limited && !info.rate_limited, "{info:?}");
+            // The tip when the next tick starts, against the reference then.
+            let next = relax(&chambers, &state.pressures, dt);
+            let tip = plant.observe(&torques(&next))[4].translation.vector;
+            if k >= 20 {
+                sum += (tip - reference(t + dt).0).norm_squared();
+                count += 1;
+            }
+        }
+        (sum / count as f64).sqrt()
+    };
+    for model in [ControlModel::Puj, ControlModel::Pcc] {
+        for axis in 0..3 {
+            let (led, unled) = (rms(model, true, axis), rms(model, false, axis));
+            assert!(
+                led < 0.2 * unled,
+                "{model:?} axis {axis}: {:.3} mm led, {:.3} mm as printed",
+                led * 1e3,
+                unled * 1e3
+            );
+        }
+    }
+}
+
+/// The tip of one segment whose curvature varies linearly along it, `κ(s) = κ0 + κ1 (s − L/2)`
+/// in the x–z plane, by the trapezoid rule over 4000 steps: `(x, z)` and the tip angle.
+fn linear_curvature_tip(l: f64, k0: f64, k1: f64) -> (f64, f64, f64) {
+    let n = 4000;
+    let phi = |s: f64| k0 * s + k1 * (0.5 * s * s - 0.5 * l * s);
+    let (mut x, mut z) = (0.0, 0.0);
+    for k in 0..n {
+        let (a, b) = (l * k as f64 / n as f64, l * (k + 1) as f64 / n as f64);
+        x += 0.5 * (b - a) * (phi(a).sin() + phi(b).sin());
+        z += 0.5 * (b - a) * (phi(a).cos() + phi(b).cos());
+    }
+    (x, z, phi(l))
+}
+
+/// The actuation adds uniform curvature (the chambers' moment is the same all along a
+/// segment), and the controller's bend columns of a PUJ segment with a split turn it about
+/// its middle (`model::turn_about_the_middle`). Against an independent form: a segment of
+/// linearly varying curvature, integrated numerically, fitted with the PUJ joints exactly,
+/// and bent by a uniform `δκ` at constant length. The bend column (with the change of
+/// `d1 + d2` that keeps the arc length) predicts the tip's motion to within 1.2 % of it,
+/// and closer than a turn about the joint does: 4–10× up to 0.5 rad of bend, 2.4× at 0.8 rad
+/// (the correction is first order in the bend; splits of 2–11 mm, both parametrizations: the
+/// bend is planar).
+#[test]
+fn a_bend_of_the_actuation_turns_a_split_segment_about_its_middle() {
+    let l = 0.15;
+    for p in [Parametrization::Paper, Parametrization::TorsionFree] {
+        let c = Config::with_segments(1, p).unwrap();
+        let arm = crate::kinematics::Arm::from_config(&c).unwrap();
+        for (theta, k1) in [(0.2, 2.0), (0.2, -2.0), (0.5, 3.0), (0.8, -3.0), (0.3, 6.0)] {
+            let k0 = theta / l;
+            let (x, z, t) = linear_curvature_tip(l, k0, k1);
+            // The PUJ joints through that tip: d1 e_z + d2 (sin t, 0, cos t).
+            let d2 = x / t.sin();
+            let d1 = z - d2 * t.cos();
+            let q = [d1, t, 0.0, d2];
+            let h = 1e-6;
+            let (x2, z2, _) = linear_curvature_tip(l, k0 + h / l, k1);
+            let truth = Vector3::new(x2 - x, 0.0, z2 - z) / h;
+            // Constant arc length: Δ(d1 + d2) = −(d1 + d2) g'(θ)/g(θ) Δθ, g = (θ/2)cot(θ/2).
+            let g = |t: f64| 0.5 * t / (0.5 * t).tan();
+            let dg = (g(t + 1e-6) - g(t - 1e-6)) / 2e-6;
+            let dsum = -(d1 + d2) * dg / g(t);
+            let mut data = arm.data();
+            let (mut twisted, mut trig) = (Vec::new(), vec![CachedTrig::default()]);
+            arm.jacobian_at(&q, &mut data, &mut twisted, &mut trig)
+                .unwrap();
+            let j = &data.jacobian;
+            let col = |c: usize| j.fixed_view::<3, 1>(0, c).into_owned();
+            let middle = col(1) + (col(0) + col(3)) * (0.5 * dsum);
+            // The joint's own turn: the middle's minus its correction ω × (s/2) e_z.
+            let w = j.fixed_view::<3, 1>(3, 1).into_owned();
+            let joint = middle - w.cross(&(Vector3::z() * (0.5 * (d1 - d2))));
+            let (em, ej) = ((middle - truth).norm(), (joint - truth).norm());
+            assert!(
+                em < 0.012 * truth.norm() && em < ej / 2.0,
+                "{p:?} θ {t:.2}, split {:.1} mm: middle {em:.2e}, joint {ej:.2e}, |δp| {:.2e}",
+                (d1 - d2) * 1e3,
+                truth.norm()
+            );
+        }
+    }
+}

@@ -18,6 +18,10 @@
 //!    (the orientation rows of `J` and of the command are scaled by
 //!    [`ControllerConfig::orientation_weight`], in m/rad); the bracket is a task-space
 //!    *velocity*, so the gains are per second and the law does not depend on the control rate;
+//!    with `controller.feedforward_lead` the error is taken against the reference when the
+//!    frames were taken and `ẋ_ref` is the reference's velocity when the command acts
+//!    (`pid.rs`); PUJ's bend columns turn a split segment about its middle, as the
+//!    actuation's uniform curvature does (`model.rs`);
 //!    a segment the step would carry across a face of its admissible pressure polytope is put
 //!    onto the face and the task re-solved on the rest (`limits.rs`); the least squares is in
 //!    the actuation's effort metric, and, when `controller.effort_relaxation` > 0, the
@@ -480,8 +484,13 @@ impl TaskSpaceController {
         next.previous_q[..self.dof].copy_from_slice(&scratch.remembered);
         next.has_previous_q = true;
         next.integral = cmd.integral;
-        next.previous_error = err.e;
+        next.previous_error = cmd.error;
         next.previous_active = err.active;
+        next.previous_velocity = input
+            .target_velocity
+            .copied()
+            .unwrap_or_else(Vector6::zeros);
+        next.has_previous_velocity = input.target_velocity.is_some();
         next.saturated = sat.pressure_limited || sat.rate_limited;
         next.ticks = state.ticks.wrapping_add(1);
         if !next.is_finite() {

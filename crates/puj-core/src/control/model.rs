@@ -82,6 +82,32 @@ pub(super) trait ControlKinematics {
     );
 }
 
+/// Where the actuation turns a PUJ segment. The chambers' pressure is a moment that is the
+/// same all along the segment, so a change of it adds *uniform* curvature, and the part of
+/// the shape that is not an arc (the split `s = d1 − d2`, from the load's moment varying
+/// along the segment) stays. A uniform increment `δκ` turns what lies beyond the segment by
+/// `δθ = δκ L` about the segment's middle: to first order in the bend, the tip moves by
+/// `δθ × (p − m)` with `m` at `L/2` along the segment, where the joint's rotation turns it
+/// about the joint, `s/2` further along. So each bend column's linear rows get
+/// `ω_j × (s/2) a`, with `ω_j` the column's angular rows and `a` the direction of the
+/// segment's first link (its base frame's z axis): the same rotation about a point `s/2`
+/// behind the joint. With `s = 0` (an arc: PUJ is then exact) the columns are unchanged.
+#[inline]
+fn turn_about_the_middle(q: &[f64], data: &mut ArmData) {
+    for (i, seg) in q.chunks_exact(4).enumerate() {
+        let half = 0.5 * (seg[0] - seg[3]);
+        if half == 0.0 {
+            continue;
+        }
+        let a = data.frames[i].rotation * Vector3::z() * half;
+        for c in [4 * i + 1, 4 * i + 2] {
+            let w = data.jacobian.fixed_view::<3, 1>(3, c).into_owned();
+            let mut v = data.jacobian.fixed_view_mut::<3, 1>(0, c);
+            v += w.cross(&a);
+        }
+    }
+}
+
 /// The PUJ arm. With the twist (`(d1, θ1, θ2, d2, γ)` per segment) the configuration is
 /// estimated in full into `twisted` and the Jacobian's actuated columns are taken at that
 /// measured, twisted configuration; `q` is then its actuated part `(d1, θ1, θ2, d2)`.
@@ -123,15 +149,17 @@ impl ControlKinematics for Arm {
         trig: &mut [CachedTrig],
     ) -> Result<()> {
         if self.takes_trig() {
-            return self.jacobian_with_trig(q, trig, data);
-        }
-        if self.has_twist() {
+            self.jacobian_with_trig(q, trig, data)?;
+        } else if self.has_twist() {
             for (t, a) in twisted.chunks_exact_mut(5).zip(q.chunks_exact(4)) {
                 t[..4].copy_from_slice(a);
             }
-            return self.jacobian_actuated(twisted, data);
+            self.jacobian_actuated(twisted, data)?;
+        } else {
+            self.jacobian(q, data)?;
         }
-        self.jacobian(q, data)
+        turn_about_the_middle(q, data);
+        Ok(())
     }
 
     fn n_segments(&self) -> usize {

@@ -19,6 +19,12 @@ pub struct ControllerState {
     pub previous_error: Vector6<f64>,
     /// Rows of `previous_error` that were part of the task (all false before the first tick).
     pub previous_active: [bool; 6],
+    /// The target velocity `[v; ω]` of the previous tick (world frame), from which the next
+    /// tick takes the reference's acceleration; valid when
+    /// [`ControllerState::has_previous_velocity`].
+    pub previous_velocity: Vector6<f64>,
+    /// Whether the previous tick had a target velocity.
+    pub has_previous_velocity: bool,
     /// Accumulated generalized forces per segment `(τ_y, τ_x, F_z)` (N·m, N·m, N), always those
     /// of [`ControllerState::pressures`].
     pub torques: Vec<[f64; 3]>,
@@ -43,6 +49,8 @@ impl ControllerState {
             integral: Vector6::zeros(),
             previous_error: Vector6::zeros(),
             previous_active: [false; 6],
+            previous_velocity: Vector6::zeros(),
+            has_previous_velocity: false,
             torques: vec![[0.0; 3]; n],
             pressures: vec![[0.0; 4]; n],
             saturated: false,
@@ -57,6 +65,8 @@ impl ControllerState {
         self.integral = Vector6::zeros();
         self.previous_error = Vector6::zeros();
         self.previous_active = [false; 6];
+        self.previous_velocity = Vector6::zeros();
+        self.has_previous_velocity = false;
         self.torques.iter_mut().for_each(|t| *t = [0.0; 3]);
         self.pressures.iter_mut().for_each(|p| *p = [0.0; 4]);
         self.saturated = false;
@@ -102,6 +112,7 @@ impl ControllerState {
         // Branch-free (`non_finite_bits`): this runs twice per tick.
         let bits = non_finite_bits(self.integral.as_slice())
             | non_finite_bits(self.previous_error.as_slice())
+            | non_finite_bits(self.previous_velocity.as_slice())
             | non_finite_bits(self.torques.as_flattened())
             | non_finite_bits(self.pressures.as_flattened())
             | non_finite_bits(&self.previous_q);

@@ -454,6 +454,9 @@ fn config_keys_are_named() {
     assert_eq!(c.controller.kp, 1.5);
     assert_eq!(c.controller.task, Task::Pose);
     assert_eq!(c.controller.model, ControlModel::Pcc);
+    assert!(c.controller.feedforward_lead, "on by default");
+    let c = Config::from_toml(&format!("{base}feedforward_lead = false\n")).unwrap();
+    assert!(!c.controller.feedforward_lead);
     let c = Config::from_toml(&format!("{base}stiffness = [50, 60, 70000]\n")).unwrap();
     assert_eq!(c.controller.stiffness, Stiffness::All([50.0, 60.0, 7e4]));
     let c = Config::from_toml(&format!(
@@ -480,6 +483,7 @@ fn config_keys_are_named() {
         ),
         ("actuation_lag_s = 2\n", "controller.actuation_lag_s"),
         ("actuation_lag_s = nan\n", "controller.actuation_lag_s"),
+        ("feedforward_lead = 1\n", "feedforward_lead"),
         ("kpp = 1\n", "kpp"),
         ("task = \"orientation\"\n", "task"),
     ] {
