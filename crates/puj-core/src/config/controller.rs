@@ -150,10 +150,6 @@ pub struct ControllerConfig {
     pub measurement_latency_s: f64,
     /// How long a command takes to act (s; default 0.05): the valves' time constant.
     pub actuation_lag_s: f64,
-    /// Time constant (s; default 0.5) of the low-pass on PUJ's split `d1 − d2` in the
-    /// prediction: no pressure moves it and the motion capture resolves it poorly, so the
-    /// Jacobian takes it smoothed. No effect on the PCC baseline, which has no split.
-    pub split_time_constant_s: f64,
     /// Whether the model counts the axial force of the bending pressures (default true): the
     /// chambers push `F = s Σp`, while eq. (7)'s `F_z` counts the common mode only, so with
     /// `false` every bend also stretches the arm unmodelled (the paper's eq. (7) as printed).
@@ -192,7 +188,6 @@ impl Default for ControllerConfig {
             effort_relaxation: 1.0,
             measurement_latency_s: 0.01,
             actuation_lag_s: 0.05,
-            split_time_constant_s: 0.5,
             axial_coupling: true,
             feedforward_lead: true,
         }
@@ -297,12 +292,6 @@ impl Section for ControllerConfig {
         ] {
             satisfies(key, v, (0.0..=1.0).contains(&v), "in [0, 1] (s)")?;
         }
-        satisfies(
-            "controller.split_time_constant_s",
-            self.split_time_constant_s,
-            (0.0..=10.0).contains(&self.split_time_constant_s),
-            "in [0, 10] (s)",
-        )?;
         Ok(())
     }
 }

@@ -381,3 +381,44 @@ fn a_bend_of_the_actuation_turns_a_split_segment_about_its_middle() {
         }
     }
 }
+
+/// Turned about its middle, a straight segment's bend columns do not depend on how its length
+/// is split between `d1` and `d2` (which its frames cannot tell: the estimate's split there is
+/// the noise's), while turned about the joint (`Arm::jacobian`) they move with it by `s/2`.
+/// 300 seeded arms, the straight segment anywhere in the chain, both parametrizations.
+#[test]
+fn a_straight_segments_columns_do_not_depend_on_its_split() {
+    for p in [Parametrization::Paper, Parametrization::TorsionFree] {
+        let c = Config::with_segments(4, p).unwrap();
+        let arm = crate::kinematics::Arm::from_config(&c).unwrap();
+        let seg = (0.06..0.09f64, -0.8..0.8f64, -0.8..0.8f64, 0.06..0.09f64);
+        let arms = (prop::array::uniform4(seg), 0..4usize, 0.005..0.03f64);
+        runner(300, 43)
+            .run(&arms, |(segs, straight, split)| {
+                // The straight segment's two bend columns, turned and about the joint.
+                let columns = |s: f64| {
+                    let mut q: Vec<f64> = segs.iter().flat_map(|g| [g.0, g.1, g.2, g.3]).collect();
+                    let l = q[4 * straight] + q[4 * straight + 3];
+                    q[4 * straight..4 * straight + 4].copy_from_slice(&[
+                        0.5 * (l + s),
+                        0.0,
+                        0.0,
+                        0.5 * (l - s),
+                    ]);
+                    let mut data = arm.data();
+                    let (mut twisted, mut trig) = (Vec::new(), vec![CachedTrig::default(); 4]);
+                    arm.jacobian_at(&q, &mut data, &mut twisted, &mut trig)
+                        .unwrap();
+                    let cols = 4 * straight + 1..4 * straight + 3;
+                    let turned = data.jacobian.columns(cols.start, 2).into_owned();
+                    arm.jacobian(&q, &mut data).unwrap();
+                    (turned, data.jacobian.columns(cols.start, 2).into_owned())
+                };
+                let ((a, joint_a), (b, joint_b)) = (columns(0.0), columns(split));
+                prop_assert!((&a - &b).amax() < 1e-12, "{a} vs {b}");
+                prop_assert!((joint_a - joint_b).norm() > 0.7 * split);
+                Ok(())
+            })
+            .unwrap();
+    }
+}

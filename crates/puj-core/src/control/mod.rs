@@ -205,7 +205,6 @@ impl TaskSpaceController {
             coupling: vec![Default::default(); self.n],
             wanted: vec![[0.0; 3]; self.n],
             predicted: vec![0.0; dof],
-            remembered: vec![0.0; dof],
             twisted: vec![0.0; self.model.twisted_dof()],
             trig: vec![CachedTrig::default(); self.n],
         }
@@ -242,7 +241,6 @@ impl TaskSpaceController {
         check_len("scratch.coupling", s.coupling.len(), self.n)?;
         check_len("scratch.wanted", s.wanted.len(), self.n)?;
         check_len("scratch.predicted", s.predicted.len(), dof)?;
-        check_len("scratch.remembered", s.remembered.len(), dof)?;
         check_len("scratch.trig", s.trig.len(), self.n)?;
         check_len("scratch.frames", s.data.frames.len(), self.n + 1)
     }
@@ -438,19 +436,15 @@ impl TaskSpaceController {
         let c = &self.config;
         let f = (c.measurement_latency_s + c.actuation_lag_s) / dt + 1.0;
         if state.has_previous_q && state.previous_q.len() >= self.dof {
-            let smoothing = dt / (c.split_time_constant_s + dt);
             model.extrapolate(
                 &scratch.q,
                 &state.previous_q[..self.dof],
                 f,
-                smoothing,
                 &mut scratch.predicted,
-                &mut scratch.remembered,
             );
             check_finite("q (predicted)", &scratch.predicted)?;
         } else {
             scratch.predicted.copy_from_slice(&scratch.q);
-            scratch.remembered.copy_from_slice(&scratch.q);
         }
         model.jacobian_at(
             &scratch.predicted,
@@ -481,7 +475,7 @@ impl TaskSpaceController {
         let cmd = pid::pid(&self.config, state, &err, input.target_velocity, dt)?;
         let lambda = self.solve(model, state, scratch, &err, &cmd.u, dt)?;
         let sat = self.command(state, next, scratch, dt)?;
-        next.previous_q[..self.dof].copy_from_slice(&scratch.remembered);
+        next.previous_q[..self.dof].copy_from_slice(&scratch.q);
         next.has_previous_q = true;
         next.integral = cmd.integral;
         next.previous_error = cmd.error;

@@ -41,22 +41,11 @@ pub(super) trait ControlKinematics {
     ) -> Result<()>;
 
     /// `out = q + f (q − previous)`: the configuration `f` periods ahead of `q`, from the
-    /// change over the last period, in coordinates where that change is smooth; `memory` is
-    /// what the next tick passes as `previous` (here `q`). `smoothing` in (0, 1] is the weight
-    /// of this tick in the low-pass of what the measurement resolves poorly (PUJ's split).
-    fn extrapolate(
-        &self,
-        q: &[f64],
-        previous: &[f64],
-        f: f64,
-        _smoothing: f64,
-        out: &mut [f64],
-        memory: &mut [f64],
-    ) {
+    /// change over the last period, in coordinates where that change is smooth.
+    fn extrapolate(&self, q: &[f64], previous: &[f64], f: f64, out: &mut [f64]) {
         for ((o, a), b) in out.iter_mut().zip(q).zip(previous) {
             *o = a + f * (a - b);
         }
-        memory.copy_from_slice(q);
     }
 
     /// Number of segments n.
@@ -172,26 +161,17 @@ impl ControlKinematics for Arm {
     }
 
     /// On `(θ1, θ2, d1 + d2)`, what the actuation moves. The split `d1 − d2` is moved by no
-    /// pressure, and the estimate resolves it only as well as the marker noise allows (on a
-    /// nearly straight segment it swings by centimetres tick to tick): it is not extrapolated
-    /// but low-passed, `s ← s + smoothing (s_measured − s)`, and carried in `memory`.
-    fn extrapolate(
-        &self,
-        q: &[f64],
-        previous: &[f64],
-        f: f64,
-        smoothing: f64,
-        out: &mut [f64],
-        memory: &mut [f64],
-    ) {
-        for (((o, m), a), b) in out
+    /// pressure, and the estimate resolves it only as well as the marker noise allows: it is
+    /// kept as measured, not extrapolated. (Since the bends turn a segment about its middle,
+    /// `turn_about_the_middle`, the step hardly depends on it: a straight segment's columns
+    /// not at all.)
+    fn extrapolate(&self, q: &[f64], previous: &[f64], f: f64, out: &mut [f64]) {
+        for ((o, a), b) in out
             .chunks_exact_mut(4)
-            .zip(memory.chunks_exact_mut(4))
             .zip(q.chunks_exact(4))
             .zip(previous.chunks_exact(4))
         {
             let (sum, split) = (a[0] + a[3], a[0] - a[3]);
-            let split = (b[0] - b[3]) + smoothing * (split - (b[0] - b[3]));
             let ahead = sum + f * (sum - (b[0] + b[3]));
             o.copy_from_slice(&[
                 0.5 * (ahead + split),
@@ -199,7 +179,6 @@ impl ControlKinematics for Arm {
                 a[2] + f * (a[2] - b[2]),
                 0.5 * (ahead - split),
             ]);
-            m.copy_from_slice(&[0.5 * (sum + split), a[1], a[2], 0.5 * (sum - split)]);
         }
     }
 
@@ -355,16 +334,7 @@ impl ControlKinematics for PccArm {
 
     /// On the bend vector `ψ (cos φ, sin φ)` and the length: `φ` jumps where a segment passes
     /// straight, the bend vector does not (a straight prediction keeps the measured `φ`).
-    fn extrapolate(
-        &self,
-        q: &[f64],
-        previous: &[f64],
-        f: f64,
-        _smoothing: f64,
-        out: &mut [f64],
-        memory: &mut [f64],
-    ) {
-        memory.copy_from_slice(q);
+    fn extrapolate(&self, q: &[f64], previous: &[f64], f: f64, out: &mut [f64]) {
         for ((o, a), b) in out
             .chunks_exact_mut(3)
             .zip(q.chunks_exact(3))

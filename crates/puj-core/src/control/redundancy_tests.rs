@@ -188,37 +188,26 @@ fn effort_scale_by_hand() {
 
 /// The prediction carries the configuration along its last change by
 /// `f = (latency + lag)/dt + 1` periods: PUJ's `(θ1, θ2, d1 + d2)` linearly, with the split
-/// `d1 − d2` low-passed, not extrapolated (and remembered so); PCC's bend vector linearly,
-/// also through straight (where `φ` turns by π).
+/// `d1 − d2` kept as measured, not extrapolated; PCC's bend vector linearly, also through
+/// straight (where `φ` turns by π).
 #[test]
 fn extrapolation_by_model() {
     let c = config(Task::Position, ControlModel::Puj, Parametrization::Paper);
     let arm = crate::kinematics::Arm::from_config(&c).unwrap();
     let (now, before) = ([0.08, 0.2, -0.1, 0.06], [0.07, 0.1, -0.1, 0.09]);
-    let (mut out, mut memory) = ([0.0f64; 4], [0.0f64; 4]);
+    let mut out = [0.0f64; 4];
     // d1 + d2 went 0.16 → 0.14: two periods ahead it is 0.10; θ1 0.1 → 0.2 → 0.4. The split
-    // went −0.02 → 0.02; half-way smoothing keeps 0.0.
-    arm.extrapolate(&now, &before, 2.0, 0.5, &mut out, &mut memory);
-    let want = [0.05, 0.4, -0.1, 0.05];
-    let remembered = [0.07, 0.2, -0.1, 0.07];
-    for (g, w) in out.iter().zip(want).chain(memory.iter().zip(remembered)) {
-        assert!(
-            (g - w).abs() < 1e-15,
-            "{out:?} vs {want:?}, {memory:?} vs {remembered:?}"
-        );
+    // went −0.02 → 0.02 and stays 0.02.
+    arm.extrapolate(&now, &before, 2.0, &mut out);
+    let want = [0.06, 0.4, -0.1, 0.04];
+    for (g, w) in out.iter().zip(want) {
+        assert!((g - w).abs() < 1e-15, "{out:?} vs {want:?}");
     }
-    // Without smoothing the split is the measured one.
-    arm.extrapolate(&now, &before, 2.0, 1.0, &mut out, &mut memory);
-    let same = memory.iter().zip(now).all(|(m, q)| (m - q).abs() < 1e-15);
-    assert!(
-        (out[0] - out[3] - 0.02).abs() < 1e-15 && same,
-        "{out:?} {memory:?}"
-    );
     let pcc = crate::pcc::PccArm::from_config(&c).unwrap();
     // ψ (cos φ, sin φ): (0.1, 0) now, (0.3, 0) before: two steps ahead is (−0.3, 0): φ = π.
-    let (mut out, mut memory) = ([0.0f64; 3], [0.0f64; 3]);
+    let mut out = [0.0f64; 3];
     let now = [0.0, 0.1, 0.15];
-    pcc.extrapolate(&now, &[0.0, 0.3, 0.14], 2.0, 0.5, &mut out, &mut memory);
+    pcc.extrapolate(&now, &[0.0, 0.3, 0.14], 2.0, &mut out);
     assert!(
         (out[0].abs() - std::f64::consts::PI).abs() < 1e-12,
         "{out:?}"
@@ -227,7 +216,6 @@ fn extrapolation_by_model() {
         (out[1] - 0.3).abs() < 1e-12 && (out[2] - 0.17).abs() < 1e-12,
         "{out:?}"
     );
-    assert_eq!(memory, now);
 }
 
 /// On an arm at rest (the same frames every tick) the prediction adds nothing: controllers

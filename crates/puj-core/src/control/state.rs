@@ -33,7 +33,7 @@ pub struct ControllerState {
     /// Whether the last command hit the pressure limits or the slew-rate limit.
     pub saturated: bool,
     /// The configuration estimated at the last tick (the model's `q̂` in its first 4n or 3n
-    /// entries, PUJ's split `d1 − d2` low-passed), from which the next tick predicts; valid when
+    /// entries), from which the next tick predicts; valid when
     /// [`ControllerState::has_previous_q`].
     pub previous_q: Vec<f64>,
     /// Whether `previous_q` holds an estimate (false before the first tick after a reset).
@@ -154,9 +154,6 @@ pub struct Scratch {
     /// The configuration when this tick's command acts (`q`'s length; `docs/math.md`,
     /// Controller step 1): the solve's Jacobian and rates are taken there.
     pub predicted: Vec<f64>,
-    /// What the next tick predicts from ([`ControllerState::previous_q`]): `q̂`, with PUJ's
-    /// split low-passed.
-    pub(super) remembered: Vec<f64>,
     /// The measured twist-aware configuration (5n) when the PUJ model carries the twist.
     pub(super) twisted: Vec<f64>,
     /// Per segment, the estimated paper angles with their sines and cosines (n entries): the
