@@ -204,3 +204,57 @@ def test_held_out_paths_leave_no_drift_over_laps(tmp_path):
                 assert len(laps) == 3
                 assert abs(laps[2] / laps[0] - 1) < 0.1, (name, load, model, laps)
                 assert m["rmse_m"] < 0.02, (name, load, model, m)
+
+
+ARM_OF_ITS_OWN = """
+# Not the paper's arm: five shorter, stiffer segments.
+[arm]
+segments = 5
+segment_length_m = 0.10
+[material]
+cross_section = "square"
+width_m = 0.10
+density_kg_m3 = 1000.0
+youngs_modulus_pa = 1.5e6
+poisson_ratio = 0.5
+"""
+
+
+def test_an_arm_of_its_own_is_calibrated_then_tracks(tmp_path):
+    """The bring-up a lab does on an arm that is not the paper's: ``puj calibrate --sim`` finds
+    its rod stiffness (EA/L, and EI/L at the tip segment, from its own material and length),
+    and with that fragment laid over its config both laws track the star recorded from it."""
+    arm = tmp_path / "arm.toml"
+    arm.write_text(ARM_OF_ITS_OWN)
+    frag = tmp_path / "k.toml"
+    puj_cli("calibrate", "--sim", "--quick", "--config", str(arm), "--out", str(frag))
+    k = puj.Config.load(arm).merged(frag.read_text()).section("controller")["stiffness"]
+    k = np.array(k)
+    e, w, length = 1.5e6, 0.10, 0.10
+    assert k.shape == (5, 3)
+    np.testing.assert_allclose(k[:, 2], e * w * w / length, rtol=0.02)
+    np.testing.assert_allclose(k[-1, :2], e * w**4 / 12 / length, rtol=0.05)
+    arm.write_text(ARM_OF_ITS_OWN + frag.read_text())
+    puj_cli("experiment", "track", "--out", str(tmp_path / "t"), "--quick", "--config", str(arm))
+    t = json.loads((tmp_path / "t" / "summary.json").read_text())
+    extent = max(t["reference_extent_m"][:2])
+    for per in t["loads"].values():
+        for m in per.values():
+            assert m["rmse_m"] < 0.15 * extent, m
+
+
+def test_held_out_programs_fit_any_number_of_segments():
+    """Every held-out program gives each segment of any arm its bend (it gave a 5-segment arm
+    4 rows: `puj experiment paths` failed on it), and a segment's program does not depend on how
+    many segments follow it."""
+    from puj.experiments import paths
+
+    for prog in paths.programs():
+        for s in (0.0, 0.37, 1.9):
+            c = {n: prog.components(s, n) for n in (1, 3, 4, 5, 7)}
+            for n, cn in c.items():
+                assert cn.shape == (n, 2), (prog.name, n)
+                assert np.all(np.isfinite(cn))
+            if prog.name.startswith("random"):
+                np.testing.assert_array_equal(c[7][:4], c[4])
+                np.testing.assert_array_equal(c[7][:5], c[5])

@@ -101,14 +101,24 @@ def _s_sweep(s: float, n: int) -> F64:
 
 
 def _random(seed: int) -> Callable[[float, int], F64]:
-    rng = np.random.default_rng(seed)
     harmonics = 3
-    a = rng.normal(size=(4, 2, harmonics)) / np.arange(1, harmonics + 1)
-    ph = rng.uniform(0, 2 * np.pi, size=(4, 2, harmonics))
+    k = np.arange(1, harmonics + 1)
+
+    def draw(rng: np.random.Generator, rows: int) -> tuple[F64, F64]:
+        a = rng.normal(size=(rows, 2, harmonics)) / k
+        return a, rng.uniform(0, 2 * np.pi, size=(rows, 2, harmonics))
+
+    # The first four segments from the seed's stream, any further segment i from a stream of
+    # its own, so that a segment's program does not depend on how many segments the arm has.
+    a, ph = draw(np.random.default_rng(seed), 4)
+    rows: dict[int, tuple[F64, F64]] = {}
 
     def comp(s: float, n: int) -> F64:
-        k = np.arange(1, harmonics + 1)
-        v = (a[:n] * np.sin(2 * np.pi * k * s / 4 + ph[:n])).sum(axis=-1)
+        for i in range(len(a) + len(rows), n):
+            rows[i] = draw(np.random.default_rng((seed, i)), 1)
+        aa = np.concatenate([a[:n], *(rows[i][0] for i in range(4, n))])
+        pp = np.concatenate([ph[:n], *(rows[i][1] for i in range(4, n))])
+        v = (aa * np.sin(2 * np.pi * k * s / 4 + pp)).sum(axis=-1)
         return 0.12 * v * (1 - np.exp(-4 * s))
 
     return comp
