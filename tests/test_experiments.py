@@ -258,3 +258,26 @@ def test_held_out_programs_fit_any_number_of_segments():
             if prog.name.startswith("random"):
                 np.testing.assert_array_equal(c[7][:4], c[4])
                 np.testing.assert_array_equal(c[7][:5], c[5])
+
+
+def test_first_mode_fit_recovers_a_damped_cosine():
+    """``examples/first_mode.py``'s fit on a damped cosine of known frequency and damping, with
+    a faster second mode and measurement noise on top."""
+    import importlib.util
+
+    from conftest import ROOT
+
+    spec = importlib.util.spec_from_file_location("first_mode", ROOT / "examples/first_mode.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    rng = np.random.default_rng(5)
+    dt = 0.01
+    t = np.arange(1500) * dt
+    for f, zeta in ((0.8, 0.03), (1.55, 0.09), (2.5, 0.2)):
+        wn = 2 * np.pi * f
+        wd, sigma = wn * np.sqrt(1 - zeta**2), zeta * wn
+        y = 0.05 * np.exp(-sigma * t) * np.cos(wd * t + 0.4) + 1e-3
+        y += 0.004 * np.exp(-4 * sigma * t) * np.cos(5.3 * wd * t) + rng.normal(0, 2e-4, t.size)
+        got_wn, got_zeta = mod.first_mode(y, dt)
+        assert got_wn == pytest.approx(wn, rel=0.01), f
+        assert got_zeta == pytest.approx(zeta, rel=0.05), f

@@ -22,7 +22,9 @@ def test_quick_start_has_two_lines_and_ci_runs_line_two():
     assert lines[1] in (ROOT / ".ci" / "run").read_text()
 
 
-@pytest.mark.parametrize("path", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.name)
+@pytest.mark.parametrize(
+    "path", sorted([*CONFIGS.glob("*.toml"), *CONFIGS.glob("arms/*.toml")]), ids=lambda p: p.name
+)
 def test_every_shipped_config_parses(path):
     c = puj.Config.load(path)
     assert c.segments >= 1
