@@ -175,6 +175,54 @@ def test_calibration_recovers_the_rod_stiffness(tmp_path):
     assert "stiffness" in merged.to_toml()
 
 
+def static_bending_stiffness(cfg: puj.Config, level: float = 0.3) -> np.ndarray:
+    """The θ1-plane stiffness matrix of the hanging arm from the simulator's static solver: each
+    segment's ``±level`` bending step alone (the others vented), every segment's θ1 response
+    (the PUJ estimate of the solved frames) per unit torque, inverted and symmetrised."""
+    from puj.sim import SoftArmSim
+
+    n = cfg.segments
+    arm, sim, ctl = puj.Arm(cfg), SoftArmSim(cfg), puj.TaskSpaceController(cfg)
+    p_max = ctl.pressure_limits[1]
+
+    def theta1(p):
+        return arm.estimate(np.asarray(sim.solve_static(p).frames)).reshape(n, 4)[:, 1]
+
+    rest = theta1(np.zeros((n, 4)))
+    compliance = np.zeros((n, n))
+    for i in range(n):
+        for sign in (1, -1):
+            p = np.zeros((n, 4))
+            p[i] = np.clip(puj.chambers_from_components(sign * level * p_max, 0, 0), 0, None)
+            compliance[:, i] += 0.5 * (theta1(p) - rest) / ctl.torques_of(p)[i, 0]
+    k = np.linalg.inv(compliance)
+    return 0.5 * (k + k.T)
+
+
+def test_calibration_finds_the_weight_coupling_the_segments(tmp_path):
+    """``puj calibrate`` fits, from its held steps on the simulated rig (dynamics, noise,
+    latency, valves), the bending stiffness matrix that the static solver gives for the same
+    steps: its diagonal within 1 %, the coupling between segments within 3 % of its largest
+    entry. Without gravity there is none (below 0.5 % of a segment's own stiffness)."""
+    from puj.experiments import calibrate
+
+    cfg = puj.Config.paper_arm()
+    result = calibrate.run(tmp_path / "k.toml", quick=True)
+    k = static_bending_stiffness(cfg)
+    np.testing.assert_allclose(result["stiffness"][:, 0], np.diag(k), rtol=0.01)
+    off = k - np.diag(np.diag(k))
+    assert off[0, 1] > 0.05 * k[0, 0]  # the weight of three segments below the bend
+    np.testing.assert_allclose(result["coupling"], off, atol=0.03 * off.max())
+    merged = cfg.merged((tmp_path / "k.toml").read_text())
+    np.testing.assert_allclose(
+        merged.section("controller")["bending_coupling"], result["coupling"], rtol=1e-5
+    )
+    weightless = tmp_path / "weightless.toml"
+    weightless.write_text("[arm]\nsegments = 4\n[sim]\ngravity_m_s2 = [0.0, 0.0, 0.0]\n")
+    free = calibrate.run(tmp_path / "k0.toml", quick=True, config=weightless)
+    assert np.abs(free["coupling"]).max() < 0.005 * free["stiffness"][:, 0].min()
+
+
 def test_cli_errors_are_clear(tmp_path):
     missing = str(tmp_path / "missing.toml")
     r = puj_any("experiment", "model-accuracy", "--out", str(tmp_path), "--config", missing)

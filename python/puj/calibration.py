@@ -125,6 +125,26 @@ def fit(
     )
 
 
+def fit_coupled(rest: F64, xs: F64, torques: F64) -> tuple[F64, F64]:
+    """The bending stiffness with the segments coupled: per plane j, the compliance matrix
+    ``Δθ_j = C_j τ_j`` (n × n) over every step and segment by least squares (the steps each
+    bend one segment, and the others' response is what couples them), ``K_j = C_j⁻¹``.
+    Returns the diagonal of each plane's ``K_j`` (n, 2) and the coupling (n × n: the two
+    planes' off-diagonal parts, symmetrised and averaged; zero diagonal). With the arm hanging
+    straight the two planes are alike, and the coupling is the weight below a bend
+    (``controller.bending_coupling``)."""
+    n = rest.shape[0]
+    diag = np.zeros((n, 2))
+    coupling = np.zeros((n, n))
+    for j in range(2):
+        c_t = np.linalg.lstsq(torques[:, :, j], xs[:, :, j] - rest[:, j], rcond=None)[0]
+        k = np.linalg.inv(c_t.T)
+        k = 0.5 * (k + k.T)
+        diag[:, j] = np.diag(k)
+        coupling += 0.5 * (k - np.diag(np.diag(k)))
+    return diag, coupling
+
+
 def check_determined(f: Fit, max_relative_se: float = 0.1) -> None:
     """Refuses (naming the segments) values the data cannot determine: no step, a stiffness
     that is not positive, or a standard error above ``max_relative_se`` of the value."""
@@ -191,8 +211,11 @@ def calibrate(
         used[i, s, 2] = component == 2
     f = fit(x_rest, sem_rest, xs, sems, torques, used)
     check_determined(f, max_relative_se)
+    stiffness = f.stiffness.copy()
+    stiffness[:, :2], coupling = fit_coupled(x_rest, xs, torques)
     return {
-        "stiffness": f.stiffness,
+        "stiffness": stiffness,
+        "coupling": coupling,
         "stderr": f.stderr,
         "residual": f.residual,
         "r2": f.r2,
@@ -205,8 +228,9 @@ def calibrate(
     }
 
 
-def to_toml(k: F64, stderr: F64 | None = None) -> str:
-    """A ``[controller]`` fragment to lay over a configuration (``Config.merged``)."""
+def to_toml(k: F64, stderr: F64 | None = None, coupling: F64 | None = None) -> str:
+    """A ``[controller]`` fragment to lay over a configuration (``Config.merged``): the
+    stiffness, and the bending coupling when given (more than one segment)."""
     rows = ",\n".join(f"  [{a:.6g}, {b:.6g}, {c:.6g}]" for a, b, c in k)
     se = ""
     if stderr is not None:
@@ -214,8 +238,20 @@ def to_toml(k: F64, stderr: F64 | None = None) -> str:
             f"# segment {i + 1}: ± {a:.2g}, {b:.2g}, {c:.2g} (standard errors)\n"
             for i, (a, b, c) in enumerate(stderr)
         )
-    return (
+    text = (
         "# Written by `puj calibrate`: (k_θ1, k_θ2, k_d) per segment,\n"
         "# N·m/rad, N·m/rad, N/m, fitted by least squares.\n"
         f"{se}[controller]\nstiffness = [\n{rows},\n]\n"
     )
+    if coupling is not None and len(coupling) > 1:
+        cells = [[f"{v:.6g}" for v in row] for row in coupling]
+        for i in range(len(cells)):  # exactly symmetric, and a zero diagonal
+            cells[i][i] = "0.0"
+            for j in range(i):
+                cells[i][j] = cells[j][i]
+        body = ",\n".join("  [" + ", ".join(r) + "]" for r in cells)
+        text += (
+            "# The bending stiffness between segments (N·m/rad): the weight coupling them.\n"
+            f"bending_coupling = [\n{body},\n]\n"
+        )
+    return text

@@ -63,7 +63,7 @@ def run(
     result["wall_time_s"] = time.monotonic() - t0
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(to_toml(result["stiffness"], result["stderr"]))
+    out.write_text(to_toml(result["stiffness"], result["stderr"], result["coupling"]))
     # The fragment must load: this validates it like a configuration file.
     cfg.merged(out.read_text())
     if report_dir is not None:

@@ -164,6 +164,15 @@ pub struct ControllerConfig {
     /// through the valves' lag `τ_v = actuation_lag_s`), with its acceleration from the
     /// velocities of this tick and the last. `false` is eq. (5) as printed: `ẋ_ref` as given.
     pub feedforward_lead: bool,
+    /// The bending stiffness between segments, `c_ij` (N·m/rad; n × n, symmetric, zero
+    /// diagonal; default none): a bend rate `Δθ_j` of segment j changes segment i's bending
+    /// torque in the same plane by `c_ij Δθ_j`, so each plane's stiffness is
+    /// `diag(k_θ) + C` with `k_θ` from [`ControllerConfig::stiffness`]. It is the weight of
+    /// the arm coupling its segments once they bend: on the paper arm a bend of every segment
+    /// together takes 10–17 % more torque in the upper segments than their own stiffness
+    /// says. `puj calibrate` fits it from the same steps as the stiffness (`docs/math.md`,
+    /// "Actuation"; `docs/calibration.md`).
+    pub bending_coupling: Vec<Vec<f64>>,
 }
 
 impl Default for ControllerConfig {
@@ -190,6 +199,7 @@ impl Default for ControllerConfig {
             actuation_lag_s: 0.05,
             axial_coupling: true,
             feedforward_lead: true,
+            bending_coupling: Vec::new(),
         }
     }
 }
@@ -291,6 +301,66 @@ impl Section for ControllerConfig {
             ("controller.actuation_lag_s", self.actuation_lag_s),
         ] {
             satisfies(key, v, (0.0..=1.0).contains(&v), "in [0, 1] (s)")?;
+        }
+        self.validate_coupling(segments)
+    }
+}
+
+impl ControllerConfig {
+    /// `controller.bending_coupling`: none, or n rows of n finite values, symmetric, with a
+    /// zero diagonal, that leave each bending plane's `diag(k_θ) + C` positive definite.
+    fn validate_coupling(&self, segments: usize) -> Result<()> {
+        let c = &self.bending_coupling;
+        if c.is_empty() {
+            return Ok(());
+        }
+        let key = "controller.bending_coupling";
+        if c.len() != segments {
+            return Err(Error::Config(format!(
+                "{key} has {} rows but arm.segments = {segments} (give n rows of n values, or none)",
+                c.len()
+            )));
+        }
+        if let Some((i, row)) = c.iter().enumerate().find(|(_, r)| r.len() != segments) {
+            return Err(Error::Config(format!(
+                "{key}[{i}] has {} values but arm.segments = {segments}",
+                row.len()
+            )));
+        }
+        for (i, row) in c.iter().enumerate() {
+            for (j, &v) in row.iter().enumerate() {
+                let name = format!("{key}[{i}][{j}]");
+                satisfies(
+                    &name,
+                    v,
+                    v.abs() <= 1.0e12,
+                    "a finite stiffness in [-1e12, 1e12]",
+                )?;
+                if i == j && v != 0.0 {
+                    return Err(Error::Config(format!(
+                        "{name} = {v} must be 0: a segment's own bending stiffness is in \
+                         controller.stiffness"
+                    )));
+                }
+                let w = c[j][i];
+                if (v - w).abs() > 1e-6 * v.abs().max(w.abs()) {
+                    return Err(Error::Config(format!(
+                        "{name} = {v} but {key}[{j}][{i}] = {w}: the coupling must be symmetric"
+                    )));
+                }
+            }
+        }
+        let k = self.stiffness_per_segment(segments);
+        for (plane, name) in ["θ1", "θ2"].iter().enumerate() {
+            let m = nalgebra::DMatrix::from_fn(segments, segments, |i, j| {
+                if i == j { k[i][plane] } else { c[i][j] }
+            });
+            if m.cholesky().is_none() {
+                return Err(Error::Config(format!(
+                    "{key} with controller.stiffness is not positive definite in the bending \
+                     plane of {name}: a bend would take no torque"
+                )));
+            }
         }
         Ok(())
     }

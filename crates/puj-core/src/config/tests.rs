@@ -183,6 +183,37 @@ fn controller_refuses_bad_values() {
     refused("[controller]\nrate_hz = nan", "controller.rate_hz");
 }
 
+/// `controller.bending_coupling`: n rows of n values, symmetric, zero diagonal, and each
+/// bending plane's `diag(k_θ) + C` positive definite; each refusal names the entry.
+#[test]
+fn bending_coupling_refuses_bad_values() {
+    let ok =
+        "[0.0, 5.0, 1.0, 0.2], [5.0, 0.0, 1.0, 0.2], [1.0, 1.0, 0.0, 0.2], [0.2, 0.2, 0.2, 0.0]";
+    let c = Config::from_toml(&format!(
+        "[arm]\nsegments = 4\n[controller]\nbending_coupling = [{ok}]\n"
+    ))
+    .unwrap();
+    assert_eq!(c.controller.bending_coupling[0][1], 5.0);
+    assert_eq!(Config::from_toml(&c.to_toml()).unwrap(), c);
+    let bad = |m: &str, key: &str| refused(&format!("[controller]\nbending_coupling = [{m}]"), key);
+    bad("[0.0, 1.0], [1.0, 0.0]", "2 rows but arm.segments = 4");
+    bad(
+        &ok.replace("[0.2, 0.2, 0.2, 0.0]", "[0.2, 0.2, 0.0]"),
+        "bending_coupling[3] has 3 values",
+    );
+    bad(
+        &ok.replacen("[0.0, 5.0", "[1.0, 5.0", 1),
+        "bending_coupling[0][0] = 1 must be 0",
+    );
+    bad(
+        &ok.replacen("[5.0, 0.0", "[4.0, 0.0", 1),
+        "bending_coupling[0][1] = 5 but",
+    );
+    bad(&ok.replacen("0.2]", "nan]", 1), "bending_coupling[0][3]");
+    // Against the default k_θ = 55.6 N·m/rad, a coupling of 60 leaves a bend that takes none.
+    bad(&ok.replace("5.0", "60.0"), "not positive definite");
+}
+
 #[test]
 fn safety_refuses_bad_values() {
     refused("[safety]\nhold_s = -1", "safety.hold_s");

@@ -1,11 +1,10 @@
-//! Stages 5 and 6 of a tick: `Δτ = K Δq` per segment, pressures by the eq. (6)–(7) mapping
+//! Stages 5 and 6 of a tick: `Δτ = K Δq` per segment (with the bending coupling between
+//! segments), pressures by the eq. (6)–(7) mapping
 //! (limits `[0, max_pressure_pa]`), the slew-rate limit `|Δp| ≤ max_pressure_rate_pa_s · dt`,
 //! and back-calculation: the stored `τ` is what the commanded pressures produce.
 
 use nalgebra::Vector3;
 
-use super::limits::MAX_COLUMNS;
-use super::model::ControlKinematics;
 use super::{ControllerState, Scratch, TaskSpaceController};
 use crate::actuation::Coupling;
 use crate::error::{Error, Result};
@@ -78,28 +77,31 @@ impl TaskSpaceController {
         })
     }
 
-    /// `τ + K Δq` of segment i, with the model's `(Δθ1, Δθ2, ΔL)`: `K Δq` is the physical
-    /// change of the segment's generalized forces, so eq. (7)'s `F_z` also takes the axial
-    /// force the bend's pressures change ([`Actuation::add_physical`], with
-    /// `controller.axial_coupling`; `coupling` is the segment's at `state`'s torque).
+    /// `τ + K Δq` of segment i, from every segment's rates `(Δθ1, Δθ2, ΔL)` of the step
+    /// (`step_rates`): its own through its stiffness, the other segments' bends through
+    /// `controller.bending_coupling`. `K Δq` is the physical change of the segment's
+    /// generalized forces, so eq. (7)'s `F_z` also takes the axial force the bend's pressures
+    /// change ([`Actuation::add_physical`], with `controller.axial_coupling`; `coupling` is the
+    /// segment's at `state`'s torque).
     #[inline]
-    pub(super) fn wanted_torque<M: ControlKinematics>(
+    pub(super) fn wanted_torque(
         &self,
-        model: &M,
         i: usize,
         state: &ControllerState,
         coupling: &Coupling,
-        rates: &[Vector3<f64>; MAX_COLUMNS],
-        dq: &[f64],
+        step_rates: &[Vector3<f64>],
     ) -> [f64; 3] {
         let [k1, k2, kd] = self.stiffness[i];
-        let (start, len) = model.segment_columns(i);
-        let mut r = Vector3::zeros();
-        for (c, col) in rates.iter().enumerate().take(len) {
-            r += col * dq[start + c];
+        let r = step_rates[i];
+        let mut d = [k1 * r[0], k2 * r[1], kd * r[2]];
+        if !self.bending_coupling.is_empty() {
+            let row = &self.bending_coupling[i * self.n..(i + 1) * self.n];
+            for (c, rj) in row.iter().zip(step_rates) {
+                d[0] += c * rj[0];
+                d[1] += c * rj[1];
+            }
         }
-        let [dt1, dt2, dl] = [r[0], r[1], r[2]];
-        let (t, d) = (state.torques[i], [k1 * dt1, k2 * dt2, kd * dl]);
+        let t = state.torques[i];
         if self.config.axial_coupling {
             self.actuation.add_physical_at(t, coupling.force, d)
         } else {

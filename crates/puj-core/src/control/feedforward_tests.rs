@@ -148,6 +148,54 @@ fn one_tick_of_feed_forward_moves_the_tip_by_v_dt() {
     }
 }
 
+/// The weight's coupling between segments (`controller.bending_coupling`): on a plant whose
+/// bends are `(diag(k_θ) + C)⁻¹ τ`, one tick of feed-forward moves the tip by `v dt` (0.5 %)
+/// for both models when the controller knows `C`, and misses by more than 5 % in some
+/// direction when it does not (the plant's `C` is that of the paper arm, ≈ 10 % of `k_θ`).
+#[test]
+fn the_bending_coupling_is_the_plants() {
+    let coupling = vec![
+        vec![0.0, 7.0, 2.7, 0.4],
+        vec![7.0, 0.0, 2.6, 0.4],
+        vec![2.7, 2.6, 0.0, 0.3],
+        vec![0.4, 0.4, 0.3, 0.0],
+    ];
+    for model in [ControlModel::Puj, ControlModel::Pcc] {
+        let mut c = config(Task::Position, model, Parametrization::TorsionFree);
+        c.controller.kp = 0.0;
+        c.controller.effort_relaxation = 0.0;
+        c.controller.bending_coupling = coupling.clone();
+        c.validate().unwrap();
+        let mut plant = LinearPlant::new(&c);
+        let mut unaware = c.clone();
+        unaware.controller.bending_coupling.clear();
+        let mut worst = [0.0_f64; 2];
+        for (w, cfg) in worst.iter_mut().zip([&c, &unaware]) {
+            let ctl = TaskSpaceController::from_config(cfg).unwrap();
+            let state = bent_state(&ctl);
+            let frames = plant.observe(&state.torques).to_vec();
+            let tip = frames[4].translation.vector;
+            let dt = 0.05;
+            for axis in 0..3 {
+                let mut v = Vector6::zeros();
+                v[axis] = 0.01;
+                let mut next = state.clone();
+                let mut scratch = ctl.scratch();
+                let target = Target::Position(tip);
+                let info = ctl
+                    .update(&mut next, &mut scratch, &frames, &target, Some(&v), dt)
+                    .unwrap();
+                assert!(!info.pressure_limited && !info.rate_limited, "{info:?}");
+                let moved = plant.observe(&next.torques)[4].translation.vector - tip;
+                let want = v.fixed_rows::<3>(0) * dt;
+                *w = w.max((moved - want).norm() / want.norm());
+            }
+        }
+        assert!(worst[0] < 0.005, "{model:?} with the coupling: {worst:?}");
+        assert!(worst[1] > 0.05, "{model:?} without it: {worst:?}");
+    }
+}
+
 /// The lead of the held, lagged command (`pid::lead_s`) against its limits and against the
 /// staircase it stands for: increments `δ` at every tick, each reaching the arm through a
 /// first-order lag `τ_v`, are at the next tick behind their sum by as much as a ramp would

@@ -27,7 +27,9 @@
 //!    the actuation's effort metric, and, when `controller.effort_relaxation` > 0, the
 //!    actuation the task leaves free relaxes toward zero in the exact null space of the task
 //!    rows;
-//! 4. `Δτ = K·rates(Δq)` per segment, `(k_θ1 Δθ1, k_θ2 Δθ2, k_d ΔL)`, where `L` is the arc
+//! 4. `Δτ = K·rates(Δq)` per segment, `(k_θ1 Δθ1, k_θ2 Δθ2, k_d ΔL)`, plus, with
+//!    `controller.bending_coupling`, the other segments' bends in the same plane
+//!    (`Σ_j c_ij Δθ_j`: the weight coupling them), where `L` is the arc
 //!    length the model's joints stand for (PUJ: `(d1 + d2)(θ/2)cot(θ/2)`; PCC: `l`), taken as
 //!    the change of the segment's *physical* forces: with `controller.axial_coupling` the
 //!    bending pressures' own axial force is counted and `F_z` takes the rest
@@ -99,6 +101,8 @@ pub struct TaskSpaceController {
     estimator: Estimator,
     actuation: Actuation,
     stiffness: Vec<[f64; 3]>,
+    /// `controller.bending_coupling`, row-major n × n (empty without it).
+    bending_coupling: Vec<f64>,
     dls: DampedLeastSquares,
     config: ControllerConfig,
     /// Row scale of the orientation rows in the least squares (m/rad).
@@ -148,6 +152,7 @@ impl TaskSpaceController {
             estimator: Estimator::from(&config.estimation),
             actuation,
             stiffness,
+            bending_coupling: c.bending_coupling.iter().flatten().copied().collect(),
             bend_effort,
             dls,
             orientation_scale: c.orientation_weight,
@@ -204,6 +209,7 @@ impl TaskSpaceController {
             rates: vec![[nalgebra::Vector3::zeros(); limits::MAX_COLUMNS]; self.n],
             coupling: vec![Default::default(); self.n],
             wanted: vec![[0.0; 3]; self.n],
+            step_rates: vec![Vector3::zeros(); self.n],
             predicted: vec![0.0; dof],
             twisted: vec![0.0; self.model.twisted_dof()],
             trig: vec![CachedTrig::default(); self.n],
@@ -240,6 +246,7 @@ impl TaskSpaceController {
         check_len("scratch.rates", s.rates.len(), self.n)?;
         check_len("scratch.coupling", s.coupling.len(), self.n)?;
         check_len("scratch.wanted", s.wanted.len(), self.n)?;
+        check_len("scratch.step_rates", s.step_rates.len(), self.n)?;
         check_len("scratch.predicted", s.predicted.len(), dof)?;
         check_len("scratch.trig", s.trig.len(), self.n)?;
         check_len("scratch.frames", s.data.frames.len(), self.n + 1)

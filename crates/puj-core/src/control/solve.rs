@@ -120,14 +120,11 @@ impl TaskSpaceController {
         let bounds = self.actuation.limits();
         for pass in 0..=2 * self.n {
             for i in 0..self.n {
-                scratch.wanted[i] = self.wanted_torque(
-                    model,
-                    i,
-                    state,
-                    &scratch.coupling[i],
-                    &scratch.rates[i],
-                    &scratch.dq,
-                );
+                scratch.step_rates[i] = step_rates(model, i, &scratch.rates[i], &scratch.dq);
+            }
+            for i in 0..self.n {
+                scratch.wanted[i] =
+                    self.wanted_torque(i, state, &scratch.coupling[i], &scratch.step_rates);
             }
             if pass == 2 * self.n {
                 break;
@@ -286,6 +283,22 @@ impl TaskSpaceController {
         }
         out
     }
+}
+
+/// Segment i's rates `(Δθ1, Δθ2, ΔL)` of the step `dq`, from its rate columns.
+#[inline]
+fn step_rates<M: ControlKinematics>(
+    model: &M,
+    i: usize,
+    rates: &[Vector3<f64>; MAX_COLUMNS],
+    dq: &[f64],
+) -> Vector3<f64> {
+    let (start, len) = model.segment_columns(i);
+    let mut r = Vector3::zeros();
+    for (c, col) in rates.iter().enumerate().take(len) {
+        r += col * dq[start + c];
+    }
+    r
 }
 
 /// `dq ← scale ∘ dq`: the solve's coordinates back to `q`'s.

@@ -148,6 +148,8 @@ pub struct Scratch {
     pub(super) coupling: Vec<crate::actuation::Coupling>,
     /// Each segment's `τ + K Δq` of the solve's `Δq` (n): what the command maps to pressures.
     pub(super) wanted: Vec<[f64; 3]>,
+    /// Each segment's rates `(Δθ1, Δθ2, ΔL)` of the solve's `Δq` (n).
+    pub(super) step_rates: Vec<nalgebra::Vector3<f64>>,
     /// The solve's column scale (`q`'s length): the effort of a unit bend over that of a
     /// unit step of each column.
     pub(super) scale: Vec<f64>,

@@ -8,7 +8,8 @@ use crate::kinematics::Arm;
 use crate::testing::runner;
 use proptest::prelude::*;
 
-/// A static plant that is linear in the physical generalized forces: bends `θ = K⁻¹ τ`, and
+/// A static plant that is linear in the physical generalized forces: bends `θ = K⁻¹ τ` (per
+/// plane, with `controller.bending_coupling` when the config has it), and
 /// the arc length `L = l + F / k_d` under the chambers' whole axial force `F` (eq. (7)'s `F_z`
 /// and that of the bending pressures); each segment is the circular arc of those, as PUJ joints
 /// (`d1 = d2 = (L/θ) tan(θ/2)`), observed through its PUJ forward kinematics.
@@ -16,6 +17,9 @@ pub(super) struct LinearPlant {
     arm: Arm,
     actuation: Actuation,
     stiffness: Vec<[f64; 3]>,
+    /// `controller.bending_coupling` (empty: none): the bends solve `(diag(k_θ) + C) θ = τ`
+    /// per plane.
+    coupling: Vec<Vec<f64>>,
     frames: Vec<Pose>,
 }
 
@@ -26,16 +30,45 @@ impl LinearPlant {
         Self {
             actuation: Actuation::from_config(&config.actuation).unwrap(),
             stiffness: config.controller.stiffness_per_segment(n),
+            coupling: config.controller.bending_coupling.clone(),
             frames: vec![Pose::identity(); n + 1],
             arm,
         }
     }
 
+    /// Each segment's bends `(θ1, θ2)` under `torques`.
+    fn bends(&self, torques: &[[f64; 3]]) -> Vec<[f64; 2]> {
+        let n = torques.len();
+        let mut out: Vec<[f64; 2]> = torques
+            .iter()
+            .zip(&self.stiffness)
+            .map(|(t, k)| [t[0] / k[0], t[1] / k[1]])
+            .collect();
+        if !self.coupling.is_empty() {
+            for plane in 0..2 {
+                let k = nalgebra::DMatrix::from_fn(n, n, |i, j| {
+                    if i == j {
+                        self.stiffness[i][plane]
+                    } else {
+                        self.coupling[i][j]
+                    }
+                });
+                let t = nalgebra::DVector::from_fn(n, |i, _| torques[i][plane]);
+                let theta = k.lu().solve(&t).unwrap();
+                for (o, th) in out.iter_mut().zip(theta.iter()) {
+                    o[plane] = *th;
+                }
+            }
+        }
+        out
+    }
+
     fn q(&self, torques: &[[f64; 3]]) -> Vec<f64> {
         let mut q = Vec::new();
+        let bends = self.bends(torques);
         for (i, (t, k)) in torques.iter().zip(&self.stiffness).enumerate() {
             let l = self.arm.segment_lengths()[i];
-            let (t1, t2) = (t[0] / k[0], t[1] / k[1]);
+            let [t1, t2] = bends[i];
             let arc = l + (t[2] + self.actuation.bending_axial_force(*t)) / k[2];
             // The angle between the segment's end axes (paper: cos θ = cos θ1 cos θ2).
             let theta = match self.arm.parametrization() {
