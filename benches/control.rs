@@ -29,9 +29,18 @@ const LIMITS: [[f64; 4]; 4] = [
 
 fn tick(c: &mut Criterion) {
     // (label, task, model, bent, on the limits, controller.effort_relaxation)
+    // A label ending in `_coupled` adds the shipped paper arm's `controller.bending_coupling`.
     for (label, task, model, bent, on_limits, relax) in [
         (
             "puj_position",
+            Task::Position,
+            ControlModel::Puj,
+            true,
+            false,
+            1.0,
+        ),
+        (
+            "puj_position_coupled",
             Task::Position,
             ControlModel::Puj,
             true,
@@ -90,6 +99,9 @@ fn tick(c: &mut Criterion) {
         config.controller.ki = 0.2;
         config.controller.kd = 0.05;
         config.controller.effort_relaxation = relax;
+        if label.ends_with("_coupled") {
+            config.controller.bending_coupling = Config::paper_arm().controller.bending_coupling;
+        }
         let ctl = TaskSpaceController::from_config(&config).unwrap();
         let arm = Arm::from_config(&config).unwrap();
         let q = if bent {
