@@ -1,6 +1,7 @@
 """Stiffness calibration (``puj calibrate``): pressure steps per segment and component, each
-held until the motion capture says the arm has settled, and the diagonal stiffness ``K`` that
-maps ``(θ1, θ2, d1 + d2)`` to ``(τ_y, τ_x, F_z)`` per segment fitted by least squares.
+held until the motion capture says the arm has settled, and the stiffness ``K`` that maps
+``(θ1, θ2, d1 + d2)`` to ``(τ_y, τ_x, F_z)`` per segment, with the bending coupling between
+segments (:func:`fit_coupled`), fitted by least squares.
 
 The steps run as an open-loop program of the shared loop (:func:`puj.settle.run_steps`,
 ``Runner.run_program``): the same

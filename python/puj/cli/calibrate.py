@@ -1,10 +1,11 @@
-"""``puj calibrate``: the diagonal stiffness ``K`` per segment, fitted from pressure steps held
-until the motion capture says the arm settled (:mod:`puj.calibration`), through the shared
-runner and supervisor. ``--sim``: on the simulated arm (simulated time); otherwise on the
-``[mocap]``/``[valves]`` drivers of the config, as ``puj run`` without ``--sim``. Writes the
-``[controller] stiffness`` fragment (``--out``), a report (``--report DIR``: Markdown + PNG) and,
-with ``--record F.mcap``, every tick of the session. Every way out vents; the first Ctrl-C stops
-the steps (vented, the recording finished) and exits 130.
+"""``puj calibrate``: the stiffness ``K`` per segment and the bending coupling between
+segments, fitted from pressure steps held until the motion capture says the arm settled
+(:mod:`puj.calibration`), through the shared runner and supervisor. ``--sim``: on the simulated
+arm (simulated time); otherwise on the ``[mocap]``/``[valves]`` drivers of the config, as ``puj
+run`` without ``--sim``. Writes the ``[controller] stiffness`` and ``bending_coupling`` fragment
+(``--out``), a report (``--report DIR``: Markdown + PNG) and, with ``--record F.mcap``, every
+tick of the session. Every way out vents; the first Ctrl-C stops the steps (vented, the
+recording finished) and exits 130.
 """
 
 from __future__ import annotations
@@ -51,6 +52,11 @@ def _calibrate(args: argparse.Namespace) -> int:
         "residual RMS (mrad, mrad, mm): "
         + "; ".join(f"{r[0] * 1e3:.2f}, {r[1] * 1e3:.2f}, {r[2] * 1e3:.3f}" for r in f.residual)
     )
+    coupling = result["coupling"]
+    if len(coupling) > 1:
+        print("bending coupling between segments (N·m/rad):")
+        for s, row in enumerate(coupling):
+            print(f"  segment {s + 1}: " + ", ".join(f"{v:.4g}" for v in row))
     print(f"{result['steps']} steps in {result['wall_time_s']:.1f} s")
     if "vent_attempts" in result:
         print(f"valves: vented ({result['vent_attempts']} vent attempts)")
@@ -66,7 +72,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     """Adds ``puj calibrate`` to the command line."""
     c = sub.add_parser(
         "calibrate",
-        help="fit the diagonal stiffness K (--sim: the simulated arm; else the drivers)",
+        help="fit the stiffness K and its coupling (--sim: the simulated arm; else the drivers)",
     )
     add_config_argument(c)
     c.add_argument("--sim", action="store_true", help="the simulated arm instead of drivers")

@@ -101,6 +101,19 @@ def write_report(out: Path, result: dict[str, Any], sim: bool) -> list[Path]:
         r2 = ", ".join(f"{v:.4f}" for v in f.r2[s])
         lines.append(f"| {s + 1} | " + " | ".join(cells) + f" | {res} | {r2} |")
     lines += ["", "Units: N·m/rad, N·m/rad, N/m. ![measured and fitted](calibration.png)", ""]
+    coupling = result["coupling"]
+    if len(coupling) > 1:
+        lines += [
+            "Bending coupling between segments (N·m/rad; `controller.bending_coupling`):",
+            "",
+            "| segment | " + " | ".join(str(j + 1) for j in range(n)) + " |",
+            "|---|" + "---|" * n,
+            *(
+                f"| {i + 1} | " + " | ".join(f"{v:.4g}" for v in row) + " |"
+                for i, row in enumerate(coupling)
+            ),
+            "",
+        ]
     md = out / "calibration.md"
     md.write_text("\n".join(lines))
 
