@@ -116,36 +116,36 @@ fn one_tick_of_feed_forward_moves_the_tip_by_v_dt() {
         let mut c = config(Task::Position, model, p);
         c.controller.kp = 0.0;
         c.controller.effort_relaxation = 0.0;
-        let ctl = TaskSpaceController::from_config(&c).unwrap();
-        let mut plant = LinearPlant::new(&c);
-        let state = bent_state(&ctl);
-        let frames = plant.observe(&state.torques).to_vec();
-        let tip = frames[4].translation.vector;
-        let dt = 0.05;
-        for axis in 0..3 {
-            let mut v = Vector6::zeros();
-            v[axis] = 0.01;
-            let mut next = state.clone();
-            let mut scratch = ctl.scratch();
-            let info = ctl
-                .update(
-                    &mut next,
-                    &mut scratch,
-                    &frames,
-                    &Target::Position(tip),
-                    Some(&v),
-                    dt,
-                )
-                .unwrap();
-            assert!(!info.pressure_limited && !info.rate_limited, "{info:?}");
-            let moved = plant.observe(&next.torques)[4].translation.vector - tip;
-            let want = v.fixed_rows::<3>(0) * dt;
-            assert!(
-                (moved - want).norm() < 0.005 * want.norm(),
-                "{model:?} {p:?} axis {axis}: moved {moved:?} for {want:?}"
-            );
-        }
+        let miss = feed_forward_miss(&c, &mut LinearPlant::new(&c));
+        assert!(miss < 0.005, "{model:?} {p:?}: off by {miss} of v dt");
     }
+}
+
+/// The largest relative miss `|moved − v dt| / |v dt|` over the three axes of one tick of
+/// `c`'s controller (kp = 0 expected) from a bent state of `plant`, with a target velocity
+/// along each axis in turn and the target where the tip is.
+fn feed_forward_miss(c: &Config, plant: &mut LinearPlant) -> f64 {
+    let ctl = TaskSpaceController::from_config(c).unwrap();
+    let state = bent_state(&ctl);
+    let frames = plant.observe(&state.torques).to_vec();
+    let tip = frames[4].translation.vector;
+    let dt = 0.05;
+    let mut worst = 0.0_f64;
+    for axis in 0..3 {
+        let mut v = Vector6::zeros();
+        v[axis] = 0.01;
+        let mut next = state.clone();
+        let mut scratch = ctl.scratch();
+        let target = Target::Position(tip);
+        let info = ctl
+            .update(&mut next, &mut scratch, &frames, &target, Some(&v), dt)
+            .unwrap();
+        assert!(!info.pressure_limited && !info.rate_limited, "{info:?}");
+        let moved = plant.observe(&next.torques)[4].translation.vector - tip;
+        let want = v.fixed_rows::<3>(0) * dt;
+        worst = worst.max((moved - want).norm() / want.norm());
+    }
+    worst
 }
 
 /// The weight's coupling between segments (`controller.bending_coupling`): on a plant whose
@@ -169,28 +169,10 @@ fn the_bending_coupling_is_the_plants() {
         let mut plant = LinearPlant::new(&c);
         let mut unaware = c.clone();
         unaware.controller.bending_coupling.clear();
-        let mut worst = [0.0_f64; 2];
-        for (w, cfg) in worst.iter_mut().zip([&c, &unaware]) {
-            let ctl = TaskSpaceController::from_config(cfg).unwrap();
-            let state = bent_state(&ctl);
-            let frames = plant.observe(&state.torques).to_vec();
-            let tip = frames[4].translation.vector;
-            let dt = 0.05;
-            for axis in 0..3 {
-                let mut v = Vector6::zeros();
-                v[axis] = 0.01;
-                let mut next = state.clone();
-                let mut scratch = ctl.scratch();
-                let target = Target::Position(tip);
-                let info = ctl
-                    .update(&mut next, &mut scratch, &frames, &target, Some(&v), dt)
-                    .unwrap();
-                assert!(!info.pressure_limited && !info.rate_limited, "{info:?}");
-                let moved = plant.observe(&next.torques)[4].translation.vector - tip;
-                let want = v.fixed_rows::<3>(0) * dt;
-                *w = w.max((moved - want).norm() / want.norm());
-            }
-        }
+        let worst = [
+            feed_forward_miss(&c, &mut plant),
+            feed_forward_miss(&unaware, &mut plant),
+        ];
         assert!(worst[0] < 0.005, "{model:?} with the coupling: {worst:?}");
         assert!(worst[1] > 0.05, "{model:?} without it: {worst:?}");
     }
