@@ -223,6 +223,33 @@ def test_calibration_finds_the_weight_coupling_the_segments(tmp_path):
     assert np.abs(free["coupling"]).max() < 0.005 * free["stiffness"][:, 0].min()
 
 
+def test_a_tip_load_adds_its_weight_times_the_lever_to_the_coupling(tmp_path):
+    """What ``controller.load_estimation_s`` assumes of a load (``control/load.rs``): the
+    bending stiffness matrix the simulated rig shows with 0.5 kg at the tip, less the unloaded
+    one, is ``m g`` times the lever from the later of two bends to the tip (``L_j/2 + Σ_{k>j}
+    L_k``, ``L_i/3 + …`` on the diagonal): within 6 % over the whole matrix (both calibrated
+    from the rig's held steps, noise and latency included)."""
+    from puj.calibration import calibrate
+    from puj.experiments.calibrate import excitation
+    from puj.io import SimulatedRig
+
+    cfg = puj.Config.paper_arm()
+
+    def bending(mass):
+        rig = SimulatedRig(cfg, tip_mass_kg=mass, noise_m=0.2e-3, latency_s=0.01, seed=3)
+        r = calibrate(cfg, rig, rig, rig, excitation(True))
+        return np.diag(r["stiffness"][:, 0]) + r["coupling"]
+
+    m, n = 0.5, cfg.segments
+    lengths = np.full(n, 0.15)
+    beyond = np.concatenate([np.cumsum(lengths[::-1])[::-1][1:], [0.0]])
+    later = np.maximum.outer(np.arange(n), np.arange(n))
+    own = np.where(np.eye(n, dtype=bool), 1 / 3, 1 / 2)
+    want = m * 9.80665 * (own * lengths[later] + beyond[later])
+    got = bending(m) - bending(0.0)
+    assert np.linalg.norm(got - want) < 0.06 * np.linalg.norm(want), (got, want)
+
+
 def test_cli_errors_are_clear(tmp_path):
     missing = str(tmp_path / "missing.toml")
     r = puj_any("experiment", "model-accuracy", "--out", str(tmp_path), "--config", missing)

@@ -125,6 +125,11 @@ impl PccArm {
         3 * self.lengths.len()
     }
 
+    /// The PUJ joint angles the arm's bends are expressed in.
+    pub fn parametrization(&self) -> Parametrization {
+        self.parametrization
+    }
+
     /// Rest lengths (m).
     pub fn segment_lengths(&self) -> &[f64] {
         &self.lengths

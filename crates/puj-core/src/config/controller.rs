@@ -173,6 +173,16 @@ pub struct ControllerConfig {
     /// says. `puj calibrate` fits it from the same steps as the stiffness (`docs/math.md`,
     /// "Actuation"; `docs/calibration.md`).
     pub bending_coupling: Vec<Vec<f64>>,
+    /// The forgetting time (s) of the tip-load estimate (default 30; 0 turns it off). A load
+    /// at the tip adds its weight below every bend: the bending stiffness between segments i
+    /// and j grows by `m g` times the lever from the later of the two bends to the tip
+    /// (`docs/math.md`, "Actuation"). The mass `m` beyond what the calibration counted is
+    /// estimated from what the held torques carry beyond `diag(k_θ) + C` at the measured
+    /// bends, by least squares over this time, shrunk toward 0 while the arm is nearly
+    /// straight (where a tip load bends nothing). Long enough to average over a few motions
+    /// (the model's other errors change with the shape); a changed load is the feedback's
+    /// meanwhile.
+    pub load_estimation_s: f64,
 }
 
 impl Default for ControllerConfig {
@@ -200,6 +210,7 @@ impl Default for ControllerConfig {
             axial_coupling: true,
             feedforward_lead: true,
             bending_coupling: Vec::new(),
+            load_estimation_s: 30.0,
         }
     }
 }
@@ -302,6 +313,12 @@ impl Section for ControllerConfig {
         ] {
             satisfies(key, v, (0.0..=1.0).contains(&v), "in [0, 1] (s)")?;
         }
+        satisfies(
+            "controller.load_estimation_s",
+            self.load_estimation_s,
+            (0.0..=1.0e3).contains(&self.load_estimation_s),
+            "in [0, 1e3] (s; 0: off)",
+        )?;
         self.validate_coupling(segments)
     }
 }

@@ -181,6 +181,14 @@ fn sim_refuses_bad_values() {
 fn controller_refuses_bad_values() {
     refused("[controller]\nkp = -1", "controller.kp");
     refused("[controller]\nrate_hz = nan", "controller.rate_hz");
+    refused(
+        "[controller]\nload_estimation_s = -1",
+        "controller.load_estimation_s = -1",
+    );
+    refused(
+        "[controller]\nload_estimation_s = inf",
+        "controller.load_estimation_s",
+    );
 }
 
 /// `controller.bending_coupling`: n rows of n values, symmetric, zero diagonal, and each

@@ -90,15 +90,24 @@ impl TaskSpaceController {
         state: &ControllerState,
         coupling: &Coupling,
         step_rates: &[Vector3<f64>],
+        load_kg: f64,
     ) -> [f64; 3] {
         let [k1, k2, kd] = self.stiffness[i];
         let r = step_rates[i];
         let mut d = [k1 * r[0], k2 * r[1], kd * r[2]];
+        let n = self.n;
         if !self.bending_coupling.is_empty() {
-            let row = &self.bending_coupling[i * self.n..(i + 1) * self.n];
+            let row = &self.bending_coupling[i * n..(i + 1) * n];
             for (c, rj) in row.iter().zip(step_rates) {
                 d[0] += c * rj[0];
                 d[1] += c * rj[1];
+            }
+        }
+        if load_kg != 0.0 {
+            let row = &self.load_stiffness[i * n..(i + 1) * n];
+            for (h, rj) in row.iter().zip(step_rates) {
+                d[0] += load_kg * h * rj[0];
+                d[1] += load_kg * h * rj[1];
             }
         }
         let t = state.torques[i];

@@ -29,7 +29,8 @@
 //!    rows;
 //! 4. `Δτ = K·rates(Δq)` per segment, `(k_θ1 Δθ1, k_θ2 Δθ2, k_d ΔL)`, plus, with
 //!    `controller.bending_coupling`, the other segments' bends in the same plane
-//!    (`Σ_j c_ij Δθ_j`: the weight coupling them), where `L` is the arc
+//!    (`Σ_j c_ij Δθ_j`: the weight coupling them) and, with `controller.load_estimation_s`,
+//!    those of the estimated tip load (`m̂ H`, `load.rs`), where `L` is the arc
 //!    length the model's joints stand for (PUJ: `(d1 + d2)(θ/2)cot(θ/2)`; PCC: `l`), taken as
 //!    the change of the segment's *physical* forces: with `controller.axial_coupling` the
 //!    bending pressures' own axial force is counted and `F_z` takes the rest
@@ -59,6 +60,7 @@ use nalgebra::{Matrix6xX, Vector3, Vector6};
 
 mod command;
 mod limits;
+mod load;
 mod model;
 mod pid;
 mod solve;
@@ -103,6 +105,13 @@ pub struct TaskSpaceController {
     stiffness: Vec<[f64; 3]>,
     /// `controller.bending_coupling`, row-major n × n (empty without it).
     bending_coupling: Vec<f64>,
+    /// A tip load's bending stiffness per kilogram, row-major n × n (`load.rs`).
+    load_stiffness: Vec<f64>,
+    /// The load estimate's ridge per tick (`load.rs`).
+    load_ridge: f64,
+    /// The largest load estimate (kg): the one that doubles a segment's own bending
+    /// stiffness, the first to reach that.
+    max_load_kg: f64,
     dls: DampedLeastSquares,
     config: ControllerConfig,
     /// Row scale of the orientation rows in the least squares (m/rad).
@@ -140,6 +149,11 @@ impl TaskSpaceController {
         };
         let actuation = Actuation::from_config(&config.actuation)?;
         let stiffness = c.stiffness_per_segment(config.arm.segments);
+        let n = config.arm.segments;
+        let load_stiffness = load::load_stiffness(&config.arm.segment_lengths());
+        let max_load_kg = (0..n)
+            .map(|i| stiffness[i][0].max(stiffness[i][1]) / load_stiffness[i * n + i])
+            .fold(f64::INFINITY, f64::min);
         let bend_effort = stiffness
             .iter()
             .map(|&[k1, _, _]| actuation.components_from_torque([k1, 0.0, 0.0])[0].abs())
@@ -153,6 +167,9 @@ impl TaskSpaceController {
             actuation,
             stiffness,
             bending_coupling: c.bending_coupling.iter().flatten().copied().collect(),
+            load_ridge: load::load_ridge(&load_stiffness, n),
+            load_stiffness,
+            max_load_kg,
             bend_effort,
             dls,
             orientation_scale: c.orientation_weight,
@@ -210,6 +227,8 @@ impl TaskSpaceController {
             coupling: vec![Default::default(); self.n],
             wanted: vec![[0.0; 3]; self.n],
             step_rates: vec![Vector3::zeros(); self.n],
+            bends: vec![[0.0; 2]; self.n],
+            load_kg: 0.0,
             predicted: vec![0.0; dof],
             twisted: vec![0.0; self.model.twisted_dof()],
             trig: vec![CachedTrig::default(); self.n],
@@ -247,6 +266,7 @@ impl TaskSpaceController {
         check_len("scratch.coupling", s.coupling.len(), self.n)?;
         check_len("scratch.wanted", s.wanted.len(), self.n)?;
         check_len("scratch.step_rates", s.step_rates.len(), self.n)?;
+        check_len("scratch.bends", s.bends.len(), self.n)?;
         check_len("scratch.predicted", s.predicted.len(), dof)?;
         check_len("scratch.trig", s.trig.len(), self.n)?;
         check_len("scratch.frames", s.data.frames.len(), self.n + 1)
@@ -473,6 +493,7 @@ impl TaskSpaceController {
     ) -> Result<StepInfo> {
         let dt = input.dt;
         self.predict(model, state, scratch, dt)?;
+        scratch.load_kg = self.estimate_load(model, state, scratch, dt, &mut next.load_sums);
         let err = task::task_error(
             &input.frames[0],
             &input.frames[self.n],

@@ -69,6 +69,10 @@ pub(super) trait ControlKinematics {
         trig: &mut [CachedTrig],
         out: &mut [[Vector3<f64>; MAX_COLUMNS]],
     );
+
+    /// Segment i's bends `(θ1, θ2)` at `q`: the rates' angles themselves (PUJ's joints; the
+    /// PUJ joints of the baseline's arc).
+    fn bends(&self, q: &[f64], i: usize) -> [f64; 2];
 }
 
 /// Where the actuation turns a PUJ segment. The chambers' pressure is a moment that is the
@@ -158,6 +162,11 @@ impl ControlKinematics for Arm {
     #[inline]
     fn segment_columns(&self, i: usize) -> (usize, usize) {
         (4 * i, 4)
+    }
+
+    #[inline]
+    fn bends(&self, q: &[f64], i: usize) -> [f64; 2] {
+        [q[4 * i + 1], q[4 * i + 2]]
     }
 
     /// On `(θ1, θ2, d1 + d2)`, what the actuation moves. The split `d1 − d2` is moved by no
@@ -358,6 +367,13 @@ impl ControlKinematics for PccArm {
     #[inline]
     fn segment_columns(&self, i: usize) -> (usize, usize) {
         (3 * i, 3)
+    }
+
+    #[inline]
+    fn bends(&self, q: &[f64], i: usize) -> [f64; 2] {
+        let c = &q[3 * i..3 * i + 3];
+        let p = crate::pcc::to_puj(c[0], c[1], c[2], self.parametrization());
+        [p[1], p[2]]
     }
 
     /// The PUJ bend rates of the PCC step (`PccArm::puj_bend_jacobian`, in the arm's

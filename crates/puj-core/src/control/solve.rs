@@ -123,8 +123,13 @@ impl TaskSpaceController {
                 scratch.step_rates[i] = step_rates(model, i, &scratch.rates[i], &scratch.dq);
             }
             for i in 0..self.n {
-                scratch.wanted[i] =
-                    self.wanted_torque(i, state, &scratch.coupling[i], &scratch.step_rates);
+                scratch.wanted[i] = self.wanted_torque(
+                    i,
+                    state,
+                    &scratch.coupling[i],
+                    &scratch.step_rates,
+                    scratch.load_kg,
+                );
             }
             if pass == 2 * self.n {
                 break;

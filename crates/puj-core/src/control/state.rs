@@ -38,6 +38,9 @@ pub struct ControllerState {
     pub previous_q: Vec<f64>,
     /// Whether `previous_q` holds an estimate (false before the first tick after a reset).
     pub has_previous_q: bool,
+    /// The tip-load estimate's running sums `(Σ hᵀr, Σ hᵀh)` (`controller.load_estimation_s`;
+    /// `load.rs`), exponentially forgotten.
+    pub load_sums: [f64; 2],
     /// Completed ticks since the last reset.
     pub ticks: u64,
 }
@@ -56,6 +59,7 @@ impl ControllerState {
             saturated: false,
             previous_q: vec![0.0; 4 * n],
             has_previous_q: false,
+            load_sums: [0.0; 2],
             ticks: 0,
         }
     }
@@ -72,6 +76,7 @@ impl ControllerState {
         self.saturated = false;
         self.previous_q.fill(0.0);
         self.has_previous_q = false;
+        self.load_sums = [0.0; 2];
         self.ticks = 0;
     }
 
@@ -115,7 +120,8 @@ impl ControllerState {
             | non_finite_bits(self.previous_velocity.as_slice())
             | non_finite_bits(self.torques.as_flattened())
             | non_finite_bits(self.pressures.as_flattened())
-            | non_finite_bits(&self.previous_q);
+            | non_finite_bits(&self.previous_q)
+            | non_finite_bits(&self.load_sums);
         bits >> 63 == 0
     }
 }
@@ -150,6 +156,10 @@ pub struct Scratch {
     pub(super) wanted: Vec<[f64; 3]>,
     /// Each segment's rates `(Δθ1, Δθ2, ΔL)` of the solve's `Δq` (n).
     pub(super) step_rates: Vec<nalgebra::Vector3<f64>>,
+    /// Each segment's bends `(θ1, θ2)` at `q̂` (n; the load estimate's).
+    pub(super) bends: Vec<[f64; 2]>,
+    /// The tip load this tick's step assumes (kg; `load.rs`).
+    pub load_kg: f64,
     /// The solve's column scale (`q`'s length): the effort of a unit bend over that of a
     /// unit step of each column.
     pub(super) scale: Vec<f64>,

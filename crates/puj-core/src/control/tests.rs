@@ -20,6 +20,9 @@ pub(super) struct LinearPlant {
     /// `controller.bending_coupling` (empty: none): the bends solve `(diag(k_θ) + C) θ = τ`
     /// per plane.
     coupling: Vec<Vec<f64>>,
+    /// A tip load (kg) the controller is not told of: `load_kg · H` (`load.rs`) joins each
+    /// plane's matrix.
+    load_kg: f64,
     frames: Vec<Pose>,
 }
 
@@ -31,6 +34,7 @@ impl LinearPlant {
             actuation: Actuation::from_config(&config.actuation).unwrap(),
             stiffness: config.controller.stiffness_per_segment(n),
             coupling: config.controller.bending_coupling.clone(),
+            load_kg: 0.0,
             frames: vec![Pose::identity(); n + 1],
             arm,
         }
@@ -44,14 +48,17 @@ impl LinearPlant {
             .zip(&self.stiffness)
             .map(|(t, k)| [t[0] / k[0], t[1] / k[1]])
             .collect();
-        if !self.coupling.is_empty() {
+        if !self.coupling.is_empty() || self.load_kg != 0.0 {
+            let h = super::load::load_stiffness(self.arm.segment_lengths());
             for plane in 0..2 {
                 let k = nalgebra::DMatrix::from_fn(n, n, |i, j| {
-                    if i == j {
+                    let own = if i == j {
                         self.stiffness[i][plane]
                     } else {
-                        self.coupling[i][j]
-                    }
+                        0.0
+                    };
+                    let c = self.coupling.get(i).map_or(0.0, |row| row[j]);
+                    own + c + self.load_kg * h[i * n + j]
                 });
                 let t = nalgebra::DVector::from_fn(n, |i, _| torques[i][plane]);
                 let theta = k.lu().solve(&t).unwrap();
@@ -83,6 +90,12 @@ impl LinearPlant {
             q.extend_from_slice(&[d, t1, t2, d]);
         }
         q
+    }
+
+    /// The same plant carrying `kg` at its tip.
+    pub(super) fn with_load(mut self, kg: f64) -> Self {
+        self.load_kg = kg;
+        self
     }
 
     pub(super) fn observe(&mut self, torques: &[[f64; 3]]) -> &[Pose] {
