@@ -5,7 +5,7 @@
 //! in every direction, for both models.
 
 use super::model::ControlKinematics;
-use super::tests::{LinearPlant, config};
+use super::tests::{LinearPlant, config, paper_like_coupling};
 use super::*;
 use crate::config::Parametrization;
 use crate::kinematics::CachedTrig;
@@ -154,17 +154,11 @@ fn feed_forward_miss(c: &Config, plant: &mut LinearPlant) -> f64 {
 /// direction when it does not (the plant's `C` is that of the paper arm, ≈ 10 % of `k_θ`).
 #[test]
 fn the_bending_coupling_is_the_plants() {
-    let coupling = vec![
-        vec![0.0, 7.0, 2.7, 0.4],
-        vec![7.0, 0.0, 2.6, 0.4],
-        vec![2.7, 2.6, 0.0, 0.3],
-        vec![0.4, 0.4, 0.3, 0.0],
-    ];
     for model in [ControlModel::Puj, ControlModel::Pcc] {
         let mut c = config(Task::Position, model, Parametrization::TorsionFree);
         c.controller.kp = 0.0;
         c.controller.effort_relaxation = 0.0;
-        c.controller.bending_coupling = coupling.clone();
+        c.controller.bending_coupling = paper_like_coupling();
         c.validate().unwrap();
         let mut plant = LinearPlant::new(&c);
         let mut unaware = c.clone();

@@ -108,12 +108,12 @@ pub(super) fn load_ridge(h: &[f64], n: usize) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use nalgebra::{Vector3, Vector6};
+    use nalgebra::Vector3;
 
     use super::*;
     use crate::config::Parametrization;
-    use crate::control::tests::{LinearPlant, config};
-    use crate::control::{ControlModel, Target, Task};
+    use crate::control::tests::{LinearPlant, config, on_circle, paper_like_coupling};
+    use crate::control::{ControlModel, Task};
 
     /// The load's stiffness is the Hessian of its potential: for a planar arm of segments of
     /// uniform curvature, `−g ∂²z_tip/∂θ_i∂θ_j` at the straight arm, with `z_tip` integrated
@@ -164,17 +164,11 @@ mod tests {
     /// and an unloaded plant's within 0.01 kg.
     #[test]
     fn the_estimate_finds_the_load_the_plant_carries() {
-        let coupling = vec![
-            vec![0.0, 7.0, 2.7, 0.4],
-            vec![7.0, 0.0, 2.6, 0.4],
-            vec![2.7, 2.6, 0.0, 0.3],
-            vec![0.4, 0.4, 0.3, 0.0],
-        ];
         for model in [ControlModel::Puj, ControlModel::Pcc] {
             for load in [0.0, 0.5] {
                 let mut c = config(Task::Position, model, Parametrization::TorsionFree);
                 c.controller.kp = 0.8;
-                c.controller.bending_coupling = coupling.clone();
+                c.controller.bending_coupling = paper_like_coupling();
                 c.controller.load_estimation_s = 2.0;
                 let ctl = TaskSpaceController::from_config(&c).unwrap();
                 let mut plant = LinearPlant::new(&c).with_load(load);
@@ -182,20 +176,9 @@ mod tests {
                 let mut scratch = ctl.scratch();
                 let centre = plant.observe(&state.torques)[4].translation.vector
                     - Vector3::new(0.0, 0.0, 0.02);
-                let (dt, radius, period) = (0.05, 0.08, 8.0);
-                let w = 2.0 * std::f64::consts::PI / period;
+                let dt = 0.05;
                 for k in 0..400 {
-                    let a = w * k as f64 * dt;
-                    let target =
-                        Target::Position(centre + radius * Vector3::new(a.cos(), a.sin(), 0.0));
-                    let v = Vector6::new(
-                        -radius * w * a.sin(),
-                        radius * w * a.cos(),
-                        0.0,
-                        0.0,
-                        0.0,
-                        0.0,
-                    );
+                    let (target, v) = on_circle(centre, 0.08, 8.0, k as f64 * dt);
                     let frames = plant.observe(&state.torques).to_vec();
                     ctl.update(&mut state, &mut scratch, &frames, &target, Some(&v), dt)
                         .unwrap();

@@ -4,7 +4,7 @@
 //! `controller.model` changes.
 
 use super::model::{ControlKinematics, Model};
-use super::tests::{LinearPlant, config, holding, reachable};
+use super::tests::{LinearPlant, config, holding, on_circle, reachable};
 use super::*;
 use crate::config::Parametrization;
 use crate::kinematics::CachedTrig;
@@ -44,17 +44,7 @@ fn laps(ctl: &TaskSpaceController, plant: &mut LinearPlant) -> ([f64; 3], [Contr
     for (lap, (mean, end)) in means.iter_mut().zip(&mut ends).enumerate() {
         for k in 0..per_lap {
             let t = ((lap * per_lap + k + 1) as f64) * dt;
-            let a = 2.0 * std::f64::consts::PI * t / period;
-            let target = Target::Position(centre + radius * Vector3::new(a.cos(), a.sin(), 0.0));
-            let w = 2.0 * std::f64::consts::PI / period;
-            let v = Vector6::new(
-                -radius * w * a.sin(),
-                radius * w * a.cos(),
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-            );
+            let (target, v) = on_circle(centre, radius, period, t);
             let frames = plant.observe(&state.torques).to_vec();
             ctl.update(&mut state, &mut scratch, &frames, &target, Some(&v), dt)
                 .unwrap();

@@ -105,6 +105,32 @@ impl LinearPlant {
     }
 }
 
+/// A bending coupling like the paper arm's (`controller.bending_coupling`, N·m/rad): ≈ 10 % of
+/// its `k_θ` between the upper segments, falling toward the tip.
+pub(super) fn paper_like_coupling() -> Vec<Vec<f64>> {
+    vec![
+        vec![0.0, 7.0, 2.7, 0.4],
+        vec![7.0, 0.0, 2.6, 0.4],
+        vec![2.7, 2.6, 0.0, 0.3],
+        vec![0.4, 0.4, 0.3, 0.0],
+    ]
+}
+
+/// The target and its velocity at time `t` (s) on a horizontal circle of `radius` (m) about
+/// `centre`, one lap per `period` (s), starting on +x.
+pub(super) fn on_circle(
+    centre: Vector3<f64>,
+    radius: f64,
+    period: f64,
+    t: f64,
+) -> (Target, Vector6<f64>) {
+    let w = 2.0 * std::f64::consts::PI / period;
+    let (s, c) = (w * t).sin_cos();
+    let target = Target::Position(centre + radius * Vector3::new(c, s, 0.0));
+    let v = Vector6::new(-radius * w * s, radius * w * c, 0.0, 0.0, 0.0, 0.0);
+    (target, v)
+}
+
 pub(super) fn config(task: Task, model: ControlModel, p: Parametrization) -> Config {
     let mut c = Config::with_segments(4, p).unwrap();
     // The convergence checks below assume kp = 2/s (e⁻² per second).
