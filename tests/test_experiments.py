@@ -250,6 +250,35 @@ def test_a_tip_load_adds_its_weight_times_the_lever_to_the_coupling(tmp_path):
     assert np.linalg.norm(got - want) < 0.06 * np.linalg.norm(want), (got, want)
 
 
+def test_the_load_estimate_weighs_the_simulated_rigs_tip_load():
+    """``TaskSpaceController.load_kg`` (``controller.load_estimation_s``) on the simulated rig
+    (dynamics, marker noise, latency, valves): circling for 40 s, the estimate with 0.5 kg at
+    the tip exceeds the unloaded one by 0.5 kg within 15 %, and the unloaded one is within
+    0.1 kg of zero (what the calibration's stiffness leaves unexplained)."""
+    from puj.io import SimulatedRig
+
+    cfg = puj.Config.paper_arm().merged("[estimation]\nposition_noise_m = 0.0002\n")
+
+    def estimate(mass):
+        rig = SimulatedRig(cfg, tip_mass_kg=mass, noise_m=0.2e-3, latency_s=0.01, seed=3)
+        ctl = puj.TaskSpaceController(cfg)
+        dt = 1 / ctl.rate_hz
+        centre = rig.read().frames[-1, :3, 3] - [0.0, 0.0, 0.004]
+        w = 2 * np.pi / 8.0
+        for k in range(1, int(40 / dt) + 1):
+            t = k * dt
+            rig.wait_until(t)
+            c, s = np.cos(w * t), np.sin(w * t)
+            target = centre + 0.06 * np.array([c, s, 0.0])
+            v = 0.06 * w * np.array([-s, c, 0.0, 0.0, 0.0, 0.0])
+            rig.write(ctl.update(rig.read().frames, target, dt, target_velocity=v))
+        return ctl.load_kg
+
+    none, loaded = estimate(0.0), estimate(0.5)
+    assert abs(none) < 0.1, none
+    assert loaded - none == pytest.approx(0.5, rel=0.15), (none, loaded)
+
+
 def test_cli_errors_are_clear(tmp_path):
     missing = str(tmp_path / "missing.toml")
     r = puj_any("experiment", "model-accuracy", "--out", str(tmp_path), "--config", missing)
