@@ -145,7 +145,10 @@ def bent_configuration(rng: np.random.Generator, segments: int) -> np.ndarray:
 # The tick's settings, written into the TOML that puj reads, and used as-is by the numpy ticks.
 # Every key of today's law is set here (puj's defaults, the stiffness rounded, and a PID with
 # all three terms), so both sides run the default controller: the effort relaxation, the
-# prediction over the loop's delays and the axial coupling are all on.
+# prediction over the loop's delays, the middle turn and the axial coupling are all on. Two
+# parts are off on both sides: the bending coupling between segments (the rounded diagonal
+# stiffness has none) and the tip-load estimate (`load_estimation_s = 0`: ≈ 6 % of puj's tick,
+# two n × n products per plane; not written again here).
 TICK = {
     "epsilon_rad": 0.05,
     "kp": 0.8,
@@ -159,7 +162,7 @@ TICK = {
     "effort_relaxation": 1.0,
     "measurement_latency_s": 0.01,
     "actuation_lag_s": 0.05,
-    "split_time_constant_s": 0.5,
+    "load_estimation_s": 0.0,
     "axial_coupling": True,
     "a1_m": 0.05,
     "a2_m": 0.10,
@@ -168,7 +171,7 @@ TICK = {
 }
 CONTROLLER_KEYS = (
     "kp ki kd integral_limit max_pressure_rate_pa_s stiffness damping singular_threshold"
-    " effort_relaxation measurement_latency_s actuation_lag_s split_time_constant_s"
+    " effort_relaxation measurement_latency_s actuation_lag_s load_estimation_s"
     " axial_coupling"
 ).split()
 
@@ -212,7 +215,6 @@ class TickModel:
         self.lambda_max, self.sigma0 = t["damping"], t["singular_threshold"]
         self.beta = t["effort_relaxation"]
         self.delay = t["measurement_latency_s"] + t["actuation_lag_s"]
-        self.split_tau = t["split_time_constant_s"]
         self.coupling = t["axial_coupling"]
         self.lx = t["a1_m"] / 2
         self.ly = (t["a2_m"] - t["a1_m"]) / 2
@@ -287,20 +289,16 @@ class TickModel:
     # ---- prediction over the loop's delays (Controller step 1) -----------------------------
     def predict(self, q: np.ndarray, previous: np.ndarray | None, dt: float):
         """``(q_p, memory)``: ``(θ1, θ2, d1 + d2)`` carried ahead by ``h = delay + dt`` along
-        their change since ``previous`` (the last tick's memory), the split ``d1 − d2``
-        low-passed with ``split_time_constant_s``; ``q_p = q`` on a first tick."""
+        their change since ``previous`` (the last tick's ``q``), the split ``d1 − d2`` kept as
+        measured; ``q_p = q`` on a first tick."""
         if previous is None:
             return q, q
         f = self.delay / dt + 1.0
-        smoothing = dt / (self.split_tau + dt)
         total, split = q[:, 0] + q[:, 3], q[:, 0] - q[:, 3]
-        old_total, old_split = previous[:, 0] + previous[:, 3], previous[:, 0] - previous[:, 3]
-        split = old_split + smoothing * (split - old_split)
-        ahead = total + f * (total - old_total)
+        ahead = total + f * (total - (previous[:, 0] + previous[:, 3]))
         angles = q[:, 1:3] + f * (q[:, 1:3] - previous[:, 1:3])
         qp = np.column_stack([(ahead + split) / 2, angles, (ahead - split) / 2])
-        memory = np.column_stack([(total + split) / 2, q[:, 1:3], (total - split) / 2])
-        return qp, memory
+        return qp, q
 
     # ---- the solve in the actuation's metric (Controller step 4) ---------------------------
     def solve(self, j: np.ndarray, rates: np.ndarray, tau: np.ndarray, task_step, dt: float):
@@ -368,6 +366,19 @@ def q_from_frames(frames: np.ndarray, epsilon: float, naive: bool) -> np.ndarray
     return np.array(q)
 
 
+def turn_about_the_middle(q: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """The 6×4n Jacobian ``j`` at ``q`` (n, 4) with each bend column turning its segment about
+    the segment's middle (docs/math.md, Controller step 4): its linear rows get ``ω × (s/2) a``,
+    ``s = d1 − d2``, ``a`` the z axis of the segment's base frame."""
+    j = j.copy()
+    frames = np_forward(q.ravel())
+    for i, seg in enumerate(q):
+        a = frames[i][:3, 2] * 0.5 * (seg[0] - seg[3])
+        for c in (4 * i + 1, 4 * i + 2):
+            j[:3, c] += np.cross(j[3:, c], a)
+    return j
+
+
 def np_tick(
     m: TickModel, state: dict, frames, target, dt, jacobian, naive: bool
 ) -> tuple[np.ndarray, dict]:
@@ -376,7 +387,7 @@ def np_tick(
     ``numpy.linalg.inv``."""
     q = q_from_frames(frames, m.epsilon, naive).reshape(m.n, 4)
     qp, memory = m.predict(q, state["q"], dt)
-    j = jacobian(qp.ravel())[:3]
+    j = turn_about_the_middle(qp, jacobian(qp.ravel()))[:3]
     r0t = frames[0][:3, :3].T
     e = r0t @ (np.asarray(target) - frames[-1][:3, 3])
     de = (e - state["e"]) / dt if state["active"] else np.zeros(3)
@@ -449,8 +460,8 @@ def check_tick_equivalence(arm, chain, rng, count: int, t: dict = TICK) -> tuple
     worst_pin = worst_np = 0.0
     for _ in range(count):
         q = bent_configuration(rng, SEGMENTS)
-        # The arm moves between ticks (so that the prediction carries q ahead and the split's
-        # low-pass acts): per tick ±2 mrad on each angle, ±0.5 mm on each length.
+        # The arm moves between ticks (so that the prediction carries q ahead): per tick
+        # ±2 mrad on each angle, ±0.5 mm on each length.
         motion = rng.uniform(-1.0, 1.0, q.shape) * np.tile([5e-4, 2e-3, 2e-3, 5e-4], SEGMENTS)
         world = random_pose(rng)
         p0 = start_pressures(rng, SEGMENTS)
