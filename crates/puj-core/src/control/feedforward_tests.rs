@@ -200,28 +200,58 @@ fn the_lead_is_that_of_a_held_command_through_a_first_order_lag() {
 #[test]
 fn with_zero_reference_velocity_the_lead_adds_nothing() {
     for model in [ControlModel::Puj, ControlModel::Pcc] {
-        let c = config(Task::Position, model, Parametrization::Paper);
-        let mut plain = c.clone();
-        plain.controller.feedforward_lead = false;
-        let led = TaskSpaceController::from_config(&c).unwrap();
-        let unled = TaskSpaceController::from_config(&plain).unwrap();
-        let mut plant = LinearPlant::new(&c);
-        let state = bent_state(&led);
-        let frames = plant.observe(&state.torques).to_vec();
+        let (led, unled, state, frames) =
+            lead_pair(&config(Task::Position, model, Parametrization::Paper));
         let target = Target::Position(frames[4].translation.vector + Vector3::new(0.01, 0.0, 0.0));
         let zero = Vector6::zeros();
-        let run = |ctl: &TaskSpaceController, v: Option<&Vector6<f64>>| {
-            let (mut s, mut scratch) = (state.clone(), ctl.scratch());
-            for _ in 0..2 {
-                ctl.update(&mut s, &mut scratch, &frames, &target, v, 0.05)
-                    .unwrap();
-            }
-            s.pressures
-        };
-        let want = run(&unled, None);
-        assert_eq!(run(&led, Some(&zero)), want, "{model:?}");
-        assert_eq!(run(&led, None), want, "{model:?}");
+        let want = two_ticks(&unled, &state, &frames, &target, None);
+        assert_eq!(
+            two_ticks(&led, &state, &frames, &target, Some(&zero)),
+            want,
+            "{model:?}"
+        );
+        assert_eq!(
+            two_ticks(&led, &state, &frames, &target, None),
+            want,
+            "{model:?}"
+        );
     }
+}
+
+/// `c`'s controller with the timed feed-forward and without it (eq. (5) as printed), a bent
+/// state of the linear plant and the frames the plant shows in it.
+fn lead_pair(
+    c: &Config,
+) -> (
+    TaskSpaceController,
+    TaskSpaceController,
+    ControllerState,
+    Vec<Pose>,
+) {
+    let mut plain = c.clone();
+    plain.controller.feedforward_lead = false;
+    let led = TaskSpaceController::from_config(c).unwrap();
+    let unled = TaskSpaceController::from_config(&plain).unwrap();
+    let state = bent_state(&led);
+    let frames = LinearPlant::new(c).observe(&state.torques).to_vec();
+    (led, unled, state, frames)
+}
+
+/// The pressures after two ticks of `ctl` from `state` on the same `frames`, toward `target`
+/// at target velocity `v`.
+fn two_ticks(
+    ctl: &TaskSpaceController,
+    state: &ControllerState,
+    frames: &[Pose],
+    target: &Target,
+    v: Option<&Vector6<f64>>,
+) -> Vec<[f64; 4]> {
+    let (mut s, mut scratch) = (state.clone(), ctl.scratch());
+    for _ in 0..2 {
+        ctl.update(&mut s, &mut scratch, frames, target, v, 0.05)
+            .unwrap();
+    }
+    s.pressures
 }
 
 /// At a constant target velocity `v` the timed feed-forward is `v` itself (no acceleration),
@@ -230,26 +260,18 @@ fn with_zero_reference_velocity_the_lead_adds_nothing() {
 #[test]
 fn at_constant_velocity_the_error_is_taken_against_the_reference_when_measured() {
     let c = config(Task::Position, ControlModel::Puj, Parametrization::Paper);
-    let mut plain = c.clone();
-    plain.controller.feedforward_lead = false;
-    let led = TaskSpaceController::from_config(&c).unwrap();
-    let unled = TaskSpaceController::from_config(&plain).unwrap();
-    let mut plant = LinearPlant::new(&c);
-    let state = bent_state(&led);
-    let frames = plant.observe(&state.torques).to_vec();
+    let (led, unled, state, frames) = lead_pair(&c);
     let p = frames[4].translation.vector + Vector3::new(0.004, -0.002, 0.001);
     let v = Vector6::new(0.03, 0.01, -0.02, 0.0, 0.0, 0.0);
     let shifted = p - v.fixed_rows::<3>(0) * c.controller.measurement_latency_s;
-    let run = |ctl: &TaskSpaceController, target: Vector3<f64>| {
-        let (mut s, mut scratch) = (state.clone(), ctl.scratch());
-        for _ in 0..2 {
-            let t = Target::Position(target);
-            ctl.update(&mut s, &mut scratch, &frames, &t, Some(&v), 0.05)
-                .unwrap();
-        }
-        s.pressures
-    };
-    let (a, b) = (run(&led, p), run(&unled, shifted));
+    let a = two_ticks(&led, &state, &frames, &Target::Position(p), Some(&v));
+    let b = two_ticks(
+        &unled,
+        &state,
+        &frames,
+        &Target::Position(shifted),
+        Some(&v),
+    );
     for (x, y) in a.as_flattened().iter().zip(b.as_flattened()) {
         assert!((x - y).abs() < 1e-6, "{x} against {y} Pa");
     }
