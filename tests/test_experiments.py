@@ -8,6 +8,7 @@ import pytest
 
 import puj
 
+from conftest import CONFIGS
 from conftest import puj_cli as puj_any
 from conftest import puj_ok as puj_cli
 
@@ -385,3 +386,27 @@ def test_first_mode_fit_recovers_a_damped_cosine():
         got_wn, got_zeta = mod.first_mode(y, dt)
         assert got_wn == pytest.approx(wn, rel=0.01), f
         assert got_zeta == pytest.approx(zeta, rel=0.05), f
+
+
+def test_the_feedforward_notch_keeps_a_recorded_path_from_ringing_the_arm():
+    """A path recorded from the arm driven open loop carries the arm's own ringing at its first
+    mode; commanded as a quasi-static velocity, that part drives the mode at resonance. On a
+    held-out arm (``taper4``, ζ = 0.045), the circle at 0 g tracked with the notch at its
+    measured first mode (``controller.feedforward_notch_hz``, as shipped) has under 0.6× the
+    error of the same law without it, for both laws, and lap 3's mean pressure lies within
+    10 % of lap 1's (without the notch the first lap rings and the laps differ by 12 %)."""
+    from puj.experiments import paths
+    from puj.experiments._closed_loop import Plant
+
+    path = CONFIGS / "arms" / "taper4.toml"
+    on = puj.Config.load(path)
+    assert on.section("controller")["feedforward_notch_hz"] > 0
+    off = on.merged("[controller]\nfeedforward_notch_hz = 0.0\n")
+    circle = next(p for p in paths.programs() if p.name == "circle")
+    recorded = paths.record(on, circle)
+    for model in ("puj", "baseline"):
+        with_notch = paths.track(on, circle, recorded, 0.0, model, Plant())
+        without = paths.track(off, circle, recorded, 0.0, model, Plant())
+        assert with_notch["rmse_m"] < 0.6 * without["rmse_m"], (model, with_notch, without)
+        laps = with_notch["lap_mean_pressure_pa"]
+        assert abs(laps[2] / laps[0] - 1) < 0.1, (model, laps)

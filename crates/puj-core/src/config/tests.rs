@@ -189,6 +189,24 @@ fn controller_refuses_bad_values() {
         "[controller]\nload_estimation_s = inf",
         "controller.load_estimation_s",
     );
+    refused(
+        "[controller]\nfeedforward_notch_hz = -1",
+        "controller.feedforward_notch_hz = -1",
+    );
+    // At 20 Hz the mode must lie below 10 Hz, where the bilinear map still reaches it.
+    refused(
+        "[controller]\nrate_hz = 20\nfeedforward_notch_hz = 10",
+        "controller.feedforward_notch_hz = 10 must be 0 (off) or a frequency below half of \
+         controller.rate_hz",
+    );
+    refused(
+        "[controller]\nfeedforward_notch_width = 0",
+        "controller.feedforward_notch_width = 0",
+    );
+    refused(
+        "[controller]\nfeedforward_notch_width = nan",
+        "controller.feedforward_notch_width",
+    );
 }
 
 /// `controller.bending_coupling`: n rows of n values, symmetric, zero diagonal, and each

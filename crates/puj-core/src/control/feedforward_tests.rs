@@ -468,3 +468,154 @@ fn a_straight_segments_columns_do_not_depend_on_its_split() {
             .unwrap();
     }
 }
+
+/// `c`'s feed-forward notch at `f` Hz and width `zeta`, at 20 Hz.
+fn notch(f: f64, zeta: f64) -> pid::Notch {
+    let mut c = config(Task::Position, ControlModel::Puj, Parametrization::Paper).controller;
+    (c.rate_hz, c.feedforward_notch_hz, c.feedforward_notch_width) = (20.0, f, zeta);
+    pid::Notch::new(&c).unwrap()
+}
+
+/// The notch's steady response to `x_k = sin(Ω k T)` on every row, after 2000 ticks: its gain
+/// and phase (rad), from the least-squares fit `y ≈ s sin + c cos` over the next 2000 ticks.
+fn notch_response(n: &pid::Notch, f_in: f64) -> (f64, f64) {
+    let (dt, w) = (0.05, std::f64::consts::TAU * f_in);
+    let mut m = [Vector6::zeros(); 4];
+    let (mut normal, mut rhs) = (nalgebra::Matrix2::zeros(), nalgebra::Vector2::zeros());
+    for k in 0..4000 {
+        let (sin, cos) = (w * k as f64 * dt).sin_cos();
+        let (y, next) = n.step(&Vector6::repeat(sin), &m, k == 0);
+        m = next;
+        if k >= 2000 {
+            let basis = nalgebra::Vector2::new(sin, cos);
+            normal += basis * basis.transpose();
+            rhs += basis * y[3];
+        }
+    }
+    let sc = normal.lu().solve(&rhs).unwrap();
+    (sc[0].hypot(sc[1]), sc[1].atan2(sc[0]))
+}
+
+/// The notch is the analog `(s² + ω²)/(s² + 2ζ_w ω s + ω²)` through the bilinear map, which
+/// takes the digital frequency Ω to `ω tan(ΩT/2)/tan(ωT/2)`: its steady gain and phase on
+/// sines at 20 Hz equal the analog prototype's at the mapped frequency (1e-6), it takes out
+/// its own frequency (1e-9 of the input) and passes a constant from the first tick, exactly.
+#[test]
+fn the_notch_is_the_analog_notch_through_the_bilinear_map() {
+    let dt = 0.05;
+    for (f, zeta) in [(1.55, 0.2), (0.7, 0.05), (3.0, 1.0), (9.0, 0.3)] {
+        let n = notch(f, zeta);
+        let w = std::f64::consts::TAU * f;
+        for f_in in [0.05, 0.3, 1.0, 0.8 * f, f, 1.25 * f, 6.0] {
+            let wa = w * (std::f64::consts::PI * f_in * dt).tan() / (0.5 * w * dt).tan();
+            let (re, im) = (w * w - wa * wa, 2.0 * zeta * w * wa);
+            let (gain, phase) = notch_response(&n, f_in);
+            let want_gain = re.abs() / re.hypot(im);
+            assert!(
+                (gain - want_gain).abs() < 1e-6,
+                "f {f} ζ {zeta} at {f_in} Hz: gain {gain}, analog {want_gain}"
+            );
+            if want_gain > 1e-3 {
+                let want_phase = -im.atan2(re) + if re < 0.0 { std::f64::consts::PI } else { 0.0 };
+                let d = (phase - want_phase + std::f64::consts::PI)
+                    .rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
+                assert!(
+                    d.abs() < 1e-6,
+                    "f {f} ζ {zeta} at {f_in} Hz: phase {phase}, analog {want_phase}"
+                );
+            }
+        }
+        assert!(
+            notch_response(&n, f).0 < 1e-9,
+            "f {f}: its own frequency passes"
+        );
+        let x = Vector6::new(0.1, -0.2, 0.3, 0.0, 0.01, -0.02);
+        let (mut y, mut m) = n.step(&x, &[Vector6::zeros(); 4], true);
+        for _ in 0..50 {
+            assert!(
+                (y - x).amax() < 1e-15,
+                "f {f}: a constant is not passed: {y} for {x}"
+            );
+            (y, m) = n.step(&x, &m, false);
+        }
+    }
+}
+
+/// `Notch::delay_s` is the notch's lag on a ramp: after the transient, a ramp comes out
+/// `delay_s` late (1e-9 s). That is the analog notch's `2ζ_w/ω` times the bilinear map's
+/// slope at rest, `(ωT/2)/tan(ωT/2)`: `ζ_w T/tan(ωT/2)` (1e-12 s).
+#[test]
+fn the_notch_delay_is_its_lag_on_a_ramp() {
+    let dt = 0.05;
+    for (f, zeta) in [(1.55, 0.2), (0.7, 0.05), (3.0, 1.0)] {
+        let n = notch(f, zeta);
+        let mut m = [Vector6::zeros(); 4];
+        let mut lag = 0.0;
+        for k in 0..3000 {
+            let t = k as f64 * dt;
+            let (y, next) = n.step(&Vector6::repeat(t), &m, k == 0);
+            m = next;
+            lag = t - y[0];
+        }
+        assert!(
+            (lag - n.delay_s).abs() < 1e-9,
+            "f {f} ζ {zeta}: lag {lag} s, delay_s {}",
+            n.delay_s
+        );
+        let mapped = zeta * dt / (0.5 * std::f64::consts::TAU * f * dt).tan();
+        assert!(
+            (n.delay_s - mapped).abs() < 1e-12,
+            "f {f}: {} against {mapped}",
+            n.delay_s
+        );
+    }
+}
+
+/// What the notch passes is not late: on a reference whose velocity ramps (constant
+/// acceleration, well below the mode), the controller with the notch commands, tick for tick
+/// once the notch has settled, the pressures of the one without it (1e-6 of a tick's change).
+#[test]
+fn the_notched_feed_forward_is_on_time_below_the_mode() {
+    let c = config(Task::Position, ControlModel::Puj, Parametrization::Paper);
+    let mut off = c.clone();
+    off.controller.feedforward_notch_hz = 0.0;
+    let mut on = c.clone();
+    on.controller.feedforward_notch_hz = 1.55;
+    let run = |c: &Config| {
+        let ctl = TaskSpaceController::from_config(c).unwrap();
+        let state = bent_state(&ctl);
+        let frames = LinearPlant::new(c).observe(&state.torques).to_vec();
+        let target = Target::Position(frames[4].translation.vector);
+        let (mut s, mut scratch) = (state, ctl.scratch());
+        let mut steps = Vec::new();
+        for k in 0..200 {
+            let v = Vector6::new(1e-4, -5e-5, 2e-5, 0.0, 0.0, 0.0) * (k as f64 * 0.05);
+            let before = s.pressures.clone();
+            ctl.update(&mut s, &mut scratch, &frames, &target, Some(&v), 0.05)
+                .unwrap();
+            let step: Vec<f64> = s
+                .pressures
+                .as_flattened()
+                .iter()
+                .zip(before.as_flattened())
+                .map(|(a, b)| a - b)
+                .collect();
+            steps.push(step);
+        }
+        steps
+    };
+    let (a, b) = (run(&on), run(&off));
+    for k in 160..200 {
+        let scale = b[k].iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let d = a[k]
+            .iter()
+            .zip(&b[k])
+            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+        assert!(
+            scale > 1.0,
+            "tick {k}: the reference moves the command ({scale} Pa)"
+        );
+        assert!(d < 1e-6 * scale, "tick {k}: {d} Pa apart of {scale} Pa");
+    }
+}

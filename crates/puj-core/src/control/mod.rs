@@ -20,7 +20,8 @@
 //!    *velocity*, so the gains are per second and the law does not depend on the control rate;
 //!    with `controller.feedforward_lead` the error is taken against the reference when the
 //!    frames were taken and `ẋ_ref` is the reference's velocity when the command acts
-//!    (`pid.rs`); PUJ's bend columns turn a split segment about its middle, as the
+//!    (`pid.rs`), with `controller.feedforward_notch_hz` less what it holds at the arm's first
+//!    mode; PUJ's bend columns turn a split segment about its middle, as the
 //!    actuation's uniform curvature does (`model.rs`);
 //!    a segment the step would carry across a face of its admissible pressure polytope is put
 //!    onto the face and the task re-solved on the rest (`limits.rs`); the least squares is in
@@ -114,6 +115,8 @@ pub struct TaskSpaceController {
     max_load_kg: f64,
     dls: DampedLeastSquares,
     config: ControllerConfig,
+    /// The feed-forward's notch at the arm's first mode (`pid.rs`), if on.
+    notch: Option<pid::Notch>,
     /// Row scale of the orientation rows in the least squares (m/rad).
     orientation_scale: f64,
     /// The pressure a unit bend takes, averaged over the segments (Pa/rad): the unit of the
@@ -173,6 +176,7 @@ impl TaskSpaceController {
             bend_effort,
             dls,
             orientation_scale: c.orientation_weight,
+            notch: pid::Notch::new(c),
             config: c.clone(),
         })
     }
@@ -500,7 +504,14 @@ impl TaskSpaceController {
             input.target,
             self.config.task,
         )?;
-        let cmd = pid::pid(&self.config, state, &err, input.target_velocity, dt)?;
+        let cmd = pid::pid(
+            &self.config,
+            self.notch.as_ref(),
+            state,
+            &err,
+            input.target_velocity,
+            dt,
+        )?;
         let lambda = self.solve(model, state, scratch, &err, &cmd.u, dt)?;
         let sat = self.command(state, next, scratch, dt)?;
         next.previous_q[..self.dof].copy_from_slice(&scratch.q);
@@ -513,6 +524,7 @@ impl TaskSpaceController {
             .copied()
             .unwrap_or_else(Vector6::zeros);
         next.has_previous_velocity = input.target_velocity.is_some();
+        next.notch = cmd.notch;
         next.saturated = sat.pressure_limited || sat.rate_limited;
         next.ticks = state.ticks.wrapping_add(1);
         if !next.is_finite() {

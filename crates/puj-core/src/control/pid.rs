@@ -2,7 +2,8 @@
 //! velocity), with the derivative `ė = (e − e_prev)/dt` and the integral `∫e dt` clamped to
 //! `±integral_limit` and not grown while the previous command saturated (conditional
 //! integration). With `controller.feedforward_lead` the target velocity is timed to the loop's
-//! delays first (`lead`).
+//! delays first (`lead`); with `controller.feedforward_notch_hz` the arm's first mode is taken
+//! out of it ([`Notch`]).
 
 use nalgebra::Vector6;
 
@@ -19,6 +20,65 @@ pub(super) struct TaskCommand {
     pub integral: Vector6<f64>,
     /// The error the law acted on (inactive rows zero): the next tick's `e_prev`.
     pub error: Vector6<f64>,
+    /// The feed-forward notch's next memory ([`ControllerState::notch`]).
+    pub notch: [Vector6<f64>; 4],
+}
+
+/// The feed-forward's notch at the arm's first bending mode (`controller.feedforward_notch_hz`
+/// `f`, `controller.feedforward_notch_width` `ζ_w`; `docs/math.md`, Controller step 3):
+/// `H(s) = (s² + ω²)/(s² + 2ζ_w ω s + ω²)`, `ω = 2π f`, by the bilinear transform at the
+/// nominal period `T = 1/rate_hz`, prewarped so that its zero lies on the mode exactly. Its
+/// gain is 1 at rest and 0 at the mode; [`Notch::delay_s`] is its delay at low frequencies.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Notch {
+    /// Numerator `b0, b1, b2` (per unit `a0`).
+    b: [f64; 3],
+    /// Denominator `a1, a2` (`a0 = 1`).
+    a: [f64; 2],
+    /// The group delay at zero frequency (s), which the lead takes back.
+    pub delay_s: f64,
+}
+
+impl Notch {
+    /// The notch of `c`, or `None` when `feedforward_notch_hz` is 0.
+    pub fn new(c: &ControllerConfig) -> Option<Self> {
+        if c.feedforward_notch_hz <= 0.0 {
+            return None;
+        }
+        let t = 1.0 / c.rate_hz;
+        let w = std::f64::consts::TAU * c.feedforward_notch_hz;
+        // s = k (z − 1)/(z + 1), with k chosen so that z = e^{iωT} maps onto s = iω.
+        let k = w / (0.5 * w * t).tan();
+        let (k2, w2, bw) = (k * k, w * w, 2.0 * c.feedforward_notch_width * w * k);
+        let a0 = k2 + bw + w2;
+        let b = [(k2 + w2) / a0, 2.0 * (w2 - k2) / a0, (k2 + w2) / a0];
+        let a = [2.0 * (w2 - k2) / a0, (k2 - bw + w2) / a0];
+        // The group delay of B/A at z = 1, in periods: Σ j b_j / Σ b_j − Σ j a_j / Σ a_j.
+        let periods =
+            (b[1] + 2.0 * b[2]) / (b[0] + b[1] + b[2]) - (a[0] + 2.0 * a[1]) / (1.0 + a[0] + a[1]);
+        Some(Self {
+            b,
+            a,
+            delay_s: periods * t,
+        })
+    }
+
+    /// One step (direct form I) on `x`, with the memory `m = [x₋₁, x₋₂, y₋₁, y₋₂]` (or, when
+    /// `fresh`, the filter at rest on `x`: its output is then `x`); returns the output and the
+    /// next memory.
+    #[inline]
+    pub fn step(
+        &self,
+        x: &Vector6<f64>,
+        m: &[Vector6<f64>; 4],
+        fresh: bool,
+    ) -> (Vector6<f64>, [Vector6<f64>; 4]) {
+        let m = if fresh { [*x; 4] } else { *m };
+        let y = x * self.b[0] + m[0] * self.b[1] + m[1] * self.b[2]
+            - m[2] * self.a[0]
+            - m[3] * self.a[1];
+        (y, [*x, m[0], y, m[2]])
+    }
 }
 
 /// How far ahead of the tick the command acts, on average over the period (s): the command is
@@ -38,13 +98,14 @@ pub(super) fn lead_s(dt: f64, actuation_lag_s: f64) -> f64 {
 #[inline]
 pub(super) fn pid(
     c: &ControllerConfig,
+    notch: Option<&Notch>,
     state: &ControllerState,
     err: &TaskError,
     target_velocity: Option<&Vector6<f64>>,
     dt: f64,
 ) -> Result<TaskCommand> {
     let active = &err.active;
-    let (e, feedforward) = lead(c, state, err, target_velocity, dt);
+    let (e, feedforward, notch) = lead(c, notch, state, err, target_velocity, dt);
     let mut de = Vector6::zeros();
     let mut integral = state.integral;
     for r in 0..6 {
@@ -73,6 +134,7 @@ pub(super) fn pid(
         u,
         integral,
         error: e,
+        notch,
     })
 }
 
@@ -83,29 +145,40 @@ pub(super) fn pid(
 ///   reference then, `e − R_0ᵀ ẋ_ref L` (to first order; the orientation rows with `ω L`);
 /// - the command acts [`lead_s`] after the tick, so the feed-forward is the reference's
 ///   velocity then, `ẋ_ref + ẍ_ref·lead`, with `ẍ_ref = (ẋ_ref − ẋ_ref,prev)/dt` when the
-///   previous tick had a target velocity (0 otherwise).
+///   previous tick had a target velocity (0 otherwise);
+/// - with the [`Notch`], the velocity is taken [`Notch::delay_s`] further ahead and then
+///   filtered, so that what the notch passes is not late.
 ///
-/// With `ẋ_ref = 0` on this tick and the last, both are exactly `e` and 0.
+/// With `ẋ_ref = 0` on this tick and the last, both are exactly `e` and 0. Returns the two
+/// and the notch's next memory.
 #[inline]
 fn lead(
     c: &ControllerConfig,
+    notch: Option<&Notch>,
     state: &ControllerState,
     err: &TaskError,
     target_velocity: Option<&Vector6<f64>>,
     dt: f64,
-) -> (Vector6<f64>, Vector6<f64>) {
+) -> (Vector6<f64>, Vector6<f64>, [Vector6<f64>; 4]) {
     let Some(v) = target_velocity else {
-        return (err.e, Vector6::zeros());
+        return (err.e, Vector6::zeros(), [Vector6::zeros(); 4]);
     };
     let mut e = err.e;
     let mut ahead = *v;
-    if c.feedforward_lead {
-        if state.has_previous_velocity {
-            ahead += (v - state.previous_velocity) * (lead_s(dt, c.actuation_lag_s) / dt);
-        }
+    let lead = if c.feedforward_lead {
         e -= base_frame(err, v) * c.measurement_latency_s;
+        lead_s(dt, c.actuation_lag_s)
+    } else {
+        0.0
+    } + notch.map_or(0.0, |n| n.delay_s);
+    if state.has_previous_velocity && lead != 0.0 {
+        ahead += (v - state.previous_velocity) * (lead / dt);
     }
-    (e, base_frame(err, &ahead))
+    let Some(notch) = notch else {
+        return (e, base_frame(err, &ahead), [Vector6::zeros(); 4]);
+    };
+    let (passed, memory) = notch.step(&ahead, &state.notch, !state.has_previous_velocity);
+    (e, base_frame(err, &passed), memory)
 }
 
 /// A world-frame velocity `[v; ω]` in the base frame, the angular rows only with orientation.

@@ -25,6 +25,10 @@ pub struct ControllerState {
     pub previous_velocity: Vector6<f64>,
     /// Whether the previous tick had a target velocity.
     pub has_previous_velocity: bool,
+    /// The feed-forward notch's memory (`controller.feedforward_notch_hz`; `pid.rs`): its
+    /// last two inputs and its last two outputs (world frame, like the velocity); valid when
+    /// [`ControllerState::has_previous_velocity`].
+    pub notch: [Vector6<f64>; 4],
     /// Accumulated generalized forces per segment `(τ_y, τ_x, F_z)` (N·m, N·m, N), always those
     /// of [`ControllerState::pressures`].
     pub torques: Vec<[f64; 3]>,
@@ -54,6 +58,7 @@ impl ControllerState {
             previous_active: [false; 6],
             previous_velocity: Vector6::zeros(),
             has_previous_velocity: false,
+            notch: [Vector6::zeros(); 4],
             torques: vec![[0.0; 3]; n],
             pressures: vec![[0.0; 4]; n],
             saturated: false,
@@ -71,6 +76,7 @@ impl ControllerState {
         self.previous_active = [false; 6];
         self.previous_velocity = Vector6::zeros();
         self.has_previous_velocity = false;
+        self.notch = [Vector6::zeros(); 4];
         self.torques.iter_mut().for_each(|t| *t = [0.0; 3]);
         self.pressures.iter_mut().for_each(|p| *p = [0.0; 4]);
         self.saturated = false;
@@ -118,6 +124,10 @@ impl ControllerState {
         let bits = non_finite_bits(self.integral.as_slice())
             | non_finite_bits(self.previous_error.as_slice())
             | non_finite_bits(self.previous_velocity.as_slice())
+            | self
+                .notch
+                .iter()
+                .fold(0, |b, v| b | non_finite_bits(v.as_slice()))
             | non_finite_bits(self.torques.as_flattened())
             | non_finite_bits(self.pressures.as_flattened())
             | non_finite_bits(&self.previous_q)
