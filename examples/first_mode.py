@@ -2,9 +2,11 @@
 
 Every segment's first chamber is stepped to a quarter of the largest pressure, open loop, with
 fast valves and exact frames; the tip's motion after the step, along its main direction, is
-fitted with a damped cosine (:func:`first_mode`). It prints the frequency, the damping ratio
-and ``2ζω_n`` (1/s). The task-space loop integrates its error into the actuation, so its gain
-at the mode is about ``kp/(2ζω_n)``: a ``kp`` near ``2ζω_n`` rings (README, "Held-out arms").
+fitted with a damped cosine (:func:`puj.calibration.fit_damped_cosine`). ``puj calibrate``
+finds the same mode from its own steps and writes it as ``controller.feedforward_notch_hz``.
+It prints the frequency, the damping ratio and ``2ζω_n`` (1/s). The task-space loop
+integrates its error into the actuation, so its gain at the mode is about ``kp/(2ζω_n)``: a
+``kp`` near ``2ζω_n`` rings (README, "Held-out arms").
 
     python examples/first_mode.py [CONFIG.toml]
 """
@@ -14,6 +16,7 @@ import sys
 import numpy as np
 
 import puj
+from puj.calibration import fit_damped_cosine
 from puj.io import SimulatedRig
 
 
@@ -35,35 +38,11 @@ def step_response(cfg: puj.Config, dt: float = 0.01, duration_s: float = 15.0) -
     return x @ np.linalg.svd(x, full_matrices=False)[2][0]
 
 
-def first_mode(y: np.ndarray, dt: float) -> tuple[float, float]:
-    """(ω_n rad/s, ζ) of the damped cosine ``e^(−σt)(A cos ω_d t + B sin ω_d t) + C`` that fits
-    ``y`` best: a grid over ``(ω_d, σ)`` around the spectrum's peak, with ``A, B, C`` by linear
-    least squares at each point (variable projection), refined once on a finer grid."""
-    t = np.arange(len(y)) * dt
-    spectrum = np.abs(np.fft.rfft(y))
-    wd0 = 2 * np.pi * np.fft.rfftfreq(len(y), dt)[1 + np.argmax(spectrum[1:])]
-
-    def residual(wd: float, sigma: float) -> float:
-        e = np.exp(-sigma * t)
-        a = np.column_stack([e * np.cos(wd * t), e * np.sin(wd * t), np.ones_like(t)])
-        return float(np.sum((a @ np.linalg.lstsq(a, y, rcond=None)[0] - y) ** 2))
-
-    wds, sigmas = np.linspace(0.7 * wd0, 1.3 * wd0, 61), np.linspace(0.0, 0.5 * wd0, 61)
-    for _ in range(2):
-        cost = np.array([[residual(wd, s) for s in sigmas] for wd in wds])
-        i, j = np.unravel_index(np.argmin(cost), cost.shape)
-        wd, sigma = wds[i], sigmas[j]
-        dw, ds = wds[1] - wds[0], sigmas[1] - sigmas[0]
-        wds = np.linspace(wd - dw, wd + dw, 41)
-        sigmas = np.linspace(max(sigma - ds, 0.0), sigma + ds, 41)
-    wn = float(np.hypot(wd, sigma))
-    return wn, float(sigma / wn)
-
-
 if __name__ == "__main__":
     cfg = puj.Config.load(sys.argv[1]) if len(sys.argv) > 1 else puj.Config.paper_arm()
     dt = 0.01
-    wn, zeta = first_mode(step_response(cfg, dt), dt)
+    y = step_response(cfg, dt)
+    wn, zeta, _ = fit_damped_cosine(np.arange(len(y)) * dt, y)
     kp = float(cfg.section("controller")["kp"])
     print(
         f"first mode {wn * np.sqrt(1 - zeta**2) / (2 * np.pi):.2f} Hz, damping ratio {zeta:.3f}, "

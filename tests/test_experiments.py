@@ -366,26 +366,46 @@ def test_held_out_programs_fit_any_number_of_segments():
 
 
 def test_first_mode_fit_recovers_a_damped_cosine():
-    """``examples/first_mode.py``'s fit on a damped cosine of known frequency and damping, with
-    a faster second mode and measurement noise on top."""
-    import importlib.util
+    """:func:`puj.calibration.fit_damped_cosine` on a damped cosine of known frequency and
+    damping, with a faster second mode and measurement noise on top: at 100 Hz, and at the
+    loop's 20 Hz with ticks missing (the fresh measurements of a calibration step)."""
+    from puj.calibration import fit_damped_cosine
 
-    from conftest import ROOT
-
-    spec = importlib.util.spec_from_file_location("first_mode", ROOT / "examples/first_mode.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
     rng = np.random.default_rng(5)
-    dt = 0.01
-    t = np.arange(1500) * dt
-    for f, zeta in ((0.8, 0.03), (1.55, 0.09), (2.5, 0.2)):
-        wn = 2 * np.pi * f
-        wd, sigma = wn * np.sqrt(1 - zeta**2), zeta * wn
-        y = 0.05 * np.exp(-sigma * t) * np.cos(wd * t + 0.4) + 1e-3
-        y += 0.004 * np.exp(-4 * sigma * t) * np.cos(5.3 * wd * t) + rng.normal(0, 2e-4, t.size)
-        got_wn, got_zeta = mod.first_mode(y, dt)
-        assert got_wn == pytest.approx(wn, rel=0.01), f
-        assert got_zeta == pytest.approx(zeta, rel=0.05), f
+    for dt, keep in ((0.01, 1.0), (0.05, 0.8)):
+        t = np.arange(int(15 / dt)) * dt
+        t = t[rng.random(t.size) < keep] if keep < 1 else t
+        for f, zeta in ((0.8, 0.03), (1.55, 0.09), (2.5, 0.2)):
+            wn = 2 * np.pi * f
+            wd, sigma = wn * np.sqrt(1 - zeta**2), zeta * wn
+            y = 0.05 * np.exp(-sigma * t) * np.cos(wd * t + 0.4) + 1e-3
+            y += 0.004 * np.exp(-4 * sigma * t) * np.cos(min(5.3, 0.4 / (f * dt)) * wd * t)
+            y += rng.normal(0, 2e-4, t.size)
+            got_wn, got_zeta, amp = fit_damped_cosine(t, y)
+            assert got_wn == pytest.approx(wn, rel=0.01), (dt, f)
+            # At 20 Hz the most damped one rings for 30 samples: ζ and amplitude to 10 %.
+            rel = 0.05 if dt < 0.05 else 0.1
+            assert got_zeta == pytest.approx(zeta, rel=rel), (dt, f)
+            assert amp == pytest.approx(0.05, rel=rel), (dt, f)
+
+
+def test_calibrate_finds_the_first_mode_the_arm_rings_at(tmp_path):
+    """``puj calibrate --sim`` fits the first mode from its own steps' ringing (at the loop's
+    20 Hz, through the valves and the simulated motion capture) and writes it as
+    ``controller.feedforward_notch_hz``: on the paper arm and a held-out arm it lies within 3 %
+    of the mode ``examples/first_mode.py`` measures open loop with exact frames at 100 Hz and
+    fast valves (1.55 and 1.60 Hz; README, "Held-out arms")."""
+    import tomllib
+
+    arms = ((CONFIGS / "paper_arm.toml", 1.55), (CONFIGS / "arms" / "taper4.toml", 1.60))
+    for config, want in arms:
+        frag = tmp_path / f"{config.stem}.toml"
+        r = puj_cli("calibrate", "--sim", "--quick", "--config", str(config), "--out", str(frag))
+        # The fragment's own value (both configs already carry one), and it loads.
+        got = tomllib.loads(frag.read_text())["controller"]["feedforward_notch_hz"]
+        assert got == pytest.approx(want, rel=0.03), config
+        puj.Config.load(config).merged(frag.read_text())
+        assert f"first mode: {got:.3f} Hz" in r.stdout
 
 
 def test_the_feedforward_notch_keeps_a_recorded_path_from_ringing_the_arm():

@@ -182,8 +182,9 @@ def calibrate(
 ) -> dict[str, Any]:
     """Runs the excitation through :func:`puj.settle.run_steps` (``Runner.run_program``) on
     ``source``/``sink`` (and ``clock``: the rig's in simulation, else the wall clock) and fits
-    ``K``. Returns
-    ``{"stiffness", "stderr", "residual", "r2", "steps", "held", "report"}``; raises
+    ``K`` and the first mode. Returns
+    ``{"stiffness", "coupling", "first_mode", "stderr", "residual", "r2", "steps", "held",
+    "report"}``; raises
     :class:`Refused` naming the segment when a value is not determined or a body is not
     tracked, ``KeyboardInterrupt`` after a Ctrl-C (the run vented, the recording finished)."""
     exc = exc or Excitation()
@@ -217,6 +218,7 @@ def calibrate(
     return {
         "stiffness": stiffness,
         "coupling": coupling,
+        "first_mode": first_mode(held),
         "stderr": f.stderr,
         "residual": f.residual,
         "r2": f.r2,
@@ -229,9 +231,12 @@ def calibrate(
     }
 
 
-def to_toml(k: F64, stderr: F64 | None = None, coupling: F64 | None = None) -> str:
+def to_toml(
+    k: F64, stderr: F64 | None = None, coupling: F64 | None = None, mode: Mode | None = None
+) -> str:
     """A ``[controller]`` fragment to lay over a configuration (``Config.merged``): the
-    stiffness, and the bending coupling when given (more than one segment)."""
+    stiffness, the bending coupling when given (more than one segment), and the feed-forward's
+    notch at the first mode when given."""
     rows = ",\n".join(f"  [{a:.6g}, {b:.6g}, {c:.6g}]" for a, b, c in k)
     se = ""
     if stderr is not None:
@@ -255,4 +260,85 @@ def to_toml(k: F64, stderr: F64 | None = None, coupling: F64 | None = None) -> s
             "# The bending stiffness between segments (N·m/rad): the weight coupling them.\n"
             f"bending_coupling = [\n{body},\n]\n"
         )
+    if mode is not None:
+        text += (
+            f"# The first mode the steps rang at (damping ratio {mode.zeta:.3f}, {mode.steps} "
+            "steps): the feed-forward's notch.\n"
+            f"feedforward_notch_hz = {mode.hz:.3f}\n"
+        )
     return text
+
+
+def fit_damped_cosine(t: F64, y: F64) -> tuple[float, float, float]:
+    """``(ω_n rad/s, ζ, amplitude)`` of the damped cosine ``e^(−σt)(A cos ω_d t + B sin ω_d t)
+    + C`` that fits samples ``y`` at times ``t`` (any spacing) best: a grid over ``(ω_d, σ)``,
+    with ``A, B, C`` by linear least squares at each point (variable projection), refined
+    twice on finer grids. ``ω_d`` is searched up to the samples' Nyquist frequency; the
+    amplitude is ``√(A² + B²)``."""
+    t = np.asarray(t, float) - t[0]
+    y = np.asarray(y, float)
+    nyquist = np.pi / float(np.median(np.diff(t)))
+
+    def solve(wd: float, sigma: float) -> tuple[float, F64]:
+        e = np.exp(-sigma * t)
+        a = np.column_stack([e * np.cos(wd * t), e * np.sin(wd * t), np.ones_like(t)])
+        coef = np.linalg.lstsq(a, y, rcond=None)[0]
+        return float(np.sum((a @ coef - y) ** 2)), coef
+
+    wds = np.geomspace(0.2, 0.95 * nyquist, 60)
+    sigmas = np.linspace(0.0, 0.5 * wds[0], 2)
+    for refine in range(3):
+        grid = [[solve(wd, s * (wd if refine == 0 else 1.0))[0] for s in sigmas] for wd in wds]
+        i, j = np.unravel_index(np.argmin(grid), (len(wds), len(sigmas)))
+        wd = float(wds[i])
+        sigma = float(sigmas[j] * (wd if refine == 0 else 1.0))
+        if refine == 0:
+            wds = np.linspace(wd * 0.9, wd * 1.1, 21)
+            sigmas = np.linspace(0.0, 0.5 * wd, 41)
+        else:
+            dw, ds = wds[1] - wds[0], sigmas[1] - sigmas[0]
+            wds = np.linspace(max(wd - dw, 1e-3), wd + dw, 21)
+            sigmas = np.linspace(max(sigma - ds, 0.0), sigma + ds, 21)
+    _, coef = solve(wd, sigma)
+    wn = float(np.hypot(wd, sigma))
+    return wn, float(sigma / wn), float(np.hypot(coef[0], coef[1]))
+
+
+@dataclass(frozen=True)
+class Mode:
+    """The arm's first bending mode as the steps' ringing shows it: the damped frequency (Hz,
+    what ``controller.feedforward_notch_hz`` takes), the damping ratio, and how many steps it
+    was fitted on."""
+
+    hz: float
+    zeta: float
+    steps: int
+
+
+def first_mode(held: list[Any]) -> Mode | None:
+    """The first mode from the bending steps' tip paths (:class:`puj.settle.Held`): each path,
+    from the end of its ramp until it settled, along its main direction, fitted with a damped
+    cosine (:func:`fit_damped_cosine`); the frequency and damping are the medians over the
+    steps weighted by the fitted amplitude, so that a step that barely moves the tip (the last
+    segment's, where higher modes show) counts little. ``None`` without a bending step long
+    enough to fit (8 samples)."""
+    fits = []
+    for h in held:
+        s, component, _ = h.step.key
+        if s is None or component == 2 or len(h.trace_s) < 8:
+            continue
+        x = h.trace_tip_m - h.tip_m
+        direction = np.linalg.svd(x, full_matrices=False)[2][0]
+        wn, zeta, amp = fit_damped_cosine(h.trace_s, x @ direction)
+        if zeta < 0.5:
+            fits.append((wn * np.sqrt(1 - zeta**2) / (2 * np.pi), zeta, amp))
+    if not fits:
+        return None
+    f = np.array(fits)
+
+    def weighted_median(v: F64) -> float:
+        order = np.argsort(v)
+        cum = np.cumsum(f[order, 2])
+        return float(v[order][np.searchsorted(cum, 0.5 * cum[-1])])
+
+    return Mode(weighted_median(f[:, 0]), weighted_median(f[:, 1]), len(fits))

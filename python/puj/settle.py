@@ -112,13 +112,17 @@ class Step:
 @dataclass
 class Held:
     """A settled step: the mean coordinates ``(n, 3)``, the standard error of that mean (the
-    window's spread over √samples), the tip (m) and when it settled (s since the step began)."""
+    window's spread over √samples), the tip (m), when it settled (s since the step began), and
+    the tip's path from the end of the ramp until then: its times (s since the ramp ended) and
+    positions ``(T, 3)`` (m), fresh measurements only."""
 
     step: Step
     coords: F64
     sem: F64
     tip_m: F64
     settle_s: float
+    trace_s: F64
+    trace_tip_m: F64
 
 
 class Program:
@@ -167,7 +171,8 @@ class Program:
                 took = self.times[w0] - self.t0
                 self.held.append(
                     Held(step, w.mean(axis=0), w.std(axis=0) / np.sqrt(len(w)),
-                         np.mean(self.tips[w0:], axis=0), took)
+                         np.mean(self.tips[w0:], axis=0), took,
+                         np.array(self.times) - self.ready, np.array(self.tips))
                 )  # fmt: skip
                 if self.report is not None:
                     self.report(

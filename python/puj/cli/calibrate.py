@@ -2,7 +2,8 @@
 segments, fitted from pressure steps held until the motion capture says the arm settled
 (:mod:`puj.calibration`), through the shared runner and supervisor. ``--sim``: on the simulated
 arm (simulated time); otherwise on the ``[mocap]``/``[valves]`` drivers of the config, as ``puj
-run`` without ``--sim``. Writes the ``[controller] stiffness`` and ``bending_coupling`` fragment
+run`` without ``--sim``. Writes the ``[controller] stiffness``, ``bending_coupling`` and
+``feedforward_notch_hz`` (the first mode the steps rang at) fragment
 (``--out``), a report (``--report DIR``: Markdown + PNG) and, with ``--record F.mcap``, every
 tick of the session. Every way out vents; the first Ctrl-C stops the steps (vented, the
 recording finished) and exits 130.
@@ -57,6 +58,14 @@ def _calibrate(args: argparse.Namespace) -> int:
         print("bending coupling between segments (N·m/rad):")
         for s, row in enumerate(coupling):
             print(f"  segment {s + 1}: " + ", ".join(f"{v:.4g}" for v in row))
+    mode = result["first_mode"]
+    if mode is not None:
+        print(
+            f"first mode: {mode.hz:.3f} Hz, damping ratio {mode.zeta:.3f} "
+            f"({mode.steps} steps' ringing; controller.feedforward_notch_hz)"
+        )
+    else:
+        print("first mode: not found (no bending step rang long enough to fit)")
     print(f"{result['steps']} steps in {result['wall_time_s']:.1f} s")
     if "vent_attempts" in result:
         print(f"valves: vented ({result['vent_attempts']} vent attempts)")

@@ -63,7 +63,9 @@ def run(
     result["wall_time_s"] = time.monotonic() - t0
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(to_toml(result["stiffness"], result["stderr"], result["coupling"]))
+    out.write_text(
+        to_toml(result["stiffness"], result["stderr"], result["coupling"], result["first_mode"])
+    )
     # The fragment must load: this validates it like a configuration file.
     cfg.merged(out.read_text())
     if report_dir is not None:
@@ -112,6 +114,13 @@ def write_report(out: Path, result: dict[str, Any], sim: bool) -> list[Path]:
                 f"| {i + 1} | " + " | ".join(f"{v:.4g}" for v in row) + " |"
                 for i, row in enumerate(coupling)
             ),
+            "",
+        ]
+    mode = result["first_mode"]
+    if mode is not None:
+        lines += [
+            f"First mode (the steps' ringing, {mode.steps} steps): {mode.hz:.3f} Hz, damping "
+            f"ratio {mode.zeta:.3f}; `controller.feedforward_notch_hz`.",
             "",
         ]
     md = out / "calibration.md"
