@@ -9,7 +9,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::Vector3;
+use nalgebra::{Vector3, Vector6};
 use puj_core::control::{ControlModel, Target, Task, TaskSpaceController, TickInput};
 use puj_core::{Arm, Config, Parametrization, Pose};
 
@@ -41,6 +41,16 @@ fn tick(c: &mut Criterion) {
         ),
         (
             "puj_position_coupled",
+            Task::Position,
+            ControlModel::Puj,
+            true,
+            false,
+            1.0,
+        ),
+        // Tracking: a target velocity on every tick, so that the lead and the feed-forward's
+        // notch at the first mode run (the other rows hold a fixed target, with none).
+        (
+            "puj_position_tracking",
             Task::Position,
             ControlModel::Puj,
             true,
@@ -121,6 +131,8 @@ fn tick(c: &mut Criterion) {
             Task::Position => Target::Position(goal.translation.vector),
             Task::Pose => Target::Pose(goal),
         };
+        let velocity = Vector6::new(0.05, -0.02, 0.01, 0.0, 0.0, 0.0);
+        let velocity = label.ends_with("_tracking").then_some(&velocity);
         let mut scratch = ctl.scratch();
         let mut state = ctl.state();
         if on_limits {
@@ -130,7 +142,7 @@ fn tick(c: &mut Criterion) {
         }
         // A state with history (integral, previous error, pressures).
         for _ in 0..5 {
-            ctl.update(&mut state, &mut scratch, &frames, &target, None, 0.05)
+            ctl.update(&mut state, &mut scratch, &frames, &target, velocity, 0.05)
                 .unwrap();
         }
         let mut next = ctl.state();
@@ -144,7 +156,7 @@ fn tick(c: &mut Criterion) {
                         &TickInput {
                             frames: black_box(&frames),
                             target: black_box(&target),
-                            target_velocity: None,
+                            target_velocity: black_box(velocity),
                             dt: 0.05,
                         },
                     )
