@@ -92,8 +92,6 @@ pub enum Stiffness {
 pub const PAPER_BENDING_STIFFNESS: f64 = 1.0e6 * 1.0e-4 / 12.0 / 0.15;
 /// Axial stiffness of one paper segment, `EA / L = 1e6 · 0.01 / 0.15` (N/m).
 pub const PAPER_AXIAL_STIFFNESS: f64 = 1.0e6 * 1.0e-2 / 0.15;
-/// First bending mode of the simulated paper arm, unloaded (Hz): `examples/first_mode.py`.
-pub const PAPER_FIRST_MODE_HZ: f64 = 1.55;
 
 /// `[controller]`: the task-space controller. Defaults are plausible for the paper's arm
 /// (4 × 0.15 m, 0.10 m square section, E = 1 MPa, chambers 5e-3 m² at 0.025 m, 2.5 bar) and
@@ -185,14 +183,15 @@ pub struct ControllerConfig {
     /// (the model's other errors change with the shape); a changed load is the feedback's
     /// meanwhile.
     pub load_estimation_s: f64,
-    /// The arm's first bending mode (Hz; default 1.55, the paper arm's; 0 turns it off),
-    /// where the feed-forward has a notch. A reference that carries motion at that
+    /// The arm's first bending mode (Hz; default 0: off), where the feed-forward has a notch;
+    /// `puj calibrate` finds it in its steps' ringing and writes it (the shipped paper arm:
+    /// 1.55 Hz). The default is off because the mode is the arm's own: a notch at another
+    /// arm's mode costs instead (`docs/decisions.md`). A reference that carries motion at that
     /// frequency (one recorded from the arm itself rings there; a corner or a start excites
     /// it) would, commanded as a quasi-static velocity, drive the lightly damped mode at
     /// resonance; the notch takes that part out of `ẋ_ref` and leaves it to the feedback. Its
     /// delay at low frequencies is taken back by timing the velocity that much earlier
-    /// (`docs/math.md`, Controller step 3). Measure it on the arm with
-    /// `python examples/first_mode.py CONFIG`. Below half of `rate_hz`.
+    /// (`docs/math.md`, Controller step 3). Below half of `rate_hz`.
     pub feedforward_notch_hz: f64,
     /// The notch's width, as the damping ratio of its poles (default 0.2): the band it takes
     /// out is `2 ζ_w f` wide, its delay at low frequencies `≈ 2 ζ_w / (2π f)`.
@@ -225,7 +224,7 @@ impl Default for ControllerConfig {
             feedforward_lead: true,
             bending_coupling: Vec::new(),
             load_estimation_s: 30.0,
-            feedforward_notch_hz: PAPER_FIRST_MODE_HZ,
+            feedforward_notch_hz: 0.0,
             feedforward_notch_width: 0.2,
         }
     }
