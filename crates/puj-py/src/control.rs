@@ -320,11 +320,12 @@ impl PyTaskSpaceController {
         self.with_inner(|i| i.last.orientation_error_rad)
     }
 
-    /// The tip load (kg) the last tick assumed beyond what the calibration counted: the
-    /// estimate of `controller.load_estimation_s` (0 when it is off).
+    /// The tip load (kg) the last successful tick assumed beyond what the calibration counted
+    /// (its `StepInfo::load_kg`): the estimate of `controller.load_estimation_s` (0 when it is
+    /// off, and after `reset`).
     #[getter]
     fn load_kg(&self) -> f64 {
-        self.with_inner(|i| i.scratch.load_kg)
+        self.with_inner(|i| i.last.load_kg)
     }
 
     fn __repr__(&self) -> String {

@@ -160,16 +160,18 @@ mod tests {
     }
 
     /// Tracking a circle on a linear plant that carries a tip load it was not told of (and
-    /// the weight's coupling it was), the estimate finds the load within 5 %, for both models,
-    /// and an unloaded plant's within 0.01 kg.
+    /// the weight's coupling it was), the estimate the last tick reports (`StepInfo::load_kg`)
+    /// finds the load within 5 %, for both models, and an unloaded plant's within 0.01 kg.
+    /// With the estimate off (`load_estimation_s = 0`) every tick reports 0 (and keeps zero
+    /// sums) on the loaded plant.
     #[test]
     fn the_estimate_finds_the_load_the_plant_carries() {
         for model in [ControlModel::Puj, ControlModel::Pcc] {
-            for load in [0.0, 0.5] {
+            for (load, estimation_s) in [(0.0, 2.0), (0.5, 2.0), (0.5, 0.0)] {
                 let mut c = config(Task::Position, model, Parametrization::TorsionFree);
                 c.controller.kp = 0.8;
                 c.controller.bending_coupling = paper_like_coupling();
-                c.controller.load_estimation_s = 2.0;
+                c.controller.load_estimation_s = estimation_s;
                 let ctl = TaskSpaceController::from_config(&c).unwrap();
                 let mut plant = LinearPlant::new(&c).with_load(load);
                 let mut state = ctl.state();
@@ -177,13 +179,22 @@ mod tests {
                 let centre = plant.observe(&state.torques)[4].translation.vector
                     - Vector3::new(0.0, 0.0, 0.02);
                 let dt = 0.05;
+                let mut info = Default::default();
                 for k in 0..400 {
                     let (target, v) = on_circle(centre, 0.08, 8.0, k as f64 * dt);
                     let frames = plant.observe(&state.torques).to_vec();
-                    ctl.update(&mut state, &mut scratch, &frames, &target, Some(&v), dt)
+                    info = ctl
+                        .update(&mut state, &mut scratch, &frames, &target, Some(&v), dt)
                         .unwrap();
+                    if estimation_s == 0.0 {
+                        assert_eq!(info.load_kg.to_bits(), 0, "{model:?}, tick {k}");
+                        assert_eq!(state.load_sums, [0.0; 2]);
+                    }
                 }
-                let got = scratch.load_kg;
+                let got = info.load_kg;
+                if estimation_s == 0.0 {
+                    continue;
+                }
                 let tolerance = if load == 0.0 { 0.01 } else { 0.05 * load };
                 assert!(
                     (got - load).abs() < tolerance,

@@ -528,6 +528,7 @@ impl TaskSpaceController {
             damping: lambda,
             pressure_limited: sat.pressure_limited,
             rate_limited: sat.rate_limited,
+            load_kg: scratch.load_kg,
         })
     }
 }

@@ -187,4 +187,10 @@ pub struct StepInfo {
     pub pressure_limited: bool,
     /// Whether the slew-rate limit was active.
     pub rate_limited: bool,
+    /// The tip load (kg) the tick assumed beyond what the calibration counted: the estimate
+    /// of `controller.load_estimation_s` (`load.rs`) that the solve and the command used, as
+    /// [`Scratch::load_kg`] holds it after the tick; 0 when the estimate is off
+    /// (`load_estimation_s = 0`). Its sums are in [`ControllerState::load_sums`], so a replay
+    /// gives it bit for bit.
+    pub load_kg: f64,
 }

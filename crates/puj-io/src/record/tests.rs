@@ -123,6 +123,7 @@ pub(super) fn tick_record(n: usize, truth: bool) -> impl Strategy<Value = TickRe
         damping: s.2,
         pressure_limited: s.3,
         rate_limited: s.4,
+        load_kg: 0.0,
     });
     let truth_strategy = if truth {
         proptest::option::of(proptest::collection::vec(pose(), n + 1)).boxed()
