@@ -77,6 +77,7 @@ def synthetic(n: int, truth: bool, seed: int, i: int) -> dict:
     if e["has_truth"]:
         e["truth"] = floats((n + 1) * 12)
     e["q_hat"] = floats(4 * n)
+    (e["load_kg"],) = floats(1)
     return e
 
 
@@ -152,7 +153,15 @@ def pose_rows(a) -> list[int]:
 def check_tick(rec, k: int, e: dict) -> None:
     t = {name: a[k] for name, a in rec.ticks.items()}
     assert int(t["tick"]) == e["tick"]
-    for name in ("now_s", "dt_s", "lateness_s", "stamp_s", "position_error_m", "damping"):
+    for name in (
+        "now_s",
+        "dt_s",
+        "lateness_s",
+        "stamp_s",
+        "position_error_m",
+        "damping",
+        "load_kg",
+    ):
         assert bits(t[name]) == [e[name]], name
     assert bits(t["orientation_error_rad"]) == [e["orientation_error_rad"]]
     assert int(t["seq"]) == e["seq"]
@@ -202,7 +211,7 @@ def test_rust_written_file_reads_back_bit_exact(writer, tmp_path, n, truth, n_ti
     write_test_recording(writer, path, n_ticks, seed, n_segments=n, truth=truth, config_text=CONFIG)
     rec = read(path)
     assert rec.complete and rec.stop_reason is None
-    assert (rec.n_segments, rec.version, rec.config_text) == (n, 2, CONFIG)
+    assert (rec.n_segments, rec.version, rec.config_text) == (n, 3, CONFIG)
     assert rec.stages == ("read", "check", "estimate", "update", "limit", "write", "record")
     assert len(rec) == n_ticks
     assert rec.ticks["frames"].shape == (n_ticks, n + 1, 4, 4)
@@ -383,3 +392,21 @@ def test_a_version_1_recording_reads_and_a_newer_law_refuses_to_replay_it():
     out = puj_cli("replay", str(path), "--check")
     assert out.returncode == 2 and "bending_relaxation" in out.stderr, out.stdout + out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_a_version_2_recording_reads_without_the_load_and_replays_exactly():
+    """A file recorded before the tick recorded the load estimate (layout version 2, by
+    ``puj-ctl run --sim`` of that version: the same controller law) reads back with its own
+    fields, no ``load_kg``, its estimate and seven stage times; ``puj replay --check``
+    reproduces every tick."""
+    path = ROOT / "crates" / "puj-io" / "tests" / "data" / "v2_paper_arm.mcap"
+    rec = read(path)
+    assert rec.complete and rec.version == 2 and len(rec) == 30
+    assert "load_kg" not in rec.ticks
+    assert rec.ticks["q_hat"].shape == (30, 16)
+    assert np.all(np.isfinite(rec.ticks["q_hat"]))
+    assert rec.ticks["timings_ns"].shape == (30, 7) and rec.stages[2] == "estimate"
+    fields = [f["name"] for f in rec.layout["fields"]]
+    assert fields[fields.index("damping") + 1] == "q_hat"
+    out = puj_cli("replay", str(path), "--check")
+    assert out.returncode == 0 and "reproduced exactly" in out.stdout, out.stdout + out.stderr

@@ -29,9 +29,10 @@ from numpy.typing import NDArray
 
 __all__ = ["LAYOUT_VERSION", "STAGES", "Event", "Recording", "read", "SAFETY_STATES"]
 
-#: Layout version written now; this reader reads versions 1 to it (version 1, written before the
-#: estimate stage, has no ``q_hat`` and six stage times).
-LAYOUT_VERSION = 2
+#: Layout version written now; this reader reads versions 1 to it (version 2, written before the
+#: tick recorded the load estimate, has no ``load_kg``; version 1, written before the estimate
+#: stage, has no ``q_hat`` either and six stage times).
+LAYOUT_VERSION = 3
 #: Names of the stages timed in ``timings_ns``, in order (:attr:`Recording.stages` for a file).
 STAGES = ("read", "check", "estimate", "update", "limit", "write", "record")
 _STAGES_V1 = ("read", "check", "update", "limit", "write", "record")
@@ -83,9 +84,12 @@ class Recording:
     recorded) as homogeneous matrices, flags as ``bool``, the rest in their layout dtype
     (``command`` and ``command_raw`` ``(T, n, 4)`` Pa, ``timings_ns`` ``(T, 7)`` in the order of
     :attr:`stages`, ``q_hat`` ``(T, 4n)`` — ``(T, 3n)`` for the PCC baseline — the configuration
-    the controller's model estimated, …). ``device_stamp_s`` and ``target_velocity`` are NaN
-    where absent, ``truth`` where ``has_truth`` is false, ``q_hat`` where the estimate did not
-    run. A version-1 file has no ``q_hat`` and six stage times (no ``estimate``).
+    the controller's model estimated, ``load_kg`` ``(T,)`` the tip load the controller assumed,
+    0 where it did not run or its estimate is off, …). ``device_stamp_s`` and
+    ``target_velocity`` are NaN where absent, ``truth`` where ``has_truth`` is false, ``q_hat``
+    where the estimate did not run. The arrays are the file's own fields: a version-2 file has
+    no ``load_kg``, a version-1 file no ``q_hat`` either and six stage times
+    (no ``estimate``).
     """
 
     n_segments: int

@@ -1,6 +1,6 @@
-//! Replay: re-runs the controller on recorded ticks and checks that every estimate `q̂` (where
-//! the recording has it) and every command comes out bit for bit as recorded (the same build of
-//! the core, the same config).
+//! Replay: re-runs the controller on recorded ticks and checks that every estimate `q̂` and
+//! every tip-load estimate (where the recording has them) and every command comes out bit for
+//! bit as recorded (the same build of the core, the same config).
 //!
 //! [`Replay`] is source, sink, clock and reference at once (use it through [`crate::Shared`]):
 //! the clock reads the recorded tick times (so lateness, skipped ticks and measured periods
@@ -182,10 +182,10 @@ pub struct ReplayCheck {
     pub recorded: usize,
     /// Ticks the replay produced.
     pub replayed: usize,
-    /// Ticks whose estimate (where the recording has it), command (raw or limited) or safety
-    /// state differ in any bit.
+    /// Ticks whose estimate or load estimate (where the recording has them), command (raw or
+    /// limited) or safety state differ in any bit.
     pub mismatches: usize,
-    /// The first differing tick: (tick, what differed: `"estimate"`, `"command"`,
+    /// The first differing tick: (tick, what differed: `"estimate"`, `"load"`, `"command"`,
     /// `"command_raw"` or `"safety_state"`, the earliest stage of the tick that differs).
     pub first_mismatch: Option<(u64, String)>,
 }
@@ -213,6 +213,13 @@ fn same_estimate(recorded: Option<&[f64]>, replayed: Option<&[f64]>) -> bool {
         (Some(_), None) => false,
         (None, _) => true,
     }
+}
+
+/// Whether the replayed load estimate (`step.load_kg`) is the recorded one; a record without
+/// one (NaN: layout versions 1 and 2 — the runner records 0 or a finite estimate) is not
+/// compared.
+fn same_load(recorded: f64, replayed: f64) -> bool {
+    recorded.is_nan() || recorded.to_bits() == replayed.to_bits()
 }
 
 /// Re-runs `runner` (built from the recording's config, started from the recorded start
@@ -273,6 +280,8 @@ fn check_replay(runner: &mut Runner, replay: Replay) -> Result<(ReplayCheck, Tic
     for (r, p) in recorded.iter().zip(&log.ticks) {
         let what = if !same_estimate(r.q_hat.as_deref(), p.q_hat.as_deref()) {
             Some("estimate")
+        } else if !same_load(r.step.load_kg, p.step.load_kg) {
+            Some("load")
         } else if !same(&r.command, &p.command) {
             Some("command")
         } else if !same(&r.command_raw, &p.command_raw) {

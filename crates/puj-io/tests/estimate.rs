@@ -60,7 +60,7 @@ fn each_tick_records_the_estimate_of_the_controllers_model() {
         let path = temp(&format!("{name}.mcap"));
         record_sim(&config, &path);
         let rec = Recording::open(&path).unwrap();
-        assert_eq!(rec.version, 2);
+        assert_eq!(rec.version, puj_io::record::LAYOUT_VERSION);
         assert_eq!(rec.layout.q_hat_len, Some(dof), "{name}");
         assert_eq!(rec.header["q_hat_len"], dof.to_string());
         // What the controller's own estimate stage gives on the recorded frames, bit for bit.

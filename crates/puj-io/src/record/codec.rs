@@ -175,6 +175,9 @@ pub(crate) fn encode_tick(layout: &TickLayout, rec: &TickRecord, buf: &mut [u8])
     w.f64(rec.step.position_error_m);
     w.f64(rec.step.orientation_error_rad);
     w.f64(rec.step.damping);
+    if layout.has_load_kg() {
+        w.f64(rec.step.load_kg);
+    }
     if let Some(len) = layout.q_hat_len {
         match &rec.q_hat {
             Some(q) => q.iter().for_each(|v| w.f64(*v)),
@@ -238,6 +241,12 @@ pub(crate) fn decode_tick(layout: &TickLayout, buf: &[u8], out: &mut TickRecord)
     out.step.position_error_m = r.f64();
     out.step.orientation_error_rad = r.f64();
     out.step.damping = r.f64();
+    // NaN: not recorded (versions 1 and 2).
+    out.step.load_kg = if layout.has_load_kg() {
+        r.f64()
+    } else {
+        f64::NAN
+    };
     match layout.q_hat_len {
         Some(len) => {
             let q = out.q_hat.get_or_insert_with(Vec::new);

@@ -284,3 +284,136 @@ fn a_file_without_its_footer_reads_up_to_its_last_complete_chunk() {
         );
     }
 }
+
+/// A recording of layout version 2 (before the tick recorded the load estimate), written here
+/// by hand with the `mcap` crate: the header and tick schema of version 2, each tick the
+/// version-3 message with its `load_kg` cut out and 2 in its version field (version 2 is
+/// version 3 without that field, `docs/recording.md`), an event of version 2. It reads back
+/// complete, every value of the ticks bit for bit with `step.load_kg` NaN (not recorded), the
+/// event too; cut before its summary it reads the same ticks.
+#[test]
+fn a_version_2_file_reads_with_its_load_not_recorded() {
+    use super::codec::{encode_event, encode_tick};
+    use super::layout::event_layout_json;
+    use mcap::records::{MessageHeader, Metadata};
+
+    for (n, truth) in [(1, false), (4, true), (3, false)] {
+        let q = 4 * n;
+        let (v3, v2) = (
+            TickLayout::new(n, truth, q),
+            TickLayout::version_2(n, truth, q),
+        );
+        let at = v3
+            .fields
+            .iter()
+            .find(|f| f.name == "load_kg")
+            .unwrap()
+            .offset;
+        let header = BTreeMap::from([
+            ("format".to_owned(), FORMAT_NAME.to_owned()),
+            ("version".to_owned(), "2".to_owned()),
+            ("n_segments".to_owned(), n.to_string()),
+            ("truth".to_owned(), truth.to_string()),
+            ("q_hat_len".to_owned(), q.to_string()),
+            ("tick_layout".to_owned(), v2.to_json()),
+        ]);
+        let mut w = mcap::WriteOptions::new()
+            .compression(None)
+            .create(std::io::Cursor::new(Vec::new()))
+            .unwrap();
+        for (name, metadata) in [
+            (HEADER_METADATA, header),
+            (
+                CONFIG_METADATA,
+                BTreeMap::from([("toml".to_owned(), CONFIG.to_owned())]),
+            ),
+        ] {
+            w.write_metadata(&Metadata {
+                name: name.into(),
+                metadata,
+            })
+            .unwrap();
+        }
+        let event_json =
+            event_layout_json().replace(&format!("\"version\":{LAYOUT_VERSION}"), "\"version\":2");
+        assert!(event_json.contains("\"version\":2"));
+        let schemas = [
+            w.add_schema(TICK_SCHEMA, SCHEMA_ENCODING, v2.to_json().as_bytes())
+                .unwrap(),
+            w.add_schema(
+                EVENT_SCHEMA,
+                SCHEMA_ENCODING,
+                event_layout_json().as_bytes(),
+            )
+            .unwrap(),
+        ];
+        let none = BTreeMap::new();
+        let ticks_channel = w
+            .add_channel(schemas[0], TICK_TOPIC, MESSAGE_ENCODING, &none)
+            .unwrap();
+        let events_channel = w
+            .add_channel(schemas[1], EVENT_TOPIC, MESSAGE_ENCODING, &none)
+            .unwrap();
+        let ticks: Vec<_> = (0..20).map(|i| synthetic_tick(n, truth, 17, i)).collect();
+        let mut v3_message = vec![0u8; v3.size];
+        let put = |w: &mut mcap::Writer<_>, channel_id, sequence: u32, data: &[u8]| {
+            let header = MessageHeader {
+                channel_id,
+                sequence,
+                log_time: sequence.into(),
+                publish_time: sequence.into(),
+            };
+            w.write_to_known_channel(&header, data).unwrap();
+        };
+        for (i, t) in ticks.iter().enumerate() {
+            encode_tick(&v3, t, &mut v3_message);
+            let mut message = [&v3_message[..at], &v3_message[at + 8..]].concat();
+            assert_eq!(message.len(), v2.size);
+            message[..4].copy_from_slice(&2u32.to_le_bytes());
+            put(&mut w, ticks_channel, i as u32, &message);
+        }
+        let event = synthetic_event(&ticks[3]);
+        let mut message = Vec::new();
+        encode_event(&event, &mut message);
+        message[..4].copy_from_slice(&2u32.to_le_bytes());
+        put(&mut w, events_channel, 20, &message);
+        w.finish().unwrap();
+        let bytes = w.into_inner().into_inner();
+        let (chunks, data_end) = chunks_by_hand_puj_only(&bytes);
+        assert!(chunks >= 1);
+        let back = Recording::from_bytes(&bytes).unwrap();
+        assert!(back.complete, "{:?}", back.stop_reason);
+        assert_eq!((back.version, back.layout.clone()), (2, v2.clone()));
+        assert!(!back.layout.has_load_kg());
+        assert_eq!(back.len(), ticks.len());
+        for (i, t) in ticks.iter().enumerate() {
+            let got = back.tick(i);
+            assert!(got.step.load_kg.is_nan(), "n = {n}, tick {i}");
+            let mut want = t.clone();
+            want.step.load_kg = got.step.load_kg;
+            assert_eq!(flatten(&got), flatten(&want), "n = {n}, tick {i}");
+        }
+        assert_eq!(back.events, [event]);
+        // Without its summary and footer (cut after the last chunk): the same ticks.
+        let cut = Recording::from_bytes(&bytes[..data_end]).unwrap();
+        assert!(!cut.complete);
+        assert_eq!(cut.len(), ticks.len());
+        assert_eq!(flatten(&cut.tick(19)), flatten(&back.tick(19)));
+    }
+}
+
+/// The number of chunks of a file and the end of its last one (the top-level records, walked
+/// as in [`chunks_by_hand`], which also counts the standard channels' messages).
+fn chunks_by_hand_puj_only(bytes: &[u8]) -> (usize, usize) {
+    let mut pos = 8;
+    let (mut count, mut end) = (0, 0);
+    while pos + 9 <= bytes.len() {
+        let len = u64::from_le_bytes(bytes[pos + 1..pos + 9].try_into().unwrap()) as usize;
+        if bytes[pos] == 0x06 {
+            count += 1;
+            end = pos + 9 + len;
+        }
+        pos += 9 + len;
+    }
+    (count, end)
+}

@@ -27,8 +27,9 @@ pub struct Field {
 pub struct TickLayout {
     /// Schema name ([`TICK_SCHEMA`]).
     pub name: &'static str,
-    /// The layout version: [`LAYOUT_VERSION`], or 1 for a file written before the estimate
-    /// stage (no `q_hat`, six stage times).
+    /// The layout version: [`LAYOUT_VERSION`]; 2 for a file written before the tick recorded
+    /// the load estimate (no `load_kg`), 1 for one written before the estimate stage (no
+    /// `q_hat`, six stage times, no `load_kg`).
     pub version: u32,
     /// Number of segments `n`.
     pub n_segments: usize,
@@ -54,9 +55,20 @@ impl TickLayout {
     }
 
     /// The layout of version 1 (before the estimate stage): no `q_hat`, the stage times of
-    /// read, check, update, limit, write and record. Read, never written.
+    /// read, check, update, limit, write and record, no `load_kg`. Read, never written.
     pub fn version_1(n_segments: usize, truth: bool) -> Self {
         Self::build(1, n_segments, truth, None)
+    }
+
+    /// The layout of version 2 (before the load estimate was recorded): that of
+    /// [`TickLayout::new`] without `load_kg`. Read, never written.
+    pub fn version_2(n_segments: usize, truth: bool, q_hat_len: usize) -> Self {
+        Self::build(2, n_segments, truth, Some(q_hat_len))
+    }
+
+    /// Whether a message of this layout has `load_kg` (version 3 on).
+    pub fn has_load_kg(&self) -> bool {
+        self.version >= 3
     }
 
     /// Stage times in a message of this layout: 6 in version 1, else 7.
@@ -128,6 +140,15 @@ impl TickLayout {
         add("position_error_m", "<f8", vec![], "m");
         add("orientation_error_rad", "<f8", vec![], "rad");
         add("damping", "<f8", vec![], "damping lambda of the solve");
+        if version >= 3 {
+            add(
+                "load_kg",
+                "<f8",
+                vec![],
+                "kg, the tip load the controller assumed (controller.load_estimation_s); 0 \
+                 where it is off or the controller did not run",
+            );
+        }
         if let Some(q) = q_hat_len {
             add(
                 "q_hat",

@@ -47,9 +47,11 @@ pub use synthetic::{SplitMix64, synthetic_event, synthetic_tick, write_synthetic
 pub use writer::{Recorder, RecorderOptions};
 
 /// Version of the tick and event layouts written; the first field of every tick and event
-/// message. Version 2 added the estimate `q_hat` and the estimate stage's time; the reader also
-/// reads version 1 ([`TickLayout::version_1`]).
-pub const LAYOUT_VERSION: u32 = 2;
+/// message. Version 2 added the estimate `q_hat` and the estimate stage's time, version 3 the
+/// load estimate `load_kg`; the reader also reads versions 1 and 2
+/// ([`TickLayout::version_1`], [`TickLayout::version_2`]), whose ticks decode with
+/// `step.load_kg` NaN (not recorded). The event layout is the same in every version.
+pub const LAYOUT_VERSION: u32 = 3;
 /// Topic of the per-tick channel.
 pub const TICK_TOPIC: &str = "/puj/tick";
 /// Topic of the event channel.

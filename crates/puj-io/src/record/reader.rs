@@ -315,7 +315,11 @@ fn parse_header(m: &BTreeMap<String, String>) -> std::result::Result<TickLayout,
         if q == 0 || q > 4 * n {
             return Err(format!("q_hat_len = {q} is outside [1, {}]", 4 * n));
         }
-        TickLayout::new(n, truth, q)
+        if version == 2 {
+            TickLayout::version_2(n, truth, q)
+        } else {
+            TickLayout::new(n, truth, q)
+        }
     };
     if get("tick_layout")? != &layout.to_json() {
         return Err(format!(

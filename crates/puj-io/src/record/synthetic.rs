@@ -52,7 +52,7 @@ impl SplitMix64 {
 /// `controller_ran` (b); `command_raw`, `command` (n·4 f each); `safety_state` (draw mod 4);
 /// `position_error_m, orientation_error_rad, damping` (f); `pressure_limited, rate_limited`
 /// (b); `timings_ns` (7 × low 32 bits); if `truth`: `b` then `truth` ((n+1)·12 f) if set;
-/// `q_hat` (4n f). `tick = i`.
+/// `q_hat` (4n f); `load_kg` (f). `tick = i`.
 pub fn synthetic_tick(n_segments: usize, truth: bool, seed: u64, i: u64) -> TickRecord {
     let n = n_segments;
     let mut g = SplitMix64(seed ^ i.wrapping_mul(0xD1B5_4A32_D192_ED03));
@@ -98,6 +98,7 @@ pub fn synthetic_tick(n_segments: usize, truth: bool, seed: u64, i: u64) -> Tick
     if let Some(q) = r.q_hat.as_mut() {
         q.iter_mut().for_each(|v| *v = g.f64());
     }
+    r.step.load_kg = g.f64();
     r
 }
 

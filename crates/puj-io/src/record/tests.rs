@@ -61,6 +61,7 @@ pub(super) fn flatten(r: &TickRecord) -> Vec<u64> {
         s.damping.to_bits(),
         s.pressure_limited as u64,
         s.rate_limited as u64,
+        s.load_kg.to_bits(),
     ]);
     v.extend(r.timings_ns.iter().map(|t| *t as u64));
     match &r.q_hat {
@@ -117,14 +118,15 @@ pub(super) fn tick_record(n: usize, truth: bool) -> impl Strategy<Value = TickRe
             },
         );
     let command = || proptest::collection::vec(proptest::array::uniform4(bits()), n);
-    let step = (bits(), bits(), bits(), any::<bool>(), any::<bool>()).prop_map(|s| StepInfo {
-        position_error_m: s.0,
-        orientation_error_rad: s.1,
-        damping: s.2,
-        pressure_limited: s.3,
-        rate_limited: s.4,
-        load_kg: 0.0,
-    });
+    let step =
+        (bits(), bits(), bits(), any::<bool>(), any::<bool>(), bits()).prop_map(|s| StepInfo {
+            position_error_m: s.0,
+            orientation_error_rad: s.1,
+            damping: s.2,
+            pressure_limited: s.3,
+            rate_limited: s.4,
+            load_kg: s.5,
+        });
     let truth_strategy = if truth {
         proptest::option::of(proptest::collection::vec(pose(), n + 1)).boxed()
     } else {
@@ -352,6 +354,7 @@ fn layout_json_locates_every_value() {
                 [t.step.orientation_error_rad.to_bits()]
             );
             assert_eq!(field("damping"), [t.step.damping.to_bits()]);
+            assert_eq!(field("load_kg"), [t.step.load_kg.to_bits()]);
             assert_eq!(field("pressure_limited"), [t.step.pressure_limited as u64]);
             assert_eq!(field("rate_limited"), [t.step.rate_limited as u64]);
             assert_eq!(field("timings_ns"), t.timings_ns.map(u64::from));
@@ -505,7 +508,7 @@ fn tick_into_reuses_the_buffers() {
     assert_eq!(back.ticks().count(), 10);
 }
 
-/// The offsets of `docs/recording.md`'s table shared by both versions, up to `damping`.
+/// The offsets of `docs/recording.md`'s table shared by all versions, up to `damping`.
 pub(super) fn common_offsets(f: usize, n: usize) -> Vec<(&'static str, usize)> {
     vec![
         ("version", 0),
@@ -528,50 +531,69 @@ pub(super) fn common_offsets(f: usize, n: usize) -> Vec<(&'static str, usize)> {
     ]
 }
 
-/// The layout is the table of `docs/recording.md`.
+/// The layout is the table of `docs/recording.md`, and version 2 (which the reader still
+/// reads) the same without `load_kg`: every field after `damping` 8 bytes earlier.
 #[test]
 fn layout_matches_the_documented_table() {
     for n in 1..7 {
         for truth in [false, true] {
             for q in [3 * n, 4 * n] {
-                let l = TickLayout::new(n, truth, q);
-                let f = n + 1;
-                let t = if truth { 96 * f } else { 0 };
-                let b = 96 * f + 64 * n + 8 * q + t;
-                let off = |name: &str| l.fields.iter().find(|x| x.name == name).map(|x| x.offset);
-                let mut expected = common_offsets(f, n);
-                expected.extend([
-                    ("q_hat", 232 + 96 * f + 64 * n),
-                    ("timings_ns", 232 + b),
-                    ("safety_state", 260 + b),
-                    ("fresh", 261 + b),
-                    ("target_is_pose", 262 + b),
-                    ("has_target_velocity", 263 + b),
-                    ("controller_ran", 264 + b),
-                    ("has_device_stamp", 265 + b),
-                    ("pressure_limited", 266 + b),
-                    ("rate_limited", 267 + b),
-                    ("has_truth", 268 + b),
-                    ("valid", 269 + b),
-                ]);
-                for &(name, o) in &expected {
+                let versions = [
+                    (8, TickLayout::new(n, truth, q)),
+                    (0, TickLayout::version_2(n, truth, q)),
+                ];
+                for (load, l) in versions {
+                    let f = n + 1;
+                    let t = if truth { 96 * f } else { 0 };
+                    let b = 96 * f + 64 * n + 8 * q + t + load;
+                    let off =
+                        |name: &str| l.fields.iter().find(|x| x.name == name).map(|x| x.offset);
+                    let mut expected = common_offsets(f, n);
+                    if load > 0 {
+                        expected.push(("load_kg", 232 + 96 * f + 64 * n));
+                    }
+                    expected.extend([
+                        ("q_hat", 232 + load + 96 * f + 64 * n),
+                        ("timings_ns", 232 + b),
+                        ("safety_state", 260 + b),
+                        ("fresh", 261 + b),
+                        ("target_is_pose", 262 + b),
+                        ("has_target_velocity", 263 + b),
+                        ("controller_ran", 264 + b),
+                        ("has_device_stamp", 265 + b),
+                        ("pressure_limited", 266 + b),
+                        ("rate_limited", 267 + b),
+                        ("has_truth", 268 + b),
+                        ("valid", 269 + b),
+                    ]);
+                    let v = l.version;
+                    for &(name, o) in &expected {
+                        assert_eq!(
+                            off(name),
+                            Some(o),
+                            "{name}, version {v}, n = {n}, truth = {truth}, q = {q}"
+                        );
+                    }
+                    let q_field = &l.fields.iter().find(|x| x.name == "q_hat").unwrap();
+                    assert_eq!(q_field.shape, [q]);
                     assert_eq!(
-                        off(name),
-                        Some(o),
-                        "{name}, n = {n}, truth = {truth}, q = {q}"
+                        off("truth"),
+                        truth.then_some(232 + load + 96 * f + 64 * n + 8 * q)
                     );
+                    assert_eq!(l.fields.len(), expected.len() + truth as usize);
+                    assert_eq!(l.size, (269 + b + f).div_ceil(8) * 8);
+                    assert_eq!(l.has_load_kg(), load > 0);
+                    assert_eq!(l.to_json().contains("load_kg"), load > 0);
                 }
-                let q_field = &l.fields.iter().find(|x| x.name == "q_hat").unwrap();
-                assert_eq!(q_field.shape, [q]);
-                assert_eq!(off("truth"), truth.then_some(232 + 96 * f + 64 * n + 8 * q));
-                assert_eq!(l.fields.len(), expected.len() + truth as usize);
-                assert_eq!(l.size, (269 + b + f).div_ceil(8) * 8);
             }
         }
     }
-    assert_eq!(TickLayout::new(4, false, 16).size, 1144);
-    assert_eq!(TickLayout::new(4, true, 16).size, 1624);
-    assert_eq!(TickLayout::new(4, false, 12).size, 1112);
+    assert_eq!(TickLayout::new(4, false, 16).size, 1152);
+    assert_eq!(TickLayout::new(4, true, 16).size, 1632);
+    assert_eq!(TickLayout::new(4, false, 12).size, 1120);
+    assert_eq!(TickLayout::version_2(4, false, 16).size, 1144);
+    assert_eq!(TickLayout::version_2(4, true, 16).size, 1624);
+    assert_eq!(TickLayout::version_2(4, false, 12).size, 1112);
 }
 
 /// Version 1 (before the estimate stage), which the reader still reads, is the table of
@@ -607,6 +629,7 @@ fn version_1_layout_matches_the_documented_table() {
             assert_eq!(l.fields.len(), expected.len() + truth as usize);
             assert_eq!(l.size, (265 + b + f).div_ceil(8) * 8);
             assert!(!l.to_json().contains("q_hat"));
+            assert!(!l.has_load_kg() && !l.to_json().contains("load_kg"));
         }
     }
     assert_eq!(TickLayout::version_1(4, false).size, 1008);

@@ -88,7 +88,9 @@ pub struct TickRecord {
     /// Safety state after the tick: 0 run, 1 hold, 2 vented, 3 fault (latched).
     pub safety_state: u8,
     /// The controller's diagnostics (position error m, orientation error rad, damping λ,
-    /// pressure- and rate-limit flags).
+    /// pressure- and rate-limit flags, the tip load it assumed kg); all zero where the
+    /// controller did not run. `load_kg` is NaN where the record has none (recordings of
+    /// layout versions 1 and 2).
     pub step: StepInfo,
     /// Wall time of the stages read, check, estimate, update, limit, write, record (ns), in
     /// the order of [`super::STAGES`].
@@ -510,6 +512,7 @@ mod tests {
         r.command.fill([1.0e4, 2.0e4, 3.0e4, 0.0]);
         r.safety_state = 1;
         r.step.position_error_m = 0.003;
+        r.step.load_kg = 0.25;
         r.timings_ns = [1, 2, 3, 4, 5, 6, 7];
         for (k, f) in r.truth.as_mut().unwrap().iter_mut().enumerate() {
             f.translation.vector = Vector3::new(0.001, 0.0, 0.15 * k as f64);
