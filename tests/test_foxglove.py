@@ -126,9 +126,27 @@ def test_json_pressures_equal_the_commands(recorded):
         raw_cmd = np.array([s["command_raw"] for s in p["segments"]], dtype=float)
         assert np.array_equal(raw_cmd, rec.ticks["command_raw"][k], equal_nan=True)
         assert p["position_error_m"] == rec.ticks["position_error_m"][k]
+        assert p["load_kg"] == rec.ticks["load_kg"][k]
         assert p["safety_state"] == rec.ticks["safety_state"][k]
         assert p["safety"] == STATES[p["safety_state"]]
     assert np.any(rec.ticks["command"] > 0), "the run commanded pressures"
+    assert np.any(rec.ticks["load_kg"] != 0), "the controller estimated a load"
+
+
+def test_json_pressures_follow_their_embedded_schema(recorded):
+    """Every message of ``/puj/pressures`` validates against the JSON schema the file embeds
+    for it (the ``jsonschema`` package), every property it has is in the schema, and the
+    schema's properties are all in the messages."""
+    jsonschema = pytest.importorskip("jsonschema")
+    path, _ = recorded
+    msgs = raw(path, "/puj/pressures")
+    schema = json.loads(msgs[0][0].data)
+    validator = jsonschema.Draft202012Validator(schema)
+    validator.check_schema(schema)
+    for _, _, message in msgs:
+        p = json.loads(message.data)
+        validator.validate(p)
+        assert set(p) == set(schema["properties"])
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,8 @@
 //! * [`SCENE_TOPIC`], `foxglove.SceneUpdate` (protobuf): entity `arm`, a line strip through the
 //!   frame origins (and one through the true frames), the target as a sphere;
 //! * [`PRESSURES_TOPIC`], JSON with a JSON schema: the commanded and raw chamber pressures,
-//!   the tip errors and the safety state, for the Plot panel;
+//!   the tip errors, the tip load the controller assumed and the safety state, for the Plot
+//!   panel;
 //! * [`LOG_TOPIC`], `foxglove.Log` (protobuf): one message per safety event.
 //!
 //! The protobuf schemas are embedded as the Foxglove SDK writes them (schema encoding
@@ -35,7 +36,7 @@ use super::{EventRecord, TickLayout, TickRecord};
 pub const TF_TOPIC: &str = "/tf";
 /// Topic of the arm drawn as a scene.
 pub const SCENE_TOPIC: &str = "/puj/scene";
-/// Topic of the pressures, tip errors and safety state (JSON).
+/// Topic of the pressures, tip errors, load estimate and safety state (JSON).
 pub const PRESSURES_TOPIC: &str = "/puj/pressures";
 /// Topic of the safety events as log messages.
 pub const LOG_TOPIC: &str = "/puj/log";
@@ -89,6 +90,7 @@ pub fn pressures_json_schema() -> String {
   "items": {{"type": "object", "properties": {{"command": {pressures}, "command_raw": {pressures}}}}}}},
 "position_error_m": {{"type": ["number", "null"], "description": "m, tip position error"}},
 "orientation_error_rad": {{"type": ["number", "null"], "description": "rad, tip orientation error"}},
+"load_kg": {{"type": ["number", "null"], "description": "kg, the tip load the controller assumed (controller.load_estimation_s); 0 where it is off or the controller did not run"}},
 "safety_state": {{"type": "integer", "description": "0 run, 1 hold, 2 stopped (vented), 3 fault"}},
 "safety": {{"type": "string", "enum": ["run", "hold", "stopped", "fault"]}},
 "controller_ran": {{"type": "boolean"}}
@@ -329,6 +331,8 @@ impl StandardEncoder {
         json_number(j, rec.step.position_error_m);
         j.push_str(",\"orientation_error_rad\":");
         json_number(j, rec.step.orientation_error_rad);
+        j.push_str(",\"load_kg\":");
+        json_number(j, rec.step.load_kg);
         let state = rec.safety_state;
         let name = SAFETY_STATES
             .get(state as usize)
