@@ -163,8 +163,36 @@ def test_record_then_replay_is_bit_exact_and_plots(tmp_path):
     assert out.returncode == 0 and "reproduced exactly" in out.stdout, out.stdout + out.stderr
     out = puj_cli("plot", str(rec), "--out", str(tmp_path / "plots"))
     assert out.returncode == 0, out.stderr
-    for name in ("tip.png", "pressures.png", "safety.png"):
+    for name in ("tip.png", "pressures.png", "load.png", "safety.png"):
         assert (tmp_path / "plots" / name).stat().st_size > 10_000
+
+
+def test_the_recorded_load_is_what_the_controller_reports_each_tick(tmp_path):
+    """With 0.5 kg at the simulated rig's tip, a recorded run's ``load_kg`` (read by the ``mcap``
+    package's reader) and its ``trace["load_kg"]`` are, tick for tick and bit for bit, the
+    ``TaskSpaceController.load_kg`` of a controller stepped here over the recorded frames,
+    targets and periods; the estimate weighs the load (0.43 kg after 10 s toward one bent
+    target); ``reset`` clears the getter."""
+    from puj.recording import read
+
+    path = tmp_path / "loaded.mcap"
+    rig = SimulatedRig(CFG, tip_mass_kg=0.5, noise_m=0.2e-3, latency_s=0.01, seed=7)
+    report = Runner(CFG, rig, rig, clock=rig, record=path).run(np.array([0.08, 0.03, 0.55]), 10.0)
+    assert report.ticks == 200 and report.fault is None
+    t = read(path).ticks
+    assert np.array_equal(t["load_kg"], report.trace["load_kg"])
+    ctl = puj.TaskSpaceController(CFG)
+    stepped = np.zeros(len(t["tick"]))
+    for k in np.flatnonzero(t["controller_ran"]):
+        v = t["target_velocity"][k] if t["has_target_velocity"][k] else None
+        target = t["target"][k] if t["target_is_pose"][k] else t["target"][k][:3, 3]
+        ctl.update(t["frames"][k], target, float(t["dt_s"][k]), target_velocity=v)
+        stepped[k] = ctl.load_kg
+    assert t["controller_ran"].sum() > 190
+    assert t["load_kg"].view(np.uint64).tolist() == stepped.view(np.uint64).tolist()
+    assert 0.3 < t["load_kg"][-1] < 0.6, t["load_kg"][-1]
+    ctl.reset()
+    assert ctl.load_kg == 0.0
 
 
 def test_a_recording_carries_the_config_and_start_of_its_own_run(tmp_path):

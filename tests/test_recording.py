@@ -394,11 +394,11 @@ def test_a_version_1_recording_reads_and_a_newer_law_refuses_to_replay_it():
     assert "Traceback" not in out.stderr
 
 
-def test_a_version_2_recording_reads_without_the_load_and_replays_exactly():
+def test_a_version_2_recording_reads_without_the_load_and_replays_exactly(tmp_path):
     """A file recorded before the tick recorded the load estimate (layout version 2, by
     ``puj-ctl run --sim`` of that version: the same controller law) reads back with its own
     fields, no ``load_kg``, its estimate and seven stage times; ``puj replay --check``
-    reproduces every tick."""
+    reproduces every tick; ``puj plot`` draws it without the load figure."""
     path = ROOT / "crates" / "puj-io" / "tests" / "data" / "v2_paper_arm.mcap"
     rec = read(path)
     assert rec.complete and rec.version == 2 and len(rec) == 30
@@ -410,3 +410,6 @@ def test_a_version_2_recording_reads_without_the_load_and_replays_exactly():
     assert fields[fields.index("damping") + 1] == "q_hat"
     out = puj_cli("replay", str(path), "--check")
     assert out.returncode == 0 and "reproduced exactly" in out.stdout, out.stdout + out.stderr
+    out = puj_cli("plot", str(path), "--out", str(tmp_path))
+    assert out.returncode == 0, out.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pressures.png", "safety.png", "tip.png"]

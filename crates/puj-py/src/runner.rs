@@ -345,7 +345,8 @@ impl PyRunner {
 /// `stages`, `jitter` and `input_to_write` percentiles (ns), `vent` (what the last vent
 /// returned: `{"ok", "attempts", "error", "summary"}`), `live_dropped` (ticks and events the
 /// live view dropped because its queue was full; None without a live view), and the per-tick
-/// `trace`.
+/// `trace` (`time_s`, `tip_m`, `target_m`, `true_tip_m` on the simulated arm, `pressures_pa`
+/// written, `load_kg` the tip load the controller assumed, `state`).
 #[pyclass(name = "RunReport", module = "puj._core", frozen, get_all)]
 pub struct PyRunReport {
     ticks: u64,
@@ -426,6 +427,7 @@ impl PyRunReport {
                 }
             })?,
         )?;
+        trace.set_item("load_kg", PyArray1::from_slice(py, &tr.load_kg))?;
         let states: Vec<u8> = tr.state.iter().map(|s| *s as u8).collect();
         trace.set_item("state", PyArray1::from_slice(py, &states))?;
         Ok(Self {

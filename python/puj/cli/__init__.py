@@ -11,7 +11,7 @@ puj run [--sim] [--config F] (--target X,Y,Z | --trajectory F.csv) [--duration S
         [--record F.mcap]                  the closed loop (--sim: simulated arm; else the
                                            drivers of [mocap] and [valves])
 puj replay F.mcap [--check]                re-run a recording; --check: exit 1 unless exact
-puj plot F.mcap --out DIR                  tip vs target, pressures, safety states (PNG)
+puj plot F.mcap --out DIR                  tip vs target, pressures, load estimate, safety (PNG)
 puj valves set|vent|sweep [--config F]     bring-up of the valves of [valves] (see --help)
 puj mocap check [--config F] [--duration S]
                                            bring-up of the motion capture of [mocap]

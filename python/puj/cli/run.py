@@ -242,7 +242,8 @@ def replay(path: Path, check: bool) -> int:
 
 
 def plot(path: Path, out: Path) -> list[Path]:
-    """``puj plot``: tip vs target, pressures and safety states over time, as PNGs in ``out``."""
+    """``puj plot``: tip vs target, pressures, the controller's tip-load estimate (recordings of
+    layout version 3 on) and safety states over time, as PNGs in ``out``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -288,6 +289,19 @@ def plot(path: Path, out: Path) -> list[Path]:
     written.append(out / "pressures.png")
     fig.savefig(written[-1], dpi=110)
     plt.close(fig)
+
+    if "load_kg" in t:  # not in files of layout versions 1 and 2
+        fig, ax = plt.subplots(figsize=(8, 2.5))
+        ran = t["controller_ran"]
+        ax.plot(time, np.where(ran, t["load_kg"], np.nan), lw=1.2)
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_ylabel("load (kg)")
+        ax.set_xlabel("time (s)")
+        ax.set_title("tip load the controller assumed (controller.load_estimation_s)")
+        fig.tight_layout()
+        written.append(out / "load.png")
+        fig.savefig(written[-1], dpi=110)
+        plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(8, 2.5))
     ax.step(time, t["safety_state"], where="post")
@@ -384,7 +398,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     rp.add_argument("--check", action="store_true", help="exit 1 unless every command matches")
     rp.set_defaults(func=_replay_command)
 
-    pl = sub.add_parser("plot", help="plot a recording: tip vs target, pressures, safety")
+    pl = sub.add_parser("plot", help="plot a recording: tip vs target, pressures, load, safety")
     pl.add_argument("recording", type=Path)
     pl.add_argument("--out", type=Path, required=True, help="output directory")
     pl.set_defaults(func=_plot_command)

@@ -24,6 +24,9 @@ pub struct Trace {
     pub target_m: Vec<[f64; 3]>,
     /// Written command (n × 4 Pa per tick).
     pub pressures_pa: Vec<Vec<[f64; 4]>>,
+    /// The tip load the controller assumed (kg; the record's `step.load_kg`, 0 where the
+    /// controller did not run).
+    pub load_kg: Vec<f64>,
     /// Safety state after the tick.
     pub state: Vec<SafetyState>,
 }
@@ -143,6 +146,7 @@ impl RunReport {
             tr.tip_m.reserve(cap);
             tr.target_m.reserve(cap);
             tr.pressures_pa.reserve(cap);
+            tr.load_kg.reserve(cap);
             tr.state.reserve(cap);
         }
         report
@@ -188,6 +192,7 @@ impl RunReport {
             let p = rec.target.translation.vector;
             tr.target_m.push([p.x, p.y, p.z]);
             tr.pressures_pa.push(rec.command.clone());
+            tr.load_kg.push(rec.step.load_kg);
             tr.state.push(state);
         }
         if let Some(t) = &rec.truth {
