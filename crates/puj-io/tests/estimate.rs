@@ -3,15 +3,16 @@
 //! recording whose `q̂` was altered is caught at that tick as "estimate", and recordings of layout
 //! version 1 (before the estimate stage, without `q̂`) still read and replay exactly.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use nalgebra::Vector3;
 use puj_core::Config;
-use puj_core::control::{Target, TaskSpaceController};
-use puj_io::device::Shared;
+use puj_core::control::TaskSpaceController;
 use puj_io::record::{Recorder, RecorderOptions, Recording};
-use puj_io::runner::{Devices, RunOptions, STAGES};
-use puj_io::session::{create_recorder, replay_file, sim_setup};
+use puj_io::runner::STAGES;
+use puj_io::session::replay_file;
 
 fn temp(name: &str) -> PathBuf {
     std::env::temp_dir().join(format!("puj-estimate-{}-{name}", std::process::id()))
@@ -32,26 +33,9 @@ fn pcc() -> Config {
 /// Runs `config` on the simulated rig of `--sim` for 1.5 s toward a reachable target, recorded
 /// (with the true frames) to `path` as both front ends record.
 fn record_sim(config: &Config, path: &Path) {
-    let (rig, mut runner) = sim_setup(config, 7).unwrap();
-    let rig = Shared::new(rig);
-    let mut recorder = create_recorder(path, true, &runner).unwrap();
-    let (mut source, mut sink, mut clock) = (rig.clone(), rig.clone(), rig);
-    let report = runner
-        .run(
-            Devices {
-                source: &mut source,
-                sink: &mut sink,
-                clock: &mut clock,
-            },
-            &mut Target::Position(Vector3::new(0.05, 0.02, 0.55)),
-            RunOptions::for_duration(1.5),
-            Some(&mut recorder),
-            None,
-        )
-        .unwrap();
+    let report = common::record_sim(config, 0.0, Vector3::new(0.05, 0.02, 0.55), 1.5, path);
     assert_eq!(report.ticks, 30);
     assert_eq!(report.stages.len(), STAGES.len());
-    recorder.finish().unwrap();
 }
 
 #[test]

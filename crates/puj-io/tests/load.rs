@@ -5,51 +5,30 @@
 //! (before the tick recorded the load, written by that recorder) still reads, with the load
 //! not recorded (NaN), and replays exactly.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use nalgebra::Vector3;
 use puj_core::Config;
 use puj_core::control::{Target, TaskSpaceController};
-use puj_io::device::Shared;
 use puj_io::record::{LAYOUT_VERSION, Recorder, RecorderOptions, Recording, TickLayout};
 use puj_io::replay::check_recording;
-use puj_io::runner::{Devices, RunOptions, Runner};
-use puj_io::session::{create_recorder, replay_file, sim_rig_options};
-use puj_sim::rig::{RigOptions, SimulatedRig};
+use puj_io::runner::Runner;
+use puj_io::session::replay_file;
 
 fn temp(name: &str) -> PathBuf {
     std::env::temp_dir().join(format!("puj-load-{}-{name}", std::process::id()))
 }
 
 /// Runs `config` on the simulated rig of `--sim` with `tip_mass_kg` at the tip for 10 s toward
-/// a bent target, recorded (with the true frames) to `path` as both front ends record.
+/// a bent target, recorded (with the true frames) to `path`.
 fn record_sim(config: &Config, tip_mass_kg: f64, path: &Path) {
-    let options = RigOptions {
-        tip_mass_kg,
-        ..sim_rig_options(7)
-    };
-    let rig = SimulatedRig::new(config, options).unwrap();
-    let mut runner = Runner::new(config).unwrap();
-    runner.start_from(rig.commanded()).unwrap();
-    let rig = Shared::new(rig);
-    let mut recorder = create_recorder(path, true, &runner).unwrap();
-    let (mut source, mut sink, mut clock) = (rig.clone(), rig.clone(), rig);
-    let report = runner
-        .run(
-            Devices {
-                source: &mut source,
-                sink: &mut sink,
-                clock: &mut clock,
-            },
-            &mut Target::Position(Vector3::new(0.08, 0.03, 0.55)),
-            RunOptions::for_duration(10.0),
-            Some(&mut recorder),
-            None,
-        )
-        .unwrap();
-    assert_eq!(report.ticks, 200);
-    assert!(report.fault.is_none(), "{:?}", report.fault);
-    recorder.finish().unwrap();
+    let target = Vector3::new(0.08, 0.03, 0.55);
+    assert_eq!(
+        common::record_sim(config, tip_mass_kg, target, 10.0, path).ticks,
+        200
+    );
 }
 
 /// The load each controlled tick of `rec` recorded, and what the config's controller reports
