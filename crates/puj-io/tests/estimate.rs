@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 use puj_core::Config;
 use puj_core::control::TaskSpaceController;
-use puj_io::record::{Recorder, RecorderOptions, Recording};
+use puj_io::record::Recording;
 use puj_io::runner::STAGES;
 use puj_io::session::replay_file;
 
@@ -84,20 +84,7 @@ fn a_recording_whose_estimate_was_altered_is_caught_at_that_tick() {
         let q = ticks[k].q_hat.as_mut().unwrap();
         q[1] = f64::from_bits(q[1].to_bits() + 1);
         let altered = temp(&format!("altered-{name}.mcap"));
-        let options = RecorderOptions {
-            truth: rec.has_truth(),
-            start_pressures: rec.start_pressures.clone(),
-            q_hat_len: rec.layout.q_hat_len,
-            ..RecorderOptions::default()
-        };
-        let mut w = Recorder::create(&altered, rec.n_segments, &rec.config_text, options).unwrap();
-        for t in &ticks {
-            w.record_tick(t).unwrap();
-        }
-        for e in &rec.events {
-            w.record_event(e).unwrap();
-        }
-        w.finish().unwrap();
+        common::rewrite(&rec, &ticks, &altered);
         let check = replay_file(&altered).unwrap().check;
         assert!(!check.exact(), "{name}");
         assert_eq!(check.mismatches, 1, "{name}: {check:?}");

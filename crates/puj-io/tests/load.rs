@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 use puj_core::Config;
 use puj_core::control::{Target, TaskSpaceController};
-use puj_io::record::{LAYOUT_VERSION, Recorder, RecorderOptions, Recording, TickLayout};
+use puj_io::record::{LAYOUT_VERSION, Recording, TickLayout};
 use puj_io::replay::check_recording;
 use puj_io::runner::Runner;
 use puj_io::session::replay_file;
@@ -129,20 +129,7 @@ fn a_recording_whose_load_was_altered_is_caught_at_that_tick() {
     let load = &mut ticks[k].step.load_kg;
     *load = f64::from_bits(load.to_bits() + 1);
     let altered = temp("altered.mcap");
-    let options = RecorderOptions {
-        truth: rec.has_truth(),
-        start_pressures: rec.start_pressures.clone(),
-        q_hat_len: rec.layout.q_hat_len,
-        ..RecorderOptions::default()
-    };
-    let mut w = Recorder::create(&altered, rec.n_segments, &rec.config_text, options).unwrap();
-    for t in &ticks {
-        w.record_tick(t).unwrap();
-    }
-    for e in &rec.events {
-        w.record_event(e).unwrap();
-    }
-    w.finish().unwrap();
+    common::rewrite(&rec, &ticks, &altered);
     let check = replay_file(&altered).unwrap().check;
     assert_eq!(check.mismatches, 1, "{check:?}");
     assert_eq!(check.first_mismatch, Some((k as u64, "load".to_owned())));

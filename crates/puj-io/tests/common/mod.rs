@@ -7,7 +7,8 @@ use nalgebra::Vector3;
 use puj_core::Config;
 use puj_core::control::Target;
 use puj_io::device::Shared;
-use puj_io::runner::{Devices, RunOptions, RunReport, Runner};
+use puj_io::record::{Recorder, RecorderOptions, Recording};
+use puj_io::runner::{Devices, RunOptions, RunReport, Runner, TickRecord};
 use puj_io::session::{create_recorder, sim_rig_options};
 use puj_sim::rig::{RigOptions, SimulatedRig};
 
@@ -47,4 +48,23 @@ pub fn record_sim(
     assert!(report.fault.is_none(), "{:?}", report.fault);
     recorder.finish().unwrap();
     report
+}
+
+/// `rec` written again to `path` with `ticks` in place of its own (its config, start pressures,
+/// layout and events kept): a recording altered on purpose.
+pub fn rewrite(rec: &Recording, ticks: &[TickRecord], path: &Path) {
+    let options = RecorderOptions {
+        truth: rec.has_truth(),
+        start_pressures: rec.start_pressures.clone(),
+        q_hat_len: rec.layout.q_hat_len,
+        ..RecorderOptions::default()
+    };
+    let mut w = Recorder::create(path, rec.n_segments, &rec.config_text, options).unwrap();
+    for t in ticks {
+        w.record_tick(t).unwrap();
+    }
+    for e in &rec.events {
+        w.record_event(e).unwrap();
+    }
+    w.finish().unwrap();
 }
