@@ -406,6 +406,21 @@ def test_calibrate_finds_the_first_mode_the_arm_rings_at(tmp_path):
         assert got == pytest.approx(want, rel=0.03), config
         puj.Config.load(config).merged(frag.read_text())
         assert f"first mode: {got:.3f} Hz" in r.stdout
+        assert "the loop's gain at it" in r.stdout
+        # The paper arm's shipped kp is 0.44 of its 2ζω_n; taper4's 0.86 is warned of.
+        assert ("warning" in r.stdout) == (config.stem == "taper4"), r.stdout
+
+
+def test_calibrate_warns_of_a_kp_that_rings_the_first_mode(tmp_path):
+    """On ``long3`` (ζ = 0.04, 2ζω_n = 0.63/s) the shipped kp of 0.8/s puts the loop's gain at
+    the first mode above 1 (its reach rings, README "Held-out arms"): ``puj calibrate`` says so
+    and names the kp of the paper arm's ratio."""
+    config = CONFIGS / "arms" / "long3.toml"
+    frag = tmp_path / "k.toml"
+    r = puj_cli("calibrate", "--sim", "--quick", "--config", str(config), "--out", str(frag))
+    gain = float(r.stdout.split("kp/(2ζω_n) = ")[1].split(" = ")[1].split()[0])
+    assert 1.1 < gain < 1.4, r.stdout
+    assert "warning: above 0.8 the loop rings at the first mode" in r.stdout
 
 
 def test_the_feedforward_notch_keeps_a_recorded_path_from_ringing_the_arm():

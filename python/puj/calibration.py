@@ -314,6 +314,12 @@ class Mode:
     zeta: float
     steps: int
 
+    @property
+    def two_zeta_omega_n(self) -> float:
+        """``2ζω_n`` (1/s), with ``ω_n = 2π hz/√(1 − ζ²)``: the rate at which the mode's
+        ringing decays, doubled, and what limits the loop's gain."""
+        return float(2 * self.zeta * 2 * np.pi * self.hz / np.sqrt(1 - self.zeta**2))
+
 
 def first_mode(held: list[Any]) -> Mode | None:
     """The first mode from the bending steps' tip paths (:class:`puj.settle.Held`): each path,

@@ -20,6 +20,12 @@ import numpy as np
 from ..util import interrupt_once
 from . import EXIT_INTERRUPTED, add_config_argument
 
+# The loop integrates its error into the actuation, so its gain at the first mode is about
+# kp/(2ζω_n). The paper arm diverges from 1.2–1.4 and is shipped at 0.45; `long3` (1.2) rings,
+# `taper4` (0.89) rings for the first seconds (README, "Held-out arms").
+RINGING_GAIN = 0.8
+SHIPPED_GAIN = 0.45
+
 
 def _calibrate(args: argparse.Namespace) -> int:
     from ..calibration import STIFFNESS
@@ -64,6 +70,17 @@ def _calibrate(args: argparse.Namespace) -> int:
             f"first mode: {mode.hz:.3f} Hz, damping ratio {mode.zeta:.3f} "
             f"({mode.steps} steps' ringing; controller.feedforward_notch_hz)"
         )
+        kp = float(result["config"].section("controller")["kp"])
+        gain = kp / mode.two_zeta_omega_n
+        print(
+            f"the loop's gain at it: kp/(2ζω_n) = {kp:g}/{mode.two_zeta_omega_n:.2f} = {gain:.2f}"
+        )
+        if gain > RINGING_GAIN:
+            print(
+                f"warning: above {RINGING_GAIN:g} the loop rings at the first mode (README, "
+                f"'Held-out arms'); the paper arm's shipped {SHIPPED_GAIN:g} is controller.kp = "
+                f"{SHIPPED_GAIN * mode.two_zeta_omega_n:.2f} /s here"
+            )
     else:
         print("first mode: not found (no bending step rang long enough to fit)")
     print(f"{result['steps']} steps in {result['wall_time_s']:.1f} s")

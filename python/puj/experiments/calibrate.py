@@ -61,6 +61,7 @@ def run(
                     close()
         result["vent_attempts"] = valves.vent_attempts
     result["wall_time_s"] = time.monotonic() - t0
+    result["config"] = cfg
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(
