@@ -619,3 +619,57 @@ fn the_notched_feed_forward_is_on_time_below_the_mode() {
         assert!(d < 1e-6 * scale, "tick {k}: {d} Pa apart of {scale} Pa");
     }
 }
+
+/// For any rate, mode below Nyquist and width (seeded): the notch is at rest on a constant, takes
+/// out a sine at its own frequency once its transient has died (1e-8 of the input), and lags a
+/// ramp by `delay_s = ζ_w T/tan(ωT/2)` (1e-9 of the period).
+#[test]
+fn the_notch_holds_its_design_at_any_rate() {
+    let designs = (5.0..1000.0f64, 0.02..0.45f64, 0.05..2.0f64);
+    runner(48, 47)
+        .run(&designs, |(rate, fraction, zeta)| {
+            let f = fraction * rate;
+            let mut c =
+                config(Task::Position, ControlModel::Puj, Parametrization::Paper).controller;
+            (c.rate_hz, c.feedforward_notch_hz, c.feedforward_notch_width) = (rate, f, zeta);
+            let n = pid::Notch::new(&c).unwrap();
+            let (t, w) = (1.0 / rate, std::f64::consts::TAU * f);
+            // The analog poles `s = ω(−ζ_w ± √(ζ_w² − 1))` land on `z = (k + s)/(k − s)`; the
+            // transient dies by the larger |z| per tick: 30 of its time constants.
+            let k = w / (0.5 * w * t).tan();
+            let root = nalgebra::Complex::new(zeta * zeta - 1.0, 0.0).sqrt();
+            let radius = [1.0, -1.0]
+                .map(|sign| {
+                    let s = (root * sign - zeta) * w;
+                    ((s + k) / (-s + k)).norm()
+                })
+                .into_iter()
+                .fold(0.0f64, f64::max);
+            let settle = (30.0 / -radius.ln()).ceil() as usize;
+            let (mut m, mut worst) = ([Vector6::zeros(); 4], 0.0f64);
+            for k in 0..settle + 200 {
+                let x = Vector6::repeat((w * k as f64 * t).sin());
+                let (y, next) = n.step(&x, &m, k == 0);
+                m = next;
+                if k >= settle {
+                    worst = worst.max(y[0].abs());
+                }
+            }
+            prop_assert!(worst < 1e-8, "rate {rate} f {f} ζ {zeta}: {worst} passes");
+            let mut m = [Vector6::zeros(); 4];
+            let mut lag = 0.0;
+            for k in 0..settle + 10 {
+                let (y, next) = n.step(&Vector6::repeat(k as f64 * t), &m, k == 0);
+                m = next;
+                lag = k as f64 * t - y[0];
+            }
+            let want = zeta * t / (0.5 * w * t).tan();
+            prop_assert!(
+                (lag - want).abs() < 1e-9 * t,
+                "rate {rate} f {f} ζ {zeta}: lag {lag}, {want}"
+            );
+            prop_assert!((n.delay_s - want).abs() < 1e-9 * t);
+            Ok(())
+        })
+        .unwrap();
+}
