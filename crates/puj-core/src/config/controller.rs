@@ -189,7 +189,8 @@ pub struct ControllerConfig {
     /// arm's mode costs instead (`docs/decisions.md`). A reference that carries motion at that
     /// frequency (one recorded from the arm itself rings there; a corner or a start excites
     /// it) would, commanded as a quasi-static velocity, drive the lightly damped mode at
-    /// resonance; the notch takes that part out of `ẋ_ref` and leaves it to the feedback. Its
+    /// resonance; the notch takes that part out of `ẋ_ref` and leaves it to the feedback. It
+    /// sits where the loop rings, the mode moved by `kp` behind the loop's delays, and its
     /// delay at low frequencies is taken back by timing the velocity that much earlier
     /// (`docs/math.md`, Controller step 3). Below half of `rate_hz`.
     pub feedforward_notch_hz: f64,

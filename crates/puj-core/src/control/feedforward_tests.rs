@@ -470,9 +470,11 @@ fn a_straight_segments_columns_do_not_depend_on_its_split() {
 }
 
 /// `c`'s feed-forward notch at `f` Hz and width `zeta`, at 20 Hz.
+/// With `kp = 0` the loop does not move the mode, so the notch sits on `f` itself.
 fn notch(f: f64, zeta: f64) -> pid::Notch {
     let mut c = config(Task::Position, ControlModel::Puj, Parametrization::Paper).controller;
     (c.rate_hz, c.feedforward_notch_hz, c.feedforward_notch_width) = (20.0, f, zeta);
+    c.kp = 0.0;
     pid::Notch::new(&c).unwrap()
 }
 
@@ -632,6 +634,7 @@ fn the_notch_holds_its_design_at_any_rate() {
             let mut c =
                 config(Task::Position, ControlModel::Puj, Parametrization::Paper).controller;
             (c.rate_hz, c.feedforward_notch_hz, c.feedforward_notch_width) = (rate, f, zeta);
+            c.kp = 0.0; // the notch on `f` itself (the loop's shift: the next test)
             let n = pid::Notch::new(&c).unwrap();
             let (t, w) = (1.0 / rate, std::f64::consts::TAU * f);
             // The analog poles `s = ω(−ζ_w ± √(ζ_w² − 1))` land on `z = (k + s)/(k − s)`; the
@@ -672,4 +675,83 @@ fn the_notch_holds_its_design_at_any_rate() {
             Ok(())
         })
         .unwrap();
+}
+
+/// The steady amplitude of `x` in a loop that integrates its error at `kp` into a command
+/// (held over the period `t`, acting through a first-order lag `lag`) that drives a mode
+/// `ẍ + 2ζω ẋ + ω² x = ω² a`, measured `latency` late, when the reference is `sin(w_in t)`:
+/// by the least-squares fit of a sine and a cosine over the last 40 s of 100 (RK4, 100 steps
+/// per period).
+fn closed_loop_gain(
+    mode: (f64, f64),
+    kp: f64,
+    (latency, t, lag): (f64, f64, f64),
+    w_in: f64,
+) -> f64 {
+    let (w, zeta) = mode;
+    let h = t / 100.0;
+    let deriv = |s: [f64; 3], c: f64| {
+        [
+            s[1],
+            w * w * (s[2] - s[0]) - 2.0 * zeta * w * s[1],
+            (c - s[2]) / lag,
+        ]
+    };
+    let (mut s, mut c) = ([0.0f64; 3], 0.0);
+    let delay = (latency / h).round() as usize;
+    let mut past = std::collections::VecDeque::from(vec![0.0; delay + 1]);
+    let (mut normal, mut rhs) = (nalgebra::Matrix2::zeros(), nalgebra::Vector2::zeros());
+    let steps = (100.0 / h) as usize;
+    for i in 0..steps {
+        if i % 100 == 0 {
+            let r = (w_in * i as f64 * h).sin();
+            c += kp * (r - past[0]) * t;
+        }
+        let k1 = deriv(s, c);
+        let at = |k: [f64; 3], f: f64| std::array::from_fn(|j| s[j] + f * h * k[j]);
+        let k2 = deriv(at(k1, 0.5), c);
+        let k3 = deriv(at(k2, 0.5), c);
+        let k4 = deriv(at(k3, 1.0), c);
+        s = std::array::from_fn(|j| s[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]));
+        past.pop_front();
+        past.push_back(s[0]);
+        let time = (i + 1) as f64 * h;
+        if time > 60.0 {
+            let basis = nalgebra::Vector2::new((w_in * time).sin(), (w_in * time).cos());
+            normal += basis * basis.transpose();
+            rhs += basis * s[0];
+        }
+    }
+    normal.lu().solve(&rhs).unwrap().norm()
+}
+
+/// The notch sits where the loop rings ([`pid::ringing_rad_s`]): on a lightly damped mode
+/// behind the loop's latency, held command and valve lag, the closed loop's resonance (the peak
+/// of the tip's response to a sine, found on a 0.1 % grid) lies within 1 % of it (the first
+/// order leaves 0.5 %), while the open-loop mode is 2–6 % away.
+#[test]
+fn the_notch_sits_where_the_loop_rings() {
+    let delays = (0.01, 0.05, 0.05);
+    for (f, zeta, kp) in [(1.60, 0.045, 0.8), (1.55, 0.09, 1.6), (1.23, 0.04, 0.6)] {
+        let mut c = config(Task::Position, ControlModel::Puj, Parametrization::Paper).controller;
+        (c.rate_hz, c.kp, c.feedforward_notch_hz) = (20.0, kp, f);
+        (c.measurement_latency_s, c.actuation_lag_s) = (delays.0, delays.2);
+        let w = std::f64::consts::TAU * f;
+        let want = pid::ringing_rad_s(&c);
+        let mode = (w, zeta);
+        let peak = (0..=120)
+            .map(|i| w * (0.90 + 0.001 * i as f64))
+            .map(|w_in| (w_in, closed_loop_gain(mode, kp, delays, w_in)))
+            .fold((0.0, 0.0), |best, x| if x.1 > best.1 { x } else { best });
+        assert!(
+            (peak.0 / want - 1.0).abs() < 0.01,
+            "f {f} ζ {zeta} kp {kp}: the loop peaks at {:.4} rad/s, the notch at {want:.4}",
+            peak.0
+        );
+        let off = want / w - 1.0;
+        assert!(
+            (-0.06..-0.02).contains(&off),
+            "f {f}: the loop moves the mode by {off:.4}"
+        );
+    }
 }

@@ -24,11 +24,12 @@ pub(super) struct TaskCommand {
     pub notch: [Vector6<f64>; 4],
 }
 
-/// The feed-forward's notch at the arm's first bending mode (`controller.feedforward_notch_hz`
-/// `f`, `controller.feedforward_notch_width` `ζ_w`; `docs/math.md`, Controller step 3):
-/// `H(s) = (s² + ω²)/(s² + 2ζ_w ω s + ω²)`, `ω = 2π f`, by the bilinear transform at the
-/// nominal period `T = 1/rate_hz`, prewarped so that its zero lies on the mode exactly. Its
-/// gain is 1 at rest and 0 at the mode; [`Notch::delay_s`] is its delay at low frequencies.
+/// The feed-forward's notch where the loop rings at the arm's first bending mode
+/// (`controller.feedforward_notch_hz` `f`, `controller.feedforward_notch_width` `ζ_w`;
+/// `docs/math.md`, Controller step 3): `H(s) = (s² + ω²)/(s² + 2ζ_w ω s + ω²)` at the
+/// closed loop's frequency `ω` ([`ringing_rad_s`]), by the bilinear transform at the nominal
+/// period `T = 1/rate_hz`, prewarped so that its zero lies there exactly. Its gain is 1 at
+/// rest and 0 at `ω`; [`Notch::delay_s`] is its delay at low frequencies.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct Notch {
     /// Numerator `b0, b1, b2` (per unit `a0`).
@@ -46,7 +47,7 @@ impl Notch {
             return None;
         }
         let t = 1.0 / c.rate_hz;
-        let w = std::f64::consts::TAU * c.feedforward_notch_hz;
+        let w = ringing_rad_s(c);
         // s = k (z − 1)/(z + 1), with k chosen so that z = e^{iωT} maps onto s = iω.
         let k = w / (0.5 * w * t).tan();
         let (k2, w2, bw) = (k * k, w * w, 2.0 * c.feedforward_notch_width * w * k);
@@ -79,6 +80,20 @@ impl Notch {
             - m[3] * self.a[1];
         (y, [*x, m[0], y, m[2]])
     }
+}
+
+/// Where the loop rings at the arm's first mode `ω_m = 2π feedforward_notch_hz` (rad/s): the
+/// feedback integrates the error into the actuation at `kp`, behind the measurement's latency
+/// `L`, the held command's `T/2` and the valves' lag `τ_v`, so it moves the mode's pole by
+/// `δs ≈ (kp g/2) e^{−iφ}` (first order in `kp`), with the loop's phase lag
+/// `φ = ω_m (L + T/2) + atan(ω_m τ_v)` and the lag's gain `g = 1/√(1 + (ω_m τ_v)²)` at the
+/// mode: the ringing is `ω_m − (kp g/2) sin φ`. It is the mode itself for `kp = 0`, and never
+/// below half of it.
+pub(super) fn ringing_rad_s(c: &ControllerConfig) -> f64 {
+    let w = std::f64::consts::TAU * c.feedforward_notch_hz;
+    let lag = w * c.actuation_lag_s;
+    let phase = w * (c.measurement_latency_s + 0.5 / c.rate_hz) + lag.atan();
+    (w - 0.5 * c.kp / lag.hypot(1.0) * phase.sin()).max(0.5 * w)
 }
 
 /// How far ahead of the tick the command acts, on average over the period (s): the command is
