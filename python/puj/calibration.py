@@ -272,9 +272,9 @@ def to_toml(
 def fit_damped_cosine(t: F64, y: F64) -> tuple[float, float, float]:
     """``(ω_n rad/s, ζ, amplitude)`` of the damped cosine ``e^(−σt)(A cos ω_d t + B sin ω_d t)
     + C`` that fits samples ``y`` at times ``t`` (any spacing) best: a grid over ``(ω_d, σ)``,
-    with ``A, B, C`` by linear least squares at each point (variable projection), refined
-    twice on finer grids. ``ω_d`` is searched up to the samples' Nyquist frequency; the
-    amplitude is ``√(A² + B²)``."""
+    with ``A, B, C`` by linear least squares at each point (variable projection), refined on
+    finer grids around the best point. ``ω_d`` is searched up to the samples' Nyquist
+    frequency; the amplitude is ``√(A² + B²)``."""
     t = np.asarray(t, float) - t[0]
     y = np.asarray(y, float)
     nyquist = np.pi / float(np.median(np.diff(t)))
@@ -285,20 +285,21 @@ def fit_damped_cosine(t: F64, y: F64) -> tuple[float, float, float]:
         coef = np.linalg.lstsq(a, y, rcond=None)[0]
         return float(np.sum((a @ coef - y) ** 2)), coef
 
-    wds = np.geomspace(0.2, 0.95 * nyquist, 60)
-    sigmas = np.linspace(0.0, 0.5 * wds[0], 2)
-    for refine in range(3):
-        grid = [[solve(wd, s * (wd if refine == 0 else 1.0))[0] for s in sigmas] for wd in wds]
-        i, j = np.unravel_index(np.argmin(grid), (len(wds), len(sigmas)))
-        wd = float(wds[i])
-        sigma = float(sigmas[j] * (wd if refine == 0 else 1.0))
-        if refine == 0:
-            wds = np.linspace(wd * 0.9, wd * 1.1, 21)
-            sigmas = np.linspace(0.0, 0.5 * wd, 41)
-        else:
-            dw, ds = wds[1] - wds[0], sigmas[1] - sigmas[0]
-            wds = np.linspace(max(wd - dw, 1e-3), wd + dw, 21)
-            sigmas = np.linspace(max(sigma - ds, 0.0), sigma + ds, 21)
+    def best(points: list[tuple[float, float]]) -> tuple[float, float]:
+        return min(points, key=lambda p: solve(*p)[0])
+
+    # The frequency on a log grid up to Nyquist, undamped or at ζ ≈ 0.1; then ±10 % of it with
+    # σ up to half of it; then twice the neighbouring cells of the best point, 20 × 20.
+    wd, sigma = best([(w, z * w) for w in np.geomspace(0.2, 0.95 * nyquist, 60) for z in (0, 0.1)])
+    dw, ds = 0.01 * wd, 0.0125 * wd
+    wd, sigma = best(
+        [(w, s) for w in np.linspace(0.9 * wd, 1.1 * wd, 21) for s in np.linspace(0, 0.5 * wd, 41)]
+    )
+    for _ in range(2):
+        grid_w = np.linspace(max(wd - dw, 1e-3), wd + dw, 21)
+        grid_s = np.linspace(max(sigma - ds, 0.0), sigma + ds, 21)
+        dw, ds = grid_w[1] - grid_w[0], grid_s[1] - grid_s[0]
+        wd, sigma = best([(float(w), float(s)) for w in grid_w for s in grid_s])
     _, coef = solve(wd, sigma)
     wn = float(np.hypot(wd, sigma))
     return wn, float(sigma / wn), float(np.hypot(coef[0], coef[1]))

@@ -65,8 +65,8 @@ impl Notch {
     }
 
     /// One step (direct form I) on `x`, with the memory `m = [x₋₁, x₋₂, y₋₁, y₋₂]` (or, when
-    /// `fresh`, the filter at rest on `x`: its output is then `x`); returns the output and the
-    /// next memory.
+    /// `fresh`, the filter at rest on `x`: its output is then `x`, to rounding); returns the
+    /// output and the next memory.
     #[inline]
     pub fn step(
         &self,
