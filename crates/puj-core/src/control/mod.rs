@@ -550,6 +550,8 @@ mod feedforward_tests;
 #[cfg(test)]
 mod fused_tests;
 #[cfg(test)]
+mod notch_tests;
+#[cfg(test)]
 mod redundancy_tests;
 #[cfg(test)]
 mod tests;
