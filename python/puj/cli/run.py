@@ -255,7 +255,13 @@ def plot(path: Path, out: Path) -> list[Path]:
     t = rec.ticks
     time = t["now_s"] - t["now_s"][0]
     out.mkdir(parents=True, exist_ok=True)
-    written = []
+    written: list[Path] = []
+
+    def save(fig: Any, name: str) -> None:
+        fig.tight_layout()
+        written.append(out / name)
+        fig.savefig(written[-1], dpi=110)
+        plt.close(fig)
 
     tip = t["frames"][:, -1, :3, 3]
     target = t["target"][:, :3, 3]
@@ -271,10 +277,7 @@ def plot(path: Path, out: Path) -> list[Path]:
     axes[3].semilogy(time, np.maximum(err, 1e-6) * 1e3)
     axes[3].set_ylabel("|error| (mm)")
     axes[3].set_xlabel("time (s)")
-    fig.tight_layout()
-    written.append(out / "tip.png")
-    fig.savefig(written[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "tip.png")
 
     n = rec.n_segments
     fig, axes = plt.subplots(n, 1, figsize=(8, 2 * n + 1), sharex=True, squeeze=False)
@@ -285,10 +288,7 @@ def plot(path: Path, out: Path) -> list[Path]:
         ax.set_ylabel(f"seg {i + 1} (kPa)")
     axes[0, 0].legend(loc="best", fontsize=8, ncol=4)
     axes[-1, 0].set_xlabel("time (s)")
-    fig.tight_layout()
-    written.append(out / "pressures.png")
-    fig.savefig(written[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "pressures.png")
 
     if "load_kg" in t:  # not in files of layout versions 1 and 2
         fig, ax = plt.subplots(figsize=(8, 2.5))
@@ -298,10 +298,7 @@ def plot(path: Path, out: Path) -> list[Path]:
         ax.set_ylabel("load (kg)")
         ax.set_xlabel("time (s)")
         ax.set_title("tip load the controller assumed (controller.load_estimation_s)")
-        fig.tight_layout()
-        written.append(out / "load.png")
-        fig.savefig(written[-1], dpi=110)
-        plt.close(fig)
+        save(fig, "load.png")
 
     fig, ax = plt.subplots(figsize=(8, 2.5))
     ax.step(time, t["safety_state"], where="post")
@@ -312,10 +309,7 @@ def plot(path: Path, out: Path) -> list[Path]:
         ax.annotate(e.cause, (e.now_s - t["now_s"][0], e.to_state), fontsize=7, rotation=10)
     ax.set_xlabel("time (s)")
     ax.set_title("safety state")
-    fig.tight_layout()
-    written.append(out / "safety.png")
-    fig.savefig(written[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "safety.png")
     return written
 
 

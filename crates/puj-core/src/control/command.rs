@@ -106,8 +106,9 @@ impl TaskSpaceController {
         if load_kg != 0.0 {
             let row = &self.load_stiffness[i * n..(i + 1) * n];
             for (h, rj) in row.iter().zip(step_rates) {
-                d[0] += load_kg * h * rj[0];
-                d[1] += load_kg * h * rj[1];
+                let mh = load_kg * h;
+                d[0] += mh * rj[0];
+                d[1] += mh * rj[1];
             }
         }
         let t = state.torques[i];

@@ -180,12 +180,13 @@ fn lead(
     };
     let mut e = err.e;
     let mut ahead = *v;
-    let lead = if c.feedforward_lead {
+    let timed = if c.feedforward_lead {
         e -= base_frame(err, v) * c.measurement_latency_s;
         lead_s(dt, c.actuation_lag_s)
     } else {
         0.0
-    } + notch.map_or(0.0, |n| n.delay_s);
+    };
+    let lead = timed + notch.map_or(0.0, |n| n.delay_s);
     if state.has_previous_velocity && lead != 0.0 {
         ahead += (v - state.previous_velocity) * (lead / dt);
     }
