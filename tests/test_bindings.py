@@ -1,7 +1,9 @@
 """What the Python package takes from Rust instead of re-implementing it: the eq. (6) chamber
 mapping and the configuration's values."""
 
+import importlib
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -69,3 +71,21 @@ def test_config_getters_read_the_given_values():
     d = puj.Config.from_toml("[arm]\nsegments = 2\n")
     assert d.max_pressure_pa == 2.5e5
     assert d.gravity_m_s2 == (0.0, 0.0, 9.81)
+
+
+def test_config_sections_are_the_given_values_with_the_defaults():
+    # A value given in the text, and a default the text leaves out, both in the section.
+    c = puj.Config.from_toml('[arm]\nsegments = 3\n[controller]\nkp = 0.61\nmodel = "pcc"\n')
+    ctl = c.section("controller")
+    assert ctl["kp"] == 0.61 and ctl["model"] == "pcc"
+    assert ctl["feedforward_notch_width"] == 0.2
+    assert c.section("arm")["segments"] == 3
+    # Every section as tomllib reads the whole configuration's text.
+    tomllib = importlib.import_module("tomllib" if sys.version_info >= (3, 11) else "tomli")
+    whole = tomllib.loads(c.to_toml())
+    tables = [k for k, v in whole.items() if isinstance(v, dict)]
+    assert "controller" in tables and "valves" in tables
+    for name in tables:
+        assert c.section(name) == whole[name], name
+    with pytest.raises(ValueError, match=r'section "nope".*controller'):
+        c.section("nope")

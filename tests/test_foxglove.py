@@ -7,13 +7,13 @@ from __future__ import annotations
 import json
 import re
 
+import jsonschema
+import mcap.reader as mcap_reader
+import mcap_protobuf.decoder as protobuf_decoder
 import numpy as np
 import pytest
 
 from conftest import puj_cli
-
-mcap_reader = pytest.importorskip("mcap.reader")
-protobuf_decoder = pytest.importorskip("mcap_protobuf.decoder")
 
 STATES = ["run", "hold", "stopped", "fault"]
 
@@ -137,7 +137,6 @@ def test_json_pressures_follow_their_embedded_schema(recorded):
     """Every message of ``/puj/pressures`` validates against the JSON schema the file embeds
     for it (the ``jsonschema`` package), every property it has is in the schema, and the
     schema's properties are all in the messages."""
-    jsonschema = pytest.importorskip("jsonschema")
     path, _ = recorded
     msgs = raw(path, "/puj/pressures")
     schema = json.loads(msgs[0][0].data)

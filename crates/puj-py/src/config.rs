@@ -67,8 +67,7 @@ impl PyConfig {
     /// Section `name` (e.g. ``"mocap"``, ``"valves"``) as a dict with every default spelled
     /// out, as in `to_toml`; unknown names raise `ValueError` listing the sections.
     fn section<'py>(&self, py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
-        let table = toml::Table::try_from(&self.inner)
-            .map_err(|e| PyValueError::new_err(format!("config: {e}")))?;
+        let table = self.inner.to_table().py()?;
         match table.get(name) {
             Some(section @ toml::Value::Table(_)) => toml_to_py(py, section),
             _ => Err(PyValueError::new_err(format!(

@@ -169,8 +169,7 @@ impl Config {
     pub fn merged(&self, fragment: &str) -> Result<Self> {
         let over: toml::Table =
             toml::from_str(fragment).map_err(|e| Error::Config(e.to_string()))?;
-        let mut base: toml::Table =
-            toml::from_str(&self.to_toml()).map_err(|e| Error::Config(e.to_string()))?;
+        let mut base = self.to_table()?;
         merge_tables(&mut base, over);
         Self::from_toml(&toml::to_string(&base).map_err(|e| Error::Config(e.to_string()))?)
     }
@@ -178,6 +177,12 @@ impl Config {
     /// Serializes back to TOML.
     pub fn to_toml(&self) -> String {
         toml::to_string(self).unwrap_or_default()
+    }
+
+    /// [`Config::to_toml`] read back as a table: every section with every default spelled
+    /// out. (Through the text, so that the wheel carries one TOML serializer.)
+    pub fn to_table(&self) -> Result<toml::Table> {
+        toml::from_str(&self.to_toml()).map_err(|e| Error::Config(e.to_string()))
     }
 
     /// A default configuration with `segments` segments of the paper's length.
