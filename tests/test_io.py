@@ -289,6 +289,20 @@ def test_the_sim_run_rig_is_the_documented_one_and_the_defaults_are_an_ideal_cap
     np.testing.assert_array_equal(_frames_at(sim_rig(CFG, seed=3), 0.1), sim_run)
 
 
+def test_the_cameras_run_on_their_own_clock_with_capture_hz():
+    """With ``capture_hz`` a tick at 50 ms behind 10 ms latency reads the capture of 33.3 ms
+    (120 Hz), not the previous tick's of 0 s; a bad rate is refused by name."""
+    for hz, taken in [(120.0, 4 / 120), (0.0, 0.0)]:
+        rig = SimulatedRig(CFG, latency_s=0.01, capture_hz=hz)
+        rig.write(np.full((4, 4), 5.0e4))
+        rig.wait_until(0.05)
+        m = rig.read()
+        assert m is not None and m.device_stamp_s == pytest.approx(taken, abs=1e-12), hz
+        assert m.stamp_s == pytest.approx(taken + 0.01, abs=1e-12)
+    with pytest.raises(ValueError, match="capture_hz"):
+        SimulatedRig(CFG, capture_hz=-1.0)
+
+
 class Stop(Exception):
     """Raised by a progress callback."""
 

@@ -332,6 +332,7 @@ class SimulatedRig(NativeDevice):
         marker_radius_m: float | None = None,
         noise_m: float | None = None,
         latency_s: float | None = None,
+        capture_hz: float | None = None,
         valve_time_constant_s: float | None = None,
         start_pressures: ArrayLike | None = None,
         seed: int = 0,

@@ -58,11 +58,12 @@ impl PySimulatedRig {
 impl PySimulatedRig {
     /// The rig of `config` (a `Config`, a TOML path, or None for the paper arm). Each option
     /// left `None` is that of `RigOptions::default()`: an ideal capture (no noise, no
-    /// latency), 5 cm marker rings on the segment centres, 50 ms valves, no load.
+    /// latency, one capture per `wait_until`), 5 cm marker rings on the segment centres, 50 ms
+    /// valves, no load. `capture_hz` > 0 runs the cameras on their own clock.
     #[new]
     #[pyo3(signature = (config=None, *, tip_mass_kg=None, tip_spring=None, pivot_offset_m=None,
-        marker_radius_m=None, noise_m=None, latency_s=None, valve_time_constant_s=None,
-        start_pressures=None, seed=0))]
+        marker_radius_m=None, noise_m=None, latency_s=None, capture_hz=None,
+        valve_time_constant_s=None, start_pressures=None, seed=0))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -73,6 +74,7 @@ impl PySimulatedRig {
         marker_radius_m: Option<f64>,
         noise_m: Option<f64>,
         latency_s: Option<f64>,
+        capture_hz: Option<f64>,
         valve_time_constant_s: Option<f64>,
         start_pressures: Option<&Bound<'_, PyAny>>,
         seed: u64,
@@ -86,6 +88,7 @@ impl PySimulatedRig {
             marker_radius_m: marker_radius_m.unwrap_or(d.marker_radius_m),
             noise_m: noise_m.unwrap_or(d.noise_m),
             latency_s: latency_s.unwrap_or(d.latency_s),
+            capture_hz: capture_hz.unwrap_or(d.capture_hz),
             valve_time_constant_s: valve_time_constant_s.unwrap_or(d.valve_time_constant_s),
             start_pressures: start_pressures
                 .map(|p| read_pressures(p, Some(c.arm.segments)))

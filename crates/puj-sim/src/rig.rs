@@ -4,7 +4,10 @@
 //! * Motion capture: each segment-end frame is seen as an OptiTrack-style rigid body whose pivot
 //!   sits `pivot_offset_m` off the segment centre in the end-cap plane (a direction drawn once
 //!   per body), fitted (Kabsch) to four markers with Gaussian noise `noise_m` per coordinate;
-//!   a capture becomes readable `latency_s` after it was taken.
+//!   a capture becomes readable `latency_s` after it was taken. The cameras run on their own
+//!   clock, a capture every `1 / capture_hz` of simulated time, whoever advances the rig and
+//!   however far; with `capture_hz = 0` a capture ends each advance instead (the rate of the
+//!   caller, e.g. the emulator's frame clock).
 //! * Valves: a first-order lag of time constant `valve_time_constant_s` between the commanded
 //!   and the actual chamber pressures.
 //! * Loads (tip mass, tip spring) live only here: the controller does not know them.
@@ -22,6 +25,14 @@ use rand_distr::StandardNormal;
 
 use crate::{Loads, SoftArmSim, TipSpring};
 
+/// Times closer than this (s) are one instant: a tick due at a capture instant, computed in
+/// another order, still sees that capture.
+const CAPTURE_TIME_TOLERANCE_S: f64 = 1e-9;
+
+/// The fastest motion capture the rig simulates (Hz): above any camera's rate, and each capture
+/// costs a rod step and a fit.
+const MAX_CAPTURE_HZ: f64 = 10_000.0;
+
 /// How the rig measures and actuates (the controller knows none of it).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RigOptions {
@@ -37,6 +48,9 @@ pub struct RigOptions {
     pub noise_m: f64,
     /// Time from capture to availability (s).
     pub latency_s: f64,
+    /// Frame rate of the motion capture (Hz): captures at `k / capture_hz` of simulated time.
+    /// 0: one capture at the end of every [`SimulatedRig::advance_to`].
+    pub capture_hz: f64,
     /// Valve time constant (s); 0 makes the valves ideal.
     pub valve_time_constant_s: f64,
     /// Pressures at the start, `n × [p1..p4]` (Pa): the arm starts at their static equilibrium.
@@ -54,6 +68,7 @@ impl Default for RigOptions {
             marker_radius_m: 0.05,
             noise_m: 0.0,
             latency_s: 0.0,
+            capture_hz: 0.0,
             valve_time_constant_s: 0.05,
             start_pressures: None,
             seed: 0,
@@ -68,9 +83,19 @@ impl RigOptions {
             ("pivot_offset_m", self.pivot_offset_m),
             ("noise_m", self.noise_m),
             ("latency_s", self.latency_s),
+            ("capture_hz", self.capture_hz),
             ("valve_time_constant_s", self.valve_time_constant_s),
         ] {
             check_non_negative(argument, v)?;
+        }
+        if self.capture_hz > MAX_CAPTURE_HZ {
+            return Err(Error::OutOfRange {
+                argument: "capture_hz",
+                index: String::new(),
+                value: self.capture_hz,
+                min: 0.0,
+                max: MAX_CAPTURE_HZ,
+            });
         }
         if !(self.marker_radius_m.is_finite() && self.marker_radius_m > 0.0) {
             return Err(Error::OutOfRange {
@@ -239,8 +264,36 @@ impl SimulatedRig {
     }
 
     /// Advances the simulation to `time_s` (nothing if it is not ahead): the valves move towards
-    /// the command, the rod is stepped, and a capture is taken at the end.
+    /// the command and the rod is stepped, through every capture instant on the way
+    /// (`capture_hz`), or with a capture at the end (`capture_hz = 0`).
     pub fn advance_to(&mut self, time_s: f64) -> Result<()> {
+        let ahead = time_s - self.sim.time();
+        if ahead.is_nan() || ahead <= 0.0 {
+            return Ok(());
+        }
+        let rate = self.options.capture_hz;
+        if rate == 0.0 {
+            self.step_to(time_s)?;
+            self.capture();
+            return Ok(());
+        }
+        // Capture k + 1 is taken at k / rate (the first at time 0, by `new`).
+        loop {
+            let next = self.seq as f64 / rate;
+            if next > time_s + CAPTURE_TIME_TOLERANCE_S {
+                break;
+            }
+            self.step_to(next.min(time_s))?;
+            self.capture();
+        }
+        if time_s - self.sim.time() > CAPTURE_TIME_TOLERANCE_S {
+            self.step_to(time_s)?;
+        }
+        Ok(())
+    }
+
+    /// The valves and the rod advanced to `time_s` (nothing if it is not ahead).
+    fn step_to(&mut self, time_s: f64) -> Result<()> {
         let dt = time_s - self.sim.time();
         if dt.is_nan() || dt <= 0.0 {
             return Ok(());
@@ -259,7 +312,6 @@ impl SimulatedRig {
         self.sim.set_pressures(&self.actual)?;
         self.sim.step(dt)?;
         self.sim.frames_into(&mut self.truth)?;
-        self.capture();
         Ok(())
     }
 
@@ -379,6 +431,63 @@ mod tests {
             0.06,
             "the newest capture at least 10 ms old"
         );
+    }
+
+    /// With `capture_hz` the cameras keep their own clock: one 50 ms advance takes six
+    /// captures at 120 Hz, each of the arm at its instant (the rod stepped in pieces equals the
+    /// rod stepped to each instant on its own), and a tick at 50 ms with 10 ms latency reads
+    /// the capture of 33.3 ms, not the one of 0 s.
+    #[test]
+    fn cameras_capture_at_their_own_rate_however_the_rig_is_advanced() {
+        let config = Config::paper_arm();
+        let options = RigOptions {
+            latency_s: 0.01,
+            capture_hz: 120.0,
+            ..RigOptions::default()
+        };
+        let command = [[1.0e5, 0.0, 1.0e5, 0.0]; 4];
+        let mut rig = SimulatedRig::new(&config, options.clone()).unwrap();
+        rig.command(&command).unwrap();
+        rig.advance_to(0.05).unwrap();
+        let times: Vec<f64> = rig.history.iter().map(|c| c.time_s).collect();
+        let expected: Vec<f64> = (0..=6).map(|k| k as f64 / 120.0).collect();
+        assert_eq!(times.len(), expected.len(), "{times:?}");
+        for (t, e) in times.iter().zip(&expected) {
+            assert!((t - e).abs() < 1e-12, "{times:?}");
+        }
+        let seen = rig.latest().clone();
+        assert!((seen.time_s - 4.0 / 120.0).abs() < 1e-12, "{}", seen.time_s);
+        // The same instant reached by an advance of its own, without the cameras.
+        let mut alone = SimulatedRig::new(
+            &config,
+            RigOptions {
+                capture_hz: 0.0,
+                ..options.clone()
+            },
+        )
+        .unwrap();
+        alone.command(&command).unwrap();
+        alone.advance_to(1.0 / 120.0).unwrap();
+        alone.advance_to(2.0 / 120.0).unwrap();
+        alone.advance_to(3.0 / 120.0).unwrap();
+        alone.advance_to(4.0 / 120.0).unwrap();
+        for (m, t) in seen.frames.iter().zip(alone.true_frames()) {
+            assert!((m.translation.vector - t.translation.vector).norm() < 1e-12);
+        }
+        // Advances that straddle capture instants take each one once, at its time.
+        let mut rig = SimulatedRig::new(&config, options).unwrap();
+        rig.command(&command).unwrap();
+        for t in [0.003, 0.0125, 0.0126, 0.05] {
+            rig.advance_to(t).unwrap();
+        }
+        assert_eq!(rig.seq, 7, "captures at 0, 1/120, …, 6/120");
+        for bad in [-1.0, f64::INFINITY, 2.0 * MAX_CAPTURE_HZ] {
+            let options = RigOptions {
+                capture_hz: bad,
+                ..RigOptions::default()
+            };
+            assert!(options.check().is_err(), "{bad}");
+        }
     }
 
     #[test]

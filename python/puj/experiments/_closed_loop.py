@@ -25,6 +25,9 @@ class Plant:
     mocap_noise_m: float = 0.2e-3
     mocap_pivot_offset_m: float = 0.0
     latency_s: float = 0.01
+    # The cameras' own frame rate (`puj emulate`'s default, a common one): at 20 Hz a tick
+    # then reads a capture 10 ms + up to one camera frame old, not the previous tick's.
+    capture_hz: float = 120.0
     valve_time_constant_s: float = 0.05
     seed: int = 11
 
@@ -33,6 +36,7 @@ class Plant:
             "mocap_marker_noise_m": self.mocap_noise_m,
             "mocap_pivot_offset_m": self.mocap_pivot_offset_m,
             "latency_s": self.latency_s,
+            "capture_hz": self.capture_hz,
             "valve_time_constant_s": self.valve_time_constant_s,
         }
 
@@ -46,6 +50,7 @@ class Plant:
             noise_m=self.mocap_noise_m,
             seed=self.seed,
             latency_s=self.latency_s,
+            capture_hz=self.capture_hz,
             valve_time_constant_s=self.valve_time_constant_s,
             start_pressures=start_pressures,
         )
