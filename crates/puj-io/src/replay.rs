@@ -185,8 +185,8 @@ pub struct ReplayCheck {
     /// Ticks whose estimate or load estimate (where the recording has them), command (raw or
     /// limited) or safety state differ in any bit.
     pub mismatches: usize,
-    /// The first differing tick: (tick, what differed: `"estimate"`, `"load"`, `"command"`,
-    /// `"command_raw"` or `"safety_state"`, the earliest stage of the tick that differs).
+    /// The first differing tick: (tick, what differed: `"estimate"`, `"load"`, `"command_raw"`,
+    /// `"command"` or `"safety_state"`, the earliest stage of the tick that differs).
     pub first_mismatch: Option<(u64, String)>,
 }
 
@@ -282,10 +282,10 @@ fn check_replay(runner: &mut Runner, replay: Replay) -> Result<(ReplayCheck, Tic
             Some("estimate")
         } else if !same_load(r.step.load_kg, p.step.load_kg) {
             Some("load")
-        } else if !same(&r.command, &p.command) {
-            Some("command")
         } else if !same(&r.command_raw, &p.command_raw) {
             Some("command_raw")
+        } else if !same(&r.command, &p.command) {
+            Some("command")
         } else if r.safety_state != p.safety_state {
             Some("safety_state")
         } else {

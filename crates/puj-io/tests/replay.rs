@@ -1,6 +1,8 @@
 //! Replay of recorded runs that ended in a device fault: the failure is an input of the run, read
 //! back from the recording's fault event, so the replay reproduces the vent and every command.
 
+mod common;
+
 use nalgebra::Vector3;
 use puj_core::Config;
 use puj_core::control::Target;
@@ -191,4 +193,41 @@ fn a_run_whose_source_errors_replays_exactly() {
         |rig| Box::new(rig),
     );
     assert_replays_exactly(&rec, 30);
+}
+
+/// A replay names the earliest stage of a tick that differs: the controller's output
+/// (`command_raw`) comes before what the limits let through to the valves (`command`).
+#[test]
+fn a_mismatch_is_named_by_the_earliest_stage_that_differs() {
+    let dir = std::env::temp_dir();
+    let path = dir.join(format!("puj-replay-{}-stages.mcap", std::process::id()));
+    let target = Vector3::new(0.05, 0.02, 0.55);
+    common::record_sim(&Config::paper_arm(), 0.0, target, 1.5, &path);
+    let rec = Recording::open(&path).unwrap();
+    let k = 12;
+    let bump = |v: &mut f64| *v = f64::from_bits(v.to_bits() + 1);
+    for (raw, written, named) in [
+        (true, true, "command_raw"),
+        (true, false, "command_raw"),
+        (false, true, "command"),
+    ] {
+        let mut ticks: Vec<_> = rec.ticks().collect();
+        assert!(ticks[k].controller_ran);
+        if raw {
+            bump(&mut ticks[k].command_raw[0][0]);
+        }
+        if written {
+            bump(&mut ticks[k].command[0][0]);
+        }
+        let altered = dir.join(format!("puj-replay-{}-{named}.mcap", std::process::id()));
+        common::rewrite(&rec, &ticks, &altered);
+        let check = puj_io::session::replay_file(&altered).unwrap().check;
+        assert_eq!(
+            check.first_mismatch,
+            Some((k as u64, named.to_owned())),
+            "raw {raw}, written {written}: {check:?}"
+        );
+        std::fs::remove_file(&altered).unwrap();
+    }
+    std::fs::remove_file(&path).unwrap();
 }
