@@ -124,6 +124,33 @@ def test_step_measures_what_the_runner_does_on_the_simulated_rig(step_direct):
     )
 
 
+def test_step_runs_the_cameras_at_the_rate_it_is_given():
+    """``capture_hz`` reaches the rig: each run's final error is that of a runner on a rig with
+    that frame rate, and the two rates differ."""
+    spec = sweep.parse(
+        'experiment = "step"\nseed = 5\nquick = true\n[grid]\ncapture_hz = [0.0, 120.0]\n'
+    )
+    rows = [sweep.execute(t) for t in spec.tasks()]
+    cfg = puj.Config.paper_arm().merged("[estimation]\nposition_noise_m = 0.0002\n")
+    from puj.experiments.reach import targets
+
+    goal = targets(cfg, 3, seed=2026)[0][0]
+    finals = []
+    for task, row in zip(spec.tasks(), rows, strict=True):
+        rig = SimulatedRig(
+            cfg,
+            noise_m=2e-4,
+            latency_s=0.01,
+            capture_hz=task.experiment_params["capture_hz"],
+            seed=task.seed,
+        )
+        tr = Runner(cfg, rig, rig).run(goal, 12.0 / 3).trace
+        final = np.linalg.norm(tr["true_tip_m"][-1] - tr["target_m"][-1])
+        assert row["metrics"]["final_error_m"] == final, task.experiment_params
+        finals.append(final)
+    assert finals[0] != finals[1]
+
+
 def test_a_raising_and_a_diverging_run_are_recorded_and_the_sweep_goes_on(tmp_path):
     path = write(
         tmp_path,

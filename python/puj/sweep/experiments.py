@@ -67,6 +67,7 @@ STEP_DEFAULTS: dict[str, Any] = {
     "tip_mass_kg": 0.0,
     "noise_m": 0.2e-3,  # motion-capture marker noise (m), as `puj run --sim`
     "latency_s": 0.01,
+    "capture_hz": 0.0,  # the cameras' frame rate; 0: one capture per tick, as `puj run --sim`
     "valve_time_constant_s": 0.05,
     "pivot_offset_m": 0.0,
     "tell_estimator": True,  # estimation.position_noise_m = noise_m (unless the spec sets it)
@@ -128,6 +129,7 @@ def run_step(
         pivot_offset_m=float(p["pivot_offset_m"]),
         noise_m=float(p["noise_m"]),
         latency_s=float(p["latency_s"]),
+        capture_hz=float(p["capture_hz"]),
         valve_time_constant_s=float(p["valve_time_constant_s"]),
         seed=seed,
     )
