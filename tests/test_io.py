@@ -273,12 +273,20 @@ def _frames_at(rig: SimulatedRig, t_s: float) -> np.ndarray:
 
 
 def test_the_sim_run_rig_is_the_documented_one_and_the_defaults_are_an_ideal_capture():
-    """``SimulatedRig.for_sim_run`` is the rig of ``puj run --sim`` (0.2 mm noise, 10 ms
-    latency, 50 ms valves); options left out of ``SimulatedRig`` are the simulator's own
-    defaults: no noise, no latency."""
+    """``SimulatedRig.for_sim_run`` is the rig of ``puj run --sim`` (0.2 mm noise, cameras at
+    120 Hz with 10 ms latency, 50 ms valves); options left out of ``SimulatedRig`` are the
+    simulator's own defaults: no noise, no latency, a capture per advance."""
     sim_run = _frames_at(SimulatedRig.for_sim_run(CFG, seed=3), 0.1)
     spelled = _frames_at(
-        SimulatedRig(CFG, noise_m=0.2e-3, latency_s=0.01, valve_time_constant_s=0.05, seed=3), 0.1
+        SimulatedRig(
+            CFG,
+            noise_m=0.2e-3,
+            latency_s=0.01,
+            capture_hz=120.0,
+            valve_time_constant_s=0.05,
+            seed=3,
+        ),
+        0.1,
     )
     np.testing.assert_array_equal(sim_run, spelled)
     ideal = SimulatedRig(CFG, seed=3)

@@ -110,7 +110,12 @@ def test_step_measures_what_the_runner_does_on_the_simulated_rig(step_direct):
 
     goal = targets(cfg, 3, seed=2026)[0][p["target"]]
     rig = SimulatedRig(
-        cfg, tip_mass_kg=p["tip_mass_kg"], noise_m=p["noise_m"], latency_s=0.01, seed=task.seed
+        cfg,
+        tip_mass_kg=p["tip_mass_kg"],
+        noise_m=p["noise_m"],
+        latency_s=0.01,
+        capture_hz=120.0,
+        seed=task.seed,
     )
     report = Runner(cfg, rig, rig).run(goal, 12.0 / 3)
     tr = report.trace

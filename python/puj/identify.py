@@ -106,11 +106,19 @@ def simulate(rp: Replay, params: F64, latency_s: float, mocap_rate_hz: float = 1
 
 def capture_rate(rec: Recording) -> float:
     """The rate the recorded arm was captured at, as far as the recording tells: a recording of
-    the simulated rig (it carries the truth) was captured once per tick; any other at 120 Hz
-    (``puj emulate``'s default, a common camera rate)."""
+    the simulated rig (it carries the truth, and its capture times on the rig's clock) whose
+    every capture was taken at a tick was captured once per tick (the rig with
+    ``capture_hz = 0``, and ``puj run --sim`` before 2026-12-22); any other at 120 Hz (the
+    cameras of ``puj run --sim`` now, ``puj emulate``'s default, a common camera rate)."""
     tk = rec.ticks
     if bool(np.any(tk["has_truth"])):
-        return float(1.0 / np.median(np.diff(tk["now_s"])))
+        now = np.asarray(tk["now_s"], dtype=float)
+        taken = np.asarray(tk["device_stamp_s"], dtype=float)[
+            np.asarray(tk["has_device_stamp"]) != 0
+        ]
+        at_ticks = np.abs(taken[:, None] - now[None, :]).min(axis=1) < 1e-9 if len(taken) else []
+        if np.all(at_ticks):
+            return float(1.0 / np.median(np.diff(now)))
     return 120.0
 
 

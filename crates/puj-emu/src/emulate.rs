@@ -73,7 +73,7 @@ pub struct EmulatorOptions {
 
 impl Default for EmulatorOptions {
     /// Ephemeral ports, 120 Hz, NatNet 4.1 unicast, and the rig of `puj run --sim`: 0.2 mm
-    /// marker noise, 10 ms latency, 50 ms valves.
+    /// marker noise, 10 ms latency, 50 ms valves, a capture at each of the emulator's frames.
     fn default() -> Self {
         Self {
             command_port: 0,
@@ -82,7 +82,11 @@ impl Default for EmulatorOptions {
             mocap_rate_hz: 120.0,
             natnet_version: Version::V4_1,
             multicast: false,
-            rig: puj_io::session::sim_rig_options(0),
+            // The emulator advances the rig on its own frame clock: a capture per advance.
+            rig: RigOptions {
+                capture_hz: 0.0,
+                ..puj_io::session::sim_rig_options(0)
+            },
             dead_chambers: Vec::new(),
         }
     }

@@ -18,12 +18,17 @@ use crate::replay::ReplayCheck;
 use crate::runner::{Devices, Observer, RunOptions, RunReport, Runner, TickRecord};
 use crate::safety::Event;
 
+/// The frame rate of the simulated rig's cameras (Hz): a common camera rate, and
+/// `puj emulate`'s default. A loop at 20 Hz then reads a capture 10 ms + up to one frame old.
+pub const SIM_CAPTURE_HZ: f64 = 120.0;
+
 /// The simulated arm of `puj run --sim`, `puj-ctl run --sim` and the emulator: 0.2 mm marker
-/// noise, 10 ms latency, the default 50 ms valves, seed `seed`.
+/// noise, cameras at 120 Hz with 10 ms latency, the default 50 ms valves, seed `seed`.
 pub fn sim_rig_options(seed: u64) -> RigOptions {
     RigOptions {
         noise_m: 0.2e-3,
         latency_s: 0.01,
+        capture_hz: SIM_CAPTURE_HZ,
         seed,
         ..RigOptions::default()
     }

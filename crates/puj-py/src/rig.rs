@@ -99,7 +99,7 @@ impl PySimulatedRig {
     }
 
     /// The rig of `puj run --sim` and `puj-ctl run --sim` for `config`
-    /// (`puj_io::session::sim_rig_options`): 0.2 mm marker noise, 10 ms latency, 50 ms
+    /// (`puj_io::session::sim_rig_options`): 0.2 mm marker noise, cameras at 120 Hz, 10 ms latency, 50 ms
     /// valves, seed `seed`.
     #[staticmethod]
     #[pyo3(signature = (config=None, *, seed=0))]

@@ -33,6 +33,10 @@ const CAPTURE_TIME_TOLERANCE_S: f64 = 1e-9;
 /// costs a rod step and a fit.
 const MAX_CAPTURE_HZ: f64 = 10_000.0;
 
+/// The most captures a rig keeps made (readable or spare); past it a long latency at a high
+/// rate allocates more as it runs.
+const MAX_CAPTURE_POOL: usize = 1024;
+
 /// How the rig measures and actuates (the controller knows none of it).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RigOptions {
@@ -185,14 +189,29 @@ impl SimulatedRig {
             ring(215.0),
             Vector3::new(0.0, 0.0, 0.5 * r),
         ];
+        // Every capture that can still be read, and the spares, made here: a run allocates no
+        // capture (those within the latency of now, the newest one past it, one being taken).
+        let pool = if options.capture_hz > 0.0 {
+            ((options.latency_s * options.capture_hz).ceil() as usize + 3).min(MAX_CAPTURE_POOL)
+        } else {
+            8
+        };
+        let truth = sim.frames();
+        let spare = (0..pool)
+            .map(|_| Capture {
+                time_s: 0.0,
+                seq: 0,
+                frames: truth.clone(),
+            })
+            .collect();
         let mut rig = Self {
-            truth: sim.frames(),
+            truth,
             sim,
             loads,
             command: p0.clone(),
             actual: p0,
-            history: VecDeque::with_capacity(8),
-            spare: Vec::with_capacity(8),
+            history: VecDeque::with_capacity(pool + 1),
+            spare,
             seq: 0,
             rng,
             offsets,
@@ -241,13 +260,18 @@ impl SimulatedRig {
     /// The newest capture that is at least `latency_s` old (always one: the first capture is
     /// readable from the start). Older ones are dropped.
     pub fn latest(&mut self) -> &Capture {
+        self.drop_superseded();
+        &self.history[0]
+    }
+
+    /// Moves the captures that can no longer be the newest readable one to the spares.
+    fn drop_superseded(&mut self) {
         let cutoff = self.sim.time() - self.options.latency_s + 1e-12;
         while self.history.len() > 1 && self.history[1].time_s <= cutoff {
             if let Some(c) = self.history.pop_front() {
                 self.spare.push(c);
             }
         }
-        &self.history[0]
     }
 
     /// Commands chamber pressures (n × 4, Pa); non-finite or out-of-range values are refused.
@@ -341,6 +365,7 @@ impl SimulatedRig {
             c.frames[i] = self.measure(&t, i);
         }
         self.history.push_back(c);
+        self.drop_superseded();
     }
 
     /// The rigid body of frame `i` as the mocap fits it to noisy markers.
@@ -434,7 +459,7 @@ mod tests {
     }
 
     /// With `capture_hz` the cameras keep their own clock: one 50 ms advance takes six
-    /// captures at 120 Hz, each of the arm at its instant (the rod stepped in pieces equals the
+    /// captures at 120 Hz (only those still readable are kept), each of the arm at its instant (the rod stepped in pieces equals the
     /// rod stepped to each instant on its own), and a tick at 50 ms with 10 ms latency reads
     /// the capture of 33.3 ms, not the one of 0 s.
     #[test]
@@ -449,8 +474,10 @@ mod tests {
         let mut rig = SimulatedRig::new(&config, options.clone()).unwrap();
         rig.command(&command).unwrap();
         rig.advance_to(0.05).unwrap();
+        assert_eq!(rig.seq, 7, "captures at 0, 1/120, …, 6/120");
+        // Those that can still be read: the newest one at least 10 ms old, and the later ones.
         let times: Vec<f64> = rig.history.iter().map(|c| c.time_s).collect();
-        let expected: Vec<f64> = (0..=6).map(|k| k as f64 / 120.0).collect();
+        let expected: Vec<f64> = (4..=6).map(|k| k as f64 / 120.0).collect();
         assert_eq!(times.len(), expected.len(), "{times:?}");
         for (t, e) in times.iter().zip(&expected) {
             assert!((t - e).abs() < 1e-12, "{times:?}");

@@ -6,9 +6,9 @@ work (the loop diverged, the supervisor latched a fault), with the metrics it ha
 exception is a run that raised. Both are recorded and the sweep goes on.
 
 * ``step``: the closed loop of ``puj run --sim`` (:class:`puj.io.Runner` on
-  :class:`puj.io.SimulatedRig`: 0.2 mm marker noise, 10 ms latency, 50 ms valves) from rest to
-  one target, under a tip load the controller does not know; settling, overshoot, ringing and
-  final error of the true tip.
+  :class:`puj.io.SimulatedRig`: 0.2 mm marker noise, cameras at 120 Hz with 10 ms latency,
+  50 ms valves) from rest to one target, under a tip load the controller does not know;
+  settling, overshoot, ringing and final error of the true tip.
 * ``noop``: does nothing but draw one number from the run's seed (engine overhead, tests).
 * any name of ``puj experiment`` (``reach``, ``track``, ...): that study on the run's
   configuration, its ``summary.json`` numbers as metrics (they seed themselves; ``quick`` is
@@ -67,7 +67,7 @@ STEP_DEFAULTS: dict[str, Any] = {
     "tip_mass_kg": 0.0,
     "noise_m": 0.2e-3,  # motion-capture marker noise (m), as `puj run --sim`
     "latency_s": 0.01,
-    "capture_hz": 0.0,  # the cameras' frame rate; 0: one capture per tick, as `puj run --sim`
+    "capture_hz": 120.0,  # the cameras' frame rate, as `puj run --sim` (0: a capture per tick)
     "valve_time_constant_s": 0.05,
     "pivot_offset_m": 0.0,
     "tell_estimator": True,  # estimation.position_noise_m = noise_m (unless the spec sets it)
