@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import puj
-from puj.identify import identify
+from puj.identify import capture_rate, identify
 from puj.io import Runner, SimulatedRig
 from puj.recording import read
 
@@ -69,3 +69,12 @@ def test_the_cli_writes_the_fragment_and_the_plot_and_names_bad_input(tmp_path):
     assert r.returncode == 2 and "missing.mcap" in r.stderr
     r = puj_cli("identify", str(rec), "--start", "100")
     assert r.returncode == 2 and "fresh, valid ticks" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize(("hz", "rate"), [(0.0, 20.0), (120.0, 120.0)])
+def test_a_sim_recording_says_how_often_it_was_captured(tmp_path, hz, rate):
+    """Captures all at ticks: once per tick (the loop's 20 Hz); at 120 Hz, between them."""
+    rig = SimulatedRig(CFG, noise_m=0.2e-3, latency_s=0.01, capture_hz=hz, seed=1)
+    path = tmp_path / "rate.mcap"
+    Runner(CFG, rig, rig, record=path).run_program(steps, 2.0)
+    assert capture_rate(read(path)) == pytest.approx(rate)
