@@ -23,6 +23,7 @@ __all__ = [
     "Runner",
     "SimulatedRig",
     "SoftArmSim",
+    "SIM_CAPTURE_HZ",
     "StaticState",
     "TaskSpaceController",
     "Trajectory",
@@ -40,6 +41,7 @@ __all__ = [
 ]
 
 __version__: str
+SIM_CAPTURE_HZ: float
 
 _F64 = NDArray[np.float64]
 _Parametrization = Literal["paper", "torsion_free"]

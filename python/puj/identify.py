@@ -29,7 +29,7 @@ import numpy as np
 
 import puj
 
-from .io import SimulatedRig
+from .io import SIM_CAPTURE_HZ, SimulatedRig
 from .recording import Recording, read
 from .util import F64
 
@@ -108,18 +108,21 @@ def capture_rate(rec: Recording) -> float:
     """The rate the recorded arm was captured at, as far as the recording tells: a recording of
     the simulated rig (it carries the truth, and its capture times on the rig's clock) whose
     every capture was taken at a tick was captured once per tick (the rig with
-    ``capture_hz = 0``, and ``puj run --sim`` before 2026-12-22); any other at 120 Hz (the
-    cameras of ``puj run --sim`` now, ``puj emulate``'s default, a common camera rate)."""
+    ``capture_hz = 0``, and ``puj run --sim`` before 2026-12-22); any other at
+    ``SIM_CAPTURE_HZ`` (120 Hz: the cameras of ``puj run --sim`` now, ``puj emulate``'s
+    default, a common camera rate)."""
     tk = rec.ticks
     if bool(np.any(tk["has_truth"])):
-        now = np.asarray(tk["now_s"], dtype=float)
+        now = np.asarray(tk["now_s"], dtype=float)  # increasing
         taken = np.asarray(tk["device_stamp_s"], dtype=float)[
             np.asarray(tk["has_device_stamp"]) != 0
         ]
-        at_ticks = np.abs(taken[:, None] - now[None, :]).min(axis=1) < 1e-9 if len(taken) else []
-        if np.all(at_ticks):
+        # The tick nearest each capture, on either side of where it would sort.
+        i = np.clip(np.searchsorted(now, taken), 1, len(now) - 1)
+        nearest = np.minimum(np.abs(taken - now[i - 1]), np.abs(taken - now[i]))
+        if len(now) > 1 and np.all(nearest < 1e-9):
             return float(1.0 / np.median(np.diff(now)))
-    return 120.0
+    return SIM_CAPTURE_HZ
 
 
 @dataclass

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._core import (
+    SIM_CAPTURE_HZ,
     Emulator,
     Measurement,
     NatNetSource,
@@ -43,6 +44,7 @@ from ._core import (
 )
 
 __all__ = [
+    "SIM_CAPTURE_HZ",
     "Clock",
     "Emulator",
     "Measurement",

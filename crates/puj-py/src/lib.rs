@@ -24,6 +24,7 @@ mod valves;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("SIM_CAPTURE_HZ", puj_io::session::SIM_CAPTURE_HZ)?;
     m.add(
         "ConvergenceError",
         m.py().get_type::<convert::ConvergenceError>(),

@@ -99,8 +99,8 @@ impl PySimulatedRig {
     }
 
     /// The rig of `puj run --sim` and `puj-ctl run --sim` for `config`
-    /// (`puj_io::session::sim_rig_options`): 0.2 mm marker noise, cameras at 120 Hz, 10 ms latency, 50 ms
-    /// valves, seed `seed`.
+    /// (`puj_io::session::sim_rig_options`): 0.2 mm marker noise, cameras at `SIM_CAPTURE_HZ`
+    /// (120 Hz) with 10 ms latency, 50 ms valves, seed `seed`.
     #[staticmethod]
     #[pyo3(signature = (config=None, *, seed=0))]
     fn for_sim_run(

@@ -459,9 +459,9 @@ mod tests {
     }
 
     /// With `capture_hz` the cameras keep their own clock: one 50 ms advance takes six
-    /// captures at 120 Hz (only those still readable are kept), each of the arm at its instant (the rod stepped in pieces equals the
-    /// rod stepped to each instant on its own), and a tick at 50 ms with 10 ms latency reads
-    /// the capture of 33.3 ms, not the one of 0 s.
+    /// captures at 120 Hz (only those still readable are kept), each of the arm at its instant
+    /// (the rod stepped in pieces equals the rod stepped to each instant on its own), and a
+    /// tick at 50 ms with 10 ms latency reads the capture of 33.3 ms, not the one of 0 s.
     #[test]
     fn cameras_capture_at_their_own_rate_however_the_rig_is_advanced() {
         let config = Config::paper_arm();

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 import puj
-from puj.io import Runner, SimulatedRig
+from puj.io import SIM_CAPTURE_HZ, Runner, SimulatedRig
 
 from ._common import F64
 
@@ -25,9 +25,9 @@ class Plant:
     mocap_noise_m: float = 0.2e-3
     mocap_pivot_offset_m: float = 0.0
     latency_s: float = 0.01
-    # The cameras' own frame rate (`puj emulate`'s default, a common one): at 20 Hz a tick
-    # then reads a capture 10 ms + up to one camera frame old, not the previous tick's.
-    capture_hz: float = 120.0
+    # The cameras' own frame rate (`puj run --sim`'s): at 20 Hz a tick then reads a capture
+    # 10 ms + up to one camera frame old, not the previous tick's.
+    capture_hz: float = SIM_CAPTURE_HZ
     valve_time_constant_s: float = 0.05
     seed: int = 11
 

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .._core import Config
+from .._core import SIM_CAPTURE_HZ, Config
 
 
 class RunFailed(Exception):
@@ -67,7 +67,7 @@ STEP_DEFAULTS: dict[str, Any] = {
     "tip_mass_kg": 0.0,
     "noise_m": 0.2e-3,  # motion-capture marker noise (m), as `puj run --sim`
     "latency_s": 0.01,
-    "capture_hz": 120.0,  # the cameras' frame rate, as `puj run --sim` (0: a capture per tick)
+    "capture_hz": SIM_CAPTURE_HZ,  # the cameras' frame rate, as `puj run --sim` (0: per tick)
     "valve_time_constant_s": 0.05,
     "pivot_offset_m": 0.0,
     "tell_estimator": True,  # estimation.position_noise_m = noise_m (unless the spec sets it)
